@@ -1,0 +1,338 @@
+"""Reading and writing drive-cycle files.
+
+CSV format
+----------
+Optional ``#`` comment lines at the top carry provenance as ``key: value``.
+Then a header row and one row per sample::
+
+    # name: NEDC
+    # source: UNECE R83 ...
+    time_s,speed_kmh,gear
+    0,0,0
+    1,0,0
+
+Columns: ``time_s`` (required); exactly one of ``speed_mps``, ``speed_kmh``,
+``speed_mph``; optional ``grade_rad`` or ``grade_percent``, ``gear``
+(integer, 0 = neutral) and ``phase`` (text). The QSS-Toolbox CSV names
+``t_s``, ``v_mps``, ``a_mps2`` are accepted too (the acceleration column is
+ignored: ems derives acceleration from the speed itself).
+
+Every problem is reported as a :class:`~ems.errors.CycleFileError` naming the
+file, the line and the column.
+"""
+
+from __future__ import annotations
+
+import csv
+import difflib
+import io
+from pathlib import Path
+
+import numpy as np
+
+from ems.cycles.drive_cycle import DriveCycle
+from ems.errors import CycleFileError
+
+SPEED_UNITS = {"speed_mps": 1.0, "speed_kmh": 1 / 3.6, "speed_mph": 0.44704}
+GRADE_COLUMNS = ("grade_rad", "grade_percent")
+ALIASES = {"t_s": "time_s", "v_mps": "speed_mps"}
+IGNORED = ("a_mps2", "acceleration_mps2", "distance_m")
+KNOWN = ("time_s", *SPEED_UNITS, *GRADE_COLUMNS, "gear", "phase", *ALIASES, *IGNORED)
+
+#: Unit plausibility limits, see :func:`check_speed_units`.
+MAX_PLAUSIBLE_SPEED_MPS = 70.0
+MAX_PLAUSIBLE_SPECIFIC_POWER_W_PER_KG = 120.0
+MIN_PLAUSIBLE_SPECIFIC_POWER_W_PER_KG = 1.0
+
+
+def read_csv(path, *, name: str | None = None, check_units: bool = True) -> DriveCycle:
+    """Read a drive cycle from a CSV file.
+
+    Parameters
+    ----------
+    path : str or path-like
+        CSV file in the format described in this module.
+    name : str, optional
+        Cycle name; default: the ``# name:`` header line, else the file stem.
+    check_units : bool
+        Reject speed columns whose values look like another unit
+        (see :func:`check_speed_units`).
+
+    Raises
+    ------
+    CycleFileError
+        For a missing or unreadable file, missing or unknown columns,
+        non-numeric, NaN or infinite cells, time not strictly increasing,
+        negative speeds, implausible units or fewer than two samples.
+    """
+    path = Path(path)
+    try:
+        raw = path.read_bytes()
+    except FileNotFoundError:
+        raise CycleFileError("file not found", source=str(path)) from None
+    except OSError as exc:
+        raise CycleFileError(f"cannot read file ({exc.strerror})", source=str(path)) from None
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise CycleFileError(f"not a UTF-8 text file (byte {exc.start})",
+                             source=str(path)) from None
+    return parse_csv_text(text, source=str(path), name=name or path.stem,
+                          check_units=check_units)
+
+
+def parse_csv_text(text: str, *, source: str = "<text>", name: str = "cycle",
+                   check_units: bool = True) -> DriveCycle:
+    """Parse the CSV text of a drive cycle (see :func:`read_csv`)."""
+    if "\x00" in text:
+        raise CycleFileError("file contains NUL bytes: not a text CSV", source=source)
+    lines = text.splitlines()
+    provenance: dict[str, str] = {}
+    header_index = None
+    for i, line in enumerate(lines):
+        stripped = line.strip()
+        if not stripped:
+            continue
+        if stripped.startswith("#"):
+            key, sep, value = stripped.lstrip("#").partition(":")
+            if sep and key.strip():
+                provenance[key.strip()] = value.strip()
+            continue
+        header_index = i
+        break
+    if header_index is None:
+        raise CycleFileError("empty file: no header row and no data", source=source)
+
+    header = [h.strip() for h in next(csv.reader([lines[header_index]]))]
+    line_no = header_index + 1
+    columns = _resolve_columns(header, source, line_no)
+
+    values: dict[str, list] = {key: [] for key in columns}
+    rows_line: list[int] = []
+    reader = csv.reader(io.StringIO("\n".join(lines[header_index + 1:])))
+    for offset, row in enumerate(reader):
+        row_no = line_no + 1 + offset
+        if not row or all(not cell.strip() for cell in row):
+            continue
+        if row[0].lstrip().startswith("#"):
+            continue
+        if len(row) != len(header):
+            raise CycleFileError(f"{len(row)} cells, expected {len(header)} "
+                                 f"({', '.join(header)})", source=source, row=row_no)
+        rows_line.append(row_no)
+        for key, index in columns.items():
+            values[key].append(row[index].strip())
+    if len(rows_line) < 2:
+        raise CycleFileError(f"{len(rows_line)} data rows; a drive cycle needs at least two",
+                             source=source)
+
+    rows = np.asarray(rows_line)
+    time_s = _numeric(values["time_s"], rows, source, columns_name(header, columns, "time_s"))
+    speed_key = next(k for k in columns if k in SPEED_UNITS)
+    speed_raw = _numeric(values[speed_key], rows, source, columns_name(header, columns, speed_key))
+    _check_time(time_s, rows, source, columns_name(header, columns, "time_s"))
+    negative = np.flatnonzero(speed_raw < 0)
+    if negative.size:
+        k = negative[0]
+        raise CycleFileError(f"negative speed {speed_raw[k]:g}; speeds must be >= 0",
+                             source=source, row=int(rows[k]), column=speed_key)
+    speed_mps = speed_raw * SPEED_UNITS[speed_key]
+    if check_units:
+        check_speed_units(time_s, speed_mps, declared=speed_key, source=source)
+
+    grade = None
+    for key in GRADE_COLUMNS:
+        if key in columns:
+            g = _numeric(values[key], rows, source, key)
+            grade = g if key == "grade_rad" else np.arctan(g / 100.0)
+            bad = np.flatnonzero(np.abs(grade) >= np.pi / 4)
+            if bad.size:
+                raise CycleFileError(f"grade {g[bad[0]]:g} is beyond 45 degrees; expected a "
+                                     f"road grade", source=source, row=int(rows[bad[0]]),
+                                     column=key)
+    gear = None
+    if "gear" in columns:
+        g = _numeric(values["gear"], rows, source, "gear")
+        bad = np.flatnonzero((g != np.round(g)) | (g < 0))
+        if bad.size:
+            raise CycleFileError(f"gear {g[bad[0]]:g} is not a non-negative integer",
+                                 source=source, row=int(rows[bad[0]]), column="gear")
+        gear = g.astype(np.int64)
+    phase = np.array(values["phase"], dtype=object) if "phase" in columns else None
+
+    name = provenance.get("name", name)
+    return DriveCycle(name=name, time_s=time_s, speed_mps=speed_mps, grade_rad=grade,
+                      gear=gear, phase=phase, provenance=provenance)
+
+
+def columns_name(header, columns, key):
+    """The column's name as written in the file (aliases included)."""
+    return header[columns[key]]
+
+
+def _resolve_columns(header, source, line_no) -> dict[str, int]:
+    columns: dict[str, int] = {}
+    for index, raw in enumerate(header):
+        key = ALIASES.get(raw, raw)
+        if raw in IGNORED:
+            continue
+        if key not in KNOWN:
+            hint = difflib.get_close_matches(raw, KNOWN, n=1)
+            tip = f"; did you mean '{hint[0]}'?" if hint else ""
+            raise CycleFileError(f"unknown column '{raw}'{tip} Known columns: time_s, "
+                                 f"speed_mps|speed_kmh|speed_mph, grade_rad|grade_percent, "
+                                 f"gear, phase", source=source, row=line_no, column=raw or "?")
+        if key in columns:
+            raise CycleFileError(f"column '{raw}' appears twice", source=source, row=line_no,
+                                 column=raw)
+        columns[key] = index
+    if "time_s" not in columns:
+        raise CycleFileError(f"missing column 'time_s' (header is: {', '.join(header)})",
+                             source=source, row=line_no)
+    speeds = [k for k in columns if k in SPEED_UNITS]
+    if len(speeds) != 1:
+        raise CycleFileError("expected exactly one speed column (speed_mps, speed_kmh or "
+                             f"speed_mph), found {len(speeds)}", source=source, row=line_no)
+    if sum(k in columns for k in GRADE_COLUMNS) > 1:
+        raise CycleFileError("give grade either as grade_rad or as grade_percent, not both",
+                             source=source, row=line_no)
+    return columns
+
+
+def _numeric(cells, rows, source, column) -> np.ndarray:
+    out = np.empty(len(cells))
+    for k, cell in enumerate(cells):
+        try:
+            out[k] = float(cell)
+        except ValueError:
+            shown = cell if cell else "an empty cell"
+            raise CycleFileError(f"'{shown}' is not a number", source=source,
+                                 row=int(rows[k]), column=column) from None
+        if not np.isfinite(out[k]):
+            raise CycleFileError(f"{cell} is not a finite number", source=source,
+                                 row=int(rows[k]), column=column)
+    return out
+
+
+def _check_time(time_s, rows, source, column):
+    steps = np.diff(time_s)
+    bad = np.flatnonzero(steps <= 0)
+    if bad.size:
+        k = bad[0] + 1
+        what = "duplicated" if steps[bad[0]] == 0 else "goes backwards"
+        raise CycleFileError(f"time {time_s[k]:g} s {what} (previous row {time_s[k - 1]:g} s); "
+                             "time must be strictly increasing", source=source,
+                             row=int(rows[k]), column=column)
+
+
+def check_speed_units(time_s, speed_mps, *, declared: str = "speed_mps",
+                      source: str = "<cycle>") -> None:
+    """Reject a speed trace whose values look like another unit.
+
+    The test is on physics, not on the values alone: a road vehicle does not
+    exceed 70 m/s (252 km/h), and the specific acceleration power v * a
+    (W per kg of vehicle) stays under about 120 W/kg even on US06 (about
+    60 W/kg). km/h read as m/s inflates v * a by 3.6^2 = 13, m/s read as
+    km/h shrinks it by 13, and a trace with a peak v * a under 1 W/kg (less
+    than walking-pace starts) is taken as that case. The test cannot catch
+    every mistake (a slow urban cycle in km/h may pass as m/s); it catches
+    the common ones.
+
+    Raises
+    ------
+    CycleFileError
+        When the trace is implausible in its declared unit.
+    """
+    v_max = float(np.max(speed_mps))
+    power = np.diff(speed_mps) / np.diff(time_s) * 0.5 * (speed_mps[1:] + speed_mps[:-1])
+    p_max = float(np.max(power)) if power.size else 0.0
+    if declared != "speed_kmh" and (v_max > MAX_PLAUSIBLE_SPEED_MPS
+                                    or p_max > MAX_PLAUSIBLE_SPECIFIC_POWER_W_PER_KG):
+        raise CycleFileError(
+            f"speed declared as {declared} peaks at {v_max:.1f} m/s ({v_max * 3.6:.0f} km/h) "
+            f"with an acceleration power v*a of {p_max:.0f} W/kg; these look like km/h. "
+            "Name the column speed_kmh (or pass check_units=False)",
+            source=source, column=declared)
+    if declared == "speed_kmh" and v_max > 0 and p_max < MIN_PLAUSIBLE_SPECIFIC_POWER_W_PER_KG \
+            and time_s[-1] - time_s[0] > 60:
+        raise CycleFileError(
+            f"speed declared as km/h peaks at {v_max * 3.6:.1f} km/h with an acceleration "
+            f"power v*a of only {p_max:.2f} W/kg; these look like m/s. Name the column "
+            "speed_mps (or pass check_units=False)", source=source, column=declared)
+
+
+def write_csv(cycle: DriveCycle, path) -> None:
+    """Write ``cycle`` in the CSV format of :func:`read_csv` (speed in m/s)."""
+    path = Path(path)
+    header = ["time_s", "speed_mps"]
+    cols = [np.round(cycle.time_s, 6), np.round(cycle.speed_mps, 6)]
+    if cycle.grade_rad is not None:
+        header.append("grade_rad")
+        cols.append(cycle.grade_rad)
+    if cycle.gear is not None:
+        header.append("gear")
+        cols.append(cycle.gear)
+    if cycle.phase is not None:
+        header.append("phase")
+        cols.append(cycle.phase)
+    provenance = {"name": cycle.name, **{k: v for k, v in cycle.provenance.items() if k != "name"}}
+    with path.open("w", newline="") as fh:
+        for key, value in provenance.items():
+            fh.write(f"# {key}: {value}\n")
+        writer = csv.writer(fh, lineterminator="\n")
+        writer.writerow(header)
+        for row in zip(*cols):
+            writer.writerow([f"{x:.10g}" if isinstance(x, float) else x for x in row])
+
+
+def read_qss_mat(path, *, name: str | None = None, speed_unit: str = "mps") -> DriveCycle:
+    """Read a QSS-Toolbox cycle ``.mat`` file (variables ``T_z``, ``V_z``, ``G_z``).
+
+    Parameters
+    ----------
+    path : str or path-like
+        The ``.mat`` file.
+    name : str, optional
+        Cycle name; default: the file stem.
+    speed_unit : {"mps", "kmh"}
+        Unit of ``V_z``. The toolbox stores m/s, except its
+        ``WLTC_CLASS_3.mat``, which stores km/h.
+
+    Notes
+    -----
+    ``D_z`` (the toolbox's forward-difference acceleration) is not read:
+    ems derives acceleration from the speed. A duplicated first time sample
+    (``T_z`` = 0, 0, 1, ... in ``WLTC_CLASS_3.mat``) is dropped.
+    """
+    from scipy.io import loadmat
+
+    path = Path(path)
+    if speed_unit not in ("mps", "kmh"):
+        raise CycleFileError(f"speed_unit must be 'mps' or 'kmh', got {speed_unit!r}",
+                             source=str(path))
+    try:
+        data = loadmat(path)
+    except FileNotFoundError:
+        raise CycleFileError("file not found", source=str(path)) from None
+    except Exception as exc:  # scipy raises several types for a broken file
+        raise CycleFileError(f"not a readable MATLAB file ({exc})", source=str(path)) from None
+    for key in ("T_z", "V_z"):
+        if key not in data:
+            raise CycleFileError(f"variable {key} missing (found: "
+                                 f"{', '.join(k for k in data if not k.startswith('__'))})",
+                                 source=str(path), column=key)
+    t = np.asarray(data["T_z"], float).ravel()
+    v = np.asarray(data["V_z"], float).ravel() * (1 / 3.6 if speed_unit == "kmh" else 1.0)
+    gear = np.asarray(data["G_z"], float).ravel() if "G_z" in data else None
+    keep = np.concatenate(([True], np.diff(t) > 0)) if t.size else np.zeros(0, bool)
+    if keep.sum() < t.size - 1:
+        raise CycleFileError("T_z is not increasing", source=str(path), column="T_z")
+    t, v = t[keep], v[keep]
+    gear = gear[keep].astype(np.int64) if gear is not None and gear.size == keep.size else None
+    if not np.all(np.isfinite(v)) or np.any(v < 0):
+        raise CycleFileError("V_z holds negative or non-finite speeds", source=str(path),
+                             column="V_z")
+    check_speed_units(t, v, declared="speed_mps" if speed_unit == "mps" else "speed_kmh",
+                      source=str(path))
+    return DriveCycle(name=name or path.stem, time_s=t, speed_mps=v, gear=gear,
+                      provenance={"source": f"QSS-Toolbox file {path.name}"})
