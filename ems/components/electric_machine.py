@@ -1,0 +1,202 @@
+"""Electric machines (motor and generator): maps with torque limits, both quadrants.
+
+A machine is a table on speed x torque and a torque limit curve. The table
+holds either the QSS-Toolbox "power factor" k(w, T), with electrical power
+P = w T k (k = 1/eta motoring, eta generating), interpolated as the toolbox
+does, or the electrical power itself. Constant efficiency and a parametric
+loss model (copper, iron and friction losses) are built into the same form.
+
+References
+----------
+QSS-Toolbox "Electric Motor" / "Electric Generator" blocks and their scaling
+factor (torque axis and limit scaled, efficiencies unchanged):
+``shared/qss/README.md``; L. Guzzella, A. Sciarretta, *Vehicle Propulsion
+Systems*, 3rd ed., sec. 4.3 (loss models).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from ems.components.interpolation import interp2_array
+from ems.errors import EmsInputError
+
+FACTOR = "factor"
+POWER = "power"
+
+
+@dataclass(frozen=True, eq=False)
+class MachineMap:
+    """Electric machine on a speed x torque grid.
+
+    Attributes
+    ----------
+    speed_grid_rad_s : ndarray
+        Speed axis [rad/s], increasing.
+    torque_grid_nm : ndarray
+        Torque axis [N m], increasing, both signs for a motor.
+    table : ndarray, shape (n_speed, n_torque)
+        ``kind == "factor"``: P_el = w T table (QSS convention);
+        ``kind == "power"``: P_el = table [W].
+    kind : str
+        ``"factor"`` or ``"power"``.
+    limit_speed_rad_s, limit_torque_nm : ndarray
+        Torque limit curve |T| <= T_max(w) [rad/s], [N m].
+    max_speed_rad_s : float
+        Highest speed [rad/s].
+    inertia_kg_m2 : float
+        Rotor inertia [kg m^2] (adds J dw/dt to the torque, QSS convention).
+    name : str
+        Where the map comes from.
+    """
+
+    speed_grid_rad_s: np.ndarray
+    torque_grid_nm: np.ndarray
+    table: np.ndarray
+    kind: str
+    limit_speed_rad_s: np.ndarray
+    limit_torque_nm: np.ndarray
+    max_speed_rad_s: float
+    inertia_kg_m2: float = 0.0
+    name: str = ""
+
+    def max_torque_nm(self, speed_rad_s):
+        """Torque limit at a speed [N m] (linear in the limit curve, held beyond it)."""
+        return np.interp(speed_rad_s, self.limit_speed_rad_s, self.limit_torque_nm)
+
+    def scaled(self, factor: float) -> "MachineMap":
+        """QSS scaling: torque axis and limit times ``factor``, efficiencies unchanged."""
+        table = self.table if self.kind == FACTOR else self.table * factor
+        return replace(self, torque_grid_nm=self.torque_grid_nm * factor, table=table,
+                       limit_torque_nm=self.limit_torque_nm * factor,
+                       name=f"{self.name} x{factor:g}")
+
+    @property
+    def max_power_w(self) -> float:
+        """Peak mechanical power on the limit curve [W]."""
+        w = np.linspace(0, self.max_speed_rad_s, 400)
+        return float(np.max(w * self.max_torque_nm(w)))
+
+
+def electrical_power_w(machine: MachineMap, speed_rad_s, torque_nm):
+    """Electrical power of the machine at given shaft speed and torque.
+
+    Positive torque (motoring) draws electrical power, negative torque
+    (generating) returns it; for a generator map the torque is the
+    absorbed torque and the result is the electrical output.
+
+    Returns
+    -------
+    power_w : ndarray
+        Electrical power [W], positive when drawn from the bus (motor map).
+    feasible : ndarray of bool
+        Within the torque limit (1e-9 relative slack) and the speed limit.
+    """
+    w = np.asarray(speed_rad_s, float)
+    t = np.asarray(torque_nm, float)
+    value = interp2_array(w, t, machine.speed_grid_rad_s, machine.torque_grid_nm, machine.table)
+    power = w * t * value if machine.kind == FACTOR else value
+    power = np.where((w == 0) | (t == 0), 0.0, power) if machine.kind == FACTOR else power
+    limit = machine.max_torque_nm(w)
+    feasible = (np.abs(t) <= limit * (1 + 1e-9) + 1e-9) & (w <= machine.max_speed_rad_s * (1 + 1e-9))
+    return power, feasible
+
+
+def constant_efficiency_machine(efficiency: float, max_power_w: float, max_torque_nm: float,
+                                max_speed_rad_s: float, inertia_kg_m2: float = 0.0,
+                                name: str = "constant efficiency") -> MachineMap:
+    """A machine with the same efficiency everywhere and a torque/power limit.
+
+    P_el = w T / eta when motoring, w T eta when generating.
+    """
+    if not 0 < efficiency <= 1:
+        raise EmsInputError(f"efficiency must be in (0, 1], got {efficiency}",
+                            parameter="efficiency")
+    w_grid = np.linspace(0.0, max_speed_rad_s, 41)
+    t_grid = np.array([-max_torque_nm, 0.0, max_torque_nm])
+    table = np.empty((w_grid.size, 3))
+    table[:, 0] = efficiency
+    table[:, 1] = 1.0
+    table[:, 2] = 1.0 / efficiency
+    limit = np.minimum(max_torque_nm, max_power_w / np.maximum(w_grid, 1e-9))
+    return MachineMap(w_grid, t_grid, table, FACTOR, w_grid, limit, max_speed_rad_s,
+                      inertia_kg_m2, name)
+
+
+def loss_model_machine(coefficients, max_power_w, max_torque_nm, max_speed_rad_s,
+                       inertia_kg_m2=0.0, n_speed=61, n_torque=81, name="loss model",
+                       generator_only=False):
+    """A machine whose losses are P_loss = c0 + c1 w + c2 w^2 + c3 T^2 + c4 w T^2.
+
+    Constant (c0, e.g. inverter), friction (c1 w), iron/windage (c2 w^2) and
+    copper (c3 T^2, plus c4 w T^2 for frequency-dependent resistance) losses;
+    tabulated as electrical power P_el = w T + P_loss on a speed x torque grid.
+    At standstill with zero torque the machine draws nothing.
+
+    Parameters
+    ----------
+    coefficients : sequence of 5 float
+        c0 [W], c1 [W s/rad], c2 [W s^2/rad^2], c3 [W/(N m)^2], c4 [W s/(rad (N m)^2)].
+    max_power_w, max_torque_nm, max_speed_rad_s : float
+        Limits: |T| <= min(T_max, P_max / w).
+    generator_only : bool
+        Torque axis 0..T_max only (a generator absorbing torque, output
+        P = w T - P_loss).
+    """
+    c = np.asarray(coefficients, float)
+    if c.shape != (5,) or np.any(c < 0):
+        raise EmsInputError("loss-model coefficients must be 5 non-negative numbers "
+                            "(c0, c1, c2, c3, c4)", parameter="loss_coefficients")
+    w = np.linspace(0.0, max_speed_rad_s, n_speed)
+    t = np.linspace(0.0 if generator_only else -max_torque_nm, max_torque_nm, n_torque)
+    W, T = np.meshgrid(w, t, indexing="ij")
+    loss = c[0] + c[1] * W + c[2] * W ** 2 + c[3] * T ** 2 + c[4] * W * T ** 2
+    loss = np.where((W == 0) & (T == 0), 0.0, loss)
+    table = (W * T - loss) if generator_only else (W * T + loss)
+    limit = np.minimum(max_torque_nm, max_power_w / np.maximum(w, 1e-9))
+    return MachineMap(w, t, table, POWER, w, limit, max_speed_rad_s, inertia_kg_m2, name)
+
+
+def _read_matrix_csv(path: Path):
+    rows = [line for line in path.read_text().splitlines() if line and not line.startswith("#")]
+    header = rows[0].split(",")
+    try:
+        cols = np.array([float(x) for x in header[1:]])
+        data = np.array([[float(x) for x in r.split(",")] for r in rows[1:]])
+    except ValueError as exc:
+        raise EmsInputError(f"not a QSS matrix CSV ({exc})", source=str(path)) from None
+    return data[:, 0], cols, data[:, 1:]
+
+
+def _read_limit_csv(path: Path):
+    rows = [line for line in path.read_text().splitlines() if line and not line.startswith("#")]
+    data = np.array([[float(x) for x in r.split(",")[:2]] for r in rows[1:]])
+    return data[:, 0], data[:, 1]
+
+
+def machine_from_qss_csv(map_path, limits_path, scaling_factor: float = 1.0,
+                         inertia_kg_m2: float = 0.0) -> MachineMap:
+    """Read a QSS-Toolbox motor or generator map (CSV export) and scale it.
+
+    Parameters
+    ----------
+    map_path : path-like
+        Matrix CSV: first column speed [rad/s], header row torque [N m],
+        cells the QSS power factor (1/eta motoring, eta generating).
+    limits_path : path-like
+        Two columns: speed [rad/s], maximum torque [N m].
+    scaling_factor : float
+        QSS scaling factor (torque axis and limit).
+    """
+    map_path, limits_path = Path(map_path), Path(limits_path)
+    for p in (map_path, limits_path):
+        if not p.is_file():
+            raise EmsInputError("file not found", source=str(p))
+    w, t, table = _read_matrix_csv(map_path)
+    lw, lt = _read_limit_csv(limits_path)
+    base = MachineMap(w, t, table, FACTOR, lw, lt, float(lw.max()), inertia_kg_m2,
+                      name=f"QSS {map_path.stem}")
+    return base.scaled(scaling_factor) if scaling_factor != 1.0 else base

@@ -1,0 +1,375 @@
+"""Combustion engine (fuel map or Willans line) and the engine-generator set.
+
+The engine is a fuel-flow table on speed x torque with a full-load curve,
+handled as the QSS-Toolbox "Combustion Engine" block does: T_sat =
+max(T, T_cutoff), w_sat = max(w, w_idle); idle power when w_sat <= w_idle
+and T_sat <= P_idle / w_idle; fuel cut-off (priority) when T_sat <
+T_cutoff + 0.01; the auxiliary power is added to the fuel power.
+
+The Willans line (Guzzella & Sciarretta, *Vehicle Propulsion Systems*, 3rd
+ed., sec. 3.2) writes the same map in mean-effective-pressure form,
+p_mf = (p_me + p_me0(w)) / e(w), which scales with displacement without
+changing efficiency; the shipped presets use it.
+
+The engine-generator set (APU of a series hybrid) is engine, a fixed-ratio
+transmission and a generator; :func:`genset_point` evaluates one operating
+point and :func:`optimal_operating_line` finds the least fuel for each
+electrical power.
+
+References
+----------
+QSS-Toolbox (``shared/qss/README.md``, engine and generator conventions);
+seed 003 Table 1 and sec. 3.7-3.9 (1.6 L Otto engine, idle 105 rad/s /
+2600 W, auxiliary 300 W, cut-off below 5 N m, CE-EG transmission 1 / 0.98 /
+200 W, generator scaling factor 6).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numba import njit
+
+from ems.components.electric_machine import FACTOR, MachineMap, _read_limit_csv, _read_matrix_csv
+from ems.components.interpolation import interp1, interp2
+from ems.components.transmission import Transmission
+from ems.errors import EmsInputError
+
+GASOLINE_LHV_J_PER_KG = 42.7e6
+GASOLINE_DENSITY_KG_PER_L = 0.745
+
+
+@dataclass(frozen=True, eq=False)
+class EngineMap:
+    """Combustion engine as a fuel-flow table.
+
+    Attributes
+    ----------
+    speed_grid_rad_s, torque_grid_nm : ndarray
+        Table axes [rad/s], [N m].
+    fuel_rate_kg_s : ndarray, shape (n_speed, n_torque)
+        Fuel mass flow [kg/s].
+    limit_speed_rad_s, limit_torque_nm : ndarray
+        Full-load curve [rad/s], [N m].
+    idle_speed_rad_s : float
+        Idle speed [rad/s].
+    idle_power_w : float
+        Fuel power at idle [W].
+    cutoff_torque_nm : float
+        Fuel cut-off below this torque [N m].
+    fuel_lhv_j_per_kg : float
+        Lower heating value [J/kg].
+    fuel_density_kg_per_l : float
+        Fuel density [kg/L].
+    auxiliary_power_w : float
+        Auxiliary power added to the fuel power while the engine runs [W].
+    inertia_kg_m2 : float
+        Engine inertia [kg m^2].
+    name : str
+        Where the map comes from.
+    """
+
+    speed_grid_rad_s: np.ndarray
+    torque_grid_nm: np.ndarray
+    fuel_rate_kg_s: np.ndarray
+    limit_speed_rad_s: np.ndarray
+    limit_torque_nm: np.ndarray
+    idle_speed_rad_s: float
+    idle_power_w: float
+    cutoff_torque_nm: float
+    fuel_lhv_j_per_kg: float = GASOLINE_LHV_J_PER_KG
+    fuel_density_kg_per_l: float = GASOLINE_DENSITY_KG_PER_L
+    auxiliary_power_w: float = 0.0
+    inertia_kg_m2: float = 0.0
+    name: str = ""
+
+    @property
+    def max_speed_rad_s(self) -> float:
+        """Highest speed on the full-load curve [rad/s]."""
+        return float(self.limit_speed_rad_s[-1])
+
+    def packed(self):
+        """(scalars, speed grid, torque grid, fuel table, limit speed, limit torque)."""
+        s = np.array([self.idle_speed_rad_s, self.idle_power_w, self.cutoff_torque_nm,
+                      self.fuel_lhv_j_per_kg, self.auxiliary_power_w, self.max_speed_rad_s])
+        return (s, self.speed_grid_rad_s, self.torque_grid_nm,
+                np.ascontiguousarray(self.fuel_rate_kg_s), self.limit_speed_rad_s,
+                self.limit_torque_nm)
+
+
+def willans_engine(*, displacement_l, efficiency_coefficients, friction_pme_coefficients_pa,
+                   max_bmep_speed_rad_s, max_bmep_pa, idle_speed_rad_s, idle_power_w,
+                   cutoff_torque_nm, n_torque=61, name="Willans line", **kwargs) -> EngineMap:
+    """Engine from a Willans line in mean-effective-pressure form.
+
+    p_mf = (p_me + p_me0(w)) / e(w), with e(w) = e0 + e1 w + e2 w^2 and
+    p_me0(w) = p0 + p1 w + p2 w^2; fuel power P_f = p_mf V_d w / (4 pi).
+
+    Parameters
+    ----------
+    displacement_l : float
+        Displacement V_d [L].
+    efficiency_coefficients : sequence of 3 float
+        e0 [-], e1 [s/rad], e2 [s^2/rad^2].
+    friction_pme_coefficients_pa : sequence of 3 float
+        p0 [Pa], p1 [Pa s/rad], p2 [Pa s^2/rad^2].
+    max_bmep_speed_rad_s, max_bmep_pa : sequence of float
+        Full-load curve in bmep [rad/s], [Pa].
+    idle_speed_rad_s, idle_power_w, cutoff_torque_nm : float
+        As :class:`EngineMap`.
+    """
+    vd = displacement_l / 1000.0
+    to_torque = vd / (4 * np.pi)
+    w_lim = np.asarray(max_bmep_speed_rad_s, float)
+    t_lim = np.asarray(max_bmep_pa, float) * to_torque
+    w = np.unique(np.concatenate((np.linspace(0.0, w_lim[-1], 35), w_lim)))
+    t = np.linspace(0.0, t_lim.max(), n_torque)
+    W, T = np.meshgrid(w, t, indexing="ij")
+    e = np.polyval(np.asarray(efficiency_coefficients, float)[::-1], W)
+    p0 = np.polyval(np.asarray(friction_pme_coefficients_pa, float)[::-1], W)
+    if np.any(e <= 0):
+        raise EmsInputError("Willans efficiency e(w) must stay positive over the speed range",
+                            parameter="engine.efficiency_coefficients")
+    pme = T / to_torque
+    lhv = kwargs.get("fuel_lhv_j_per_kg", GASOLINE_LHV_J_PER_KG)
+    fuel = (pme + p0) / e * vd * W / (4 * np.pi) / lhv
+    return EngineMap(w, t, fuel, w_lim, t_lim, idle_speed_rad_s, idle_power_w, cutoff_torque_nm,
+                     name=name, **kwargs)
+
+
+def engine_from_qss_csv(fuel_map_path, limits_path, *, displacement_l, scaling_factor=1.0,
+                        fuel_scales_with_displacement=False, map_displacement_l=0.708,
+                        **kwargs) -> EngineMap:
+    """Read a QSS-Toolbox Otto map (fuel kg/s on speed x bmep) and its limits.
+
+    Parameters
+    ----------
+    fuel_map_path, limits_path : path-like
+        ``ce_fuel_map_*_pme.csv`` and ``ce_limits_*_pme.csv``.
+    displacement_l : float
+        Displacement V_d [L]; the torque axis is T = p_me V_d / (4 pi).
+    scaling_factor : float
+        QSS engine scaling factor, multiplies the fuel flow.
+    fuel_scales_with_displacement : bool
+        The toolbox keeps the map's fuel flow when V_d changes, so a larger
+        V_d raises the efficiency (the map is self-consistent at about
+        0.7 L). True multiplies the fuel flow by V_d / map_displacement_l,
+        keeping the map's efficiency.
+    """
+    fuel_map_path, limits_path = Path(fuel_map_path), Path(limits_path)
+    for p in (fuel_map_path, limits_path):
+        if not p.is_file():
+            raise EmsInputError("file not found", source=str(p))
+    w, pme, fuel = _read_matrix_csv(fuel_map_path)
+    lw, lp = _read_limit_csv(limits_path)
+    to_torque = displacement_l / 1000.0 / (4 * np.pi)
+    scale = scaling_factor * (displacement_l / map_displacement_l
+                              if fuel_scales_with_displacement else 1.0)
+    return EngineMap(w, pme * to_torque, fuel * scale, lw, lp * to_torque,
+                     name=f"QSS {fuel_map_path.stem}", **kwargs)
+
+
+@njit(cache=True)
+def engine_fuel_power_w(speed, torque, s, w_grid, t_grid, fuel):
+    """Fuel power [W] of the engine at a shaft speed and torque (QSS block logic).
+
+    ``s`` = (idle speed, idle power, cut-off torque, LHV, auxiliary power,
+    max speed), see :meth:`EngineMap.packed`. The auxiliary power is added
+    to the fuel power, as the toolbox does.
+    """
+    idle_speed, idle_power, cutoff, lhv, aux = s[0], s[1], s[2], s[3], s[4]
+    t_sat = max(torque, cutoff)
+    w_sat = max(speed, idle_speed)
+    if t_sat < cutoff + 0.01:
+        return aux
+    if w_sat <= idle_speed and t_sat <= idle_power / idle_speed:
+        return idle_power + aux
+    return lhv * max(interp2(w_sat, t_sat, w_grid, t_grid, fuel), 0.0) + aux
+
+
+@njit(cache=True)
+def engine_feasible(speed, torque, s, lim_w, lim_t):
+    """Within the full-load curve and the speed limit."""
+    return speed <= s[5] * (1 + 1e-9) and torque <= interp1(speed, lim_w, lim_t) * (1 + 1e-9) + 1e-9
+
+
+def engine_fuel_power_array(engine: EngineMap, speed_rad_s, torque_nm):
+    """:func:`engine_fuel_power_w` and feasibility over arrays."""
+    packed = engine.packed()
+    speed = np.broadcast_to(np.asarray(speed_rad_s, float), np.broadcast(
+        np.asarray(speed_rad_s), np.asarray(torque_nm)).shape)
+    torque = np.broadcast_to(np.asarray(torque_nm, float), speed.shape)
+    power = np.empty(speed.size)
+    feasible = np.empty(speed.size, dtype=np.bool_)
+    _engine_many(np.ascontiguousarray(speed).ravel(), np.ascontiguousarray(torque).ravel(),
+                 *packed, power, feasible)
+    return power.reshape(speed.shape), feasible.reshape(speed.shape)
+
+
+@njit(cache=True)
+def _engine_many(speeds, torques, s, wg, tg, fuel, lw, lt, out, ok):
+    for k in range(speeds.size):
+        out[k] = engine_fuel_power_w(speeds[k], torques[k], s, wg, tg, fuel)
+        ok[k] = engine_feasible(speeds[k], torques[k], s, lw, lt)
+
+
+# ----------------------------------------------------------------- genset
+@dataclass(frozen=True, eq=False)
+class Genset:
+    """Engine-generator set: engine -> fixed transmission -> generator.
+
+    Attributes
+    ----------
+    engine : EngineMap
+    generator : MachineMap
+        Generator map; torque is the torque it absorbs (positive).
+    transmission : Transmission
+        Engine-to-generator coupling (seed 003: ratio 1, e 0.98, 200 W).
+    """
+
+    engine: EngineMap
+    generator: MachineMap
+    transmission: Transmission
+
+    def packed(self):
+        """Tuple of arrays for :func:`genset_point`."""
+        g = self.generator
+        tr = self.transmission
+        trans = np.array([tr.gear_ratios[0] * tr.final_drive_ratio, tr.efficiency,
+                          tr.idle_loss_w, tr.min_output_speed_rad_s,
+                          1.0 if g.kind == FACTOR else 0.0, g.max_speed_rad_s])
+        return (trans, g.speed_grid_rad_s, g.torque_grid_nm, np.ascontiguousarray(g.table),
+                g.limit_speed_rad_s, g.limit_torque_nm) + self.engine.packed()
+
+
+@njit(cache=True)
+def genset_point(speed, gen_torque, trans, gw, gt, gtab, glw, glt, es, ew, et, efuel, elw, elt,
+                 out):
+    """Electrical output and fuel power of the genset at one operating point.
+
+    Parameters
+    ----------
+    speed : float
+        Generator speed [rad/s]; 0 means the set is off (no fuel).
+    gen_torque : float
+        Torque absorbed by the generator [N m], >= 0.
+    trans, gw, ... elt : ndarray
+        :meth:`Genset.packed`.
+    out : ndarray, length >= 5
+        Filled with electrical power [W], fuel power [W], engine speed
+        [rad/s], engine torque [N m], generator-side mechanical power [W].
+
+    Returns
+    -------
+    bool
+        True when generator and engine are within their limits.
+    """
+    if speed <= 0.0:
+        for i in range(5):
+            out[i] = 0.0
+        return True
+    ratio, eff, p0, wmin, factor_kind, gmax = trans[0], trans[1], trans[2], trans[3], trans[4], \
+        trans[5]
+    value = interp2(speed, gen_torque, gw, gt, gtab)
+    if factor_kind > 0.5:
+        # Extrapolating a QSS efficiency map below its first torque column
+        # can leave [0, 1]; a generator efficiency is held inside it.
+        p_el = speed * gen_torque * min(max(value, 0.0), 1.0)
+    else:
+        p_el = value
+    p0_over_w = p0 / speed if speed > wmin else 0.0
+    engine_torque = (gen_torque + p0_over_w) / (eff * ratio)
+    engine_speed = ratio * speed
+    fuel = engine_fuel_power_w(engine_speed, engine_torque, es, ew, et, efuel)
+    ok = (gen_torque <= interp1(speed, glw, glt) * (1 + 1e-9) + 1e-9 and speed <= gmax * (1 + 1e-9)
+          and engine_feasible(engine_speed, engine_torque, es, elw, elt))
+    out[0] = p_el
+    out[1] = fuel
+    out[2] = engine_speed
+    out[3] = engine_torque
+    out[4] = speed * gen_torque
+    return ok
+
+
+@njit(cache=True)
+def _genset_grid(speeds, torques, packed_args, p_el, fuel, ok):
+    tmp = np.empty(5)
+    for i in range(speeds.size):
+        for j in range(torques.size):
+            ok[i, j] = genset_point(speeds[i], torques[j], *packed_args, tmp)
+            p_el[i, j] = tmp[0]
+            fuel[i, j] = tmp[1]
+
+
+@dataclass(frozen=True, eq=False)
+class OperatingLine:
+    """Genset fuel power against electrical power along an operating line.
+
+    Attributes
+    ----------
+    power_w : ndarray
+        Electrical output [W], increasing, from the smallest to the largest.
+    fuel_power_w : ndarray
+        Fuel power at that output [W].
+    speed_rad_s, torque_nm : ndarray
+        Generator operating point [rad/s], [N m].
+    """
+
+    power_w: np.ndarray
+    fuel_power_w: np.ndarray
+    speed_rad_s: np.ndarray
+    torque_nm: np.ndarray
+
+    @property
+    def max_power_w(self) -> float:
+        """Largest electrical output [W]."""
+        return float(self.power_w[-1])
+
+
+def optimal_operating_line(genset: Genset, n_speed=121, n_torque=121, n_power=101,
+                           min_speed_rad_s=None) -> OperatingLine:
+    """Least fuel power for each electrical power (grid search over speed x torque).
+
+    The operating points are evaluated with :func:`genset_point` on a grid
+    from the engine's idle speed to its top speed and from zero to the
+    generator's torque limit; for each output level the cheapest feasible
+    point delivering at least that power is kept, so the line is monotone.
+    """
+    packed = genset.packed()
+    ratio = genset.transmission.gear_ratios[0] * genset.transmission.final_drive_ratio
+    w_lo = (genset.engine.idle_speed_rad_s / ratio) if min_speed_rad_s is None else min_speed_rad_s
+    w_hi = min(genset.engine.max_speed_rad_s / ratio, genset.generator.max_speed_rad_s)
+    speeds = np.linspace(w_lo, w_hi, n_speed)
+    torques = np.linspace(0.0, float(genset.generator.limit_torque_nm.max()), n_torque)
+    p_el = np.empty((n_speed, n_torque))
+    fuel = np.empty_like(p_el)
+    ok = np.empty(p_el.shape, dtype=np.bool_)
+    _genset_grid(speeds, torques, packed, p_el, fuel, ok)
+    ok &= p_el > 0
+    if not ok.any():
+        raise EmsInputError("the engine-generator set has no feasible operating point",
+                            parameter="apu")
+    p_max = p_el[ok].max()
+    levels = np.linspace(p_max / n_power, p_max, n_power)
+    flat_p, flat_f = p_el[ok], fuel[ok]
+    W, T = np.meshgrid(speeds, torques, indexing="ij")
+    flat_w, flat_t = W[ok], T[ok]
+    order = np.argsort(flat_p)
+    flat_p, flat_f, flat_w, flat_t = flat_p[order], flat_f[order], flat_w[order], flat_t[order]
+    # Cheapest point delivering at least each level: suffix minimum of fuel.
+    suffix_best = np.minimum.accumulate(flat_f[::-1])[::-1]
+    suffix_arg = np.empty(flat_f.size, dtype=int)
+    best = flat_f.size - 1
+    for i in range(flat_f.size - 1, -1, -1):
+        if flat_f[i] <= flat_f[best]:
+            best = i
+        suffix_arg[i] = best
+    idx = np.searchsorted(flat_p, levels - 1e-9)
+    idx = np.clip(idx, 0, flat_p.size - 1)
+    pick = suffix_arg[idx]
+    # Deliver exactly the level: scale the fuel of the chosen point linearly
+    # in power between it and the next level is not done; the line reports the
+    # fuel of the cheapest point at or above the level (a conservative bound).
+    return OperatingLine(levels, suffix_best[idx], flat_w[pick], flat_t[pick])

@@ -1,0 +1,74 @@
+"""Compiled 1-D and 2-D table interpolation (linear, with linear extrapolation).
+
+Linear interpolation and extrapolation is what the QSS-Toolbox's Simulink
+Lookup blocks do; the maps of ems follow it so that QSS maps give the same
+numbers here.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def _segment(x, grid):
+    n = grid.size
+    if x <= grid[0]:
+        return 0
+    if x >= grid[n - 1]:
+        return n - 2
+    lo, hi = 0, n - 1
+    while hi - lo > 1:
+        mid = (lo + hi) >> 1
+        if grid[mid] <= x:
+            lo = mid
+        else:
+            hi = mid
+    return lo
+
+
+@njit(cache=True)
+def interp1(x, grid, values):
+    """Linear interpolation of ``values`` on increasing ``grid`` at ``x``, extrapolating."""
+    i = _segment(x, grid)
+    w = (x - grid[i]) / (grid[i + 1] - grid[i])
+    return values[i] + w * (values[i + 1] - values[i])
+
+
+@njit(cache=True)
+def interp1_clamped(x, grid, values):
+    """Linear interpolation that holds the end values outside the grid."""
+    if x <= grid[0]:
+        return values[0]
+    if x >= grid[grid.size - 1]:
+        return values[values.size - 1]
+    return interp1(x, grid, values)
+
+
+@njit(cache=True)
+def interp2(x, y, xgrid, ygrid, table):
+    """Bilinear interpolation of ``table[ix, iy]`` at (x, y), extrapolating linearly."""
+    i = _segment(x, xgrid)
+    j = _segment(y, ygrid)
+    wx = (x - xgrid[i]) / (xgrid[i + 1] - xgrid[i])
+    wy = (y - ygrid[j]) / (ygrid[j + 1] - ygrid[j])
+    a = table[i, j] + wy * (table[i, j + 1] - table[i, j])
+    b = table[i + 1, j] + wy * (table[i + 1, j + 1] - table[i + 1, j])
+    return a + wx * (b - a)
+
+
+@njit(cache=True)
+def _interp2_many(xs, ys, xgrid, ygrid, table, out):
+    for k in range(xs.size):
+        out[k] = interp2(xs[k], ys[k], xgrid, ygrid, table)
+
+
+def interp2_array(x, y, xgrid, ygrid, table):
+    """:func:`interp2` over arrays ``x`` and ``y`` (broadcast), returning an array."""
+    x, y = np.broadcast_arrays(np.asarray(x, float), np.asarray(y, float))
+    out = np.empty(x.size)
+    _interp2_many(np.ascontiguousarray(x).ravel(), np.ascontiguousarray(y).ravel(),
+                  np.asarray(xgrid, float), np.asarray(ygrid, float),
+                  np.ascontiguousarray(table, dtype=float), out)
+    return out.reshape(x.shape)

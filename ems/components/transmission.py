@@ -1,0 +1,126 @@
+"""Transmissions: fixed ratio and manual gearbox, with efficiency and idling losses.
+
+References
+----------
+QSS-Toolbox "Manual Gearbox" and "Simple Transmission" blocks (Guzzella &
+Amstutz, ETH Zurich; conventions in ``shared/qss/README.md``): traction
+T_in = (T_out + P0 / w_out) / (e * gamma), braking T_in = (e * T_out +
+P0 / w_out) / gamma, w_in = gamma * w_out; idling losses P0 only above a
+minimum output speed. Seed 003 sec. 3.3 (gear ratios 9, 7, 5, 4, 3,
+e = 0.98, P0 = 300 W) and 3.7 (CE-EG transmission, ratio 1, e = 0.98,
+P0 = 200 W).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Transmission:
+    """Fixed-ratio or manual transmission.
+
+    Attributes
+    ----------
+    gear_ratios : tuple of float
+        Ratio input speed / output speed of each gear [-]; one value for a
+        fixed-ratio transmission.
+    final_drive_ratio : float
+        Differential ratio, multiplied with the gear ratio [-].
+    efficiency : float
+        Mechanical efficiency e [-], applied as in the QSS blocks.
+    idle_loss_w : float
+        Idling losses P0 [W] while the output turns faster than
+        ``min_output_speed_rad_s``.
+    min_output_speed_rad_s : float
+        Output speed below which no idling losses arise [rad/s].
+    gear_rule : str
+        Manual gearbox: ``"auto"`` follows the cycle's gear signal where it
+        has one and otherwise picks the feasible gear with the least input
+        power (:func:`select_gear_least_loss`); ``"cycle"`` requires the
+        signal; ``"least_loss"`` always chooses.
+    """
+
+    gear_ratios: tuple = (1.0,)
+    final_drive_ratio: float = 1.0
+    efficiency: float = 1.0
+    idle_loss_w: float = 0.0
+    min_output_speed_rad_s: float = 0.01
+    gear_rule: str = "auto"
+
+    @property
+    def is_manual(self) -> bool:
+        """True for more than one gear."""
+        return len(self.gear_ratios) > 1
+
+
+def total_ratio(tr: Transmission, gear):
+    """Overall ratio for a gear index (1-based; 0 = neutral gives 0) [-]."""
+    gear = np.asarray(gear)
+    ratios = np.concatenate(([0.0], np.asarray(tr.gear_ratios, float))) * tr.final_drive_ratio
+    return ratios[np.clip(gear, 0, len(tr.gear_ratios))]
+
+
+def input_side(tr: Transmission, out_speed_rad_s, out_accel_rad_s2, out_torque_nm, gear=1):
+    """Speed [rad/s], acceleration [rad/s^2] and torque [N m] at the input shaft.
+
+    Parameters
+    ----------
+    tr : Transmission
+    out_speed_rad_s, out_accel_rad_s2, out_torque_nm : array_like
+        Output (wheel) side speed, acceleration and torque.
+    gear : array_like of int
+        Gear index, 1-based; 0 is neutral (no torque transmitted).
+
+    Returns
+    -------
+    speed, accel, torque, loss_w : ndarray
+        Input side quantities and the transmission loss [W]
+        (input power minus output power).
+    """
+    w = np.asarray(out_speed_rad_s, float)
+    a = np.asarray(out_accel_rad_s2, float)
+    t_out = np.asarray(out_torque_nm, float)
+    gamma = total_ratio(tr, gear) * np.ones_like(w)
+    e = tr.efficiency
+    spinning = w > tr.min_output_speed_rad_s
+    p0_over_w = np.where(spinning, tr.idle_loss_w / np.where(spinning, w, 1.0), 0.0)
+    engaged = gamma > 0
+    safe_gamma = np.where(engaged, gamma, 1.0)
+    torque = np.where(t_out >= 0, (t_out + p0_over_w) / (e * safe_gamma),
+                      (e * t_out + p0_over_w) / safe_gamma)
+    torque = np.where(engaged, torque, 0.0)
+    speed = gamma * w
+    loss = torque * speed - t_out * w
+    # In neutral the wheel torque is not transmitted: what the wheels need is
+    # then braking (supplied by the friction brakes) or coasting.
+    loss = np.where(engaged, loss, 0.0)
+    return speed, gamma * a, torque, loss
+
+
+def select_gear_least_loss(input_power_by_gear_w, feasible_by_gear, moving):
+    """The feasible gear with the least input power, per step.
+
+    Parameters
+    ----------
+    input_power_by_gear_w : ndarray, shape (n_gears, n)
+        Power the source needs in each gear [W] (electrical power of a
+        motor, fuel power of an engine).
+    feasible_by_gear : ndarray of bool, shape (n_gears, n)
+        Whether the source can deliver in that gear (speed and torque limits).
+    moving : ndarray of bool, shape (n,)
+        Steps with the vehicle moving; standing steps get gear 0 (neutral).
+
+    Returns
+    -------
+    gear : ndarray of int
+        1-based gear; where no gear is feasible, the lowest gear (the
+        infeasibility is then reported by the caller).
+    """
+    cost = np.where(feasible_by_gear, input_power_by_gear_w, np.inf)
+    best = np.argmin(cost, axis=0) + 1
+    none = ~np.any(feasible_by_gear, axis=0)
+    best = np.where(none, 1, best)
+    return np.where(moving, best, 0)

@@ -1,0 +1,282 @@
+"""The state-and-control part of the plant: battery and APU, one compiled step.
+
+``plant_step(x, u, p_bus, dt, *plant.arrays)`` advances the state by one
+step: it is the only place where battery and APU physics meet, and it serves
+the simulator, the DP (over grids of states and controls) and the tests.
+
+State ``x``: SOC [-], RC voltage [V], battery temperature [K], APU on (0/1).
+Control ``u``: (mode, a, b):
+
+* mode 0: APU off;
+* mode 1: APU electrical power ``a`` [W] (genset on its optimal operating
+  line, fuel cell: net system power); ``b`` = 1 keeps a fuel cell on at its
+  idle power when ``a`` = 0;
+* mode 2: genset at speed ``a`` [rad/s] and generator torque ``b`` [N m]
+  (supervisors that command an operating point, like the seed 003 latch).
+
+The result codes name the limiting component (see :data:`CODE_TEXT`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from ems.components.battery import battery_step
+from ems.components.converter import bypass_operating_point
+from ems.components.engine import genset_point, optimal_operating_line
+from ems.components.fuel_cell import H2_LHV_J_PER_KG
+from ems.components.interpolation import interp1_clamped
+from ems.cycles import DriveCycle
+from ems.powertrains.demand import Demand, cycle_demand
+
+SOC, V_RC, TEMP, APU_ON = range(4)
+N_STATE = 4
+
+SIGNALS = (
+    "battery_power_w", "battery_current_a", "battery_voltage_v", "battery_ocv_v",
+    "battery_loss_w", "apu_power_w", "apu_bus_power_w", "fuel_power_w", "fuel_rate_kg_s",
+    "apu_loss_w", "dcdc_loss_w", "apu_speed_rad_s", "apu_torque_nm", "apu_on", "dcdc_bypass",
+    "stack_voltage_v", "stack_current_a",
+)
+(S_PBATT, S_IBATT, S_UBATT, S_OCV, S_BLOSS, S_PAPU, S_PAPU_BUS, S_PFUEL, S_FUEL, S_APULOSS,
+ S_DCLOSS, S_APU_SPEED, S_APU_TORQUE, S_APU_ON, S_BYPASS, S_VSTACK, S_ISTACK) = range(len(SIGNALS))
+N_SIGNALS = len(SIGNALS)
+
+APU_POWER_RANGE = 10
+APU_OPERATING_LIMIT = 11
+CODE_TEXT = {
+    0: "feasible",
+    1: "battery: power beyond its maximum",
+    2: "battery: current limit",
+    3: "battery: SOC outside its window",
+    4: "battery: terminal voltage outside its window",
+    APU_POWER_RANGE: "APU: power outside its range",
+    APU_OPERATING_LIMIT: "APU: operating point beyond the engine or generator limits",
+}
+
+APU_NONE, APU_GENSET, APU_FUEL_CELL = 0, 1, 2
+
+
+@njit(cache=True)
+def plant_step(x, u, p_bus, dt, bat, gen, ool, fc, dc, sig, x_next):
+    """Advance battery and APU by one step; fill ``sig`` and ``x_next``; return a code.
+
+    Parameters
+    ----------
+    x : ndarray (4,)
+        State at the start of the step.
+    u : ndarray (3,)
+        Control (mode, a, b), see the module docstring.
+    p_bus : float
+        DC-bus demand of motor and auxiliaries [W].
+    dt : float
+        Step length [s].
+    bat, gen, ool, fc, dc : tuple / ndarray
+        :attr:`Plant.arrays`.
+    sig : ndarray (N_SIGNALS,)
+        Receives the signals of the step.
+    x_next : ndarray (4,)
+        Receives the state at the end of the step.
+    """
+    kind = int(dc[0])
+    mode = int(u[0])
+    code = 0
+    p_apu = 0.0
+    bus_in = 0.0
+    fuel_w = 0.0
+    fuel_kg_s = 0.0
+    dc_loss = 0.0
+    speed = 0.0
+    torque = 0.0
+    on = 0.0
+    bypass = 0.0
+    v_stack = 0.0
+    i_stack = 0.0
+    bout = np.empty(8)
+    if kind == APU_GENSET and mode == 1 and u[1] > 0.0:
+        p_apu = u[1]
+        if p_apu > ool[0][ool[0].size - 1] * (1 + 1e-9):
+            code = APU_POWER_RANGE
+        fuel_w = interp1_clamped(p_apu, ool[0], ool[1])
+        speed = interp1_clamped(p_apu, ool[0], ool[2])
+        torque = interp1_clamped(p_apu, ool[0], ool[3])
+        on = 1.0
+    elif kind == APU_GENSET and mode == 2 and u[1] > 0.0:
+        tmp = np.empty(5)
+        ok = genset_point(u[1], u[2], gen[0], gen[1], gen[2], gen[3], gen[4], gen[5], gen[6],
+                          gen[7], gen[8], gen[9], gen[10], gen[11], tmp)
+        if not ok:
+            code = APU_OPERATING_LIMIT
+        p_apu = tmp[0]
+        fuel_w = tmp[1]
+        speed = u[1]
+        torque = u[2]
+        on = 1.0
+    elif kind == APU_FUEL_CELL and mode == 1 and (u[1] > 0.0 or u[2] > 0.5):
+        fs = fc[7]
+        p_apu = u[1] if u[1] > 0.0 else fs[4]
+        top = fc[0][fc[0].size - 1]
+        if p_apu > top * (1 + 1e-9) or p_apu < 0.0:
+            code = APU_POWER_RANGE
+        fuel_kg_s = interp1_clamped(p_apu, fc[0], fc[1])
+        v_stack = interp1_clamped(p_apu, fc[0], fc[2])
+        i_stack = interp1_clamped(p_apu, fc[0], fc[3])
+        on = 1.0
+    if kind == APU_GENSET:
+        fuel_kg_s = fuel_w / dc[3]
+        bus_in = p_apu
+    elif kind == APU_FUEL_CELL:
+        fuel_w = fuel_kg_s * H2_LHV_J_PER_KG
+        bus_in = dc[1] * p_apu
+        dc_loss = p_apu - bus_in
+    p_batt = p_bus - bus_in
+    bcode = battery_step(p_batt, x[0], x[1], x[2], dt, bat[0], bat[1], bat[2], bat[3], bat[4],
+                         bout)
+    if kind == APU_FUEL_CELL and on > 0.0 and dc[2] > 0.5 and bout[4] < v_stack:
+        # Step-up converter bypassed: the stack is tied to the battery.
+        fs = fc[7]
+        i_dens, net, bcode = bypass_operating_point(
+            p_bus, x[0], x[1], x[2], dt, bat[0], bat[1], bat[2], bat[3], bat[4], fc[5], fc[6],
+            fs[0], fs[1], fs[2], fs[3], bout)
+        bypass = 1.0
+        p_apu = net
+        bus_in = net
+        dc_loss = 0.0
+        i_stack = i_dens * fs[1]
+        v_stack = bout[4]
+        fuel_kg_s = fc[8][0] * i_stack
+        fuel_w = fuel_kg_s * H2_LHV_J_PER_KG
+        p_batt = p_bus - bus_in
+    if code == 0:
+        code = bcode
+    x_next[0] = bout[0]
+    x_next[1] = bout[1]
+    x_next[2] = bout[2]
+    x_next[3] = on
+    sig[S_PBATT] = p_batt
+    sig[S_IBATT] = bout[3]
+    sig[S_UBATT] = bout[4]
+    sig[S_OCV] = bout[5]
+    sig[S_BLOSS] = bout[6]
+    sig[S_PAPU] = p_apu
+    sig[S_PAPU_BUS] = bus_in
+    sig[S_PFUEL] = fuel_w
+    sig[S_FUEL] = fuel_kg_s
+    sig[S_APULOSS] = fuel_w - p_apu if on > 0.0 else 0.0
+    sig[S_DCLOSS] = dc_loss
+    sig[S_APU_SPEED] = speed
+    sig[S_APU_TORQUE] = torque
+    sig[S_APU_ON] = on
+    sig[S_BYPASS] = bypass
+    sig[S_VSTACK] = v_stack
+    sig[S_ISTACK] = i_stack
+    return code
+
+
+def _dummy_genset():
+    z1 = np.zeros(2)
+    z2 = np.zeros((2, 2))
+    lim = np.array([0.0, 1.0])
+    return (np.zeros(6), lim, lim, z2, lim, z1, np.zeros(6), lim, lim, z2, lim, z1)
+
+
+@dataclass(frozen=True, eq=False)
+class Plant:
+    """A vehicle on a cycle: the precomputed demand and the packed step arrays.
+
+    Attributes
+    ----------
+    vehicle : Vehicle
+    cycle : DriveCycle
+    demand : Demand
+        Cycle-only part (computed once).
+    arrays : tuple
+        ``(bat, gen, ool, fc, dc)`` for :func:`plant_step`.
+    operating_line : OperatingLine or None
+        Genset optimal operating line (series hybrids).
+    fuel_cell_table : dict or None
+        Fuel-cell net power table (fuel-cell hybrids).
+    """
+
+    vehicle: object
+    cycle: DriveCycle
+    demand: Demand
+    arrays: tuple
+    operating_line: object = None
+    fuel_cell_table: dict | None = None
+
+    @property
+    def apu_max_power_w(self) -> float:
+        """Largest APU electrical power [W] (0 without an APU)."""
+        if self.operating_line is not None:
+            return self.operating_line.max_power_w
+        if self.fuel_cell_table is not None:
+            return float(self.fuel_cell_table["net_power_w"][-1])
+        return 0.0
+
+    def initial_state(self, soc=None, v_rc_v=0.0, temp_k=None) -> np.ndarray:
+        """State vector at the start: SOC (default the vehicle's), RC voltage, temperature."""
+        battery = self.vehicle.battery
+        x = np.zeros(N_STATE)
+        x[SOC] = self.vehicle.initial_soc if soc is None else soc
+        x[V_RC] = v_rc_v
+        x[TEMP] = (battery.ambient_temp_k if battery is not None else 298.15) \
+            if temp_k is None else temp_k
+        return x
+
+    def step(self, x, u, k):
+        """Python convenience: one step from state ``x`` with control ``u`` at step ``k``.
+
+        Returns
+        -------
+        x_next : ndarray, signals : dict, code : int
+        """
+        sig = np.zeros(N_SIGNALS)
+        x_next = np.zeros(N_STATE)
+        code = plant_step(np.asarray(x, float), np.asarray(u, float),
+                          float(self.demand.bus_power_w[k]), float(self.demand.dt_s[k]),
+                          *self.arrays, sig, x_next)
+        return x_next, dict(zip(SIGNALS, sig)), int(code)
+
+
+_LINE_CACHE: dict = {}
+
+
+def build_plant(vehicle, cycle: DriveCycle) -> Plant:
+    """Precompute the demand and pack the arrays of ``vehicle`` on ``cycle``."""
+    demand = cycle_demand(vehicle, cycle)
+    if vehicle.kind == "conventional":
+        return Plant(vehicle, cycle, demand, ())
+    bat = vehicle.battery.packed()
+    gen = _dummy_genset()
+    ool = (np.array([0.0, 1.0]), np.zeros(2), np.zeros(2), np.zeros(2))
+    fc = tuple(np.array([0.0, 1.0]) for _ in range(7)) + (np.zeros(6), np.zeros(1))
+    dc = np.array([APU_NONE, 1.0, 0.0, 1.0])
+    line = table = None
+    if vehicle.kind == "series":
+        gen = vehicle.genset.packed()
+        # The line depends on the genset only; sweeps and benchmarks reuse it.
+        cached = _LINE_CACHE.get(id(vehicle.genset))
+        if cached is None or cached[0] is not vehicle.genset:
+            cached = (vehicle.genset, optimal_operating_line(vehicle.genset))
+            _LINE_CACHE[id(vehicle.genset)] = cached
+        line = cached[1]
+        ool = (line.power_w, line.fuel_power_w, line.speed_rad_s, line.torque_nm)
+        dc = np.array([APU_GENSET, 1.0, 0.0, vehicle.genset.engine.fuel_lhv_j_per_kg])
+    elif vehicle.kind == "fuel_cell":
+        f = vehicle.fuel_cell
+        table = f.operating_table()
+        h2_per_ampere = float(f.hydrogen_rate_kg_s(1.0))
+        fc = (table["net_power_w"], table["hydrogen_kg_s"], table["stack_voltage_v"],
+              table["stack_current_a"], table["bop_power_w"], f.current_density_a_m2,
+              f.cell_voltage_v,
+              np.array([f.n_cells, f.cell_area_m2, f.bop_constant_w, f.bop_per_ampere_w,
+                        f.idle_power_w, H2_LHV_J_PER_KG]),
+              np.array([h2_per_ampere]))
+        dc = np.array([APU_FUEL_CELL, vehicle.dcdc.efficiency,
+                       1.0 if vehicle.dcdc.step_up_bypass else 0.0, H2_LHV_J_PER_KG])
+    return Plant(vehicle, cycle, demand, (bat, gen, ool, fc, dc), line, table)
+

@@ -1,0 +1,124 @@
+"""Vehicle: the composition of components into a powertrain (no algorithm here).
+
+Architectures (``kind``):
+
+* ``"bev"``: battery -> DC bus -> motor -> transmission -> wheels.
+* ``"conventional"``: engine -> gearbox -> wheels (the ICE baseline).
+* ``"series"``: series hybrid / PHEV, engine-generator set and battery on the
+  DC bus, motor traction.
+* ``"fuel_cell"``: fuel-cell system (through a DC/DC converter) and battery
+  on the DC bus, motor traction.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Mapping
+
+from ems.components.auxiliaries import AuxiliaryLoad
+from ems.components.battery import BatteryParams
+from ems.components.converter import DcDcConverter
+from ems.components.electric_machine import MachineMap
+from ems.components.engine import EngineMap, Genset
+from ems.components.fuel_cell import FuelCellSystem
+from ems.components.road_load import VehicleBody
+from ems.components.transmission import Transmission
+from ems.errors import EmsInputError
+
+KINDS = ("bev", "conventional", "series", "fuel_cell")
+
+
+@dataclass(frozen=True)
+class RegenerativeBraking:
+    """How much of the braking the motor recovers.
+
+    Attributes
+    ----------
+    fraction : float
+        Share of the braking torque offered to the motor (e.g. the driven
+        axle's share) [-]; the rest goes to the friction brakes.
+    min_speed_mps : float
+        Below this vehicle speed only the friction brakes act [m/s].
+    max_power_w : float
+        Upper bound of the regenerated mechanical power [W].
+    """
+
+    fraction: float = 1.0
+    min_speed_mps: float = 0.0
+    max_power_w: float = float("inf")
+
+
+@dataclass(frozen=True, eq=False)
+class Vehicle:
+    """A vehicle preset: glider, drivetrain and energy sources.
+
+    Attributes
+    ----------
+    name : str
+    kind : str
+        One of ``bev``, ``conventional``, ``series``, ``fuel_cell``.
+    body : VehicleBody
+    transmission : Transmission
+        Wheels to motor (or to engine for ``conventional``).
+    motor : MachineMap, optional
+        Traction motor (not for ``conventional``).
+    battery : BatteryParams, optional
+    genset : Genset, optional
+        Series hybrids.
+    engine : EngineMap, optional
+        Conventional vehicles.
+    fuel_cell : FuelCellSystem, optional
+    dcdc : DcDcConverter, optional
+        Fuel-cell hybrids.
+    auxiliary : AuxiliaryLoad
+        Electrical auxiliaries on the DC bus.
+    regen : RegenerativeBraking
+    initial_soc : float
+        Default initial SOC [-].
+    sources : mapping
+        Parameter -> source (seed and table) or "estimate: ...".
+    """
+
+    name: str
+    kind: str
+    body: VehicleBody
+    transmission: Transmission
+    motor: MachineMap | None = None
+    battery: BatteryParams | None = None
+    genset: Genset | None = None
+    engine: EngineMap | None = None
+    fuel_cell: FuelCellSystem | None = None
+    dcdc: DcDcConverter | None = None
+    auxiliary: AuxiliaryLoad = AuxiliaryLoad()
+    regen: RegenerativeBraking = RegenerativeBraking()
+    initial_soc: float = 0.5
+    sources: Mapping[str, str] = field(default_factory=dict)
+    description: str = ""
+
+    def __post_init__(self):
+        if self.kind not in KINDS:
+            raise EmsInputError(f"kind must be one of {', '.join(KINDS)}, got {self.kind!r}",
+                                parameter="vehicle.kind")
+        needs = {"bev": ("motor", "battery"), "conventional": ("engine",),
+                 "series": ("motor", "battery", "genset"),
+                 "fuel_cell": ("motor", "battery", "fuel_cell")}[self.kind]
+        for part in needs:
+            if getattr(self, part) is None:
+                raise EmsInputError(f"a {self.kind} vehicle needs a [{part}] section",
+                                    source=self.name, parameter=part)
+        if self.kind == "fuel_cell" and self.dcdc is None:
+            object.__setattr__(self, "dcdc", DcDcConverter())
+        if not 0 <= self.initial_soc <= 1:
+            raise EmsInputError(f"initial_soc must be in [0, 1], got {self.initial_soc}",
+                                parameter="vehicle.initial_soc")
+
+    @property
+    def fuel(self) -> str:
+        """``"gasoline"``, ``"hydrogen"`` or ``"electricity"``."""
+        return {"series": "gasoline", "conventional": "gasoline", "fuel_cell": "hydrogen",
+                "bev": "electricity"}[self.kind]
+
+    @property
+    def has_apu(self) -> bool:
+        """An auxiliary power unit (genset or fuel cell) on the DC bus."""
+        return self.kind in ("series", "fuel_cell")

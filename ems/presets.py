@@ -1,0 +1,384 @@
+"""Vehicle files (TOML): schema, validation and the shipped presets.
+
+A vehicle file has top-level ``name``, ``kind``, ``description``,
+``initial_soc`` and sections ``[body]``, ``[transmission]``, ``[motor]``,
+``[battery]``, ``[engine]``, ``[generator]``, ``[genset_transmission]``,
+``[fuel_cell]``, ``[dcdc]``, ``[auxiliary]``, ``[regen]`` and ``[sources]``
+(parameter -> source, e.g. ``"body.mass_kg" = "seed 003 Table 1"`` or
+``"estimate: ..."``). Unknown keys are rejected with the closest valid name,
+missing keys, wrong types and impossible values with the key named. Paths
+(QSS map files) are relative to the TOML file.
+
+The battery level is one key: ``battery.level = "rint" | "thevenin" |
+"thermal"`` (the multi-level idea of seed 001).
+"""
+
+from __future__ import annotations
+
+import difflib
+import tomllib
+from dataclasses import replace
+from functools import lru_cache
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from ems.components.auxiliaries import AuxiliaryLoad
+from ems.components.battery import BatteryParams, pack_from_cells, qss_battery
+from ems.components.converter import DcDcConverter
+from ems.components.electric_machine import (constant_efficiency_machine, loss_model_machine,
+                                             machine_from_qss_csv)
+from ems.components.engine import Genset, engine_from_qss_csv, willans_engine
+from ems.components.fuel_cell import FuelCellSystem, PolarisationParams, fuel_cell_from_equation
+from ems.components.road_load import VehicleBody
+from ems.components.transmission import Transmission
+from ems.errors import EmsInputError
+from ems.powertrains.vehicle import KINDS, RegenerativeBraking, Vehicle
+
+NUM = (int, float)
+LIST = (list,)
+STR = (str,)
+BOOL = (bool,)
+
+# key: (types, required, check) ; check(value) -> error text or None
+POSITIVE = (lambda v: None if v > 0 else "must be > 0")
+NONNEG = (lambda v: None if v >= 0 else "must be >= 0")
+FRACTION = (lambda v: None if 0 <= v <= 1 else "must be in [0, 1]")
+EFFICIENCY = (lambda v: None if 0 < v <= 1 else "must be in (0, 1]")
+ANY = (lambda v: None)
+
+SCHEMA = {
+    "": {"name": (STR, True, ANY), "kind": (STR, True, lambda v: None if v in KINDS else
+                                              f"must be one of {', '.join(KINDS)}"),
+         "description": (STR, False, ANY), "initial_soc": (NUM, False, FRACTION)},
+    "body": {"mass_kg": (NUM, True, POSITIVE), "drag_coefficient": (NUM, True, NONNEG),
+             "frontal_area_m2": (NUM, True, POSITIVE),
+             "rolling_resistance_coefficient": (NUM, True, NONNEG),
+             "wheel_radius_m": (NUM, True, POSITIVE),
+             "rotating_mass_fraction": (NUM, False, NONNEG),
+             "wheel_inertia_kg_m2": (NUM, False, NONNEG),
+             "air_density_kg_m3": (NUM, False, POSITIVE)},
+    "transmission": {"gear_ratios": (LIST, True, ANY), "final_drive_ratio": (NUM, False, POSITIVE),
+                     "efficiency": (NUM, False, EFFICIENCY), "idle_loss_w": (NUM, False, NONNEG),
+                     "min_output_speed_rad_s": (NUM, False, NONNEG),
+                     "gear_rule": (STR, False, lambda v: None if v in
+                                   ("auto", "cycle", "least_loss") else
+                                   "must be auto, cycle or least_loss")},
+    "motor": {"model": (STR, True, lambda v: None if v in ("constant", "loss_model", "qss_map")
+                        else "must be constant, loss_model or qss_map"),
+              "efficiency": (NUM, False, EFFICIENCY), "loss_coefficients": (LIST, False, ANY),
+              "max_power_w": (NUM, False, POSITIVE), "max_torque_nm": (NUM, False, POSITIVE),
+              "max_speed_rad_s": (NUM, False, POSITIVE), "inertia_kg_m2": (NUM, False, NONNEG),
+              "map_file": (STR, False, ANY), "limits_file": (STR, False, ANY),
+              "scaling_factor": (NUM, False, POSITIVE)},
+    "battery": {"level": (STR, True, lambda v: None if v in ("rint", "thevenin", "thermal") else
+                          "must be rint, thevenin or thermal"),
+                "model": (STR, True, lambda v: None if v in ("qss", "table", "cells") else
+                          "must be qss, table or cells"),
+                "capacity_ah": (NUM, False, POSITIVE),
+                "qss_discharge_coefficients": (LIST, False, ANY),
+                "qss_charge_coefficients": (LIST, False, ANY),
+                "soc_grid": (LIST, False, ANY), "ocv_v": (LIST, False, ANY),
+                "r_discharge_ohm": (LIST, False, ANY), "r_charge_ohm": (LIST, False, ANY),
+                "cells_series": (int, False, POSITIVE), "cells_parallel": (int, False, POSITIVE),
+                "cell_capacity_ah": (NUM, False, POSITIVE), "cell_ocv_v": (LIST, False, ANY),
+                "cell_r_discharge_ohm": (LIST, False, ANY), "cell_r_charge_ohm": (LIST, False, ANY),
+                "cell_r1_ohm": (NUM, False, NONNEG), "cell_c1_f": (NUM, False, POSITIVE),
+                "r1_ohm": (NUM, False, NONNEG), "c1_f": (NUM, False, POSITIVE),
+                "soc_min": (NUM, False, FRACTION), "soc_max": (NUM, False, FRACTION),
+                "max_discharge_current_a": (NUM, False, POSITIVE),
+                "max_charge_current_a": (NUM, False, POSITIVE),
+                "heat_capacity_j_per_k": (NUM, False, POSITIVE),
+                "thermal_conductance_w_per_k": (NUM, False, NONNEG),
+                "ambient_temp_k": (NUM, False, POSITIVE),
+                "resistance_temp_coefficient_per_k": (NUM, False, NONNEG),
+                "reference_temp_k": (NUM, False, POSITIVE),
+                "min_voltage_v": (NUM, False, NONNEG), "max_voltage_v": (NUM, False, POSITIVE)},
+    "engine": {"model": (STR, True, lambda v: None if v in ("willans", "qss_map") else
+                         "must be willans or qss_map"),
+               "displacement_l": (NUM, True, POSITIVE),
+               "efficiency_coefficients": (LIST, False, ANY),
+               "friction_pme_coefficients_pa": (LIST, False, ANY),
+               "max_bmep_coefficients_pa": (LIST, False, ANY),
+               "speed_range_rad_s": (LIST, False, ANY),
+               "idle_speed_rad_s": (NUM, True, POSITIVE), "idle_power_w": (NUM, True, NONNEG),
+               "cutoff_torque_nm": (NUM, True, NONNEG), "auxiliary_power_w": (NUM, False, NONNEG),
+               "fuel_lhv_j_per_kg": (NUM, False, POSITIVE),
+               "fuel_density_kg_per_l": (NUM, False, POSITIVE),
+               "inertia_kg_m2": (NUM, False, NONNEG), "map_file": (STR, False, ANY),
+               "limits_file": (STR, False, ANY), "scaling_factor": (NUM, False, POSITIVE),
+               "fuel_scales_with_displacement": (BOOL, False, ANY)},
+    "generator": {"model": (STR, True, lambda v: None if v in ("loss_model", "qss_map",
+                                                               "constant") else
+                            "must be loss_model, qss_map or constant"),
+                  "loss_coefficients": (LIST, False, ANY), "efficiency": (NUM, False, EFFICIENCY),
+                  "max_power_w": (NUM, False, POSITIVE), "max_torque_nm": (NUM, False, POSITIVE),
+                  "max_speed_rad_s": (NUM, False, POSITIVE), "map_file": (STR, False, ANY),
+                  "limits_file": (STR, False, ANY), "scaling_factor": (NUM, False, POSITIVE)},
+    "genset_transmission": {"ratio": (NUM, False, POSITIVE), "efficiency": (NUM, False, EFFICIENCY),
+                            "idle_loss_w": (NUM, False, NONNEG),
+                            "min_speed_rad_s": (NUM, False, NONNEG)},
+    "fuel_cell": {"model": (STR, True, lambda v: None if v in ("equation", "table") else
+                            "must be equation or table"),
+                  "n_cells": (int, True, POSITIVE), "cell_area_m2": (NUM, True, POSITIVE),
+                  "current_density_a_m2": (LIST, False, ANY), "cell_voltage_v": (LIST, False, ANY),
+                  "e0_v": (NUM, False, POSITIVE), "temperature_k": (NUM, False, POSITIVE),
+                  "p_h2_atm": (NUM, False, POSITIVE), "p_o2_atm": (NUM, False, POSITIVE),
+                  "p_h2o_atm": (NUM, False, POSITIVE), "alpha": (NUM, False, POSITIVE),
+                  "i0_a_m2": (NUM, False, POSITIVE), "i_loss_a_m2": (NUM, False, NONNEG),
+                  "asr_ohm_m2": (NUM, False, NONNEG), "m_v": (NUM, False, NONNEG),
+                  "k": (NUM, False, POSITIVE), "i_limit_a_m2": (NUM, False, POSITIVE),
+                  "bop_constant_w": (NUM, False, NONNEG), "bop_per_ampere_w": (NUM, False, NONNEG),
+                  "idle_power_w": (NUM, False, NONNEG), "max_net_power_w": (NUM, False, POSITIVE)},
+    "dcdc": {"efficiency": (NUM, False, EFFICIENCY), "step_up_bypass": (BOOL, False, ANY)},
+    "auxiliary": {"constant_power_w": (NUM, False, NONNEG), "low_power_w": (NUM, False, NONNEG),
+                  "high_power_w": (NUM, False, NONNEG), "period_s": (NUM, False, POSITIVE),
+                  "duty": (NUM, False, FRACTION), "phase_s": (NUM, False, NONNEG)},
+    "regen": {"fraction": (NUM, False, FRACTION), "min_speed_mps": (NUM, False, NONNEG),
+              "max_power_w": (NUM, False, POSITIVE)},
+}
+
+
+def _check(data: dict, source: str) -> None:
+    sections = set(SCHEMA) - {""} | {"sources"}
+    for key, value in data.items():
+        if isinstance(value, dict):
+            if key not in sections:
+                _unknown(key, sorted(sections), source, "section")
+            if key != "sources":
+                _check_section(key, value, source)
+        elif key not in SCHEMA[""]:
+            _unknown(key, sorted(SCHEMA[""]) + sorted(sections), source, "key")
+    _check_section("", {k: v for k, v in data.items() if not isinstance(v, dict)}, source)
+
+
+def _unknown(key, valid, source, what):
+    hint = difflib.get_close_matches(key, valid, n=1)
+    tip = f"; did you mean '{hint[0]}'?" if hint else f"; valid: {', '.join(valid)}"
+    raise EmsInputError(f"unknown {what} '{key}'{tip}", source=source, parameter=key)
+
+
+def _check_section(section, values, source):
+    schema = SCHEMA[section]
+    prefix = f"{section}." if section else ""
+    for key, value in values.items():
+        if key not in schema:
+            _unknown(prefix + key, [prefix + k for k in schema], source, "key")
+        types, _, check = schema[key]
+        if isinstance(value, bool) and bool not in types:
+            raise EmsInputError(f"expected {types[0].__name__}, got a boolean", source=source,
+                                parameter=prefix + key)
+        if not isinstance(value, types):
+            raise EmsInputError(f"expected {' or '.join(t.__name__ for t in types)}, got "
+                                f"{type(value).__name__} {value!r}", source=source,
+                                parameter=prefix + key)
+        if isinstance(value, list) and not all(isinstance(x, NUM) and not isinstance(x, bool)
+                                               for x in value):
+            raise EmsInputError("expected a list of numbers", source=source,
+                                parameter=prefix + key)
+        if isinstance(value, NUM) and not isinstance(value, bool):
+            if not np.isfinite(value):
+                raise EmsInputError("must be finite", source=source, parameter=prefix + key)
+            problem = check(value)
+            if problem:
+                raise EmsInputError(f"{value!r} {problem}", source=source, parameter=prefix + key)
+    for key, (_, required, _) in schema.items():
+        if required and key not in values:
+            raise EmsInputError(f"missing required key '{prefix + key}'", source=source,
+                                parameter=prefix + key)
+
+
+def _need(section: dict, key: str, source: str, name: str):
+    if key not in section:
+        raise EmsInputError(f"missing key '{name}.{key}' (needed by this model)", source=source,
+                            parameter=f"{name}.{key}")
+    return section[key]
+
+
+def _path(base: Path, value: str) -> Path:
+    p = Path(value)
+    return p if p.is_absolute() else (base / p)
+
+
+def _machine(sec, source, base, name, generator=False):
+    model = sec["model"]
+    if model == "qss_map":
+        return machine_from_qss_csv(_path(base, _need(sec, "map_file", source, name)),
+                                    _path(base, _need(sec, "limits_file", source, name)),
+                                    sec.get("scaling_factor", 1.0), sec.get("inertia_kg_m2", 0.0))
+    limits = [_need(sec, k, source, name) for k in ("max_power_w", "max_torque_nm",
+                                                     "max_speed_rad_s")]
+    if model == "constant":
+        return constant_efficiency_machine(_need(sec, "efficiency", source, name), *limits,
+                                           inertia_kg_m2=sec.get("inertia_kg_m2", 0.0))
+    return loss_model_machine(_need(sec, "loss_coefficients", source, name), *limits,
+                              inertia_kg_m2=sec.get("inertia_kg_m2", 0.0),
+                              generator_only=generator, name=f"{name} loss model")
+
+
+def _battery(sec, source) -> BatteryParams:
+    common = {k: sec[k] for k in ("soc_min", "soc_max", "max_discharge_current_a",
+                                  "max_charge_current_a", "heat_capacity_j_per_k",
+                                  "thermal_conductance_w_per_k", "ambient_temp_k",
+                                  "resistance_temp_coefficient_per_k", "reference_temp_k",
+                                  "min_voltage_v", "max_voltage_v") if k in sec}
+    common["level"] = sec["level"]
+    model = sec["model"]
+    if model == "qss":
+        return qss_battery(_need(sec, "capacity_ah", source, "battery"),
+                           _need(sec, "qss_discharge_coefficients", source, "battery"),
+                           _need(sec, "qss_charge_coefficients", source, "battery"),
+                           r1_ohm=sec.get("r1_ohm", 0.0), c1_f=sec.get("c1_f", 1.0), **common)
+    if model == "table":
+        r_dis = _need(sec, "r_discharge_ohm", source, "battery")
+        return BatteryParams(capacity_ah=_need(sec, "capacity_ah", source, "battery"),
+                             soc_grid=_need(sec, "soc_grid", source, "battery"),
+                             ocv_v=_need(sec, "ocv_v", source, "battery"),
+                             r_discharge_ohm=r_dis, r_charge_ohm=sec.get("r_charge_ohm", r_dis),
+                             r1_ohm=sec.get("r1_ohm", 0.0), c1_f=sec.get("c1_f", 1.0), **common)
+    return pack_from_cells(
+        cells_series=_need(sec, "cells_series", source, "battery"),
+        cells_parallel=_need(sec, "cells_parallel", source, "battery"),
+        cell_capacity_ah=_need(sec, "cell_capacity_ah", source, "battery"),
+        cell_soc_grid=_need(sec, "soc_grid", source, "battery"),
+        cell_ocv_v=_need(sec, "cell_ocv_v", source, "battery"),
+        cell_r_discharge_ohm=_need(sec, "cell_r_discharge_ohm", source, "battery"),
+        cell_r_charge_ohm=sec.get("cell_r_charge_ohm"), cell_r1_ohm=sec.get("cell_r1_ohm", 0.0),
+        cell_c1_f=sec.get("cell_c1_f", 1.0), **common)
+
+
+def _engine(sec, source, base):
+    kwargs = {k: sec[k] for k in ("fuel_lhv_j_per_kg", "fuel_density_kg_per_l",
+                                  "auxiliary_power_w", "inertia_kg_m2") if k in sec}
+    common = dict(idle_speed_rad_s=sec["idle_speed_rad_s"], idle_power_w=sec["idle_power_w"],
+                  cutoff_torque_nm=sec["cutoff_torque_nm"], **kwargs)
+    if sec["model"] == "qss_map":
+        return engine_from_qss_csv(_path(base, _need(sec, "map_file", source, "engine")),
+                                   _path(base, _need(sec, "limits_file", source, "engine")),
+                                   displacement_l=sec["displacement_l"],
+                                   scaling_factor=sec.get("scaling_factor", 1.0),
+                                   fuel_scales_with_displacement=sec.get(
+                                       "fuel_scales_with_displacement", False), **common)
+    lo, hi = sec.get("speed_range_rad_s", [50.0, 850.0])
+    speeds = np.linspace(lo, hi, 15)
+    bmep = np.polyval(np.asarray(_need(sec, "max_bmep_coefficients_pa", source, "engine"),
+                                 float)[::-1], speeds)
+    return willans_engine(displacement_l=sec["displacement_l"],
+                          efficiency_coefficients=_need(sec, "efficiency_coefficients", source,
+                                                        "engine"),
+                          friction_pme_coefficients_pa=_need(sec, "friction_pme_coefficients_pa",
+                                                             source, "engine"),
+                          max_bmep_speed_rad_s=speeds, max_bmep_pa=bmep, name="Willans line",
+                          **common)
+
+
+def _fuel_cell(sec) -> FuelCellSystem:
+    system = {k: sec[k] for k in ("bop_constant_w", "bop_per_ampere_w", "idle_power_w",
+                                  "max_net_power_w") if k in sec}
+    if sec["model"] == "table":
+        return FuelCellSystem(sec["n_cells"], sec["cell_area_m2"],
+                              np.asarray(sec["current_density_a_m2"], float),
+                              np.asarray(sec["cell_voltage_v"], float), name="table", **system)
+    names = PolarisationParams.__dataclass_fields__
+    params = PolarisationParams(**{k: sec[k] for k in names if k in sec})
+    return fuel_cell_from_equation(params, n_cells=sec["n_cells"],
+                                   cell_area_m2=sec["cell_area_m2"], name="polarisation equation",
+                                   **system)
+
+
+def vehicle_from_dict(data: dict, *, source: str = "<dict>", base_dir: Path | None = None) -> Vehicle:
+    """Build and validate a :class:`Vehicle` from parsed TOML data."""
+    _check(data, source)
+    base = base_dir or Path.cwd()
+    kind = data["kind"]
+    if "body" not in data or "transmission" not in data:
+        raise EmsInputError("a vehicle needs [body] and [transmission] sections", source=source,
+                            parameter="body")
+    body = VehicleBody(**data["body"])
+    t = data["transmission"]
+    transmission = Transmission(gear_ratios=tuple(float(x) for x in t["gear_ratios"]),
+                                **{k: v for k, v in t.items() if k != "gear_ratios"})
+    parts: dict = {}
+    for section, builder in (("motor", lambda s: _machine(s, source, base, "motor")),
+                             ("battery", lambda s: _battery(s, source)),
+                             ("fuel_cell", _fuel_cell),
+                             ("dcdc", lambda s: DcDcConverter(**s))):
+        if section in data:
+            parts[section] = builder(data[section])
+    if "engine" in data:
+        engine = _engine(data["engine"], source, base)
+        if kind == "series":
+            if "generator" not in data:
+                raise EmsInputError("a series hybrid needs a [generator] section", source=source,
+                                    parameter="generator")
+            g = data.get("genset_transmission", {})
+            coupling = Transmission(gear_ratios=(float(g.get("ratio", 1.0)),),
+                                    efficiency=g.get("efficiency", 1.0),
+                                    idle_loss_w=g.get("idle_loss_w", 0.0),
+                                    min_output_speed_rad_s=g.get("min_speed_rad_s", 0.01))
+            generator = _machine(data["generator"], source, base, "generator", generator=True)
+            parts["genset"] = Genset(engine, generator, coupling)
+        else:
+            parts["engine"] = engine
+    aux = AuxiliaryLoad(**data.get("auxiliary", {}))
+    regen = RegenerativeBraking(**data.get("regen", {}))
+    return Vehicle(name=data["name"], kind=kind, body=body, transmission=transmission,
+                   auxiliary=aux, regen=regen, initial_soc=data.get("initial_soc", 0.5),
+                   sources=dict(data.get("sources", {})), description=data.get("description", ""),
+                   **parts)
+
+
+def _presets_dir():
+    return resources.files("ems.data") / "vehicles"
+
+
+def available() -> list[str]:
+    """Names of the shipped vehicle presets."""
+    return sorted(p.name[:-5] for p in _presets_dir().iterdir() if p.name.endswith(".toml"))
+
+
+def read_vehicle_toml(path) -> dict:
+    """Parse a vehicle TOML file into a dict (errors name the file)."""
+    path = Path(path)
+    try:
+        with path.open("rb") as fh:
+            return tomllib.load(fh)
+    except FileNotFoundError:
+        raise EmsInputError("file not found", source=str(path)) from None
+    except tomllib.TOMLDecodeError as exc:
+        raise EmsInputError(f"not valid TOML: {exc}", source=str(path)) from None
+
+
+@lru_cache(maxsize=32)
+def _load_preset(name: str) -> Vehicle:
+    with resources.as_file(_presets_dir() / f"{name}.toml") as path:
+        return vehicle_from_dict(read_vehicle_toml(path), source=f"preset {name}",
+                                 base_dir=path.parent)
+
+
+def load_vehicle(name_or_path) -> Vehicle:
+    """A vehicle from a preset name or a TOML path."""
+    text = str(name_or_path)
+    path = Path(text)
+    if path.suffix.lower() == ".toml" or path.exists():
+        return vehicle_from_dict(read_vehicle_toml(path), source=str(path),
+                                 base_dir=path.resolve().parent)
+    if text not in available():
+        hint = difflib.get_close_matches(text, available(), n=1)
+        tip = f" Did you mean '{hint[0]}'?" if hint else ""
+        raise EmsInputError(f"unknown vehicle '{text}'.{tip} Presets: "
+                            f"{', '.join(available())}; or give a .toml path",
+                            parameter="vehicle")
+    return _load_preset(text)
+
+
+def preset_data(name: str) -> dict:
+    """The parsed TOML of a preset (for display with sources)."""
+    with resources.as_file(_presets_dir() / f"{name}.toml") as path:
+        return read_vehicle_toml(path)
+
+
+def with_changes(vehicle: Vehicle, **changes) -> Vehicle:
+    """A copy of ``vehicle`` with some components replaced (``dataclasses.replace``)."""
+    return replace(vehicle, **changes)

@@ -1,0 +1,286 @@
+"""The simulation loop: it owns time and logging.
+
+``simulate(vehicle, cycle, strategy)`` builds the plant (cycle-only demand
+once, then the compiled step), runs the supervisor step by step and returns
+a frozen :class:`Result` with time series and KPIs. Built-in supervisors run
+inside one compiled loop; any other object implementing
+:class:`~ems.strategies.Supervisor` runs in the Python loop, which calls the
+same compiled plant step (``loop="python"`` forces it, as the reference).
+"""
+
+from __future__ import annotations
+
+import time as _time
+from dataclasses import dataclass, field
+from types import MappingProxyType
+from typing import Mapping
+
+import numpy as np
+from numba import njit
+
+from ems.cycles import DriveCycle, load as load_cycle
+from ems.errors import EmsInputError
+from ems.powertrains.plant import (CODE_TEXT, N_SIGNALS, N_STATE, SIGNALS, Plant, build_plant,
+                                   plant_step)
+from ems.strategies.base import Observation, check_applies, get_strategy
+from ems.strategies.fixed_power import fixed_power_decide
+from ems.strategies.thermostatic import latch_decide
+
+DEMAND_SIGNALS = ("speed_mps", "acceleration_mps2", "gear", "wheel_power_w", "shaft_speed_rad_s",
+                  "shaft_torque_nm", "transmission_loss_w", "rotor_kinetic_w", "friction_brake_w",
+                  "motor_loss_w", "untransmitted_wheel_w", "motor_power_w", "auxiliary_power_w",
+                  "bus_power_w", "engine_fuel_power_w")
+
+
+@njit(cache=True)
+def _run_compiled(code, params, memory, x0, p_bus, dt, t_end, bat, gen, ool, fc, dc, sig_out,
+                  x_out, codes):
+    n = p_bus.size
+    x = x0.copy()
+    u = np.zeros(3)
+    sig = np.empty(sig_out.shape[1])
+    xn = np.empty(x0.size)
+    x_out[0] = x
+    for k in range(n):
+        if code == 1:
+            latch_decide(t_end[k], x[0], params, memory, u)
+        elif code == 2:
+            fixed_power_decide(t_end[k], x[0], params, memory, u)
+        else:
+            u[0] = 0.0
+            u[1] = 0.0
+            u[2] = 0.0
+        codes[k] = plant_step(x, u, p_bus[k], dt[k], bat, gen, ool, fc, dc, sig, xn)
+        sig_out[k] = sig
+        x[:] = xn
+        x_out[k + 1] = x
+
+
+def _run_python(supervisor, plant: Plant, x0, sig_out, x_out, codes):
+    d = plant.demand
+    x = x0.copy()
+    x_out[0] = x
+    sig = np.empty(N_SIGNALS)
+    xn = np.empty(N_STATE)
+    for k in range(d.n_steps):
+        obs = Observation(k, float(d.time_s[k]), float(x[0]), float(d.bus_power_w[k]), x.copy())
+        u = np.asarray(supervisor.step(obs), dtype=float)
+        if u.shape != (3,) or not np.all(np.isfinite(u)):
+            raise EmsInputError(f"supervisor '{supervisor.name}' returned {u!r} at step {k}; "
+                                "expected a finite (mode, a, b) control", parameter="strategy")
+        codes[k] = plant_step(x, u, float(d.bus_power_w[k]), float(d.dt_s[k]), *plant.arrays,
+                              sig, xn)
+        sig_out[k] = sig
+        x[:] = xn
+        x_out[k + 1] = x
+
+
+@dataclass(frozen=True, eq=False)
+class Result:
+    """Outcome of one simulation (immutable).
+
+    Attributes
+    ----------
+    vehicle, cycle, strategy : str
+        Names.
+    time_s : ndarray
+        Cycle sample times [s] (n samples); step signals hold n-1 values,
+        one per interval ending at ``time_s[1:]``.
+    soc : ndarray
+        SOC at every sample [-] (n values); also ``state`` columns.
+    state : ndarray, shape (n, 4)
+        SOC, RC voltage [V], temperature [K], APU on.
+    signals : mapping of str -> ndarray
+        Step signals: demand side (``speed_mps``, ``wheel_power_w``, ...) and
+        plant side (``battery_power_w``, ``fuel_rate_kg_s``, ...), SI units
+        in the names.
+    codes : ndarray of int
+        Feasibility code per step (0 = feasible, see
+        :data:`ems.powertrains.plant.CODE_TEXT`).
+    kpis : mapping
+        Consumption and energy figures, units in the names.
+    """
+
+    vehicle: str
+    cycle: str
+    strategy: str
+    time_s: np.ndarray
+    soc: np.ndarray
+    state: np.ndarray
+    signals: Mapping[str, np.ndarray]
+    codes: np.ndarray
+    kpis: Mapping[str, object] = field(default_factory=dict)
+
+    @property
+    def feasible(self) -> bool:
+        """True when every step was feasible."""
+        return bool(self.kpis["feasible"])
+
+    def table_rows(self):
+        """KPIs as (name, value) rows."""
+        return list(self.kpis.items())
+
+
+def _freeze(arrays: dict) -> Mapping:
+    for a in arrays.values():
+        a.setflags(write=False)
+    return MappingProxyType(arrays)
+
+
+def resolve_vehicle(vehicle):
+    """A :class:`~ems.powertrains.Vehicle` from itself, a preset name or a TOML path."""
+    from ems.powertrains.vehicle import Vehicle
+    if isinstance(vehicle, Vehicle):
+        return vehicle
+    from ems.presets import load_vehicle
+    return load_vehicle(vehicle)
+
+
+def simulate(vehicle, cycle, strategy="thermostatic", *, initial_soc=None, loop="auto",
+             **strategy_params) -> Result:
+    """Simulate a vehicle on a cycle under a supervisor.
+
+    Parameters
+    ----------
+    vehicle : Vehicle, str or path
+        A vehicle, a preset name (``"series_phev"``) or a TOML file.
+    cycle : DriveCycle, str or path
+        A cycle, a bundled name (``"NEDC"``) or a file.
+    strategy : str or Supervisor
+        Registered name (see ``ems.strategies.REGISTRY``) or an object.
+    initial_soc : float, optional
+        Initial SOC [-]; default the vehicle's.
+    loop : {"auto", "compiled", "python"}
+        ``auto`` uses the compiled loop for built-in supervisors.
+    **strategy_params
+        Parameters of a named strategy.
+    """
+    vehicle = resolve_vehicle(vehicle)
+    cycle = cycle if isinstance(cycle, DriveCycle) else load_cycle(cycle)
+    plant = build_plant(vehicle, cycle)
+    soc0 = vehicle.initial_soc if initial_soc is None else float(initial_soc)
+    if not 0 <= soc0 <= 1:
+        raise EmsInputError(f"initial SOC must be in [0, 1], got {soc0}", parameter="initial_soc")
+    if vehicle.kind == "conventional":
+        return _conventional_result(vehicle, plant)
+    if strategy is None:
+        strategy = "battery_only"
+    supervisor = get_strategy(strategy, **strategy_params)
+    check_applies(supervisor, vehicle)
+    return run(plant, supervisor, soc0, loop=loop)
+
+
+def run(plant: Plant, supervisor, initial_soc: float, *, loop: str = "auto") -> Result:
+    """Run ``supervisor`` on an already built plant (reused across runs by sweeps)."""
+    if loop not in ("auto", "compiled", "python"):
+        raise EmsInputError(f"loop must be auto, compiled or python, got {loop!r}",
+                            parameter="loop")
+    d = plant.demand
+    n = d.n_steps
+    x0 = plant.initial_state(initial_soc)
+    supervisor.reset(plant, initial_soc)
+    sig = np.empty((n, N_SIGNALS))
+    states = np.empty((n + 1, N_STATE))
+    codes = np.zeros(n, dtype=np.int64)
+    code = getattr(supervisor, "compiled_code", None)
+    if loop == "compiled" and code is None:
+        raise EmsInputError(f"strategy '{supervisor.name}' has no compiled form; use "
+                            "loop='python'", parameter="loop")
+    if loop != "python" and code is not None:
+        _run_compiled(code, supervisor.params, supervisor.memory, x0, d.bus_power_w, d.dt_s,
+                      d.time_s, *plant.arrays, sig, states, codes)
+    else:
+        _run_python(supervisor, plant, x0, sig, states, codes)
+    return _result(plant, supervisor.name, sig, states, codes)
+
+
+def _demand_signals(d):
+    return {name: np.array(getattr(d, name), dtype=float) for name in DEMAND_SIGNALS}
+
+
+def _result(plant, strategy_name, sig, states, codes) -> Result:
+    d = plant.demand
+    signals = _demand_signals(d)
+    signals.update({name: sig[:, i].copy() for i, name in enumerate(SIGNALS)})
+    kpis = compute_kpis(plant, signals, states, codes)
+    return Result(plant.vehicle.name, plant.cycle.name, strategy_name, plant.cycle.time_s.copy(),
+                  states[:, 0].copy(), states, _freeze(signals), codes, MappingProxyType(kpis))
+
+
+def _conventional_result(vehicle, plant) -> Result:
+    d = plant.demand
+    n = d.n_steps
+    signals = _demand_signals(d)
+    engine = vehicle.engine
+    zeros = np.zeros(n)
+    for name in SIGNALS:
+        signals[name] = zeros.copy()
+    signals["fuel_power_w"] = d.engine_fuel_power_w.copy()
+    signals["fuel_rate_kg_s"] = d.engine_fuel_power_w / engine.fuel_lhv_j_per_kg
+    signals["apu_loss_w"] = d.engine_fuel_power_w - d.shaft_speed_rad_s * d.shaft_torque_nm
+    signals["apu_on"] = np.ones(n)
+    states = np.zeros((n + 1, N_STATE))
+    codes = np.where(d.infeasible, 11, 0).astype(np.int64)
+    kpis = compute_kpis(plant, signals, states, codes)
+    return Result(vehicle.name, plant.cycle.name, "engine", plant.cycle.time_s.copy(),
+                  states[:, 0].copy(), states, _freeze(signals), codes, MappingProxyType(kpis))
+
+
+def compute_kpis(plant: Plant, s: dict, states, codes) -> dict:
+    """Consumption, SOC and energy-by-path figures of a run (units in the keys)."""
+    d = plant.demand
+    v = plant.vehicle
+    dt = d.dt_s
+    km = d.distance_m / 1000.0
+    fuel_kg = float(np.sum(s["fuel_rate_kg_s"] * dt))
+    energy = (lambda p: float(np.sum(p * dt)))
+    kpis: dict = {"distance_km": km, "duration_s": float(np.sum(dt))}
+    if v.fuel == "gasoline":
+        density = (v.engine or v.genset.engine).fuel_density_kg_per_l
+        kpis["fuel_kg"] = fuel_kg
+        kpis["fuel_l"] = fuel_kg / density
+        kpis["fuel_l_per_100km"] = kpis["fuel_l"] / km * 100 if km > 0 else float("nan")
+    elif v.fuel == "hydrogen":
+        kpis["h2_g"] = fuel_kg * 1000.0
+        kpis["h2_g_per_km"] = fuel_kg * 1000.0 / km if km > 0 else float("nan")
+    kpis["fuel_energy_j"] = energy(s["fuel_power_w"])
+    if v.battery is not None:
+        e_batt = energy(s["battery_power_w"])
+        kpis["battery_energy_j"] = e_batt
+        kpis["battery_wh_per_km"] = e_batt / 3600.0 / km if km > 0 else float("nan")
+        kpis["initial_soc"] = float(states[0, 0])
+        kpis["final_soc"] = float(states[-1, 0])
+        kpis["delta_soc"] = float(states[-1, 0] - states[0, 0])
+    on = s["apu_on"] > 0.5
+    kpis["apu_on_time_s"] = float(np.sum(dt[on]))
+    kpis["apu_on_fraction"] = kpis["apu_on_time_s"] / kpis["duration_s"]
+    kpis["apu_starts"] = int(np.sum(on[1:] & ~on[:-1]) + (1 if on.size and on[0] else 0))
+    wheel = s["wheel_power_w"]
+    kpis["wheel_traction_energy_j"] = energy(np.maximum(wheel, 0))
+    kpis["wheel_braking_energy_j"] = energy(np.minimum(wheel, 0))
+    kpis["regenerated_energy_j"] = energy(np.minimum(s["motor_power_w"], 0))
+    kpis["friction_brake_energy_j"] = energy(s["friction_brake_w"])
+    kpis["transmission_loss_j"] = energy(s["transmission_loss_w"])
+    kpis["motor_loss_j"] = energy(s["motor_loss_w"])
+    kpis["battery_loss_j"] = energy(s["battery_loss_w"])
+    kpis["apu_loss_j"] = energy(s["apu_loss_w"])
+    kpis["dcdc_loss_j"] = energy(s["dcdc_loss_w"])
+    kpis["auxiliary_energy_j"] = energy(s["auxiliary_power_w"])
+    bad = np.flatnonzero(codes != 0)
+    kpis["feasible"] = bool(bad.size == 0)
+    if bad.size:
+        k = bad[0]
+        reason = d.reason[k] if d.infeasible[k] else CODE_TEXT.get(int(codes[k]), "?")
+        kpis["first_infeasible"] = (f"step {k + 1} (t = {d.time_s[k]:g} s): {reason}; "
+                                    f"{bad.size} infeasible steps")
+    if d.infeasible.any():
+        kpis["feasible"] = False
+        kpis.setdefault("first_infeasible", d.first_infeasible())
+    return kpis
+
+
+def timed_simulate(*args, **kwargs):
+    """:func:`simulate` and its wall time [s]."""
+    start = _time.perf_counter()
+    result = simulate(*args, **kwargs)
+    return result, _time.perf_counter() - start

@@ -1,0 +1,103 @@
+"""The supervisor interface and the registry.
+
+A supervisor decides the APU control at every step from what it observes.
+It is a :class:`Supervisor` (a checked ``typing.Protocol``): ``reset`` once
+per run, ``step`` once per step. Built-in supervisors write their decision
+as a numba function used by both ``step`` and the compiled simulation loop
+(``compiled_code``), so the logic exists once; a user's supervisor needs only
+``reset`` and ``step`` and runs in the Python loop.
+"""
+
+from __future__ import annotations
+
+import difflib
+from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from ems.errors import EmsInputError
+
+
+@dataclass
+class Observation:
+    """What a supervisor sees at step k (before the step is taken).
+
+    Attributes
+    ----------
+    k : int
+        Step index (0-based; step k covers (t[k], t[k+1]] of the cycle).
+    time_s : float
+        Time at the end of the step [s].
+    soc : float
+        State of charge at the start of the step [-].
+    bus_power_w : float
+        DC-bus demand of motor and auxiliaries during the step [W].
+    state : ndarray
+        Full plant state (SOC, RC voltage [V], temperature [K], APU on).
+    """
+
+    k: int
+    time_s: float
+    soc: float
+    bus_power_w: float
+    state: np.ndarray
+
+
+@runtime_checkable
+class Supervisor(Protocol):
+    """Energy-management supervisor."""
+
+    name: str
+
+    def reset(self, plant, initial_soc: float) -> None:
+        """Prepare for a run of ``plant`` (a :class:`~ems.powertrains.Plant`)."""
+
+    def step(self, observation: Observation) -> np.ndarray:
+        """Control (mode, a, b) for this step (see :mod:`ems.powertrains.plant`)."""
+
+
+REGISTRY: dict[str, type] = {}
+
+
+def register(cls):
+    """Class decorator: make a supervisor available by its ``name``."""
+    REGISTRY[cls.name] = cls
+    return cls
+
+
+def get_strategy(name_or_object, **params):
+    """A supervisor instance from a registered name (with parameters) or an object.
+
+    Raises
+    ------
+    EmsInputError
+        For an unknown name (with the closest suggested), unknown parameters,
+        or an object that does not implement :class:`Supervisor`.
+    """
+    if not isinstance(name_or_object, str):
+        if not isinstance(name_or_object, Supervisor):
+            raise EmsInputError(f"{name_or_object!r} is not a supervisor: it needs a name, "
+                                "reset(plant, initial_soc) and step(observation)",
+                                parameter="strategy")
+        return name_or_object
+    name = name_or_object
+    if name not in REGISTRY:
+        hint = difflib.get_close_matches(name, list(REGISTRY), n=1)
+        tip = f" Did you mean '{hint[0]}'?" if hint else ""
+        raise EmsInputError(f"unknown strategy '{name}'.{tip} Available: "
+                            f"{', '.join(sorted(REGISTRY))}", parameter="strategy")
+    cls = REGISTRY[name]
+    try:
+        return cls(**params)
+    except TypeError as exc:
+        raise EmsInputError(f"strategy '{name}': {exc}", parameter="strategy") from None
+
+
+def check_applies(supervisor, vehicle) -> None:
+    """Raise a clear error when a supervisor does not fit the vehicle's powertrain."""
+    kinds = getattr(supervisor, "applies_to", None)
+    if kinds is not None and vehicle.kind not in kinds:
+        raise EmsInputError(f"strategy '{supervisor.name}' drives a {' or '.join(kinds)} "
+                            f"powertrain; vehicle '{vehicle.name}' is {vehicle.kind}",
+                            parameter="strategy")

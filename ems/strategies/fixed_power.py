@@ -1,0 +1,65 @@
+"""Fixed-power fuel-cell supervisor (seed 000).
+
+The fuel-cell system runs at one fixed net output power for the whole cycle
+and the battery meets the variations of the demand (seed 000 sec. 2.3.3:
+"setting the fuel cell system to a fixed output power and allowing the
+battery to meet the variations in the power demand pattern").
+
+References
+----------
+Seed 000 sec. 2.3.3 and 4.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from ems.strategies.base import register
+
+
+@njit(cache=True)
+def fixed_power_decide(time_s, soc, params, memory, u):
+    """Fill ``u`` = (1, power, 1) from ``params`` = (net power [W], start time [s])."""
+    if time_s > params[1]:
+        u[0] = 1.0
+        u[1] = params[0]
+        u[2] = 1.0
+    else:
+        u[0] = 0.0
+        u[1] = 0.0
+        u[2] = 0.0
+
+
+@register
+class FixedPower:
+    """Fuel cell at a fixed net power (seed 000).
+
+    Parameters
+    ----------
+    power_w : float
+        Net fuel-cell system power [W]. Default 2000 W: an estimate, the
+        paper gives the power only as a figure (Fig. 10), too low to
+        sustain the charge on the AGV cycle.
+    start_s : float
+        The fuel cell runs after this time [s].
+    """
+
+    name = "fixed_power"
+    applies_to = ("fuel_cell",)
+    compiled_code = 2
+
+    def __init__(self, power_w=2000.0, start_s=0.0):
+        if power_w < 0:
+            from ems.errors import EmsInputError
+            raise EmsInputError(f"power_w must be >= 0, got {power_w}", parameter="power_w")
+        self.params = np.array([float(power_w), float(start_s)])
+        self.memory = np.zeros(1)
+
+    def reset(self, plant, initial_soc):
+        self.memory = np.zeros(1)
+
+    def step(self, obs):
+        u = np.zeros(3)
+        fixed_power_decide(obs.time_s, obs.soc, self.params, self.memory, u)
+        return u
