@@ -32,13 +32,22 @@ def format_table(rows: Sequence[dict], columns) -> str:
         cells.append([fmt.format(row[key]) if row.get(key) is not None else "-"
                       for key, _, fmt in columns])
     widths = [max(len(r[i]) for r in cells) for i in range(len(columns))]
+    numeric = [all(_is_number(r[i]) for r in cells[1:]) for i in range(len(columns))]
     lines = []
     for j, row in enumerate(cells):
-        lines.append("  ".join(c.ljust(w) if i == 0 else c.rjust(w)
-                               for i, (c, w) in enumerate(zip(row, widths))))
+        lines.append("  ".join(c.rjust(w) if numeric[i] else c.ljust(w)
+                               for i, (c, w) in enumerate(zip(row, widths))).rstrip())
         if j == 0:
             lines.append("  ".join("-" * w for w in widths))
     return "\n".join(lines)
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return text == "-"
+    return True
 
 
 def _emit(args, rows, columns, payload=None):
@@ -80,6 +89,101 @@ def cmd_cycles(args) -> int:
     return 0
 
 
+KPI_COLUMNS = (
+    ("vehicle", "vehicle", "{}"),
+    ("cycle", "cycle", "{}"),
+    ("strategy", "strategy", "{}"),
+    ("fuel_l_per_100km", "fuel [L/100km]", "{:.3f}"),
+    ("h2_g_per_km", "H2 [g/km]", "{:.2f}"),
+    ("battery_wh_per_km", "battery [Wh/km]", "{:.1f}"),
+    ("final_soc", "final SOC [-]", "{:.4f}"),
+    ("apu_on_fraction", "APU on [-]", "{:.3f}"),
+    ("apu_starts", "APU starts", "{}"),
+    ("feasible", "feasible", "{}"),
+)
+
+
+def _parse_params(items):
+    params = {}
+    for item in items or []:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise EmsInputError(f"expected NAME=VALUE, got {item!r}", parameter="--param")
+        try:
+            params[key] = float(value)
+        except ValueError:
+            raise EmsInputError(f"{key}: {value!r} is not a number", parameter="--param") from None
+    return params
+
+
+def cmd_simulate(args) -> int:
+    from ems.simulate import timed_simulate
+
+    result, wall = timed_simulate(args.vehicle, args.cycle, args.strategy,
+                                  initial_soc=args.initial_soc, **_parse_params(args.param))
+    row = {"vehicle": result.vehicle, "cycle": result.cycle, "strategy": result.strategy,
+           **dict(result.kpis), "wall_time_s": wall}
+    if args.csv:
+        from ems.report import write_timeseries_csv
+        write_timeseries_csv(result, args.csv)
+    if args.plot:
+        from ems.plotting import plot_result
+        plot_result(result, args.plot)
+    if args.json:
+        print(json.dumps(row, indent=2))
+    else:
+        print(format_table([row], [c for c in KPI_COLUMNS if row.get(c[0]) is not None]))
+        if not result.feasible:
+            print(f"infeasible: {result.kpis['first_infeasible']}")
+        for what, path in (("time series", args.csv), ("plot", args.plot)):
+            if path:
+                print(f"{what} written to {path}")
+    return 0
+
+
+VEHICLE_COLUMNS = (("name", "vehicle", "{}"), ("kind", "kind", "{}"),
+                   ("mass_kg", "mass [kg]", "{:.0f}"), ("description", "description", "{}"))
+
+
+def cmd_vehicles(args) -> int:
+    from ems import presets
+
+    if args.action == "show":
+        if not args.name:
+            raise EmsInputError("'ems vehicles show' needs a preset name or TOML path",
+                                parameter="name")
+        vehicle = presets.load_vehicle(args.name)
+        data = (presets.preset_data(args.name) if args.name in presets.available()
+                else presets.read_vehicle_toml(args.name))
+        sources = data.get("sources", {})
+        rows = []
+        for key, value in data.items():
+            if isinstance(value, dict):
+                if key == "sources":
+                    continue
+                for sub, v in value.items():
+                    rows.append({"parameter": f"{key}.{sub}", "value": v,
+                                 "source": sources.get(f"{key}.{sub}", "")})
+            else:
+                rows.append({"parameter": key, "value": value, "source": sources.get(key, "")})
+        if args.json:
+            print(json.dumps({"name": vehicle.name, "kind": vehicle.kind, "parameters": rows},
+                             indent=2))
+        else:
+            print(f"{vehicle.name} ({vehicle.kind}): {vehicle.description}")
+            print(format_table([{**r, "value": json.dumps(r["value"])} for r in rows],
+                               (("parameter", "parameter", "{}"), ("value", "value", "{}"),
+                                ("source", "source", "{}"))))
+        return 0
+    rows = []
+    for name in presets.available():
+        v = presets.load_vehicle(name)
+        rows.append({"name": name, "kind": v.kind, "mass_kg": v.body.mass_kg,
+                     "description": v.description})
+    _emit(args, rows, VEHICLE_COLUMNS)
+    return 0
+
+
 # ------------------------------------------------------------------- parser
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
@@ -101,6 +205,31 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plot", metavar="FILE.png", help="write a plot of speed and gear")
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.set_defaults(func=cmd_cycles)
+
+    p = sub.add_parser("simulate", help="simulate one vehicle on one cycle under one strategy",
+                       description="Quasi-static simulation; prints consumption, final SOC, APU "
+                                   "on-time and feasibility.")
+    p.add_argument("--vehicle", default="series_phev",
+                   help="preset name or TOML path (default series_phev)")
+    p.add_argument("--cycle", default="NEDC", help="cycle name or file (default NEDC)")
+    p.add_argument("--strategy", default=None,
+                   help="strategy name (default: thermostatic for series hybrids, fixed_power "
+                        "for fuel-cell hybrids, battery_only for BEVs)")
+    p.add_argument("--initial-soc", type=float, default=None, help="initial SOC [-]")
+    p.add_argument("--param", action="append", metavar="NAME=VALUE",
+                   help="strategy parameter, e.g. --param power_w=2500 (repeatable)")
+    p.add_argument("--csv", metavar="FILE", help="write the time series as CSV")
+    p.add_argument("--plot", metavar="FILE.png", help="plot speed, SOC, power split, APU on/off")
+    p.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    p.set_defaults(func=cmd_simulate)
+
+    p = sub.add_parser("vehicles", help="list the vehicle presets, or show one with sources",
+                       description="Without arguments: list the presets. 'ems vehicles show "
+                                   "NAME' prints every parameter with its source.")
+    p.add_argument("action", nargs="?", choices=["list", "show"], default="list")
+    p.add_argument("name", nargs="?", help="preset name or TOML path")
+    p.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    p.set_defaults(func=cmd_vehicles)
     return parser
 
 

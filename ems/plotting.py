@@ -32,3 +32,30 @@ def plot_cycle(cycle, path) -> Path:
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def plot_result(result, path) -> Path:
+    """Speed, SOC, power split and APU on/off of a simulation result, saved to ``path``."""
+    plt = _pyplot()
+    t = result.time_s[1:]
+    s = result.signals
+    fig, axes = plt.subplots(4, 1, sharex=True, figsize=(9, 8.5),
+                             gridspec_kw={"height_ratios": [1, 1, 1.4, 0.5]})
+    axes[0].plot(t, s["speed_mps"] * 3.6, lw=0.9)
+    axes[0].set_ylabel("speed [km/h]")
+    axes[0].set_title(f"{result.vehicle} on {result.cycle}, {result.strategy}")
+    axes[1].plot(result.time_s, result.soc, lw=1.0)
+    axes[1].set_ylabel("SOC [-]")
+    axes[2].plot(t, s["bus_power_w"] / 1e3, lw=0.7, label="bus demand")
+    axes[2].plot(t, s["battery_power_w"] / 1e3, lw=0.7, label="battery")
+    axes[2].plot(t, s["apu_bus_power_w"] / 1e3, lw=1.0, label="APU to bus")
+    axes[2].set_ylabel("power [kW]")
+    axes[2].legend(loc="upper left", fontsize=8)
+    axes[3].step(t, s["apu_on"], where="pre", lw=0.9)
+    axes[3].set_ylabel("APU on")
+    axes[3].set_xlabel("time [s]")
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

@@ -26,6 +26,10 @@ from ems.strategies.base import Observation, check_applies, get_strategy
 from ems.strategies.fixed_power import fixed_power_decide
 from ems.strategies.thermostatic import latch_decide
 
+#: Strategy used when none is named.
+DEFAULT_STRATEGY = {"series": "thermostatic", "fuel_cell": "fixed_power", "bev": "battery_only",
+                    "conventional": None}
+
 DEMAND_SIGNALS = ("speed_mps", "acceleration_mps2", "gear", "wheel_power_w", "shaft_speed_rad_s",
                   "shaft_torque_nm", "transmission_loss_w", "rotor_kinetic_w", "friction_brake_w",
                   "motor_loss_w", "untransmitted_wheel_w", "motor_power_w", "auxiliary_power_w",
@@ -136,7 +140,7 @@ def resolve_vehicle(vehicle):
     return load_vehicle(vehicle)
 
 
-def simulate(vehicle, cycle, strategy="thermostatic", *, initial_soc=None, loop="auto",
+def simulate(vehicle, cycle, strategy=None, *, initial_soc=None, loop="auto",
              **strategy_params) -> Result:
     """Simulate a vehicle on a cycle under a supervisor.
 
@@ -146,8 +150,9 @@ def simulate(vehicle, cycle, strategy="thermostatic", *, initial_soc=None, loop=
         A vehicle, a preset name (``"series_phev"``) or a TOML file.
     cycle : DriveCycle, str or path
         A cycle, a bundled name (``"NEDC"``) or a file.
-    strategy : str or Supervisor
-        Registered name (see ``ems.strategies.REGISTRY``) or an object.
+    strategy : str or Supervisor, optional
+        Registered name (see ``ems.strategies.REGISTRY``) or an object;
+        default :data:`DEFAULT_STRATEGY` for the vehicle's kind.
     initial_soc : float, optional
         Initial SOC [-]; default the vehicle's.
     loop : {"auto", "compiled", "python"}
@@ -164,7 +169,7 @@ def simulate(vehicle, cycle, strategy="thermostatic", *, initial_soc=None, loop=
     if vehicle.kind == "conventional":
         return _conventional_result(vehicle, plant)
     if strategy is None:
-        strategy = "battery_only"
+        strategy = DEFAULT_STRATEGY[vehicle.kind]
     supervisor = get_strategy(strategy, **strategy_params)
     check_applies(supervisor, vehicle)
     return run(plant, supervisor, soc0, loop=loop)
@@ -276,6 +281,13 @@ def compute_kpis(plant: Plant, s: dict, states, codes) -> dict:
     if d.infeasible.any():
         kpis["feasible"] = False
         kpis.setdefault("first_infeasible", d.first_infeasible())
+    causes: dict = {}
+    for k in np.flatnonzero((codes != 0) | d.infeasible):
+        # "motor speed 505 rad/s above ..." -> "motor speed limit"
+        cause = " ".join(d.reason[k].split()[:2]) + " limit" if d.infeasible[k] else \
+            CODE_TEXT.get(int(codes[k]), "?")
+        causes[cause] = causes.get(cause, 0) + 1
+    kpis["infeasible_causes"] = causes
     return kpis
 
 

@@ -113,7 +113,11 @@ class BatteryParams:
                                 f"{self.level!r}", parameter="battery.level")
         n = self.soc_grid.size
         for name in ("ocv_v", "r_discharge_ohm", "r_charge_ohm"):
-            if getattr(self, name).size != n:
+            values = getattr(self, name)
+            if values.size == 1 and n > 1:
+                # One value: the same at every SOC.
+                object.__setattr__(self, name, np.full(n, values[0]))
+            elif values.size != n:
                 raise EmsInputError(f"{name} has {getattr(self, name).size} values, soc_grid "
                                     f"{n}", parameter=f"battery.{name}")
         if n > 1 and np.any(np.diff(self.soc_grid) <= 0):

@@ -38,7 +38,7 @@ class FixedPower:
     Parameters
     ----------
     power_w : float
-        Net fuel-cell system power [W]. Default 2000 W: an estimate, the
+        Net fuel-cell system power [W]. Default 3000 W: an estimate, the
         paper gives the power only as a figure (Fig. 10), too low to
         sustain the charge on the AGV cycle.
     start_s : float
@@ -49,7 +49,7 @@ class FixedPower:
     applies_to = ("fuel_cell",)
     compiled_code = 2
 
-    def __init__(self, power_w=2000.0, start_s=0.0):
+    def __init__(self, power_w=3000.0, start_s=0.0):
         if power_w < 0:
             from ems.errors import EmsInputError
             raise EmsInputError(f"power_w must be >= 0, got {power_w}", parameter="power_w")
