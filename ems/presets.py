@@ -382,3 +382,60 @@ def preset_data(name: str) -> dict:
 def with_changes(vehicle: Vehicle, **changes) -> Vehicle:
     """A copy of ``vehicle`` with some components replaced (``dataclasses.replace``)."""
     return replace(vehicle, **changes)
+
+
+#: QSS-Toolbox map files (as exported in the workplace's ``shared/qss``) that
+#: replace the shipped parametric fits in :func:`with_qss_maps`.
+QSS_FILES = {
+    "motor": ("em_eta_map_qss_original.csv", "em_limits_qss_original.csv"),
+    "generator": ("eg_eta_map_qss_original.csv", "eg_limits_qss_original.csv"),
+    "engine": ("ce_fuel_map_qss_original_otto_pme.csv", "ce_limits_qss_original_otto_pme.csv"),
+}
+_QSS_SCALES = {"motor": 5.0, "generator": 6.0}
+
+
+def with_qss_maps(name: str, qss_dir, *, fuel_scales_with_displacement: bool = False,
+                  motor_scaling_factor: float | None = None,
+                  generator_scaling_factor: float | None = None) -> Vehicle:
+    """A seed 003 preset (``series_phev``, ``ice_baseline``) on the original QSS-Toolbox maps.
+
+    Parameters
+    ----------
+    name : str
+        Preset whose motor, generator and engine are replaced.
+    qss_dir : path-like
+        Folder with the QSS map CSVs (``shared/qss`` of the workplace, or
+        your own export in the same format).
+    fuel_scales_with_displacement : bool
+        False reproduces the toolbox: the Otto map's fuel flow is kept when
+        the displacement grows from the map's 0.7 L to 1.6 L, which raises
+        its efficiency by the ratio. True keeps the map's efficiency.
+    motor_scaling_factor, generator_scaling_factor : float, optional
+        QSS scaling factors; default seed 003's 5 and 6.
+    """
+    import copy
+
+    data = copy.deepcopy(preset_data(name))
+    qss_dir = Path(qss_dir)
+    for section, (map_file, limits_file) in QSS_FILES.items():
+        if section not in data:
+            continue
+        old = data[section]
+        if section == "engine":
+            keep = {k: old[k] for k in ("displacement_l", "idle_speed_rad_s", "idle_power_w",
+                                         "cutoff_torque_nm", "auxiliary_power_w",
+                                         "fuel_lhv_j_per_kg", "fuel_density_kg_per_l",
+                                         "inertia_kg_m2") if k in old}
+            data[section] = {"model": "qss_map", "map_file": map_file, "limits_file": limits_file,
+                             "fuel_scales_with_displacement": fuel_scales_with_displacement,
+                             **keep}
+        else:
+            factor = {"motor": motor_scaling_factor,
+                      "generator": generator_scaling_factor}[section] or _QSS_SCALES[section]
+            data[section] = {"model": "qss_map", "map_file": map_file, "limits_file": limits_file,
+                             "scaling_factor": factor,
+                             **({"inertia_kg_m2": old["inertia_kg_m2"]}
+                                if "inertia_kg_m2" in old else {})}
+    data["name"] = f"{name}@qss"
+    return vehicle_from_dict(data, source=f"{name} with QSS maps from {qss_dir}",
+                             base_dir=qss_dir)

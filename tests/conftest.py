@@ -1,11 +1,14 @@
 """Shared fixtures; markers are set from the folder a test lives in."""
 
+import os
 from pathlib import Path
 
 import pytest
 
-#: The QSS-Toolbox reference data of the workplace (not part of ems).
-QSS_DIR = Path(__file__).resolve().parents[2] / "shared" / "qss"
+#: The QSS-Toolbox reference data of the workplace (not part of ems);
+#: EMS_QSS_DIR points elsewhere.
+QSS_DIR = Path(os.environ.get("EMS_QSS_DIR",
+                              Path(__file__).resolve().parents[2] / "shared" / "qss"))
 
 
 def pytest_collection_modifyitems(config, items):
@@ -16,7 +19,7 @@ def pytest_collection_modifyitems(config, items):
                 item.add_marker(getattr(pytest.mark, folder))
 
 
-@pytest.fixture
+@pytest.fixture(scope="session")
 def qss_dir():
     """Folder of QSS-Toolbox CSVs; tests using it skip where it is absent."""
     if not QSS_DIR.is_dir():

@@ -116,11 +116,13 @@ def constant_efficiency_machine(efficiency: float, max_power_w: float, max_torqu
         raise EmsInputError(f"efficiency must be in (0, 1], got {efficiency}",
                             parameter="efficiency")
     w_grid = np.linspace(0.0, max_speed_rad_s, 41)
-    t_grid = np.array([-max_torque_nm, 0.0, max_torque_nm])
-    table = np.empty((w_grid.size, 3))
-    table[:, 0] = efficiency
-    table[:, 1] = 1.0
-    table[:, 2] = 1.0 / efficiency
+    # Knots just either side of zero torque keep the factor constant in each
+    # quadrant (interpolating from 1 at T = 0 would bend the efficiency).
+    tiny = 1e-9 * max_torque_nm
+    t_grid = np.array([-max_torque_nm, -tiny, tiny, max_torque_nm])
+    table = np.empty((w_grid.size, 4))
+    table[:, :2] = efficiency
+    table[:, 2:] = 1.0 / efficiency
     limit = np.minimum(max_torque_nm, max_power_w / np.maximum(w_grid, 1e-9))
     return MachineMap(w_grid, t_grid, table, FACTOR, w_grid, limit, max_speed_rad_s,
                       inertia_kg_m2, name)
