@@ -20,11 +20,12 @@ def test_constant_efficiency_at_the_torque_limit():
     assert ok.all()
 
 
-@pytest.mark.xfail(strict=True, reason="constant_efficiency_machine tabulates factor 1 at T = 0 "
-                   "and interpolates linearly to 1/eta at T_max, so part-load efficiency is "
-                   "not constant (electric_machine.py:122)")
 def test_constant_efficiency_at_part_load():
-    """The efficiency is the same at every torque: P = w T / eta, w T eta."""
+    """The efficiency is the same at every torque: P = w T / eta, w T eta.
+
+    (Fails on a table with factor 1 at T = 0: linear interpolation to 1/eta
+    at T_max bends the part-load efficiency towards 1.)
+    """
     w = 100.0
     torques = np.array([20.0, 100.0, -100.0, -20.0])
     p, _ = electrical_power_w(MOTOR, w, torques)

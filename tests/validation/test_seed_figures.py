@@ -124,8 +124,8 @@ def test_shipped_maps_against_qss_maps(qss_dir, qss_nedc):
 
 # ------------------------------------------------------------------ seed 002
 @pytest.mark.xfail(strict=True, reason="seed 002 Table 3 (102 Wh/km on UDC, EV mode): we find "
-                   "78 Wh/km with full regeneration and no auxiliaries; without regeneration and "
-                   "with the 400 W electronics of Table 4 it would be 104 (docs/validation.md)")
+                   "78 Wh/km with full regeneration and no auxiliaries; the motor map is not "
+                   "published, regeneration and the 400 W electronics are open (docs/validation.md)")
 def test_seed002_microcab_udc_energy():
     """102 Wh/km at the battery on 8 x UDC in EV mode, within 10 %."""
     r = simulate("microcab_h2ev", "8xUDC", "battery_only")
