@@ -81,7 +81,7 @@ SCHEMA = {
                 "qss_charge_coefficients": (LIST, False, ANY),
                 "soc_grid": (LIST, False, ANY), "ocv_v": (LIST, False, ANY),
                 "r_discharge_ohm": (LIST, False, ANY), "r_charge_ohm": (LIST, False, ANY),
-                "cells_series": (int, False, POSITIVE), "cells_parallel": (int, False, POSITIVE),
+                "cells_series": ((int,), False, POSITIVE), "cells_parallel": ((int,), False, POSITIVE),
                 "cell_capacity_ah": (NUM, False, POSITIVE), "cell_ocv_v": (LIST, False, ANY),
                 "cell_r_discharge_ohm": (LIST, False, ANY), "cell_r_charge_ohm": (LIST, False, ANY),
                 "cell_r1_ohm": (NUM, False, NONNEG), "cell_c1_f": (NUM, False, POSITIVE),
@@ -121,7 +121,7 @@ SCHEMA = {
                             "min_speed_rad_s": (NUM, False, NONNEG)},
     "fuel_cell": {"model": (STR, True, lambda v: None if v in ("equation", "table") else
                             "must be equation or table"),
-                  "n_cells": (int, True, POSITIVE), "cell_area_m2": (NUM, True, POSITIVE),
+                  "n_cells": ((int,), True, POSITIVE), "cell_area_m2": (NUM, True, POSITIVE),
                   "current_density_a_m2": (LIST, False, ANY), "cell_voltage_v": (LIST, False, ANY),
                   "e0_v": (NUM, False, POSITIVE), "temperature_k": (NUM, False, POSITIVE),
                   "p_h2_atm": (NUM, False, POSITIVE), "p_o2_atm": (NUM, False, POSITIVE),
@@ -149,7 +149,14 @@ def _check(data: dict, source: str) -> None:
             if key != "sources":
                 _check_section(key, value, source)
         elif key not in SCHEMA[""]:
-            _unknown(key, sorted(SCHEMA[""]) + sorted(sections), source, "key")
+            # A section key written at the top level ("mass_kg" outside [body])
+            # is the likeliest typo: offer "section.key" names too.
+            nested = [f"{sec}.{k}" for sec, keys in SCHEMA.items() if sec for k in keys]
+            hint = difflib.get_close_matches(key, list(SCHEMA[""]) + sorted(sections), n=1)
+            hint = hint or [n for n in nested if difflib.get_close_matches(
+                key, [n.split(".", 1)[1]], n=1)][:1]
+            tip = f"; did you mean '{hint[0]}'?" if hint else ""
+            raise EmsInputError(f"unknown key '{key}'{tip}", source=source, parameter=key)
     _check_section("", {k: v for k, v in data.items() if not isinstance(v, dict)}, source)
 
 

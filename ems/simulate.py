@@ -36,7 +36,7 @@ DEMAND_SIGNALS = ("speed_mps", "acceleration_mps2", "gear", "wheel_power_w", "sh
                   "bus_power_w", "engine_fuel_power_w")
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _run_compiled(code, params, memory, x0, p_bus, dt, t_end, bat, gen, ool, fc, dc, sig_out,
                   x_out, codes):
     n = p_bus.size

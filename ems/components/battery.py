@@ -124,12 +124,15 @@ class BatteryParams:
             raise EmsInputError("soc_grid must be increasing", parameter="battery.soc_grid")
         if not 0 <= self.soc_min < self.soc_max <= 1:
             raise EmsInputError(f"need 0 <= soc_min < soc_max <= 1, got {self.soc_min}, "
-                                f"{self.soc_max}", parameter="battery.soc_min")
+                                f"{self.soc_max}", parameter="battery.soc_max" if self.soc_max > 1
+                                else "battery.soc_min")
         if self.capacity_ah <= 0:
             raise EmsInputError(f"capacity must be positive, got {self.capacity_ah}",
                                 parameter="battery.capacity_ah")
-        if np.any(self.r_discharge_ohm <= 0) or np.any(self.r_charge_ohm <= 0):
-            raise EmsInputError("resistances must be positive", parameter="battery.r0")
+        for name in ("r_discharge_ohm", "r_charge_ohm"):
+            if np.any(getattr(self, name) <= 0):
+                raise EmsInputError(f"{name} must be positive (cell_{name} for a pack built "
+                                    "from cells)", parameter=f"battery.{name}")
 
     @property
     def capacity_c(self) -> float:
@@ -221,7 +224,7 @@ def qss_battery(capacity_ah, c_e, c_l, **kwargs) -> BatteryParams:
                          r_charge_ohm=(c_l[3] * soc + c_l[1]) / capacity_ah, **kwargs)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", inline="always")
 def battery_step(power_w, soc, v_rc, temp_k, dt_s, s, soc_grid, ocv, r_dis, r_chg, out):
     """One step of the battery at terminal power ``power_w`` (positive = discharge).
 
@@ -294,7 +297,7 @@ def battery_step(power_w, soc, v_rc, temp_k, dt_s, s, soc_grid, ocv, r_dis, r_ch
     return code
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", inline="always")
 def battery_max_discharge_power_w(soc, v_rc, temp_k, s, soc_grid, ocv, r_dis):
     """Largest terminal power the battery can deliver now [W] (current and voltage limits)."""
     e = interp1_clamped(soc, soc_grid, ocv)

@@ -48,7 +48,7 @@ class DcDcConverter:
     step_up_bypass: bool = False
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def bypass_operating_point(p_other_w, soc, v_rc, temp_k, dt_s, bat_s, soc_grid, ocv, r_dis,
                            r_chg, i_grid, v_cell, n_cells, area_m2, bop0_w, bop_per_a,
                            batt_out):

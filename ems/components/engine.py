@@ -171,7 +171,7 @@ def engine_from_qss_csv(fuel_map_path, limits_path, *, displacement_l, scaling_f
                      name=f"QSS {fuel_map_path.stem}", **kwargs)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def engine_fuel_power_w(speed, torque, s, w_grid, t_grid, fuel):
     """Fuel power [W] of the engine at a shaft speed and torque (QSS block logic).
 
@@ -189,7 +189,7 @@ def engine_fuel_power_w(speed, torque, s, w_grid, t_grid, fuel):
     return lhv * max(interp2(w_sat, t_sat, w_grid, t_grid, fuel), 0.0) + aux
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def engine_feasible(speed, torque, s, lim_w, lim_t):
     """Within the full-load curve and the speed limit."""
     return speed <= s[5] * (1 + 1e-9) and torque <= interp1(speed, lim_w, lim_t) * (1 + 1e-9) + 1e-9
@@ -208,7 +208,7 @@ def engine_fuel_power_array(engine: EngineMap, speed_rad_s, torque_nm):
     return power.reshape(speed.shape), feasible.reshape(speed.shape)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _engine_many(speeds, torques, s, wg, tg, fuel, lw, lt, out, ok):
     for k in range(speeds.size):
         out[k] = engine_fuel_power_w(speeds[k], torques[k], s, wg, tg, fuel)
@@ -244,7 +244,7 @@ class Genset:
                 g.limit_speed_rad_s, g.limit_torque_nm) + self.engine.packed()
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def genset_point(speed, gen_torque, trans, gw, gt, gtab, glw, glt, es, ew, et, efuel, elw, elt,
                  out):
     """Electrical output and fuel power of the genset at one operating point.
@@ -293,7 +293,7 @@ def genset_point(speed, gen_torque, trans, gw, gt, gtab, glw, glt, es, ew, et, e
     return ok
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _genset_grid(speeds, torques, packed_args, p_el, fuel, ok):
     tmp = np.empty(5)
     for i in range(speeds.size):

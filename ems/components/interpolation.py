@@ -11,7 +11,7 @@ import numpy as np
 from numba import njit
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", inline="always")
 def _segment(x, grid):
     n = grid.size
     if x <= grid[0]:
@@ -28,7 +28,7 @@ def _segment(x, grid):
     return lo
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", inline="always")
 def interp1(x, grid, values):
     """Linear interpolation of ``values`` on increasing ``grid`` at ``x``, extrapolating."""
     i = _segment(x, grid)
@@ -36,7 +36,7 @@ def interp1(x, grid, values):
     return values[i] + w * (values[i + 1] - values[i])
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", inline="always")
 def interp1_clamped(x, grid, values):
     """Linear interpolation that holds the end values outside the grid."""
     if x <= grid[0]:
@@ -46,7 +46,7 @@ def interp1_clamped(x, grid, values):
     return interp1(x, grid, values)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", inline="always")
 def interp2(x, y, xgrid, ygrid, table):
     """Bilinear interpolation of ``table[ix, iy]`` at (x, y), extrapolating linearly."""
     i = _segment(x, xgrid)
@@ -58,7 +58,7 @@ def interp2(x, y, xgrid, ygrid, table):
     return a + wx * (b - a)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", inline="always")
 def _interp2_many(xs, ys, xgrid, ygrid, table, out):
     for k in range(xs.size):
         out[k] = interp2(xs[k], ys[k], xgrid, ygrid, table)

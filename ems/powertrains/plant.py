@@ -60,7 +60,50 @@ CODE_TEXT = {
 APU_NONE, APU_GENSET, APU_FUEL_CELL = 0, 1, 2
 
 
-@njit(cache=True)
+# Scratch layout of the APU operating point (see _apu_point).
+_A_P, _A_FUEL_W, _A_FUEL_KG, _A_SPEED, _A_TORQUE, _A_ON, _A_VSTACK, _A_ISTACK = range(8)
+
+
+@njit(cache=True, error_model="numpy")
+def _genset_on_line(p_apu, ool, apu):
+    """Genset at electrical power ``p_apu`` on its optimal operating line."""
+    top = ool[0][ool[0].size - 1]
+    apu[_A_P] = p_apu
+    apu[_A_FUEL_W] = interp1_clamped(p_apu, ool[0], ool[1])
+    apu[_A_SPEED] = interp1_clamped(p_apu, ool[0], ool[2])
+    apu[_A_TORQUE] = interp1_clamped(p_apu, ool[0], ool[3])
+    apu[_A_ON] = 1.0
+    return APU_POWER_RANGE if p_apu > top * (1 + 1e-9) else 0
+
+
+@njit(cache=True, error_model="numpy")
+def _genset_at_point(speed, torque, gen, apu):
+    """Genset at a commanded generator speed and torque."""
+    tmp = np.empty(5)
+    ok = genset_point(speed, torque, gen[0], gen[1], gen[2], gen[3], gen[4], gen[5], gen[6],
+                      gen[7], gen[8], gen[9], gen[10], gen[11], tmp)
+    apu[_A_P] = tmp[0]
+    apu[_A_FUEL_W] = tmp[1]
+    apu[_A_SPEED] = speed
+    apu[_A_TORQUE] = torque
+    apu[_A_ON] = 1.0
+    return 0 if ok else APU_OPERATING_LIMIT
+
+
+@njit(cache=True, error_model="numpy")
+def _fuel_cell_at_power(p_request, fc, apu):
+    """Fuel-cell system at a net power (its idle power when 0 is requested while on)."""
+    p = p_request if p_request > 0.0 else fc[7][4]
+    top = fc[0][fc[0].size - 1]
+    apu[_A_P] = p
+    apu[_A_FUEL_KG] = interp1_clamped(p, fc[0], fc[1])
+    apu[_A_VSTACK] = interp1_clamped(p, fc[0], fc[2])
+    apu[_A_ISTACK] = interp1_clamped(p, fc[0], fc[3])
+    apu[_A_ON] = 1.0
+    return APU_POWER_RANGE if (p > top * (1 + 1e-9) or p < 0.0) else 0
+
+
+@njit(cache=True, error_model="numpy")
 def plant_step(x, u, p_bus, dt, bat, gen, ool, fc, dc, sig, x_next):
     """Advance battery and APU by one step; fill ``sig`` and ``x_next``; return a code.
 
@@ -84,55 +127,36 @@ def plant_step(x, u, p_bus, dt, bat, gen, ool, fc, dc, sig, x_next):
     kind = int(dc[0])
     mode = int(u[0])
     code = 0
-    p_apu = 0.0
-    bus_in = 0.0
-    fuel_w = 0.0
-    fuel_kg_s = 0.0
-    dc_loss = 0.0
-    speed = 0.0
-    torque = 0.0
-    on = 0.0
-    bypass = 0.0
-    v_stack = 0.0
-    i_stack = 0.0
-    bout = np.empty(8)
+    apu = np.zeros(8)
+    # The APU branches live in their own functions: kept out of line, they
+    # cost nothing on the many steps with the APU off.
     if kind == APU_GENSET and mode == 1 and u[1] > 0.0:
-        p_apu = u[1]
-        if p_apu > ool[0][ool[0].size - 1] * (1 + 1e-9):
-            code = APU_POWER_RANGE
-        fuel_w = interp1_clamped(p_apu, ool[0], ool[1])
-        speed = interp1_clamped(p_apu, ool[0], ool[2])
-        torque = interp1_clamped(p_apu, ool[0], ool[3])
-        on = 1.0
+        code = _genset_on_line(u[1], ool, apu)
     elif kind == APU_GENSET and mode == 2 and u[1] > 0.0:
-        tmp = np.empty(5)
-        ok = genset_point(u[1], u[2], gen[0], gen[1], gen[2], gen[3], gen[4], gen[5], gen[6],
-                          gen[7], gen[8], gen[9], gen[10], gen[11], tmp)
-        if not ok:
-            code = APU_OPERATING_LIMIT
-        p_apu = tmp[0]
-        fuel_w = tmp[1]
-        speed = u[1]
-        torque = u[2]
-        on = 1.0
+        code = _genset_at_point(u[1], u[2], gen, apu)
     elif kind == APU_FUEL_CELL and mode == 1 and (u[1] > 0.0 or u[2] > 0.5):
-        fs = fc[7]
-        p_apu = u[1] if u[1] > 0.0 else fs[4]
-        top = fc[0][fc[0].size - 1]
-        if p_apu > top * (1 + 1e-9) or p_apu < 0.0:
-            code = APU_POWER_RANGE
-        fuel_kg_s = interp1_clamped(p_apu, fc[0], fc[1])
-        v_stack = interp1_clamped(p_apu, fc[0], fc[2])
-        i_stack = interp1_clamped(p_apu, fc[0], fc[3])
-        on = 1.0
+        code = _fuel_cell_at_power(u[1], fc, apu)
+    p_apu = apu[_A_P]
+    on = apu[_A_ON]
+    dc_loss = 0.0
     if kind == APU_GENSET:
+        fuel_w = apu[_A_FUEL_W]
         fuel_kg_s = fuel_w / dc[3]
         bus_in = p_apu
     elif kind == APU_FUEL_CELL:
+        fuel_kg_s = apu[_A_FUEL_KG]
         fuel_w = fuel_kg_s * H2_LHV_J_PER_KG
         bus_in = dc[1] * p_apu
         dc_loss = p_apu - bus_in
+    else:
+        fuel_w = 0.0
+        fuel_kg_s = 0.0
+        bus_in = 0.0
+    v_stack = apu[_A_VSTACK]
+    i_stack = apu[_A_ISTACK]
+    bypass = 0.0
     p_batt = p_bus - bus_in
+    bout = np.empty(8)
     bcode = battery_step(p_batt, x[0], x[1], x[2], dt, bat[0], bat[1], bat[2], bat[3], bat[4],
                          bout)
     if kind == APU_FUEL_CELL and on > 0.0 and dc[2] > 0.5 and bout[4] < v_stack:
@@ -167,8 +191,8 @@ def plant_step(x, u, p_bus, dt, bat, gen, ool, fc, dc, sig, x_next):
     sig[S_FUEL] = fuel_kg_s
     sig[S_APULOSS] = fuel_w - p_apu if on > 0.0 else 0.0
     sig[S_DCLOSS] = dc_loss
-    sig[S_APU_SPEED] = speed
-    sig[S_APU_TORQUE] = torque
+    sig[S_APU_SPEED] = apu[_A_SPEED]
+    sig[S_APU_TORQUE] = apu[_A_TORQUE]
     sig[S_APU_ON] = on
     sig[S_BYPASS] = bypass
     sig[S_VSTACK] = v_stack

@@ -18,7 +18,7 @@ from numba import njit
 from ems.strategies.base import register
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def fixed_power_decide(time_s, soc, params, memory, u):
     """Fill ``u`` = (1, power, 1) from ``params`` = (net power [W], start time [s])."""
     if time_s > params[1]:

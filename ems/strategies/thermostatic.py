@@ -26,7 +26,7 @@ from ems.strategies.base import register
 P_THRESHOLD, P_RAMP, P_TARGET_SPEED, P_TARGET_TORQUE, P_HOLD_UNTIL = range(5)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def latch_decide(time_s, soc, params, memory, u):
     """Seed 003 controller: fill ``u`` = (2, speed, torque) or (0, 0, 0).
 

@@ -212,8 +212,7 @@ def test_negative_resistance_rejected():
         _params(r_discharge_ohm=[-0.1, 0.1])
 
 
-@pytest.mark.xfail(strict=True, reason="BatteryParams names a non-existent key 'battery.r0' for "
-                   "a bad resistance instead of r_discharge_ohm / r_charge_ohm (battery.py:132)")
+
 def test_negative_resistance_names_the_key():
     """The error for a bad resistance names the resistance key that is wrong."""
     with pytest.raises(EmsInputError) as err:

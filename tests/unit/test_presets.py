@@ -113,8 +113,7 @@ def test_unknown_key_in_section_suggests_closest():
     assert "'body.mass_kg'" in str(err)
 
 
-@pytest.mark.xfail(strict=True, reason="a misplaced top-level key is only compared with top-level "
-                   "names and section names, not with section.key names (presets.py:152)")
+
 def test_unknown_top_level_key_suggests_section_key():
     """A top-level mass_kgg is closest to body.mass_kg."""
     data = _modified()
@@ -164,9 +163,7 @@ def test_wrong_type_is_named(section, key, value):
     assert err.parameter == f"{section}.{key}"
 
 
-@pytest.mark.xfail(strict=True, reason="SCHEMA gives integer keys the type `int` instead of "
-                   "`(int,)`, so the type check raises TypeError instead of EmsInputError "
-                   "(presets.py:84, 124; used at 169, 173)")
+
 @pytest.mark.parametrize("preset, section, key, value", [
     ("microcab_h2ev", "fuel_cell", "n_cells", "72"),
     ("microcab_h2ev", "battery", "cells_series", 22.5),
