@@ -41,3 +41,39 @@ def test_help_on_every_command(capsys):
         main(["cycles", "--help"])
     assert info.value.code == 0
     assert "bundled drive cycles" in capsys.readouterr().out
+
+
+def test_simulate_table_json_csv_and_plot(tmp_path, capsys):
+    csv_path, png = tmp_path / "run.csv", tmp_path / "run.png"
+    assert main(["simulate", "--vehicle", "series_phev", "--cycle", "NEDC", "--strategy",
+                 "thermostatic", "--csv", str(csv_path), "--plot", str(png)]) == 0
+    table = capsys.readouterr().out
+    assert "fuel [L/100km]" in table and "final SOC [-]" in table
+    assert main(["simulate", "--json"]) == 0
+    row = json.loads(capsys.readouterr().out)
+    assert {"fuel_l_per_100km", "final_soc", "apu_on_time_s", "wall_time_s"} <= set(row)
+    lines = csv_path.read_text().splitlines()
+    header = next(line for line in lines if not line.startswith("#")).split(",")
+    assert header[:2] == ["time_s", "soc"] and "battery_power_w" in header
+    assert len(lines) == 3 + 1 + 1180
+    assert png.stat().st_size > 20_000
+
+
+def test_simulate_strategy_parameters_and_errors(capsys):
+    assert main(["simulate", "--vehicle", "han_agv", "--cycle", "AGV", "--param",
+                 "power_w=2500", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["strategy"] == "fixed_power"
+    assert main(["simulate", "--vehicle", "han_agv", "--param", "power_w"]) == 2
+    assert "NAME=VALUE" in capsys.readouterr().err
+    assert main(["simulate", "--vehicle", "series_phevv"]) == 2
+    assert "Did you mean 'series_phev'" in capsys.readouterr().err
+
+
+def test_vehicles_list_and_show_with_sources(capsys):
+    assert main(["vehicles", "--json"]) == 0
+    names = {r["name"] for r in json.loads(capsys.readouterr().out)}
+    assert {"series_phev", "ice_baseline", "microcab_h2ev", "han_agv", "bev"} <= names
+    assert main(["vehicles", "show", "series_phev", "--json"]) == 0
+    params = json.loads(capsys.readouterr().out)["parameters"]
+    mass = next(p for p in params if p["parameter"] == "body.mass_kg")
+    assert mass["value"] == 1500.0 and "seed 003 Table 1" in mass["source"]
