@@ -3,7 +3,7 @@
 A vehicle file has top-level ``name``, ``kind``, ``description``,
 ``initial_soc`` and sections ``[body]``, ``[transmission]``, ``[motor]``,
 ``[battery]``, ``[engine]``, ``[generator]``, ``[genset_transmission]``,
-``[fuel_cell]``, ``[dcdc]``, ``[auxiliary]``, ``[regen]`` and ``[sources]``
+``[fuel_cell]``, ``[dcdc]``, ``[auxiliary]``, ``[regen]``, ``[tank]`` and ``[sources]``
 (parameter -> source, e.g. ``"body.mass_kg" = "seed 003 Table 1"`` or
 ``"estimate: ..."``). Unknown keys are rejected with the closest valid name,
 missing keys, wrong types and impossible values with the key named. Paths
@@ -32,6 +32,7 @@ from ems.components.electric_machine import (constant_efficiency_machine, loss_m
 from ems.components.engine import Genset, engine_from_qss_csv, willans_engine
 from ems.components.fuel_cell import FuelCellSystem, PolarisationParams, fuel_cell_from_equation
 from ems.components.road_load import VehicleBody
+from ems.components.tank import Tank
 from ems.components.transmission import Transmission
 from ems.errors import EmsInputError
 from ems.powertrains.vehicle import KINDS, RegenerativeBraking, Vehicle
@@ -135,6 +136,7 @@ SCHEMA = {
     "auxiliary": {"constant_power_w": (NUM, False, NONNEG), "low_power_w": (NUM, False, NONNEG),
                   "high_power_w": (NUM, False, NONNEG), "period_s": (NUM, False, POSITIVE),
                   "duty": (NUM, False, FRACTION), "phase_s": (NUM, False, NONNEG)},
+    "tank": {"capacity_kg": (NUM, True, POSITIVE), "initial_level": (NUM, False, FRACTION)},
     "regen": {"fraction": (NUM, False, FRACTION), "min_speed_mps": (NUM, False, NONNEG),
               "max_power_w": (NUM, False, POSITIVE)},
 }
@@ -330,8 +332,9 @@ def vehicle_from_dict(data: dict, *, source: str = "<dict>", base_dir: Path | No
             parts["engine"] = engine
     aux = AuxiliaryLoad(**data.get("auxiliary", {}))
     regen = RegenerativeBraking(**data.get("regen", {}))
+    tank = Tank(**data["tank"]) if "tank" in data else None
     return Vehicle(name=data["name"], kind=kind, body=body, transmission=transmission,
-                   auxiliary=aux, regen=regen, initial_soc=data.get("initial_soc", 0.5),
+                   auxiliary=aux, regen=regen, tank=tank, initial_soc=data.get("initial_soc", 0.5),
                    sources=dict(data.get("sources", {})), description=data.get("description", ""),
                    **parts)
 

@@ -19,6 +19,7 @@ import numpy as np
 from numba import njit
 
 from ems.cycles import DriveCycle, load as load_cycle
+from ems.components.tank import fuel_range_km, tank_level
 from ems.errors import EmsInputError
 from ems.powertrains.plant import (CODE_TEXT, N_SIGNALS, N_STATE, SIGNALS, Plant, build_plant,
                                    plant_step)
@@ -249,6 +250,9 @@ def compute_kpis(plant: Plant, s: dict, states, codes) -> dict:
         kpis["h2_g"] = fuel_kg * 1000.0
         kpis["h2_g_per_km"] = fuel_kg * 1000.0 / km if km > 0 else float("nan")
     kpis["fuel_energy_j"] = energy(s["fuel_power_w"])
+    if v.tank is not None:
+        kpis["tank_level_final"] = tank_level(v.tank, fuel_kg)
+        kpis["fuel_range_km"] = fuel_range_km(v.tank, fuel_kg, km)
     if v.battery is not None:
         e_batt = energy(s["battery_power_w"])
         kpis["battery_energy_j"] = e_batt

@@ -202,3 +202,52 @@ def machine_from_qss_csv(map_path, limits_path, scaling_factor: float = 1.0,
     base = MachineMap(w, t, table, FACTOR, lw, lt, float(lw.max()), inertia_kg_m2,
                       name=f"QSS {map_path.stem}")
     return base.scaled(scaling_factor) if scaling_factor != 1.0 else base
+
+
+def machine_from_qss_mat(*paths, scaling_factor: float = 1.0, inertia_kg_m2: float = 0.0,
+                         prefix: str = "EM") -> MachineMap:
+    """Read a QSS-Toolbox machine map from its original ``.mat`` files.
+
+    The toolbox stores the map and its axes as separate variables, in one
+    file or several: ``eta_<P>_map`` (power factor, speed x torque),
+    ``w_<P>_row`` [rad/s], ``T_<P>_col`` [N m], and the limit curve
+    ``T_<P>_max`` over ``w_<P>_max`` [rad/s], [N m], where ``<P>`` is ``EM``
+    for a motor and ``EG`` for a generator.
+
+    Parameters
+    ----------
+    *paths : path-like
+        The ``.mat`` files; their variables are merged.
+    scaling_factor : float
+        QSS scaling factor (torque axis and limit).
+    prefix : str
+        ``"EM"`` or ``"EG"``.
+    """
+    from scipy.io import loadmat
+
+    data: dict = {}
+    for p in paths:
+        p = Path(p)
+        if not p.is_file():
+            raise EmsInputError("file not found", source=str(p))
+        try:
+            data.update({k: v for k, v in loadmat(p).items() if not k.startswith("__")})
+        except Exception as exc:  # scipy raises several types for a broken file
+            raise EmsInputError(f"not a readable MATLAB file ({exc})", source=str(p)) from None
+    names = {"map": f"eta_{prefix}_map", "row": f"w_{prefix}_row", "col": f"T_{prefix}_col",
+             "tmax": f"T_{prefix}_max", "wmax": f"w_{prefix}_max"}
+    missing = [v for v in names.values() if v not in data]
+    if missing:
+        raise EmsInputError(f"variables {', '.join(missing)} missing (found: "
+                            f"{', '.join(sorted(data))})", source=", ".join(map(str, paths)))
+    w = np.asarray(data[names["row"]], float).ravel()
+    t = np.asarray(data[names["col"]], float).ravel()
+    table = np.asarray(data[names["map"]], float)
+    if table.shape != (w.size, t.size):
+        raise EmsInputError(f"{names['map']} has shape {table.shape}, expected "
+                            f"({w.size}, {t.size}) from its axes", source=str(paths[0]))
+    lw = np.asarray(data[names["wmax"]], float).ravel()
+    lt = np.asarray(data[names["tmax"]], float).ravel()
+    base = MachineMap(w, t, table, FACTOR, lw, lt, float(lw.max()), inertia_kg_m2,
+                      name=f"QSS {Path(paths[0]).stem}")
+    return base.scaled(scaling_factor) if scaling_factor != 1.0 else base

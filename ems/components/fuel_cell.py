@@ -201,6 +201,11 @@ class FuelCellSystem:
             "current_density_a_m2": i_at,
         }
 
+    def stack_efficiency_hhv(self, current_density_a_m2):
+        """Stack efficiency V_cell / 1.482 V on the higher heating value (seed 002 eq. 8)."""
+        return np.interp(current_density_a_m2, self.current_density_a_m2,
+                         self.cell_voltage_v) / 1.482
+
     def system_efficiency(self, net_power_w):
         """Net power over hydrogen LHV power [-] at a net power [W]."""
         table = self.operating_table()

@@ -22,6 +22,7 @@ from ems.components.electric_machine import MachineMap
 from ems.components.engine import EngineMap, Genset
 from ems.components.fuel_cell import FuelCellSystem
 from ems.components.road_load import VehicleBody
+from ems.components.tank import Tank
 from ems.components.transmission import Transmission
 from ems.errors import EmsInputError
 
@@ -73,6 +74,8 @@ class Vehicle:
     auxiliary : AuxiliaryLoad
         Electrical auxiliaries on the DC bus.
     regen : RegenerativeBraking
+    tank : Tank, optional
+        Fuel or hydrogen tank (level and range KPIs).
     initial_soc : float
         Default initial SOC [-].
     sources : mapping
@@ -91,6 +94,7 @@ class Vehicle:
     dcdc: DcDcConverter | None = None
     auxiliary: AuxiliaryLoad = AuxiliaryLoad()
     regen: RegenerativeBraking = RegenerativeBraking()
+    tank: Tank | None = None
     initial_soc: float = 0.5
     sources: Mapping[str, str] = field(default_factory=dict)
     description: str = ""
