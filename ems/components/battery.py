@@ -225,6 +225,18 @@ def qss_battery(capacity_ah, c_e, c_l, **kwargs) -> BatteryParams:
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def terminal_current(source_v, r0_ohm, power_w):
+    """Current [A] that delivers ``power_w`` at the terminals of a source behind R0.
+
+    Solves P = (E - R0 I) I for the physical (smaller) root,
+    I = (E - sqrt(E^2 - 4 R0 P)) / (2 R0); beyond the peak power E^2 / (4 R0)
+    it returns the current at the peak, E / (2 R0) (the caller flags it).
+    """
+    disc = source_v * source_v - 4.0 * r0_ohm * power_w
+    return (source_v - np.sqrt(max(disc, 0.0))) / (2.0 * r0_ohm)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def battery_step(power_w, soc, v_rc, temp_k, dt_s, s, soc_grid, ocv, r_dis, r_chg, out):
     """One step of the battery at terminal power ``power_w`` (positive = discharge).
 
@@ -261,12 +273,10 @@ def battery_step(power_w, soc, v_rc, temp_k, dt_s, s, soc_grid, ocv, r_dis, r_ch
     if level == 0:
         v_rc = 0.0
     source = e - v_rc
-    disc = source * source - 4.0 * r0 * power_w
+    current = terminal_current(source, r0, power_w)
     code = 0
-    if disc < 0.0:
-        disc = 0.0
+    if source * source - 4.0 * r0 * power_w < 0.0:
         code = POWER_BEYOND_MAXIMUM
-    current = (source - np.sqrt(disc)) / (2.0 * r0)
     voltage = source - r0 * current
     if code == 0:
         if current > s[_S_I_DIS] or -current > s[_S_I_CHG]:

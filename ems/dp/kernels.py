@@ -1,0 +1,220 @@
+"""Backward induction for the SOC-only DP: a numba kernel and the NumPy reference.
+
+Both implement the same recursion, with the same arithmetic in the same
+order, so they agree to the last bit (a test checks it):
+
+    V_k(x_i) = min_j  F[k, j] + V_{k+1}(x_i - I(x_i, P[k, j]) dt_k / Q)
+
+with I from ``terminal_current`` (the battery's own equation), infeasible
+pairs (power beyond the peak, current, voltage or SOC limits, APU range)
+excluded explicitly, and V_{k+1} interpolated linearly on the uniform SOC
+grid *with the boundary lines* (Sundström & Guzzella 2009): between the
+lowest (highest) SOC from which the final window is still reachable and the
+first grid point inside, the cost-to-go is interpolated to the boundary
+line's exact cost instead of to an infinite grid value. Without boundary
+lines (the naive scheme) a grid cell that touches an infeasible node is
+infeasible as a whole, which pushes the optimum away from the constraint.
+
+References
+----------
+O. Sundström, D. Ambühl, L. Guzzella, "On implementation of dynamic
+programming for optimal control problems with final state constraints",
+Oil & Gas Sci. Technol. 65 (2010) 91-102, doi:10.2516/ogst/2009020.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+from ems.components.battery import terminal_current
+from ems.components.interpolation import interp1_clamped
+
+INF = np.inf
+#: SOC tolerance for landing on a boundary line [-].
+BOUNDARY_TOL = 1e-12
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def cost_to_go(x, grid0, dx, v_next, lo_x, lo_v, hi_x, hi_v):
+    """V_{k+1}(x): linear on the grid, to the boundary lines near the edges, inf outside."""
+    if x < lo_x - BOUNDARY_TOL or x > hi_x + BOUNDARY_TOL:
+        return INF
+    if x <= lo_x:
+        return lo_v
+    if x >= hi_x:
+        return hi_v
+    nx = v_next.size
+    f = (x - grid0) / dx
+    i = int(np.floor(f))
+    if i < 0:
+        i = 0
+    elif i > nx - 2:
+        i = nx - 2
+    xl = grid0 + i * dx
+    xr = xl + dx
+    vl = v_next[i]
+    vr = v_next[i + 1]
+    if xl < lo_x:
+        xl = lo_x
+        vl = lo_v
+    if xr > hi_x:
+        xr = hi_x
+        vr = hi_v
+    if vl == INF or vr == INF:
+        return INF
+    return vl + (x - xl) * (vr - vl) / (xr - xl)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def next_soc(x, e, r_dis, r_chg, p, dt, bounds):
+    """SOC after one step at battery power ``p``, or -1 if infeasible."""
+    r = r_dis if p >= 0.0 else r_chg
+    if e * e - 4.0 * r * p < 0.0:
+        return -1.0
+    current = terminal_current(e, r, p)
+    if current > bounds[3] or -current > bounds[4]:
+        return -1.0
+    voltage = e - r * current
+    if voltage < bounds[5] or voltage > bounds[6]:
+        return -1.0
+    xn = x - current * dt / bounds[0]
+    if xn < bounds[1] - 1e-12 or xn > bounds[2] + 1e-12:
+        return -1.0
+    return xn
+
+
+@njit(cache=True, error_model="numpy", parallel=True)
+def backward_stage(v_next, lo_x, lo_v, hi_x, hi_v, grid0, dx, ocv, r_dis, r_chg, power, fuel,
+                   apu_bad, dt, bounds, v_out, policy_out):
+    """One stage of backward induction, parallel over the SOC grid."""
+    nx = ocv.size
+    nu = power.size
+    for i in prange(nx):
+        x = grid0 + i * dx
+        best = INF
+        best_j = 0
+        for j in range(nu):
+            if apu_bad[j]:
+                continue
+            xn = next_soc(x, ocv[i], r_dis[i], r_chg[i], power[j], dt, bounds)
+            if xn < 0.0:
+                continue
+            c = fuel[j] + cost_to_go(xn, grid0, dx, v_next, lo_x, lo_v, hi_x, hi_v)
+            if c < best:
+                best = c
+                best_j = j
+        v_out[i] = best
+        policy_out[i] = best_j
+
+
+@njit(cache=True, error_model="numpy")
+def boundary_lines(final_lo, final_hi, power, fuel, dt, bounds, soc_grid_b, ocv_b, rdis_b,
+                   rchg_b, lo_x, hi_x, lo_cost, hi_cost, lo_clamped, hi_clamped):
+    """Lowest and highest SOC per step from which the final window is reachable.
+
+    The lower line charges at the largest APU power, the upper one runs on
+    the battery alone; each point is found by bisection on the battery's
+    own step (monotone in the starting SOC). Where a line leaves the SOC
+    window it is clamped to it (``*_clamped``), and its cost is then taken
+    from the grid recursion instead. Returns the first step (counted from
+    the end) at which the lines cross, or -1.
+    """
+    n = dt.size
+    nu = power.shape[1]
+    lo_x[n] = final_lo
+    hi_x[n] = final_hi
+    lo_cost[n] = 0.0
+    hi_cost[n] = 0.0
+    for k in range(n - 1, -1, -1):
+        for side in range(2):
+            j = nu - 1 if side == 0 else 0
+            target = lo_x[k + 1] if side == 0 else hi_x[k + 1]
+            a = bounds[1]
+            b = bounds[2]
+            ok = False
+            for _ in range(80):
+                mid = 0.5 * (a + b)
+                e = interp1_clamped(mid, soc_grid_b, ocv_b)
+                rd = interp1_clamped(mid, soc_grid_b, rdis_b)
+                rc = interp1_clamped(mid, soc_grid_b, rchg_b)
+                xn = next_soc_unbounded(mid, e, rd, rc, power[k, j], dt[k], bounds)
+                if np.isnan(xn):
+                    # Infeasible power: move toward more charge (higher SOC, lower current).
+                    a = mid
+                    continue
+                ok = True
+                if xn < target:
+                    a = mid
+                else:
+                    b = mid
+            x = 0.5 * (a + b) if ok else (bounds[1] if side == 0 else bounds[2])
+            if side == 0:
+                if x <= bounds[1]:
+                    x = bounds[1]
+                    lo_clamped[k] = True
+                lo_x[k] = x
+                lo_cost[k] = fuel[k, j] + lo_cost[k + 1]
+            else:
+                if x >= bounds[2]:
+                    x = bounds[2]
+                    hi_clamped[k] = True
+                hi_x[k] = x
+                hi_cost[k] = fuel[k, j] + hi_cost[k + 1]
+        if lo_x[k] > hi_x[k] + BOUNDARY_TOL:
+            return k
+    return -1
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def next_soc_unbounded(x, e, r_dis, r_chg, p, dt, bounds):
+    """SOC after one step ignoring the SOC window (nan if the battery cannot deliver)."""
+    r = r_dis if p >= 0.0 else r_chg
+    if e * e - 4.0 * r * p < 0.0:
+        return np.nan
+    current = terminal_current(e, r, p)
+    return x - current * dt / bounds[0]
+
+
+# ------------------------------------------------------------- reference
+def backward_stage_numpy(v_next, lo_x, lo_v, hi_x, hi_v, grid0, dx, ocv, r_dis, r_chg, power,
+                         fuel, apu_bad, dt, bounds):
+    """The same stage as :func:`backward_stage`, vectorised over states x controls."""
+    nx = ocv.size
+    x = grid0 + np.arange(nx) * dx
+    p = power[None, :]
+    r = np.where(p >= 0.0, r_dis[:, None], r_chg[:, None])
+    e = ocv[:, None]
+    disc = e * e - 4.0 * r * p
+    with np.errstate(invalid="ignore", divide="ignore"):
+        current = (e - np.sqrt(np.maximum(disc, 0.0))) / (2.0 * r)
+        voltage = e - r * current
+        xn = x[:, None] - current * dt / bounds[0]
+    ok = ((disc >= 0.0) & (current <= bounds[3]) & (-current <= bounds[4])
+          & (voltage >= bounds[5]) & (voltage <= bounds[6])
+          & (xn >= bounds[1] - 1e-12) & (xn <= bounds[2] + 1e-12) & ~apu_bad[None, :])
+    ctg = np.full(xn.shape, np.inf)
+    inside = ok & (xn >= lo_x - BOUNDARY_TOL) & (xn <= hi_x + BOUNDARY_TOL)
+    at_lo = inside & (xn <= lo_x)
+    at_hi = inside & (xn >= hi_x) & ~at_lo
+    mid = inside & ~at_lo & ~at_hi
+    f = (xn[mid] - grid0) / dx
+    i = np.clip(np.floor(f).astype(np.int64), 0, nx - 2)
+    xl = grid0 + i * dx
+    xr = xl + dx
+    vl = v_next[i]
+    vr = v_next[i + 1]
+    left = xl < lo_x
+    xl = np.where(left, lo_x, xl)
+    vl = np.where(left, lo_v, vl)
+    right = xr > hi_x
+    xr = np.where(right, hi_x, xr)
+    vr = np.where(right, hi_v, vr)
+    with np.errstate(invalid="ignore"):
+        value = vl + (xn[mid] - xl) * (vr - vl) / (xr - xl)
+    ctg[mid] = np.where(np.isinf(vl) | np.isinf(vr), np.inf, value)
+    ctg[at_lo] = lo_v
+    ctg[at_hi] = hi_v
+    cost = np.where(ok, fuel[None, :] + ctg, np.inf)
+    policy = np.argmin(cost, axis=1)
+    return cost[np.arange(nx), policy], policy

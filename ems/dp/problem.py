@@ -1,0 +1,131 @@
+"""The DP problem: grids and the split of the plant into (step, control) and (state) parts.
+
+Everything that depends only on the step and the control — the battery
+power the bus leaves to the battery, the fuel of the APU at that power — is
+evaluated N x Nu times, by calling the plant's own step function once per
+(step, control) at a reference state (these quantities do not depend on
+the state). What depends on the state — open-circuit voltage and
+resistances at each SOC grid point — is evaluated Nx times with the
+battery's own interpolation. The kernels then combine them with the
+battery's ``terminal_current`` (the equation ``battery_step`` uses), so
+the physics is written once.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ems.components.battery import LEVELS
+from ems.components.interpolation import interp1_clamped
+from ems.errors import EmsInputError
+from ems.powertrains.plant import (N_SIGNALS, N_STATE, S_FUEL, S_PAPU_BUS, Plant, plant_step)
+
+
+@dataclass(frozen=True, eq=False)
+class DPProblem:
+    """Grids and precomputed arrays of one DP problem.
+
+    Attributes
+    ----------
+    plant : Plant
+    soc_grid : ndarray (Nx,)
+        Uniform SOC grid [-].
+    control_w : ndarray (Nu,)
+        APU electrical power levels [W]; 0 is "off".
+    battery_power_w : ndarray (N, Nu)
+        Battery terminal power at each step and control [W].
+    fuel_kg : ndarray (N, Nu)
+        Fuel (or hydrogen) used in the step [kg].
+    ocv_v, r_discharge_ohm, r_charge_ohm : ndarray (Nx,)
+        Battery OCV and resistances at the grid points.
+    bounds : ndarray (8,)
+        capacity [C], soc_min, soc_max, max discharge / charge current [A],
+        min / max terminal voltage [V], 0.
+    dt_s : ndarray (N,)
+        Step lengths [s].
+    apu_infeasible : ndarray of bool (N, Nu)
+        Controls the APU cannot deliver.
+    """
+
+    plant: Plant
+    soc_grid: np.ndarray
+    control_w: np.ndarray
+    battery_power_w: np.ndarray
+    fuel_kg: np.ndarray
+    ocv_v: np.ndarray
+    r_discharge_ohm: np.ndarray
+    r_charge_ohm: np.ndarray
+    bounds: np.ndarray
+    dt_s: np.ndarray
+    apu_infeasible: np.ndarray
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        """(N, Nx, Nu)."""
+        return self.dt_s.size, self.soc_grid.size, self.control_w.size
+
+
+def build_problem(plant: Plant, *, nx: int = 1001, nu: int = 101, soc_min=None,
+                  soc_max=None) -> DPProblem:
+    """Grids and the (step, control) / (state) split for ``plant``.
+
+    Parameters
+    ----------
+    plant : Plant
+        A series or fuel-cell hybrid with an internal-resistance battery.
+    nx, nu : int
+        SOC grid points and APU power levels (0 .. the APU's maximum).
+    soc_min, soc_max : float, optional
+        SOC window of the grid; default the battery's.
+    """
+    v = plant.vehicle
+    if not v.has_apu:
+        raise EmsInputError(f"the DP bound needs an APU to decide on; {v.name} is {v.kind}",
+                            parameter="vehicle")
+    if v.battery.level != "rint":
+        raise EmsInputError(
+            f"the SOC-only DP needs an internal-resistance battery (level 'rint'); "
+            f"{v.name} has '{v.battery.level}', whose RC voltage is a second state: use "
+            "ems.dp.solve_general (states SOC x RC voltage)", parameter="battery.level")
+    if v.kind == "fuel_cell" and v.dcdc.step_up_bypass:
+        raise EmsInputError("the SOC-only DP assumes the APU power does not depend on the "
+                            "battery state; the step-up bypass makes it so: use "
+                            "ems.dp.solve_general", parameter="dcdc.step_up_bypass")
+    if nx < 3 or nu < 2:
+        raise EmsInputError(f"need nx >= 3 and nu >= 2, got {nx}, {nu}", parameter="nx")
+    if plant.demand.infeasible.any():
+        raise EmsInputError("the drivetrain cannot follow the cycle, no DP is possible: "
+                            + plant.demand.first_infeasible(), parameter="cycle")
+    b = v.battery
+    lo = b.soc_min if soc_min is None else soc_min
+    hi = b.soc_max if soc_max is None else soc_max
+    soc_grid = np.linspace(lo, hi, nx)
+    control = np.linspace(0.0, plant.apu_max_power_w, nu)
+    d = plant.demand
+    n = d.n_steps
+    bus_in = np.empty(nu)
+    fuel_rate = np.empty(nu)
+    infeasible_u = np.zeros(nu, dtype=bool)
+    sig = np.zeros(N_SIGNALS)
+    xn = np.zeros(N_STATE)
+    x_ref = plant.initial_state(0.5 * (lo + hi))
+    for j, p in enumerate(control):
+        u = np.array([1.0 if p > 0 else 0.0, p, 0.0])
+        code = plant_step(x_ref, u, 0.0, 1.0, *plant.arrays, sig, xn)
+        bus_in[j] = sig[S_PAPU_BUS]
+        fuel_rate[j] = sig[S_FUEL]
+        infeasible_u[j] = code >= 10
+    battery_power = d.bus_power_w[:, None] - bus_in[None, :]
+    fuel = d.dt_s[:, None] * fuel_rate[None, :]
+    s, grid, ocv, r_dis, r_chg = b.packed()
+    bounds = np.array([b.capacity_c, b.soc_min, b.soc_max, b.max_discharge_current_a,
+                       b.max_charge_current_a, b.min_voltage_v, b.max_voltage_v, 0.0])
+    at_grid = (lambda table: np.array([interp1_clamped(x, grid, table) for x in soc_grid]))
+    return DPProblem(plant, soc_grid, control, np.ascontiguousarray(battery_power),
+                     np.ascontiguousarray(fuel), at_grid(ocv), at_grid(r_dis), at_grid(r_chg),
+                     bounds, d.dt_s.copy(), np.broadcast_to(infeasible_u, (n, nu)).copy())
+
+
+__all__ = ["DPProblem", "build_problem", "LEVELS"]

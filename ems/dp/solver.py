@@ -1,0 +1,305 @@
+"""The DP solver: backward induction, then a forward re-simulation on the true state.
+
+``solve(vehicle, cycle)`` returns the cycle-optimal fuel (the lower bound
+every supervisor is measured against) together with a real trajectory of
+the plant: the forward pass applies the optimal policy, interpolated at the
+true (not snapped) SOC, through the same ``plant_step`` the simulator uses.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Mapping
+
+import numpy as np
+from numba import njit
+
+from ems.cycles import DriveCycle, load as load_cycle
+from ems.dp.kernels import backward_stage, backward_stage_numpy, boundary_lines
+from ems.dp.problem import DPProblem, build_problem
+from ems.errors import EmsInputError
+from ems.powertrains.plant import Plant, build_plant
+from ems.simulate import Result, resolve_vehicle, run
+
+#: Half-width of the final SOC window for an exact target [-].
+FINAL_TOLERANCE = 1e-3
+
+
+@dataclass(frozen=True, eq=False)
+class DPSolution:
+    """Outcome of a DP solve.
+
+    Attributes
+    ----------
+    bound_kg : float
+        Optimal cost of the backward pass at the initial SOC [kg of fuel].
+    result : Result
+        The forward re-simulation (a real plant trajectory); its KPIs are
+        the reported bound (fuel, final SOC, APU on-time).
+    final_window : tuple of float
+        SOC window imposed at the end [-].
+    runtime_s : float
+        Wall time of the backward pass [s].
+    grid : tuple of int
+        (Nx, Nu).
+    policy : ndarray (N, Nx) of uint16
+        Optimal control index per step and grid point.
+    """
+
+    bound_kg: float
+    result: Result
+    final_window: tuple
+    runtime_s: float
+    grid: tuple
+    method: str
+    policy: np.ndarray = field(repr=False)
+    cost_to_go: np.ndarray | None = field(default=None, repr=False)
+
+    @property
+    def kpis(self) -> Mapping:
+        """KPIs of the forward re-simulation."""
+        return self.result.kpis
+
+
+def _final_window(final_soc, soc0, battery) -> tuple[float, float]:
+    if isinstance(final_soc, str):
+        if final_soc == "initial":
+            return (soc0 - FINAL_TOLERANCE, soc0 + FINAL_TOLERANCE)
+        if final_soc == "free":
+            return (battery.soc_min, battery.soc_max)
+        try:
+            final_soc = float(final_soc)
+        except ValueError:
+            raise EmsInputError(f"final SOC must be 'initial', 'free', a number or a (low, "
+                                f"high) window, got {final_soc!r}",
+                                parameter="final_soc") from None
+    if np.ndim(final_soc) == 0:
+        x = float(final_soc)
+        window = (x - FINAL_TOLERANCE, x + FINAL_TOLERANCE)
+    else:
+        window = tuple(float(v) for v in final_soc)
+        if len(window) != 2 or window[0] > window[1]:
+            raise EmsInputError(f"final SOC window must be (low, high), got {final_soc!r}",
+                                parameter="final_soc")
+    if window[0] < battery.soc_min - 1e-12 or window[1] > battery.soc_max + 1e-12:
+        raise EmsInputError(f"final SOC window {window} leaves the battery's window "
+                            f"[{battery.soc_min}, {battery.soc_max}]", parameter="final_soc")
+    return window
+
+
+@njit(cache=True)
+def _backward_all(prob_power, prob_fuel, apu_bad, dt, bounds, grid0, dx, ocv, r_dis, r_chg,
+                  v_final, lo_x, lo_cost, hi_x, hi_cost, lo_clamped, hi_clamped, policy,
+                  keep_all, v_all):
+    n = dt.size
+    v_next = v_final.copy()
+    v_out = np.empty_like(v_next)
+    pol = np.empty(v_next.size, dtype=np.int64)
+    lo_v = lo_cost.copy()
+    hi_v = hi_cost.copy()
+    if keep_all:
+        v_all[n] = v_next
+    for k in range(n - 1, -1, -1):
+        backward_stage(v_next, lo_x[k + 1], lo_v[k + 1], hi_x[k + 1], hi_v[k + 1], grid0, dx,
+                       ocv, r_dis, r_chg, prob_power[k], prob_fuel[k], apu_bad[k], dt[k], bounds,
+                       v_out, pol)
+        for i in range(pol.size):
+            policy[k, i] = pol[i]
+        # A clamped boundary sits on the grid edge: its cost is the grid's.
+        if lo_clamped[k]:
+            lo_v[k] = v_out[0]
+        if hi_clamped[k]:
+            hi_v[k] = v_out[v_out.size - 1]
+        if keep_all:
+            v_all[k] = v_out
+        v_next, v_out = v_out, v_next
+    return v_next, lo_v, hi_v
+
+
+def backward(problem: DPProblem, window, *, terminal_cost=None, method="boundary",
+             implementation="numba", keep_cost_to_go=False):
+    """Backward induction; returns (V_0, policy, boundary data, cost-to-go or None).
+
+    Parameters
+    ----------
+    problem : DPProblem
+    window : (float, float)
+        Final SOC window [-].
+    terminal_cost : callable, optional
+        Cost [kg] of ending at SOC x, for a free final SOC.
+    method : {"boundary", "naive"}
+        Boundary-line interpolation near the final constraint, or the plain
+        grid interpolation (infeasible grid values spread to whole cells).
+    implementation : {"numba", "numpy"}
+        The compiled kernel or the vectorised NumPy reference.
+    """
+    if method not in ("boundary", "naive"):
+        raise EmsInputError(f"method must be 'boundary' or 'naive', got {method!r}",
+                            parameter="method")
+    if implementation not in ("numba", "numpy"):
+        raise EmsInputError(f"implementation must be 'numba' or 'numpy', got {implementation!r}",
+                            parameter="implementation")
+    n, nx, nu = problem.shape
+    grid = problem.soc_grid
+    grid0, dx = float(grid[0]), float(grid[1] - grid[0])
+    b = problem.plant.vehicle.battery
+    s, bgrid, bocv, brd, brc = b.packed()
+    lo_x = np.empty(n + 1)
+    hi_x = np.empty(n + 1)
+    lo_cost = np.empty(n + 1)
+    hi_cost = np.empty(n + 1)
+    lo_clamped = np.zeros(n + 1, dtype=np.bool_)
+    hi_clamped = np.zeros(n + 1, dtype=np.bool_)
+    crossed = boundary_lines(window[0], window[1], problem.battery_power_w, problem.fuel_kg,
+                             problem.dt_s, problem.bounds, bgrid, bocv, brd, brc, lo_x, hi_x,
+                             lo_cost, hi_cost, lo_clamped, hi_clamped)
+    if crossed >= 0:
+        t = problem.plant.demand.time_s[crossed]
+        raise EmsInputError(
+            f"no trajectory meets the final SOC window {window}: from step {crossed + 1} "
+            f"(t = {t:g} s) the lowest SOC that full APU power ({problem.control_w[-1]:.0f} W) "
+            f"brings back into the window ({lo_x[crossed]:.4f}) is above the highest that "
+            f"battery-only driving brings down into it ({hi_x[crossed]:.4f}); the APU "
+            "cannot make up the charge the rest of the cycle draws, or the window is too "
+            "narrow", parameter="final_soc")
+    terminal = np.zeros(nx) if terminal_cost is None else np.asarray(terminal_cost(grid), float)
+    v_final = np.where((grid >= window[0] - 1e-12) & (grid <= window[1] + 1e-12), terminal,
+                       np.inf)
+    if terminal_cost is not None:
+        lo_cost[n] = float(terminal_cost(np.array([window[0]]))[0])
+        hi_cost[n] = float(terminal_cost(np.array([window[1]]))[0])
+        # Costs along the lines include the terminal cost at their end.
+        lo_cost[:n] += lo_cost[n]
+        hi_cost[:n] += hi_cost[n]
+    if method == "naive":
+        # Plain grid: the "boundary" is the grid edge, valued by the grid.
+        lo_x[:] = grid[0]
+        hi_x[:] = grid[-1]
+        lo_clamped[:] = True
+        hi_clamped[:] = True
+        lo_cost[n] = v_final[0]
+        hi_cost[n] = v_final[-1]
+    policy = np.empty((n, nx), dtype=np.uint16)
+    v_all = np.empty((n + 1, nx) if keep_cost_to_go else (1, 1))
+    if implementation == "numba":
+        v0, lo_v, hi_v = _backward_all(problem.battery_power_w, problem.fuel_kg,
+                                       problem.apu_infeasible, problem.dt_s, problem.bounds,
+                                       grid0, dx, problem.ocv_v, problem.r_discharge_ohm,
+                                       problem.r_charge_ohm, v_final, lo_x, lo_cost, hi_x,
+                                       hi_cost, lo_clamped, hi_clamped, policy,
+                                       keep_cost_to_go, v_all)
+    else:
+        v_next = v_final.copy()
+        lo_v, hi_v = lo_cost.copy(), hi_cost.copy()
+        if keep_cost_to_go:
+            v_all[n] = v_next
+        for k in range(n - 1, -1, -1):
+            v_out, pol = backward_stage_numpy(
+                v_next, lo_x[k + 1], lo_v[k + 1], hi_x[k + 1], hi_v[k + 1], grid0, dx,
+                problem.ocv_v, problem.r_discharge_ohm, problem.r_charge_ohm,
+                problem.battery_power_w[k], problem.fuel_kg[k], problem.apu_infeasible[k],
+                problem.dt_s[k], problem.bounds)
+            policy[k] = pol
+            if lo_clamped[k]:
+                lo_v[k] = v_out[0]
+            if hi_clamped[k]:
+                hi_v[k] = v_out[-1]
+            if keep_cost_to_go:
+                v_all[k] = v_out
+            v_next = v_out
+        v0 = v_next
+    lines = dict(lo_x=lo_x, hi_x=hi_x, lo_v=lo_v, hi_v=hi_v)
+    return v0, policy, lines, (v_all if keep_cost_to_go else None)
+
+
+class DPPolicy:
+    """The optimal policy as a supervisor: interpolated at the true SOC.
+
+    Between two grid points the APU power is interpolated linearly; between
+    a boundary line and the first grid point inside, toward the line's
+    control (full APU power on the lower line, off on the upper).
+    """
+
+    name = "dp"
+
+    def __init__(self, problem: DPProblem, policy, lines):
+        self.problem = problem
+        self.policy = policy
+        self.lines = lines
+
+    def reset(self, plant, initial_soc):
+        pass
+
+    def step(self, obs):
+        p = self.problem
+        k = obs.k
+        grid = p.soc_grid
+        control = p.control_w
+        lo, hi = self.lines["lo_x"][k], self.lines["hi_x"][k]
+        x = min(max(obs.soc, lo), hi)
+        dx = grid[1] - grid[0]
+        i = int(np.clip(np.floor((x - grid[0]) / dx), 0, grid.size - 2))
+        xl, xr = grid[i], grid[i + 1]
+        ul, ur = control[self.policy[k, i]], control[self.policy[k, i + 1]]
+        if xl < lo:
+            xl, ul = lo, control[-1]
+        if xr > hi:
+            xr, ur = hi, 0.0
+        w = 0.0 if xr <= xl else (x - xl) / (xr - xl)
+        power = ul + w * (ur - ul)
+        # Snap tiny interpolated powers to off: a genset or stack is either off
+        # or delivering at least its smallest grid level.
+        if power < 0.5 * control[1]:
+            return np.zeros(3)
+        return np.array([1.0, power, 0.0])
+
+
+def solve(vehicle, cycle, *, nx: int = 1001, nu: int = 101, final_soc="initial",
+          initial_soc=None, terminal_cost=None, method="boundary", implementation="numba",
+          keep_cost_to_go=False, plant: Plant | None = None) -> DPSolution:
+    """The cycle-optimal fuel of a series or fuel-cell hybrid (DP lower bound).
+
+    Parameters
+    ----------
+    vehicle : Vehicle, str or path
+    cycle : DriveCycle, str or path
+    nx, nu : int
+        SOC grid points and APU power levels.
+    final_soc : "initial", "free", float or (low, high)
+        Charge-sustaining (initial SOC, +-0.001), free within the battery
+        window (add ``terminal_cost``), a target SOC (+-0.001) or a window.
+    initial_soc : float, optional
+        Default: the vehicle's.
+    terminal_cost : callable, optional
+        Cost [kg] of a final SOC (array -> array), for ``final_soc="free"``.
+    method : {"boundary", "naive"}
+        Final-constraint handling (see :func:`backward`).
+    implementation : {"numba", "numpy"}
+    keep_cost_to_go : bool
+        Keep V_k for every step (memory N x Nx); default only the policy.
+    """
+    vehicle = resolve_vehicle(vehicle)
+    if plant is None:
+        cycle = cycle if isinstance(cycle, DriveCycle) else load_cycle(cycle)
+        plant = build_plant(vehicle, cycle)
+    soc0 = vehicle.initial_soc if initial_soc is None else float(initial_soc)
+    problem = build_problem(plant, nx=nx, nu=nu)
+    window = _final_window(final_soc, soc0, vehicle.battery)
+    t0 = time.perf_counter()
+    v0, policy, lines, v_all = backward(problem, window, terminal_cost=terminal_cost,
+                                        method=method, implementation=implementation,
+                                        keep_cost_to_go=keep_cost_to_go)
+    runtime = time.perf_counter() - t0
+    grid = problem.soc_grid
+    if not lines["lo_x"][0] - 1e-12 <= soc0 <= lines["hi_x"][0] + 1e-12:
+        raise EmsInputError(f"initial SOC {soc0} is outside the set from which the final "
+                            f"window {window} can be reached: [{lines['lo_x'][0]:.4f}, "
+                            f"{lines['hi_x'][0]:.4f}]", parameter="initial_soc")
+    bound = float(np.interp(soc0, grid, v0))
+    if not np.isfinite(bound):
+        raise EmsInputError(f"no feasible trajectory from SOC {soc0} to the window {window} "
+                            "on this grid (battery current, voltage or SOC limits); try a finer "
+                            "SOC grid", parameter="nx")
+    result = run(plant, DPPolicy(problem, policy, lines), soc0, loop="python")
+    return DPSolution(bound, result, window, runtime, (nx, nu), method, policy, v_all)
