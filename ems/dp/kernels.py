@@ -35,40 +35,58 @@ INF = np.inf
 BOUNDARY_TOL = 1e-12
 
 
+@njit(cache=True, error_model="numpy")
+def cost_to_go_cells(v_next, lo_x, lo_v, hi_x, hi_v, grid0, dx, slope, offset):
+    """V_{k+1} as one linear piece per grid cell: V(x) = slope[c] x + offset[c].
+
+    Linear between grid values, and between a boundary line and the first
+    grid point inside it (to the line's exact cost); cells outside the band
+    or touching an infeasible value give inf. Returns the smallest finite
+    value (a lower bound used to prune controls).
+    """
+    nx = v_next.size
+    vmin = min(lo_v, hi_v)
+    for c in range(nx - 1):
+        xl = grid0 + c * dx
+        xr = xl + dx
+        vl = v_next[c]
+        vr = v_next[c + 1]
+        if xl < lo_x:
+            xl = lo_x
+            vl = lo_v
+        if xr > hi_x:
+            xr = hi_x
+            vr = hi_v
+        if xr <= xl or vl == INF or vr == INF:
+            slope[c] = 0.0
+            offset[c] = INF
+        else:
+            slope[c] = (vr - vl) / (xr - xl)
+            offset[c] = vl - slope[c] * xl
+            vmin = min(vmin, vl, vr)
+    return vmin
+
+
 @njit(cache=True, error_model="numpy", inline="always")
-def cost_to_go(x, grid0, dx, v_next, lo_x, lo_v, hi_x, hi_v):
-    """V_{k+1}(x): linear on the grid, to the boundary lines near the edges, inf outside."""
+def cost_to_go(x, grid0, inv_dx, ncell, slope, offset, lo_x, hi_x):
+    """V_{k+1}(x) from the cells of :func:`cost_to_go_cells`; inf outside the band."""
     if x < lo_x - BOUNDARY_TOL or x > hi_x + BOUNDARY_TOL:
         return INF
-    if x <= lo_x:
-        return lo_v
-    if x >= hi_x:
-        return hi_v
-    nx = v_next.size
-    f = (x - grid0) / dx
-    i = int(np.floor(f))
-    if i < 0:
-        i = 0
-    elif i > nx - 2:
-        i = nx - 2
-    xl = grid0 + i * dx
-    xr = xl + dx
-    vl = v_next[i]
-    vr = v_next[i + 1]
-    if xl < lo_x:
-        xl = lo_x
-        vl = lo_v
-    if xr > hi_x:
-        xr = hi_x
-        vr = hi_v
-    if vl == INF or vr == INF:
-        return INF
-    return vl + (x - xl) * (vr - vl) / (xr - xl)
+    xq = min(max(x, lo_x), hi_x)
+    c = int((xq - grid0) * inv_dx)
+    if c < 0:
+        c = 0
+    elif c > ncell - 1:
+        c = ncell - 1
+    return slope[c] * xq + offset[c]
 
 
 @njit(cache=True, error_model="numpy", inline="always")
 def next_soc(x, e, r_dis, r_chg, p, dt, bounds):
-    """SOC after one step at battery power ``p``, or -1 if infeasible."""
+    """SOC after one step at battery power ``p``; -2 above the SOC window, -1 otherwise infeasible.
+
+    NaN-free: every infeasible case returns a negative flag.
+    """
     r = r_dis if p >= 0.0 else r_chg
     if e * e - 4.0 * r * p < 0.0:
         return -1.0
@@ -79,31 +97,79 @@ def next_soc(x, e, r_dis, r_chg, p, dt, bounds):
     if voltage < bounds[5] or voltage > bounds[6]:
         return -1.0
     xn = x - current * dt / bounds[0]
-    if xn < bounds[1] - 1e-12 or xn > bounds[2] + 1e-12:
+    if xn > bounds[2] + 1e-12:
+        return -2.0
+    if xn < bounds[1] - 1e-12:
         return -1.0
     return xn
 
 
 @njit(cache=True, error_model="numpy", parallel=True)
 def backward_stage(v_next, lo_x, lo_v, hi_x, hi_v, grid0, dx, ocv, r_dis, r_chg, power, fuel,
-                   apu_bad, dt, bounds, v_out, policy_out):
-    """One stage of backward induction, parallel over the SOC grid."""
+                   apu_bad, dt, bounds, v_out, policy_out, band_lo=-INF, band_hi=INF):
+    """One stage of backward induction, parallel over the SOC grid.
+
+    Three exact prunings, which change the work but never the result:
+
+    * states outside this stage's boundary lines (``band_lo``, ``band_hi``)
+      cannot reach the final window: V = inf without evaluation;
+    * the next SOC rises with the APU power (less battery discharge), so the
+      controls landing inside the next band are one contiguous range: its
+      start is found by bisection and the scan stops past its end;
+    * controls come in order of non-decreasing fuel: once the remaining
+      fuel plus the smallest cost-to-go cannot beat the best found, stop.
+    """
     nx = ocv.size
     nu = power.size
+    ncell = nx - 1
+    slope = np.empty(ncell)
+    offset = np.empty(ncell)
+    vmin = cost_to_go_cells(v_next, lo_x, lo_v, hi_x, hi_v, grid0, dx, slope, offset)
+    inv_dx = 1.0 / dx
+    fuel_rest = np.empty(nu)
+    running = INF
+    for j in range(nu - 1, -1, -1):
+        if not apu_bad[j]:
+            running = min(running, fuel[j])
+        fuel_rest[j] = running
+    margin = 1e-9
     for i in prange(nx):
         x = grid0 + i * dx
         best = INF
         best_j = 0
-        for j in range(nu):
-            if apu_bad[j]:
-                continue
-            xn = next_soc(x, ocv[i], r_dis[i], r_chg[i], power[j], dt, bounds)
-            if xn < 0.0:
-                continue
-            c = fuel[j] + cost_to_go(xn, grid0, dx, v_next, lo_x, lo_v, hi_x, hi_v)
-            if c < best:
-                best = c
-                best_j = j
+        if x >= band_lo - margin and x <= band_hi + margin:
+            e = ocv[i]
+            # First control whose next SOC reaches the band (bisection).
+            a = 0
+            b = nu - 1
+            xb = next_soc_unbounded(x, e, r_dis[i], r_chg[i], power[b], dt, bounds)
+            if not (xb < lo_x - BOUNDARY_TOL):
+                while b - a > 1:
+                    m = (a + b) >> 1
+                    xm = next_soc_unbounded(x, e, r_dis[i], r_chg[i], power[m], dt, bounds)
+                    if xm < lo_x - BOUNDARY_TOL:
+                        a = m
+                    else:
+                        b = m
+                xa = next_soc_unbounded(x, e, r_dis[i], r_chg[i], power[a], dt, bounds)
+                start = a if xa >= lo_x - BOUNDARY_TOL else b
+                for j in range(start, nu):
+                    if fuel_rest[j] + vmin >= best:
+                        break
+                    if apu_bad[j]:
+                        continue
+                    xn = next_soc(x, e, r_dis[i], r_chg[i], power[j], dt, bounds)
+                    if xn < 0.0:
+                        if xn == -2.0:
+                            break
+                        continue
+                    if xn > hi_x + BOUNDARY_TOL:
+                        break
+                    c = fuel[j] + cost_to_go(xn, grid0, inv_dx, ncell, slope, offset, lo_x,
+                                             hi_x)
+                    if c < best:
+                        best = c
+                        best_j = j
         v_out[i] = best
         policy_out[i] = best_j
 
@@ -179,8 +245,11 @@ def next_soc_unbounded(x, e, r_dis, r_chg, p, dt, bounds):
 # ------------------------------------------------------------- reference
 def backward_stage_numpy(v_next, lo_x, lo_v, hi_x, hi_v, grid0, dx, ocv, r_dis, r_chg, power,
                          fuel, apu_bad, dt, bounds):
-    """The same stage as :func:`backward_stage`, vectorised over states x controls."""
+    """The same stage as :func:`backward_stage`, vectorised over states x controls (no pruning)."""
     nx = ocv.size
+    slope = np.empty(nx - 1)
+    offset = np.empty(nx - 1)
+    cost_to_go_cells(v_next, lo_x, lo_v, hi_x, hi_v, grid0, dx, slope, offset)
     x = grid0 + np.arange(nx) * dx
     p = power[None, :]
     r = np.where(p >= 0.0, r_dis[:, None], r_chg[:, None])
@@ -193,28 +262,11 @@ def backward_stage_numpy(v_next, lo_x, lo_v, hi_x, hi_v, grid0, dx, ocv, r_dis, 
     ok = ((disc >= 0.0) & (current <= bounds[3]) & (-current <= bounds[4])
           & (voltage >= bounds[5]) & (voltage <= bounds[6])
           & (xn >= bounds[1] - 1e-12) & (xn <= bounds[2] + 1e-12) & ~apu_bad[None, :])
-    ctg = np.full(xn.shape, np.inf)
     inside = ok & (xn >= lo_x - BOUNDARY_TOL) & (xn <= hi_x + BOUNDARY_TOL)
-    at_lo = inside & (xn <= lo_x)
-    at_hi = inside & (xn >= hi_x) & ~at_lo
-    mid = inside & ~at_lo & ~at_hi
-    f = (xn[mid] - grid0) / dx
-    i = np.clip(np.floor(f).astype(np.int64), 0, nx - 2)
-    xl = grid0 + i * dx
-    xr = xl + dx
-    vl = v_next[i]
-    vr = v_next[i + 1]
-    left = xl < lo_x
-    xl = np.where(left, lo_x, xl)
-    vl = np.where(left, lo_v, vl)
-    right = xr > hi_x
-    xr = np.where(right, hi_x, xr)
-    vr = np.where(right, hi_v, vr)
+    xq = np.clip(xn, lo_x, hi_x)
     with np.errstate(invalid="ignore"):
-        value = vl + (xn[mid] - xl) * (vr - vl) / (xr - xl)
-    ctg[mid] = np.where(np.isinf(vl) | np.isinf(vr), np.inf, value)
-    ctg[at_lo] = lo_v
-    ctg[at_hi] = hi_v
+        c = np.clip(((xq - grid0) * (1.0 / dx)).astype(np.int64), 0, nx - 2)
+        ctg = np.where(inside, slope[c] * xq + offset[c], np.inf)
     cost = np.where(ok, fuel[None, :] + ctg, np.inf)
     policy = np.argmin(cost, axis=1)
     return cost[np.arange(nx), policy], policy

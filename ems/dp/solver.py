@@ -103,7 +103,7 @@ def _backward_all(prob_power, prob_fuel, apu_bad, dt, bounds, grid0, dx, ocv, r_
     for k in range(n - 1, -1, -1):
         backward_stage(v_next, lo_x[k + 1], lo_v[k + 1], hi_x[k + 1], hi_v[k + 1], grid0, dx,
                        ocv, r_dis, r_chg, prob_power[k], prob_fuel[k], apu_bad[k], dt[k], bounds,
-                       v_out, pol)
+                       v_out, pol, lo_x[k], hi_x[k])
         for i in range(pol.size):
             policy[k, i] = pol[i]
         # A clamped boundary sits on the grid edge: its cost is the grid's.
