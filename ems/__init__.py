@@ -6,7 +6,10 @@ dependencies (casadi, cvxpy) are imported inside the functions that need them
 so that ``import ems`` stays fast.
 """
 
+from ems._jit_cache import ensure_consistent_cache
 from ems.errors import EmsInputError
+
+ensure_consistent_cache()
 
 __version__ = "0.1.0"
 

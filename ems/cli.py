@@ -141,6 +141,104 @@ def cmd_simulate(args) -> int:
     return 0
 
 
+DP_COLUMNS = (
+    ("vehicle", "vehicle", "{}"),
+    ("cycle", "cycle", "{}"),
+    ("nx", "Nx", "{}"),
+    ("nu", "Nu", "{}"),
+    ("final_soc_target", "target", "{}"),
+    ("fuel_l_per_100km", "bound [L/100km]", "{:.4f}"),
+    ("h2_g_per_km", "bound [g H2/km]", "{:.3f}"),
+    ("fuel_kg", "fuel [kg]", "{:.5f}"),
+    ("final_soc", "final SOC [-]", "{:.4f}"),
+    ("apu_on_fraction", "APU on [-]", "{:.3f}"),
+    ("apu_starts", "starts", "{}"),
+    ("runtime_s", "backward [s]", "{:.3f}"),
+)
+GAP_COLUMNS = (
+    ("comparison", "comparison", "{}"),
+    ("strategy_fuel", "strategy fuel", "{:.4f}"),
+    ("strategy_final_soc", "strategy final SOC", "{:.4f}"),
+    ("dp_fuel", "DP fuel", "{:.4f}"),
+    ("dp_final_soc", "DP final SOC", "{:.4f}"),
+    ("gap_percent", "gap [%]", "{:+.1f}"),
+)
+
+
+def _final_soc_arg(text):
+    if text in ("initial", "free"):
+        return text
+    try:
+        return float(text)
+    except ValueError:
+        raise EmsInputError(f"--final-soc must be initial, free or a number, got {text!r}",
+                            parameter="--final-soc") from None
+
+
+def cmd_dp(args) -> int:
+    from ems.dp import solve
+    from ems.dp.gap import fuel_kg, gap_to_optimum, grid_convergence
+
+    if args.convergence:
+        conv = grid_convergence(args.vehicle, args.cycle, final_soc=_final_soc_arg(
+            args.final_soc), initial_soc=args.initial_soc)
+        if args.json:
+            print(json.dumps(conv, indent=2))
+        else:
+            print(format_table([{**r, "error_percent": 100 * r["error_vs_extrapolated"]}
+                                for r in conv["rows"]],
+                               (("nx", "Nx", "{}"), ("nu", "Nu", "{}"),
+                                ("bound_kg", "bound [kg]", "{:.6f}"),
+                                ("fuel_kg", "forward fuel [kg]", "{:.6f}"),
+                                ("error_percent", "vs extrapolated [%]", "{:+.3f}"),
+                                ("runtime_s", "backward [s]", "{:.3f}"))))
+            print(f"extrapolated bound: {conv['extrapolated_kg']:.6f} kg (observed order "
+                  f"{conv['order']:.2f})")
+        return 0
+    start = None if args.start_cost_g is None else args.start_cost_g / 1000.0
+    sol = solve(args.vehicle, args.cycle, nx=args.nx, nu=args.nu,
+                final_soc=_final_soc_arg(args.final_soc), initial_soc=args.initial_soc,
+                start_cost_kg=start)
+    k = sol.kpis
+    row = {"vehicle": sol.result.vehicle, "cycle": sol.result.cycle, "nx": args.nx,
+           "nu": args.nu, "final_soc_target": args.final_soc, "bound_kg": sol.bound_kg,
+           "runtime_s": sol.runtime_s, **dict(k)}
+    payload = {"bound": row}
+    rows_gap = []
+    if args.compare:
+        from ems.simulate import simulate
+        run = simulate(args.vehicle, args.cycle, args.compare, initial_soc=args.initial_soc)
+        unit = "fuel_l_per_100km" if "fuel_l_per_100km" in k else "h2_g_per_km"
+        unequal = {"comparison": f"{args.compare} vs this bound (final SOC differs)",
+                   "strategy_fuel": run.kpis[unit], "strategy_final_soc": run.kpis["final_soc"],
+                   "dp_fuel": k[unit], "dp_final_soc": k["final_soc"],
+                   "gap_percent": 100 * (fuel_kg(run) / fuel_kg(sol.result) - 1)}
+        fair = gap_to_optimum(args.vehicle, args.cycle, args.compare, nx=args.nx, nu=args.nu,
+                              initial_soc=args.initial_soc)
+        equal = {"comparison": f"{args.compare} vs DP at its final SOC",
+                 "strategy_fuel": fair[f"strategy_{unit}"],
+                 "strategy_final_soc": fair["strategy_final_soc"], "dp_fuel": fair[f"dp_{unit}"],
+                 "dp_final_soc": fair["dp_final_soc"], "gap_percent": 100 * fair["gap"]}
+        rows_gap = [unequal, equal]
+        payload["gap"] = [{**r, "unit": unit} for r in rows_gap]
+        if args.plot:
+            from ems.plotting import plot_dp_comparison
+            plot_dp_comparison(sol.result, run, args.plot)
+    elif args.plot:
+        from ems.plotting import plot_result
+        plot_result(sol.result, args.plot)
+    if args.json:
+        print(json.dumps(payload, indent=2, default=float))
+    else:
+        print(format_table([row], [c for c in DP_COLUMNS if row.get(c[0]) is not None]))
+        if rows_gap:
+            print()
+            print(format_table(rows_gap, GAP_COLUMNS))
+        if args.plot:
+            print(f"plot written to {args.plot}")
+    return 0
+
+
 VEHICLE_COLUMNS = (("name", "vehicle", "{}"), ("kind", "kind", "{}"),
                    ("mass_kg", "mass [kg]", "{:.0f}"), ("description", "description", "{}"))
 
@@ -222,6 +320,29 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plot", metavar="FILE.png", help="plot speed, SOC, power split, APU on/off")
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.set_defaults(func=cmd_simulate)
+
+    p = sub.add_parser("dp", help="the cycle-optimal fuel (DP lower bound) and gaps to it",
+                       description="Grid dynamic programming over SOC (boundary-line final "
+                                   "constraint), forward re-simulation on the true state. "
+                                   "--compare STRATEGY adds its gap, both as published "
+                                   "comparisons do (whatever final SOC each ends at) and at "
+                                   "equal final SOC (DP re-solved at the strategy's).")
+    p.add_argument("--vehicle", default="series_phev", help="preset or TOML (default series_phev)")
+    p.add_argument("--cycle", default="NEDC", help="cycle name or file (default NEDC)")
+    p.add_argument("--nx", type=int, default=1001, help="SOC grid points (default 1001)")
+    p.add_argument("--nu", type=int, default=101, help="APU power levels (default 101)")
+    p.add_argument("--final-soc", default="initial",
+                   help="initial (charge sustaining, default), free, or a number")
+    p.add_argument("--initial-soc", type=float, default=None, help="initial SOC [-]")
+    p.add_argument("--start-cost-g", type=float, default=None,
+                   help="APU start cost [g of fuel]; makes APU on/off a state")
+    p.add_argument("--compare", metavar="STRATEGY", help="gap of a strategy to the optimum")
+    p.add_argument("--convergence", action="store_true",
+                   help="bound on successively finer grids and its extrapolation")
+    p.add_argument("--plot", metavar="FILE.png", help="optimal SOC and power split (against "
+                   "the --compare strategy's)")
+    p.add_argument("--json", action="store_true", help="print JSON instead of tables")
+    p.set_defaults(func=cmd_dp)
 
     p = sub.add_parser("vehicles", help="list the vehicle presets, or show one with sources",
                        description="Without arguments: list the presets. 'ems vehicles show "

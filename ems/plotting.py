@@ -59,3 +59,24 @@ def plot_result(result, path) -> Path:
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def plot_dp_comparison(optimal, other, path) -> Path:
+    """SOC and APU power of the DP optimum against another run, saved to ``path``."""
+    plt = _pyplot()
+    fig, axes = plt.subplots(2, 1, sharex=True, figsize=(9, 5.5))
+    axes[0].plot(optimal.time_s, optimal.soc, label="DP optimum")
+    axes[0].plot(other.time_s, other.soc, label=other.strategy)
+    axes[0].set_ylabel("SOC [-]")
+    axes[0].legend(fontsize=8)
+    axes[0].set_title(f"{optimal.vehicle} on {optimal.cycle}")
+    t = optimal.time_s[1:]
+    axes[1].plot(t, optimal.signals["apu_power_w"] / 1e3, lw=0.8, label="DP optimum")
+    axes[1].plot(t, other.signals["apu_power_w"] / 1e3, lw=0.8, label=other.strategy)
+    axes[1].set_ylabel("APU power [kW]")
+    axes[1].set_xlabel("time [s]")
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

@@ -62,10 +62,10 @@ class DPSolution:
         return self.result.kpis
 
 
-def _final_window(final_soc, soc0, battery) -> tuple[float, float]:
+def _final_window(final_soc, soc0, battery, tol=FINAL_TOLERANCE) -> tuple[float, float]:
     if isinstance(final_soc, str):
         if final_soc == "initial":
-            return (soc0 - FINAL_TOLERANCE, soc0 + FINAL_TOLERANCE)
+            return (soc0 - tol, soc0 + tol)
         if final_soc == "free":
             return (battery.soc_min, battery.soc_max)
         try:
@@ -76,7 +76,7 @@ def _final_window(final_soc, soc0, battery) -> tuple[float, float]:
                                 parameter="final_soc") from None
     if np.ndim(final_soc) == 0:
         x = float(final_soc)
-        window = (x - FINAL_TOLERANCE, x + FINAL_TOLERANCE)
+        window = (max(x - tol, battery.soc_min), min(x + tol, battery.soc_max))
     else:
         window = tuple(float(v) for v in final_soc)
         if len(window) != 2 or window[0] > window[1]:
@@ -117,8 +117,67 @@ def _backward_all(prob_power, prob_fuel, apu_bad, dt, bounds, grid0, dx, ocv, r_
     return v_next, lo_v, hi_v
 
 
+@njit(cache=True)
+def _backward_all_onoff(prob_power, prob_fuel, apu_bad, dt, bounds, grid0, dx, ocv, r_dis,
+                        r_chg, v_final, lo_x, lo_cost, hi_x, hi_cost, lo_clamped, hi_clamped,
+                        start_cost, stop_cost, policy_off, policy_on):
+    """Two layers (APU off / on at the start of the step) with start and stop costs.
+
+    From either layer, control 0 leads to the off layer and any other to
+    the on layer: V_off = min(B, A + start), V_on = min(B + stop, A), with B
+    the best of control 0 against V_off(k+1) and A the best of the others
+    against V_on(k+1), each one call of the single-layer stage.
+    """
+    n = dt.size
+    nx = v_final.size
+    nu = prob_power.shape[1]
+    v_off = v_final.copy()
+    v_on = v_final.copy()
+    a = np.empty(nx)
+    b = np.empty(nx)
+    pa = np.empty(nx, dtype=np.int64)
+    pb = np.empty(nx, dtype=np.int64)
+    only_off = np.ones(nu, dtype=np.bool_)
+    only_off[0] = False
+    # Layer values along the boundary lines: the lower line runs the APU
+    # (on layer), the upper line leaves it off.
+    lo_on = lo_cost.copy()
+    hi_off = hi_cost.copy()
+    for k in range(n - 1, -1, -1):
+        bad_on = apu_bad[k].copy()
+        bad_on[0] = True
+        bad_off = only_off | apu_bad[k]
+        lo_off_next = lo_on[k + 1] + (start_cost if k + 1 < n else 0.0)
+        hi_on_next = hi_off[k + 1] + (stop_cost if k + 1 < n else 0.0)
+        backward_stage(v_on, lo_x[k + 1], lo_on[k + 1], hi_x[k + 1], hi_on_next, grid0, dx, ocv,
+                       r_dis, r_chg, prob_power[k], prob_fuel[k], bad_on, dt[k], bounds, a, pa,
+                       lo_x[k], hi_x[k])
+        backward_stage(v_off, lo_x[k + 1], lo_off_next, hi_x[k + 1], hi_off[k + 1], grid0, dx,
+                       ocv, r_dis, r_chg, prob_power[k], prob_fuel[k], bad_off, dt[k], bounds,
+                       b, pb, lo_x[k], hi_x[k])
+        for i in range(nx):
+            if b[i] <= a[i] + start_cost:
+                v_off[i] = b[i]
+                policy_off[k, i] = 0
+            else:
+                v_off[i] = a[i] + start_cost
+                policy_off[k, i] = pa[i]
+            if b[i] + stop_cost < a[i]:
+                v_on[i] = b[i] + stop_cost
+                policy_on[k, i] = 0
+            else:
+                v_on[i] = a[i]
+                policy_on[k, i] = pa[i]
+        if lo_clamped[k]:
+            lo_on[k] = v_on[0]
+        if hi_clamped[k]:
+            hi_off[k] = v_off[nx - 1]
+    return v_off, v_on
+
+
 def backward(problem: DPProblem, window, *, terminal_cost=None, method="boundary",
-             implementation="numba", keep_cost_to_go=False):
+             implementation="numba", keep_cost_to_go=False, start_cost_kg=None,
+             stop_cost_kg=None):
     """Backward induction; returns (V_0, policy, boundary data, cost-to-go or None).
 
     Parameters
@@ -133,6 +192,10 @@ def backward(problem: DPProblem, window, *, terminal_cost=None, method="boundary
         grid interpolation (infeasible grid values spread to whole cells).
     implementation : {"numba", "numpy"}
         The compiled kernel or the vectorised NumPy reference.
+    start_cost_kg, stop_cost_kg : float, optional
+        Cost of starting / stopping the APU [kg of fuel]; when given, the
+        APU state (off/on) becomes a discrete state (numba only) and the
+        policy is returned as a pair (off layer, on layer).
     """
     if method not in ("boundary", "naive"):
         raise EmsInputError(f"method must be 'boundary' or 'naive', got {method!r}",
@@ -182,6 +245,18 @@ def backward(problem: DPProblem, window, *, terminal_cost=None, method="boundary
         hi_cost[n] = v_final[-1]
     policy = np.empty((n, nx), dtype=np.uint16)
     v_all = np.empty((n + 1, nx) if keep_cost_to_go else (1, 1))
+    if start_cost_kg is not None or stop_cost_kg is not None:
+        if implementation != "numba" or keep_cost_to_go:
+            raise EmsInputError("the on/off state is solved by the numba kernel only, without "
+                                "keeping the cost-to-go", parameter="implementation")
+        policy_on = np.empty((n, nx), dtype=np.uint16)
+        v_off, v_on = _backward_all_onoff(
+            problem.battery_power_w, problem.fuel_kg, problem.apu_infeasible, problem.dt_s,
+            problem.bounds, grid0, dx, problem.ocv_v, problem.r_discharge_ohm,
+            problem.r_charge_ohm, v_final, lo_x, lo_cost, hi_x, hi_cost, lo_clamped, hi_clamped,
+            float(start_cost_kg or 0.0), float(stop_cost_kg or 0.0), policy, policy_on)
+        lines = dict(lo_x=lo_x, hi_x=hi_x)
+        return v_off, (policy, policy_on), lines, v_on
     if implementation == "numba":
         v0, lo_v, hi_v = _backward_all(problem.battery_power_w, problem.fuel_kg,
                                        problem.apu_infeasible, problem.dt_s, problem.bounds,
@@ -225,7 +300,8 @@ class DPPolicy:
 
     def __init__(self, problem: DPProblem, policy, lines):
         self.problem = problem
-        self.policy = policy
+        # One policy, or (off layer, on layer) with the APU state as a state.
+        self.layers = policy if isinstance(policy, tuple) else (policy, policy)
         self.lines = lines
 
     def reset(self, plant, initial_soc):
@@ -241,7 +317,8 @@ class DPPolicy:
         dx = grid[1] - grid[0]
         i = int(np.clip(np.floor((x - grid[0]) / dx), 0, grid.size - 2))
         xl, xr = grid[i], grid[i + 1]
-        ul, ur = control[self.policy[k, i]], control[self.policy[k, i + 1]]
+        policy = self.layers[1 if obs.state[3] > 0.5 else 0]
+        ul, ur = control[policy[k, i]], control[policy[k, i + 1]]
         if xl < lo:
             xl, ul = lo, control[-1]
         if xr > hi:
@@ -257,7 +334,8 @@ class DPPolicy:
 
 def solve(vehicle, cycle, *, nx: int = 1001, nu: int = 101, final_soc="initial",
           initial_soc=None, terminal_cost=None, method="boundary", implementation="numba",
-          keep_cost_to_go=False, plant: Plant | None = None) -> DPSolution:
+          keep_cost_to_go=False, start_cost_kg=None, stop_cost_kg=None,
+          final_tolerance=FINAL_TOLERANCE, plant: Plant | None = None) -> DPSolution:
     """The cycle-optimal fuel of a series or fuel-cell hybrid (DP lower bound).
 
     Parameters
@@ -278,6 +356,10 @@ def solve(vehicle, cycle, *, nx: int = 1001, nu: int = 101, final_soc="initial",
     implementation : {"numba", "numpy"}
     keep_cost_to_go : bool
         Keep V_k for every step (memory N x Nx); default only the policy.
+    start_cost_kg, stop_cost_kg : float, optional
+        APU start and stop costs [kg]; make the APU state a discrete state.
+    final_tolerance : float
+        Half-width of the final window for an exact target [-].
     """
     vehicle = resolve_vehicle(vehicle)
     if plant is None:
@@ -285,11 +367,12 @@ def solve(vehicle, cycle, *, nx: int = 1001, nu: int = 101, final_soc="initial",
         plant = build_plant(vehicle, cycle)
     soc0 = vehicle.initial_soc if initial_soc is None else float(initial_soc)
     problem = build_problem(plant, nx=nx, nu=nu)
-    window = _final_window(final_soc, soc0, vehicle.battery)
+    window = _final_window(final_soc, soc0, vehicle.battery, final_tolerance)
     t0 = time.perf_counter()
     v0, policy, lines, v_all = backward(problem, window, terminal_cost=terminal_cost,
                                         method=method, implementation=implementation,
-                                        keep_cost_to_go=keep_cost_to_go)
+                                        keep_cost_to_go=keep_cost_to_go,
+                                        start_cost_kg=start_cost_kg, stop_cost_kg=stop_cost_kg)
     runtime = time.perf_counter() - t0
     grid = problem.soc_grid
     if not lines["lo_x"][0] - 1e-12 <= soc0 <= lines["hi_x"][0] + 1e-12:
@@ -302,4 +385,6 @@ def solve(vehicle, cycle, *, nx: int = 1001, nu: int = 101, final_soc="initial",
                             "on this grid (battery current, voltage or SOC limits); try a finer "
                             "SOC grid", parameter="nx")
     result = run(plant, DPPolicy(problem, policy, lines), soc0, loop="python")
+    if isinstance(policy, tuple):
+        policy = np.stack(policy)
     return DPSolution(bound, result, window, runtime, (nx, nu), method, policy, v_all)

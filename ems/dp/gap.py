@@ -1,0 +1,77 @@
+"""Gap analysis: a strategy against the DP optimum at the same final SOC, and grid convergence."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ems.dp.solver import solve
+from ems.errors import EmsInputError
+from ems.simulate import Result, resolve_vehicle, simulate
+
+#: Final-SOC half-window for a gap at equal final SOC [-] (0.01 % SOC: about 2 Wh on
+#: the 18 kWh seed 003 pack, well below the bounds' grid error).
+GAP_TOLERANCE = 1e-4
+
+
+def fuel_kg(result: Result) -> float:
+    """Fuel (or hydrogen) mass of a run [kg]."""
+    k = result.kpis
+    return k["fuel_kg"] if "fuel_kg" in k else k.get("h2_g", 0.0) / 1000.0
+
+
+def gap_to_optimum(vehicle, cycle, strategy, *, nx=1001, nu=101, initial_soc=None,
+                   tolerance=GAP_TOLERANCE, **strategy_params) -> dict:
+    """A strategy's fuel against the DP bound re-solved at the strategy's final SOC.
+
+    Returns
+    -------
+    dict
+        ``strategy_fuel_kg``, ``strategy_final_soc``, ``dp_fuel_kg`` (forward
+        re-simulation), ``dp_bound_kg`` (backward value), ``dp_final_soc``,
+        ``gap`` (strategy / DP - 1), and the fuel in the vehicle's unit
+        (``*_l_per_100km`` or ``*_g_per_km``).
+    """
+    vehicle = resolve_vehicle(vehicle)
+    run = simulate(vehicle, cycle, strategy, initial_soc=initial_soc, **strategy_params)
+    if not run.feasible:
+        raise EmsInputError(f"the strategy's run is infeasible ({run.kpis['first_infeasible']}); "
+                            "no gap at equal final SOC", parameter="strategy")
+    target = run.kpis["final_soc"]
+    dp = solve(vehicle, cycle, nx=nx, nu=nu, final_soc=target, initial_soc=initial_soc,
+               final_tolerance=tolerance)
+    s_kg, d_kg = fuel_kg(run), fuel_kg(dp.result)
+    out = {"strategy": run.strategy, "strategy_fuel_kg": s_kg, "strategy_final_soc": target,
+           "dp_fuel_kg": d_kg, "dp_bound_kg": dp.bound_kg, "dp_final_soc": dp.kpis["final_soc"],
+           "gap": (s_kg / d_kg - 1.0) if d_kg > 0 else (0.0 if s_kg == 0 else np.inf)}
+    unit = "fuel_l_per_100km" if "fuel_l_per_100km" in run.kpis else "h2_g_per_km"
+    out[f"strategy_{unit}"] = run.kpis[unit]
+    out[f"dp_{unit}"] = dp.kpis[unit]
+    return out
+
+
+def grid_convergence(vehicle, cycle, *, grids=((101, 21), (201, 41), (401, 81), (801, 101),
+                                               (1601, 101)), final_soc="initial",
+                     initial_soc=None) -> dict:
+    """The bound on successively finer SOC grids, and its Richardson extrapolation.
+
+    The SOC grid is refined by 2 at each level; assuming error ~ h^p, the
+    order p and the extrapolated bound follow from the last three levels.
+    Returns the rows (nx, nu, bound_kg, forward fuel_kg) and the estimate.
+    """
+    rows = []
+    for nx, nu in grids:
+        sol = solve(vehicle, cycle, nx=nx, nu=nu, final_soc=final_soc, initial_soc=initial_soc)
+        rows.append({"nx": nx, "nu": nu, "bound_kg": sol.bound_kg,
+                     "fuel_kg": fuel_kg(sol.result), "final_soc": sol.kpis["final_soc"],
+                     "runtime_s": sol.runtime_s})
+    b = np.array([r["bound_kg"] for r in rows])
+    extrapolated = float(b[-1])
+    order = float("nan")
+    if b.size >= 3:
+        d1, d2 = b[-2] - b[-3], b[-1] - b[-2]
+        if d1 != 0 and d2 != 0 and np.sign(d1) == np.sign(d2) and abs(d2) < abs(d1):
+            order = float(np.log2(d1 / d2))
+            extrapolated = float(b[-1] + d2 / (2 ** order - 1))
+    for r in rows:
+        r["error_vs_extrapolated"] = r["bound_kg"] / extrapolated - 1.0
+    return {"rows": rows, "extrapolated_kg": extrapolated, "order": order}
