@@ -121,8 +121,8 @@ class _Reminimiser:
 
 
 def solve_general(vehicle, cycle, *, nx=41, ny=9, nu=21, second="v_rc", second_range=None,
-                  final_soc="initial", initial_soc=None,
-                  final_tolerance=FINAL_TOLERANCE) -> DPSolution:
+                  soc_range=None, final_soc="initial", initial_soc=None,
+                  final_tolerance=FINAL_TOLERANCE, terminal_cost=None) -> DPSolution:
     """DP bound over SOC x a second continuous state with the full plant step.
 
     Parameters
@@ -136,7 +136,10 @@ def solve_general(vehicle, cycle, *, nx=41, ny=9, nu=21, second="v_rc", second_r
     second_range : (float, float), optional
         Grid range of the second state; default +-(R1 x the largest current)
         for the RC voltage, ambient .. ambient + 30 K for the temperature.
-    final_soc, initial_soc, final_tolerance :
+    soc_range : (float, float), optional
+        SOC span of the grid (default the battery window). A span that just
+        covers the reachable SOCs keeps the grid fine where it matters.
+    final_soc, initial_soc, final_tolerance, terminal_cost :
         As :func:`ems.dp.solve`.
     """
     vehicle = resolve_vehicle(vehicle)
@@ -162,7 +165,8 @@ def solve_general(vehicle, cycle, *, nx=41, ny=9, nu=21, second="v_rc", second_r
             second_range = (b.ambient_temp_k, b.ambient_temp_k + 30.0)
     soc0 = vehicle.initial_soc if initial_soc is None else float(initial_soc)
     window = _final_window(final_soc, soc0, b, final_tolerance)
-    soc_grid = np.linspace(b.soc_min, b.soc_max, nx)
+    lo, hi = (b.soc_min, b.soc_max) if soc_range is None else soc_range
+    soc_grid = np.linspace(max(lo, b.soc_min), min(hi, b.soc_max), nx)
     y_grid = np.linspace(second_range[0], second_range[1], ny)
     controls = np.linspace(0.0, plant.apu_max_power_w, nu)
     d = plant.demand
@@ -172,7 +176,9 @@ def solve_general(vehicle, cycle, *, nx=41, ny=9, nu=21, second="v_rc", second_r
     if not inside.any():
         raise EmsInputError(f"no SOC grid point lies in the final window {window}; widen it "
                             "or refine nx", parameter="final_soc")
-    v_all[n] = np.where(inside[:, None], 0.0, PENALTY_KG)
+    terminal = np.zeros(nx) if terminal_cost is None else np.asarray(terminal_cost(soc_grid),
+                                                                     float)
+    v_all[n] = np.where(inside, terminal, PENALTY_KG)[:, None] * np.ones((1, ny))
     policy = np.empty((n, nx, ny), dtype=np.uint16)
     base = plant.initial_state(soc0)
     t0 = time.perf_counter()

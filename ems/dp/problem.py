@@ -68,7 +68,7 @@ class DPProblem:
 
 
 def build_problem(plant: Plant, *, nx: int = 1001, nu: int = 101, soc_min=None,
-                  soc_max=None) -> DPProblem:
+                  soc_max=None, align_to=None) -> DPProblem:
     """Grids and the (step, control) / (state) split for ``plant``.
 
     Parameters
@@ -79,6 +79,10 @@ def build_problem(plant: Plant, *, nx: int = 1001, nu: int = 101, soc_min=None,
         SOC grid points and APU power levels (0 .. the APU's maximum).
     soc_min, soc_max : float, optional
         SOC window of the grid; default the battery's.
+    align_to : float, optional
+        A SOC (the initial one) that must be a grid point: the uniform grid
+        is shifted down by less than one spacing so that it is, and its top
+        point then lies up to one spacing below ``soc_max``.
     """
     v = plant.vehicle
     if not v.has_apu:
@@ -102,6 +106,13 @@ def build_problem(plant: Plant, *, nx: int = 1001, nu: int = 101, soc_min=None,
     lo = b.soc_min if soc_min is None else soc_min
     hi = b.soc_max if soc_max is None else soc_max
     soc_grid = np.linspace(lo, hi, nx)
+    if align_to is not None and lo <= align_to <= hi:
+        dx = soc_grid[1] - soc_grid[0]
+        start = align_to - np.floor((align_to - lo) / dx + 1e-9) * dx
+        soc_grid = start + dx * np.arange(nx)
+        soc_grid = soc_grid[soc_grid <= hi + 1e-12]
+        if soc_grid.size < 3:
+            raise EmsInputError("the SOC window holds fewer than 3 grid points", parameter="nx")
     control = np.linspace(0.0, plant.apu_max_power_w, nu)
     d = plant.demand
     n = d.n_steps

@@ -16,14 +16,18 @@ import numpy as np
 from numba import njit
 
 from ems.cycles import DriveCycle, load as load_cycle
-from ems.dp.kernels import backward_stage, backward_stage_numpy, boundary_lines
+from ems.components.interpolation import interp1_clamped
+from ems.dp.kernels import (backward_stage, backward_stage_numpy, boundary_lines, cost_to_go,
+                            cost_to_go_cells, next_soc)
 from ems.dp.problem import DPProblem, build_problem
 from ems.errors import EmsInputError
 from ems.powertrains.plant import Plant, build_plant
 from ems.simulate import Result, resolve_vehicle, run
 
-#: Half-width of the final SOC window for an exact target [-].
-FINAL_TOLERANCE = 1e-3
+#: Half-width of the final SOC window for an exact target [-]: 0.02 % SOC,
+#: about 4 Wh on the 18 kWh seed 003 pack (about 1 g of fuel, 0.3 % of an
+#: NEDC bound), so that "charge sustaining" does not lend the optimum charge.
+FINAL_TOLERANCE = 2e-4
 
 
 @dataclass(frozen=True, eq=False)
@@ -288,6 +292,65 @@ def backward(problem: DPProblem, window, *, terminal_cost=None, method="boundary
     return v0, policy, lines, (v_all if keep_cost_to_go else None)
 
 
+@njit(cache=True, error_model="numpy")
+def _best_control(x, soc_grid_b, ocv_b, rdis_b, rchg_b, power, fuel, apu_bad, dt, bounds,
+                  v_next, lo_x, lo_v, hi_x, hi_v, grid0, dx):
+    """Bellman minimisation at a true (off-grid) SOC; -1 when nothing is feasible."""
+    e = interp1_clamped(x, soc_grid_b, ocv_b)
+    rd = interp1_clamped(x, soc_grid_b, rdis_b)
+    rc = interp1_clamped(x, soc_grid_b, rchg_b)
+    ncell = v_next.size - 1
+    slope = np.empty(ncell)
+    offset = np.empty(ncell)
+    cost_to_go_cells(v_next, lo_x, lo_v, hi_x, hi_v, grid0, dx, slope, offset)
+    best = np.inf
+    best_j = -1
+    for j in range(power.size):
+        if apu_bad[j]:
+            continue
+        xn = next_soc(x, e, rd, rc, power[j], dt, bounds)
+        if xn < 0.0:
+            continue
+        c = fuel[j] + cost_to_go(xn, grid0, 1.0 / dx, ncell, slope, offset, lo_x, hi_x)
+        if c < best:
+            best = c
+            best_j = j
+    return best_j
+
+
+class DPReminimiser:
+    """Forward pass that re-minimises the Bellman equation at the true SOC.
+
+    Uses the stored cost-to-go of every stage (N x Nx values); the control
+    is always one of the grid's APU levels and the state is never snapped,
+    so the trajectory is the plant's own.
+    """
+
+    name = "dp"
+
+    def __init__(self, problem: DPProblem, v_all, lines):
+        self.problem, self.v_all, self.lines = problem, v_all, lines
+        b = problem.plant.vehicle.battery
+        _, self.bgrid, self.bocv, self.brd, self.brc = b.packed()
+
+    def reset(self, plant, initial_soc):
+        pass
+
+    def step(self, obs):
+        p, k, lines = self.problem, obs.k, self.lines
+        g = p.soc_grid
+        j = _best_control(obs.soc, self.bgrid, self.bocv, self.brd, self.brc,
+                          p.battery_power_w[k], p.fuel_kg[k], p.apu_infeasible[k], p.dt_s[k],
+                          p.bounds, self.v_all[k + 1], lines["lo_x"][k + 1],
+                          lines["lo_v"][k + 1], lines["hi_x"][k + 1], lines["hi_v"][k + 1],
+                          g[0], g[1] - g[0])
+        if j < 0:
+            # Off the feasible band (round-off at its edge): steer back to it.
+            j = p.control_w.size - 1 if obs.soc < lines["lo_x"][k] else 0
+        power = p.control_w[j]
+        return np.array([1.0 if power > 0 else 0.0, power, 0.0])
+
+
 class DPPolicy:
     """The optimal policy as a supervisor: interpolated at the true SOC.
 
@@ -334,8 +397,9 @@ class DPPolicy:
 
 def solve(vehicle, cycle, *, nx: int = 1001, nu: int = 101, final_soc="initial",
           initial_soc=None, terminal_cost=None, method="boundary", implementation="numba",
-          keep_cost_to_go=False, start_cost_kg=None, stop_cost_kg=None,
-          final_tolerance=FINAL_TOLERANCE, plant: Plant | None = None) -> DPSolution:
+          keep_cost_to_go=None, start_cost_kg=None, stop_cost_kg=None,
+          final_tolerance=FINAL_TOLERANCE, forward="reminimise",
+          plant: Plant | None = None) -> DPSolution:
     """The cycle-optimal fuel of a series or fuel-cell hybrid (DP lower bound).
 
     Parameters
@@ -345,8 +409,9 @@ def solve(vehicle, cycle, *, nx: int = 1001, nu: int = 101, final_soc="initial",
     nx, nu : int
         SOC grid points and APU power levels.
     final_soc : "initial", "free", float or (low, high)
-        Charge-sustaining (initial SOC, +-0.001), free within the battery
-        window (add ``terminal_cost``), a target SOC (+-0.001) or a window.
+        Charge-sustaining (initial SOC +- ``final_tolerance``), free within the
+        battery window (add ``terminal_cost``), a target SOC (+- the same)
+        or a window.
     initial_soc : float, optional
         Default: the vehicle's.
     terminal_cost : callable, optional
@@ -354,8 +419,14 @@ def solve(vehicle, cycle, *, nx: int = 1001, nu: int = 101, final_soc="initial",
     method : {"boundary", "naive"}
         Final-constraint handling (see :func:`backward`).
     implementation : {"numba", "numpy"}
-    keep_cost_to_go : bool
-        Keep V_k for every step (memory N x Nx); default only the policy.
+    keep_cost_to_go : bool, optional
+        Keep V_k for every step (memory N x Nx x 8 bytes, 9 MB for NEDC at
+        Nx = 1001); default: when the forward pass needs it.
+    forward : {"reminimise", "policy"}
+        Forward pass: re-minimise the Bellman equation at the true SOC with
+        the stored cost-to-go (default; exact controls of the grid), or
+        interpolate the stored policy (needs only the N x Nx uint16 policy;
+        used with APU start costs).
     start_cost_kg, stop_cost_kg : float, optional
         APU start and stop costs [kg]; make the APU state a discrete state.
     final_tolerance : float
@@ -366,8 +437,19 @@ def solve(vehicle, cycle, *, nx: int = 1001, nu: int = 101, final_soc="initial",
         cycle = cycle if isinstance(cycle, DriveCycle) else load_cycle(cycle)
         plant = build_plant(vehicle, cycle)
     soc0 = vehicle.initial_soc if initial_soc is None else float(initial_soc)
-    problem = build_problem(plant, nx=nx, nu=nu)
+    problem = build_problem(plant, nx=nx, nu=nu, align_to=soc0)
     window = _final_window(final_soc, soc0, vehicle.battery, final_tolerance)
+    if forward not in ("reminimise", "policy"):
+        raise EmsInputError(f"forward must be 'reminimise' or 'policy', got {forward!r}",
+                            parameter="forward")
+    layered = start_cost_kg is not None or stop_cost_kg is not None
+    if layered:
+        forward = "policy"
+    if keep_cost_to_go is None:
+        keep_cost_to_go = forward == "reminimise"
+    if forward == "reminimise" and not keep_cost_to_go:
+        raise EmsInputError("the re-minimising forward pass needs keep_cost_to_go=True",
+                            parameter="keep_cost_to_go")
     t0 = time.perf_counter()
     v0, policy, lines, v_all = backward(problem, window, terminal_cost=terminal_cost,
                                         method=method, implementation=implementation,
@@ -375,16 +457,27 @@ def solve(vehicle, cycle, *, nx: int = 1001, nu: int = 101, final_soc="initial",
                                         start_cost_kg=start_cost_kg, stop_cost_kg=stop_cost_kg)
     runtime = time.perf_counter() - t0
     grid = problem.soc_grid
-    if not lines["lo_x"][0] - 1e-12 <= soc0 <= lines["hi_x"][0] + 1e-12:
-        raise EmsInputError(f"initial SOC {soc0} is outside the set from which the final "
-                            f"window {window} can be reached: [{lines['lo_x'][0]:.4f}, "
-                            f"{lines['hi_x'][0]:.4f}]", parameter="initial_soc")
+    if soc0 < lines["lo_x"][0] - 1e-12:
+        raise EmsInputError(f"no trajectory meets the final SOC window {window}: from step 1 "
+                            f"(t = {plant.demand.time_s[0]:g} s) even the APU at full power "
+                            f"({problem.control_w[-1]:.0f} W) all along cannot bring SOC "
+                            f"{soc0} there; it needs at least {lines['lo_x'][0]:.4f} at the "
+                            "start", parameter="final_soc")
+    if soc0 > lines["hi_x"][0] + 1e-12:
+        raise EmsInputError(f"no trajectory meets the final SOC window {window}: from step 1 "
+                            f"driving on the battery alone (APU off) cannot bring SOC {soc0} "
+                            f"down there; it needs at most {lines['hi_x'][0]:.4f} at the start",
+                            parameter="final_soc")
     bound = float(np.interp(soc0, grid, v0))
     if not np.isfinite(bound):
         raise EmsInputError(f"no feasible trajectory from SOC {soc0} to the window {window} "
                             "on this grid (battery current, voltage or SOC limits); try a finer "
                             "SOC grid", parameter="nx")
-    result = run(plant, DPPolicy(problem, policy, lines), soc0, loop="python")
+    if forward == "reminimise":
+        supervisor = DPReminimiser(problem, v_all, lines)
+    else:
+        supervisor = DPPolicy(problem, policy, lines)
+    result = run(plant, supervisor, soc0, loop="python")
     if isinstance(policy, tuple):
         policy = np.stack(policy)
     return DPSolution(bound, result, window, runtime, (nx, nu), method, policy, v_all)

@@ -1,0 +1,186 @@
+"""The DP solver: against exhaustive search, its NumPy reference, strategies and invariants."""
+
+import itertools
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from ems import cycles
+from ems.cycles import DriveCycle
+from ems.cycles.construct import Operation, trace_from_operations
+from ems.dp import backward, build_problem, solve, solve_general
+from ems.dp.gap import fuel_kg, gap_to_optimum
+from ems.dp.solver import _final_window
+from ems.errors import EmsInputError
+from ems.powertrains import build_plant
+from ems.presets import load_vehicle
+
+PHEV = load_vehicle("series_phev")
+
+
+def tiny_cycle():
+    t = np.arange(6.0)
+    return DriveCycle("tiny", t, np.array([10, 11, 12, 13, 14, 15.0]))
+
+
+def test_dp_equals_exhaustive_search_on_a_tiny_problem():
+    """5 steps, 4 APU levels: 4^5 control sequences enumerated through the plant step.
+
+    Free final SOC with a linear terminal cost (8 kg per unit of SOC below
+    the start) so that the optimum mixes controls. On a fine SOC grid the
+    DP value at the initial SOC equals the enumerated optimum to 1e-4
+    (the grid interpolation error), and it picks the same first control.
+    """
+    plant = build_plant(PHEV, tiny_cycle())
+    nu, x0, lam = 4, 0.45, 8.0
+    controls = np.linspace(0, plant.apu_max_power_w, nu)
+    best, first = np.inf, None
+    for seq in itertools.product(range(nu), repeat=plant.demand.n_steps):
+        x, cost = plant.initial_state(x0), 0.0
+        for k, j in enumerate(seq):
+            x, sig, code = plant.step(x, [float(j > 0), controls[j], 0.0], k)
+            assert code == 0
+            cost += sig["fuel_rate_kg_s"] * plant.demand.dt_s[k]
+        cost += lam * (x0 - x[0])
+        if cost < best:
+            best, first = cost, seq[0]
+    sol = solve(PHEV, tiny_cycle(), nx=4001, nu=nu, final_soc="free", initial_soc=x0,
+                terminal_cost=lambda x: lam * (x0 - x))
+    assert sol.bound_kg == pytest.approx(best, rel=1e-4)
+    assert sol.policy[0, np.argmin(np.abs(build_problem(
+        plant, nx=4001, nu=nu, align_to=x0).soc_grid - x0))] == first
+
+
+@pytest.mark.parametrize("final", ["initial", "free", 0.42])
+def test_numba_kernel_equals_numpy_reference(final):
+    """Same recursion, same arithmetic: identical policy and cost-to-go."""
+    plant = build_plant(PHEV, cycles.load("ECE15"))
+    problem = build_problem(plant, nx=121, nu=31, align_to=0.45)
+    window = _final_window(final, 0.45, PHEV.battery)
+    v_nb, pol_nb, _, _ = backward(problem, window, implementation="numba")
+    v_np, pol_np, _, _ = backward(problem, window, implementation="numpy")
+    np.testing.assert_array_equal(pol_nb, pol_np)
+    np.testing.assert_array_equal(v_nb, v_np)
+
+
+def test_boundary_lines_remove_the_naive_grid_error():
+    """Charge-sustaining ECE-15 on a coarse grid, against a fine-grid reference.
+
+    The naive scheme lets an infeasible grid value spoil every cell it
+    touches, which near the final constraint overestimates the cost (or
+    finds no solution); the boundary-line scheme interpolates to the exact
+    cost of the extreme trajectories and lands much closer.
+    """
+    cycle = cycles.load("EUDC")
+    window = dict(final_soc=(0.449, 0.451))
+    ref = solve(PHEV, cycle, nx=4001, nu=61, **window).bound_kg
+    coarse_boundary = solve(PHEV, cycle, nx=401, nu=61, **window).bound_kg
+    with pytest.raises(EmsInputError, match="no feasible trajectory"):
+        # The naive grid loses the whole 2e-3-wide window at this spacing (2.25e-3).
+        solve(PHEV, cycle, nx=401, nu=61, method="naive", **window)
+    fine_naive = solve(PHEV, cycle, nx=4001, nu=61, method="naive", **window).bound_kg
+    fine_boundary_err = 0.0
+    assert abs(coarse_boundary / ref - 1) < 0.05
+    # At the reference spacing the naive scheme still sits above the boundary one.
+    assert fine_naive > ref * (1 + 1e-4) + fine_boundary_err
+
+
+def random_cycle(seed):
+    rng = np.random.default_rng(seed)
+    ops, speed = [], 0.0
+    for _ in range(6):
+        target = float(rng.uniform(5, 18))
+        ops.append(Operation("accelerate", abs(target - speed) / 0.6 + 1, target))
+        ops.append(Operation("steady", float(rng.uniform(5, 40)), target))
+        speed = target
+    ops.append(Operation("decelerate", speed / 1.0 + 1, 0.0))
+    t, v, _ = trace_from_operations(ops)
+    return DriveCycle(f"random{seed}", t, v)
+
+
+@pytest.mark.parametrize("seed", range(4))
+@pytest.mark.parametrize("strategy, params", [
+    ("thermostatic", {"threshold_fraction": 1.0}),
+    ("battery_only", {}),
+])
+def test_bound_is_never_above_a_strategy_at_the_same_final_soc(seed, strategy, params):
+    """Property: on random cycles, no supervisor beats the DP at its own final SOC.
+
+    Tolerance 1 % + 1 g: the grid DP is not an exact lower bound. Its
+    cost-to-go is interpolated between SOC grid points 1.1e-3 apart while
+    the final window is 2e-4 wide, so near the window the interpolation
+    overestimates by up to about a gram (measured on these cycles; the
+    battery-only supervisor, which ends exactly on the DP's upper boundary
+    line, is the worst case) and, away from it, by the grid error of
+    docs/validation.md (grid convergence).
+    """
+    gap = gap_to_optimum(PHEV, random_cycle(seed), strategy, nx=801, nu=61, **params)
+    allowed = gap["strategy_fuel_kg"] * 1.01 + 1e-3
+    assert gap["dp_fuel_kg"] <= allowed
+    assert gap["dp_bound_kg"] <= allowed
+    assert abs(gap["dp_final_soc"] - gap["strategy_final_soc"]) < 5e-4
+
+
+def test_two_state_solver_agrees_with_the_soc_only_solver():
+    """On an internal-resistance battery the RC state is inert: both solvers agree.
+
+    UDDS first 200 s, free final SOC with a linear terminal cost (no hard
+    edge, where the two-state solver's penalty method would differ), on
+    grids of similar SOC spacing; tolerance 2 % (different grids; in
+    practice both forward passes pick the same controls).
+    """
+    cycle = cycles.load("UDDS").slice(0, 200)
+    cost = (lambda x: 4.0 * (0.45 - x))   # 4 kg per unit SOC: the optimum mixes on and off
+    one = solve(PHEV, cycle, nx=401, nu=21, final_soc="free", terminal_cost=cost,
+                initial_soc=0.45)
+    two = solve_general(PHEV, cycle, nx=201, ny=3, nu=21, final_soc="free", initial_soc=0.45,
+                        soc_range=(0.35, 0.55), terminal_cost=cost)
+    total = (lambda sol: fuel_kg(sol.result) + cost(np.array([sol.kpis["final_soc"]]))[0])
+    assert total(two) == pytest.approx(total(one), rel=0.02, abs=2e-4)
+
+
+def test_more_battery_or_less_mass_never_raises_the_bound():
+    """Monotonicity on the EUDC, charge sustaining within the same energy window.
+
+    The bigger battery gets a grid 1.5 times finer in SOC, so that both
+    grids have the same spacing in energy (the grid error scales with it),
+    and the same final window in energy. Tolerance 0.1 %, the grid error
+    at this spacing (docs/validation.md, grid convergence).
+    """
+    cycle = cycles.load("EUDC")
+    base = solve(PHEV, cycle, nx=801, nu=61, final_tolerance=3e-4).bound_kg
+    bigger = replace(PHEV, battery=replace(PHEV.battery, capacity_ah=1.5 * 141.0))
+    lighter = replace(PHEV, body=replace(PHEV.body, mass_kg=1200.0))
+    assert solve(bigger, cycle, nx=1201, nu=61, final_tolerance=2e-4).bound_kg <= base * 1.001
+    light = solve(lighter, cycle, nx=801, nu=61, final_tolerance=3e-4).bound_kg
+    assert light < base
+
+
+def test_forward_pass_is_a_real_plant_trajectory():
+    sol = solve(PHEV, "NEDC", nx=401, nu=41)
+    r = sol.result
+    assert r.feasible
+    lo, hi = sol.final_window
+    assert lo - 2e-3 <= r.kpis["final_soc"] <= hi + 2e-3
+    # The reported fuel is the forward run's, within 2 % of the backward value.
+    assert fuel_kg(r) == pytest.approx(sol.bound_kg, rel=0.02)
+
+
+def test_start_cost_makes_fewer_starts():
+    free = solve(PHEV, "NEDC", nx=401, nu=41, start_cost_kg=0.0)
+    costly = solve(PHEV, "NEDC", nx=401, nu=41, start_cost_kg=0.02)
+    assert costly.kpis["apu_starts"] < free.kpis["apu_starts"]
+    assert costly.bound_kg > free.bound_kg
+
+
+def test_infeasible_target_says_when_and_why():
+    with pytest.raises(EmsInputError, match=r"from step \d+ \(t = .*APU"):
+        solve(PHEV, "ECE15", nx=101, nu=21, final_soc=0.95)
+
+
+def test_dp_needs_an_apu_and_a_fitting_battery():
+    with pytest.raises(EmsInputError, match="needs an APU"):
+        solve("bev", "NEDC", nx=51, nu=11)
+    with pytest.raises(EmsInputError, match="solve_general"):
+        solve("microcab_h2ev", "ECE15", nx=51, nu=11)
