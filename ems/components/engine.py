@@ -283,8 +283,20 @@ def genset_point(speed, gen_torque, trans, gw, gt, gtab, glw, glt, es, ew, et, e
     engine_torque = (gen_torque + p0_over_w) / (eff * ratio)
     engine_speed = ratio * speed
     fuel = engine_fuel_power_w(engine_speed, engine_torque, es, ew, et, efuel)
-    ok = (gen_torque <= interp1(speed, glw, glt) * (1 + 1e-9) + 1e-9 and speed <= gmax * (1 + 1e-9)
-          and engine_feasible(engine_speed, engine_torque, es, elw, elt))
+    # The QSS block charges only the idle fuel for any torque up to
+    # P_idle / w_idle at idle speed (2600 W for up to 25 N m here): fine for a
+    # vehicle's engine idling, but it would let a genset deliver 2.4 kW for
+    # 2.6 kW of fuel. A genset's engine burns at least what its map says.
+    w_sat = max(engine_speed, es[0])
+    t_sat = max(engine_torque, es[2])
+    fuel = max(fuel, es[3] * max(interp2(w_sat, t_sat, ew, et, efuel), 0.0) + es[4])
+    # The QSS block puts the engine in fuel cut-off below T_cutoff, which is
+    # right for a vehicle coasting, but an engine that drives a generator
+    # must burn fuel: such points are not operating points of a genset.
+    fuelled = engine_torque >= es[2] + 0.01
+    ok = (fuelled and gen_torque <= interp1(speed, glw, glt) * (1 + 1e-9) + 1e-9
+          and speed <= gmax * (1 + 1e-9) and engine_feasible(engine_speed, engine_torque, es, elw,
+                                                           elt))
     out[0] = p_el
     out[1] = fuel
     out[2] = engine_speed

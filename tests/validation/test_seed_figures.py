@@ -217,3 +217,67 @@ def test_seed000_charging_reduces_the_voltage_swing(agv_no_ac):
     alone = part_cycle_voltage_swing(simulate(agv_no_ac, cycle, "battery_only"), cycle)
     charged = part_cycle_voltage_swing(simulate(agv_no_ac, cycle, "fixed_power"), cycle)
     assert charged.mean() < alone.mean()
+
+
+# ------------------------------------------------------------ seed 003 DP
+def seed003_terminal_penalty_kg(soc, lam=10.0):
+    """Seed 003 eq. (14): lambda (Q_N - Q_0)^2 / (V_OC H_f rho_f), Q in A s, read as litres."""
+    q0 = 141.0 * 3600.0
+    return lam * ((soc - 0.45) * q0) ** 2 / (130.0 * 43.2e6 * 0.74) * 0.74
+
+
+def fuel_energy_floor_l_per_100km(vehicle, cycle, final_soc):
+    """Least fuel any controller can use: net bus energy at the genset's best efficiency.
+
+    A charge-sustaining run must make the cycle's net electrical energy
+    (motor and auxiliaries, regeneration included) from fuel, less what the
+    battery gives up by ending lower; battery losses only add to it.
+    """
+    from ems.components.engine import optimal_operating_line
+    from ems.powertrains import build_plant
+    plant = build_plant(vehicle, cycle)
+    d = plant.demand
+    bus_j = float(np.sum(d.bus_power_w * d.dt_s))
+    b = vehicle.battery
+    q = np.linspace(final_soc, 0.45, 50)
+    released_j = b.capacity_c * np.trapezoid(b.ocv(q), q)
+    line = optimal_operating_line(vehicle.genset)
+    best_eff = float(np.max(line.power_w / line.fuel_power_w))
+    fuel_kg = (bus_j - released_j) / best_eff / vehicle.genset.engine.fuel_lhv_j_per_kg
+    return fuel_kg / vehicle.genset.engine.fuel_density_kg_per_l / (d.distance_m / 1e5), best_eff
+
+
+def test_seed003_dp_bound_breaks_the_energy_balance(qss_dir, qss_nedc):
+    """Seed 003 Table 3: DP 1.285 L/100 km ending at about 44.8 % SOC.
+
+    No controller can use less than the energy floor: the cycle's net bus
+    energy, less the charge given up by ending at 44.8 %, made at the
+    genset's best efficiency. With the Otto map at its own efficiency
+    (genset at best 29 %) the floor is about 2.8 times the published bound;
+    even on the toolbox's literal maps (an engine 2.3 times more efficient
+    than its map, genset 64 %) it is 1.65. The published bound is below
+    both. Our DP on either reading stays above its floor.
+    """
+    consistent = with_qss_maps("series_phev", qss_dir, fuel_scales_with_displacement=True)
+    floor, eff = fuel_energy_floor_l_per_100km(consistent, qss_nedc, 0.448)
+    assert eff < 0.30
+    assert floor > 2.5 * 1.285
+    literal = with_qss_maps("series_phev", qss_dir)
+    floor_literal, eff_literal = fuel_energy_floor_l_per_100km(literal, qss_nedc, 0.448)
+    assert eff_literal > 0.6 and floor_literal > 1.285
+    from ems.dp import solve
+    for vehicle, f in ((consistent, floor), (literal, floor_literal)):
+        sol = solve(vehicle, qss_nedc, nx=401, nu=41)
+        assert sol.kpis["fuel_l_per_100km"] >= f
+
+
+@pytest.mark.xfail(strict=True, reason="seed 003 Table 3 DP (1.285 L/100 km) is below the energy "
+                   "floor of a map-consistent engine; on the toolbox's literal maps with the "
+                   "paper's own formulation we find 2.02 (docs/validation.md)")
+def test_seed003_dp_formulation_reproduces_published_bound(qss_dir, qss_nedc):
+    """Their formulation: 101 SOC points, 21 controls, quadratic terminal penalty (lambda 10)."""
+    from ems.dp import solve
+    literal = with_qss_maps("series_phev", qss_dir)
+    sol = solve(literal, qss_nedc, nx=101, nu=21, final_soc="free",
+                terminal_cost=seed003_terminal_penalty_kg)
+    assert sol.kpis["fuel_l_per_100km"] == pytest.approx(1.285, rel=0.10)
