@@ -68,16 +68,21 @@ def cost_to_go_cells(v_next, lo_x, lo_v, hi_x, hi_v, grid0, dx, slope, offset):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def cost_to_go(x, grid0, inv_dx, ncell, slope, offset, lo_x, hi_x):
+def cost_to_go(x, grid0, dx, ncell, slope, offset, lo_x, hi_x):
     """V_{k+1}(x) from the cells of :func:`cost_to_go_cells`; inf outside the band."""
     if x < lo_x - BOUNDARY_TOL or x > hi_x + BOUNDARY_TOL:
         return INF
     xq = min(max(x, lo_x), hi_x)
-    c = int((xq - grid0) * inv_dx)
+    c = int((xq - grid0) / dx)
     if c < 0:
         c = 0
     elif c > ncell - 1:
         c = ncell - 1
+    # The same cell as the backward pass: edges[c] <= xq < edges[c + 1].
+    while c > 0 and grid0 + dx * c > xq:
+        c -= 1
+    while c < ncell - 1 and grid0 + dx * (c + 1) <= xq:
+        c += 1
     return slope[c] * xq + offset[c]
 
 
@@ -104,18 +109,34 @@ def next_soc(x, e, r_dis, r_chg, p, dt, bounds):
     return xn
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def cell_of(xq, edges, ncell):
+    """Index c of the grid cell with edges[c] <= xq < edges[c + 1] (the last cell at the top)."""
+    lo = 0
+    hi = ncell
+    while hi - lo > 1:
+        mid = (lo + hi) >> 1
+        if edges[mid] <= xq:
+            lo = mid
+        else:
+            hi = mid
+    return lo
+
+
 @njit(cache=True, error_model="numpy", parallel=True)
 def backward_stage(v_next, lo_x, lo_v, hi_x, hi_v, grid0, dx, ocv, r_dis, r_chg, power, fuel,
                    apu_bad, dt, bounds, v_out, policy_out, band_lo=-INF, band_hi=INF):
     """One stage of backward induction, parallel over the SOC grid.
 
-    Three exact prunings, which change the work but never the result:
+    Exact prunings, which change the work but never the result:
 
     * states outside this stage's boundary lines (``band_lo``, ``band_hi``)
-      cannot reach the final window: V = inf without evaluation;
+      cannot reach the final window: V = inf without evaluation, and the
+      parallel loop runs over the band only (balanced between threads);
     * the next SOC rises with the APU power (less battery discharge), so the
       controls landing inside the next band are one contiguous range: its
-      start is found by bisection and the scan stops past its end;
+      start is found by bisection, the scan stops past its end, and the
+      grid cell of the next SOC is tracked upward instead of searched;
     * controls come in order of non-decreasing fuel: once the remaining
       fuel plus the smallest cost-to-go cannot beat the best found, stop.
     """
@@ -125,7 +146,7 @@ def backward_stage(v_next, lo_x, lo_v, hi_x, hi_v, grid0, dx, ocv, r_dis, r_chg,
     slope = np.empty(ncell)
     offset = np.empty(ncell)
     vmin = cost_to_go_cells(v_next, lo_x, lo_v, hi_x, hi_v, grid0, dx, slope, offset)
-    inv_dx = 1.0 / dx
+    edges = grid0 + dx * np.arange(nx)
     fuel_rest = np.empty(nu)
     running = INF
     for j in range(nu - 1, -1, -1):
@@ -133,43 +154,59 @@ def backward_stage(v_next, lo_x, lo_v, hi_x, hi_v, grid0, dx, ocv, r_dis, r_chg,
             running = min(running, fuel[j])
         fuel_rest[j] = running
     margin = 1e-9
-    for i in prange(nx):
+    i_lo = 0
+    while i_lo < nx and grid0 + i_lo * dx < band_lo - margin:
+        v_out[i_lo] = INF
+        policy_out[i_lo] = 0
+        i_lo += 1
+    i_hi = nx - 1
+    while i_hi >= i_lo and grid0 + i_hi * dx > band_hi + margin:
+        v_out[i_hi] = INF
+        policy_out[i_hi] = 0
+        i_hi -= 1
+    for i in prange(i_lo, i_hi + 1):
         x = grid0 + i * dx
         best = INF
         best_j = 0
-        if x >= band_lo - margin and x <= band_hi + margin:
-            e = ocv[i]
-            # First control whose next SOC reaches the band (bisection).
-            a = 0
-            b = nu - 1
-            xb = next_soc_unbounded(x, e, r_dis[i], r_chg[i], power[b], dt, bounds)
-            if not (xb < lo_x - BOUNDARY_TOL):
-                while b - a > 1:
-                    m = (a + b) >> 1
-                    xm = next_soc_unbounded(x, e, r_dis[i], r_chg[i], power[m], dt, bounds)
-                    if xm < lo_x - BOUNDARY_TOL:
-                        a = m
-                    else:
-                        b = m
-                xa = next_soc_unbounded(x, e, r_dis[i], r_chg[i], power[a], dt, bounds)
-                start = a if xa >= lo_x - BOUNDARY_TOL else b
-                for j in range(start, nu):
-                    if fuel_rest[j] + vmin >= best:
+        e = ocv[i]
+        # First control whose next SOC reaches the band (bisection).
+        a = 0
+        b = nu - 1
+        xb = next_soc_unbounded(x, e, r_dis[i], r_chg[i], power[b], dt, bounds)
+        if not (xb < lo_x - BOUNDARY_TOL):
+            while b - a > 1:
+                m = (a + b) >> 1
+                xm = next_soc_unbounded(x, e, r_dis[i], r_chg[i], power[m], dt, bounds)
+                if xm < lo_x - BOUNDARY_TOL:
+                    a = m
+                else:
+                    b = m
+            xa = next_soc_unbounded(x, e, r_dis[i], r_chg[i], power[a], dt, bounds)
+            start = a if xa >= lo_x - BOUNDARY_TOL else b
+            c = -1
+            for j in range(start, nu):
+                if fuel_rest[j] + vmin >= best:
+                    break
+                if apu_bad[j]:
+                    continue
+                xn = next_soc(x, e, r_dis[i], r_chg[i], power[j], dt, bounds)
+                if xn < 0.0:
+                    if xn == -2.0:
                         break
-                    if apu_bad[j]:
-                        continue
-                    xn = next_soc(x, e, r_dis[i], r_chg[i], power[j], dt, bounds)
-                    if xn < 0.0:
-                        if xn == -2.0:
-                            break
-                        continue
-                    if xn > hi_x + BOUNDARY_TOL:
-                        break
-                    c = fuel[j] + cost_to_go(xn, grid0, inv_dx, ncell, slope, offset, lo_x,
-                                             hi_x)
-                    if c < best:
-                        best = c
-                        best_j = j
+                    continue
+                if xn > hi_x + BOUNDARY_TOL:
+                    break
+                if xn < lo_x - BOUNDARY_TOL:
+                    continue
+                xq = min(max(xn, lo_x), hi_x)
+                if c < 0:
+                    c = cell_of(xq, edges, ncell)
+                while c < ncell - 1 and edges[c + 1] <= xq:
+                    c += 1
+                cost = fuel[j] + (slope[c] * xq + offset[c])
+                if cost < best:
+                    best = cost
+                    best_j = j
         v_out[i] = best
         policy_out[i] = best_j
 
@@ -263,10 +300,10 @@ def backward_stage_numpy(v_next, lo_x, lo_v, hi_x, hi_v, grid0, dx, ocv, r_dis, 
           & (voltage >= bounds[5]) & (voltage <= bounds[6])
           & (xn >= bounds[1] - 1e-12) & (xn <= bounds[2] + 1e-12) & ~apu_bad[None, :])
     inside = ok & (xn >= lo_x - BOUNDARY_TOL) & (xn <= hi_x + BOUNDARY_TOL)
-    xq = np.clip(xn, lo_x, hi_x)
-    with np.errstate(invalid="ignore"):
-        c = np.clip(((xq - grid0) * (1.0 / dx)).astype(np.int64), 0, nx - 2)
-        ctg = np.where(inside, slope[c] * xq + offset[c], np.inf)
+    xq = np.clip(np.where(np.isfinite(xn), xn, lo_x), lo_x, hi_x)
+    edges = grid0 + dx * np.arange(nx)
+    c = np.clip(np.searchsorted(edges, xq, side="right") - 1, 0, nx - 2)
+    ctg = np.where(inside, slope[c] * xq + offset[c], np.inf)
     cost = np.where(ok, fuel[None, :] + ctg, np.inf)
     policy = np.argmin(cost, axis=1)
     return cost[np.arange(nx), policy], policy

@@ -311,7 +311,7 @@ def _best_control(x, soc_grid_b, ocv_b, rdis_b, rchg_b, power, fuel, apu_bad, dt
         xn = next_soc(x, e, rd, rc, power[j], dt, bounds)
         if xn < 0.0:
             continue
-        c = fuel[j] + cost_to_go(xn, grid0, 1.0 / dx, ncell, slope, offset, lo_x, hi_x)
+        c = fuel[j] + cost_to_go(xn, grid0, dx, ncell, slope, offset, lo_x, hi_x)
         if c < best:
             best = c
             best_j = j
