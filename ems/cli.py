@@ -213,13 +213,19 @@ def cmd_dp(args) -> int:
                    "strategy_fuel": run.kpis[unit], "strategy_final_soc": run.kpis["final_soc"],
                    "dp_fuel": k[unit], "dp_final_soc": k["final_soc"],
                    "gap_percent": 100 * (fuel_kg(run) / fuel_kg(sol.result) - 1)}
-        fair = gap_to_optimum(args.vehicle, args.cycle, args.compare, nx=args.nx, nu=args.nu,
-                              initial_soc=args.initial_soc)
-        equal = {"comparison": f"{args.compare} vs DP at its final SOC",
-                 "strategy_fuel": fair[f"strategy_{unit}"],
-                 "strategy_final_soc": fair["strategy_final_soc"], "dp_fuel": fair[f"dp_{unit}"],
-                 "dp_final_soc": fair["dp_final_soc"], "gap_percent": 100 * fair["gap"]}
-        rows_gap = [unequal, equal]
+        rows_gap = [unequal]
+        if not run.feasible:
+            unequal["comparison"] += " [strategy infeasible]"
+            payload["gap_unavailable"] = (f"{args.compare} cannot follow the cycle: "
+                                          f"{run.kpis['first_infeasible']}")
+        else:
+            fair = gap_to_optimum(args.vehicle, args.cycle, args.compare, nx=args.nx,
+                                  nu=args.nu, initial_soc=args.initial_soc)
+            rows_gap.append({"comparison": f"{args.compare} vs DP at its final SOC",
+                             "strategy_fuel": fair[f"strategy_{unit}"],
+                             "strategy_final_soc": fair["strategy_final_soc"],
+                             "dp_fuel": fair[f"dp_{unit}"], "dp_final_soc": fair["dp_final_soc"],
+                             "gap_percent": 100 * fair["gap"]})
         payload["gap"] = [{**r, "unit": unit} for r in rows_gap]
         if args.plot:
             from ems.plotting import plot_dp_comparison
@@ -234,6 +240,8 @@ def cmd_dp(args) -> int:
         if rows_gap:
             print()
             print(format_table(rows_gap, GAP_COLUMNS))
+        if "gap_unavailable" in payload:
+            print(f"no gap at equal final SOC: {payload['gap_unavailable']}")
         if args.plot:
             print(f"plot written to {args.plot}")
     return 0

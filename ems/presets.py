@@ -325,7 +325,7 @@ def vehicle_from_dict(data: dict, *, source: str = "<dict>", base_dir: Path | No
             coupling = Transmission(gear_ratios=(float(g.get("ratio", 1.0)),),
                                     efficiency=g.get("efficiency", 1.0),
                                     idle_loss_w=g.get("idle_loss_w", 0.0),
-                                    min_output_speed_rad_s=g.get("min_speed_rad_s", 0.01))
+                                    min_output_speed_rad_s=g.get("min_speed_rad_s", 1.0))
             generator = _machine(data["generator"], source, base, "generator", generator=True)
             parts["genset"] = Genset(engine, generator, coupling)
         else:

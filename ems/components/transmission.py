@@ -35,7 +35,10 @@ class Transmission:
         Idling losses P0 [W] while the output turns faster than
         ``min_output_speed_rad_s``.
     min_output_speed_rad_s : float
-        Output speed below which no idling losses arise [rad/s].
+        Output speed below which no idling losses arise [rad/s] (the QSS
+        blocks' "minimum wheel speed beyond which losses are generated";
+        default 1 rad/s, below which P0 / w would demand absurd torques
+        while creeping off).
     gear_rule : str
         Manual gearbox: ``"auto"`` follows the cycle's gear signal where it
         has one and otherwise picks the feasible gear with the least input
@@ -47,7 +50,7 @@ class Transmission:
     final_drive_ratio: float = 1.0
     efficiency: float = 1.0
     idle_loss_w: float = 0.0
-    min_output_speed_rad_s: float = 0.01
+    min_output_speed_rad_s: float = 1.0
     gear_rule: str = "auto"
 
     @property

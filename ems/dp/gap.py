@@ -49,8 +49,8 @@ def gap_to_optimum(vehicle, cycle, strategy, *, nx=1001, nu=101, initial_soc=Non
     return out
 
 
-def grid_convergence(vehicle, cycle, *, grids=((101, 21), (201, 41), (401, 81), (801, 101),
-                                               (1601, 101)), final_soc="initial",
+def grid_convergence(vehicle, cycle, *, grids=((251, 101), (501, 101), (1001, 101),
+                                               (2001, 101), (4001, 101)), final_soc="initial",
                      initial_soc=None) -> dict:
     """The bound on successively finer SOC grids, and its Richardson extrapolation.
 

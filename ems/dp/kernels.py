@@ -212,58 +212,83 @@ def backward_stage(v_next, lo_x, lo_v, hi_x, hi_v, grid0, dx, ocv, r_dis, r_chg,
 
 
 @njit(cache=True, error_model="numpy")
+def _extreme_step(x, k, side, power, dt, bounds, soc_grid_b, ocv_b, rdis_b, rchg_b):
+    """Next SOC and control index of the extreme feasible control at SOC x.
+
+    side 0 (lower line): the largest APU power the battery can take;
+    side 1 (upper line): the smallest APU power the battery can deliver
+    with (battery alone where it can). (nan, -1) if none is feasible.
+    """
+    nu = power.shape[1]
+    e = interp1_clamped(x, soc_grid_b, ocv_b)
+    rd = interp1_clamped(x, soc_grid_b, rdis_b)
+    rc = interp1_clamped(x, soc_grid_b, rchg_b)
+    for step in range(nu):
+        j = nu - 1 - step if side == 0 else step
+        p = power[k, j]
+        r = rd if p >= 0.0 else rc
+        if e * e - 4.0 * r * p < 0.0:
+            continue
+        current = terminal_current(e, r, p)
+        if current > bounds[3] or -current > bounds[4]:
+            continue
+        return x - current * dt[k] / bounds[0], j
+    return np.nan, -1
+
+
+@njit(cache=True, error_model="numpy")
 def boundary_lines(final_lo, final_hi, power, fuel, dt, bounds, soc_grid_b, ocv_b, rdis_b,
                    rchg_b, lo_x, hi_x, lo_cost, hi_cost, lo_clamped, hi_clamped):
     """Lowest and highest SOC per step from which the final window is reachable.
 
-    The lower line charges at the largest APU power, the upper one runs on
-    the battery alone; each point is found by bisection on the battery's
-    own step (monotone in the starting SOC). Where a line leaves the SOC
-    window it is clamped to it (``*_clamped``), and its cost is then taken
-    from the grid recursion instead. Returns the first step (counted from
-    the end) at which the lines cross, or -1.
+    The lower line charges at the largest APU power the battery can take,
+    the upper one at the smallest the battery can do with (off where the
+    battery alone can drive); each point is found by bisection on the
+    battery's own step (monotone in the starting SOC). Where a line leaves
+    the SOC window it is clamped to it (``*_clamped``), and its cost is then
+    taken from the grid recursion instead. Returns the first step (counted
+    from the end) at which the lines cross, or -1.
     """
     n = dt.size
-    nu = power.shape[1]
     lo_x[n] = final_lo
     hi_x[n] = final_hi
     lo_cost[n] = 0.0
     hi_cost[n] = 0.0
     for k in range(n - 1, -1, -1):
         for side in range(2):
-            j = nu - 1 if side == 0 else 0
             target = lo_x[k + 1] if side == 0 else hi_x[k + 1]
             a = bounds[1]
             b = bounds[2]
-            ok = False
+            j_used = -1
             for _ in range(80):
                 mid = 0.5 * (a + b)
-                e = interp1_clamped(mid, soc_grid_b, ocv_b)
-                rd = interp1_clamped(mid, soc_grid_b, rdis_b)
-                rc = interp1_clamped(mid, soc_grid_b, rchg_b)
-                xn = next_soc_unbounded(mid, e, rd, rc, power[k, j], dt[k], bounds)
-                if np.isnan(xn):
-                    # Infeasible power: move toward more charge (higher SOC, lower current).
+                xn, j = _extreme_step(mid, k, side, power, dt, bounds, soc_grid_b, ocv_b,
+                                      rdis_b, rchg_b)
+                if j < 0:
+                    # Nothing feasible here: more charge (higher SOC) helps.
                     a = mid
                     continue
-                ok = True
+                j_used = j
                 if xn < target:
                     a = mid
                 else:
                     b = mid
-            x = 0.5 * (a + b) if ok else (bounds[1] if side == 0 else bounds[2])
+            x = 0.5 * (a + b)
+            if j_used < 0:
+                x = bounds[1] if side == 0 else bounds[2]
+                j_used = 0
             if side == 0:
                 if x <= bounds[1]:
                     x = bounds[1]
                     lo_clamped[k] = True
                 lo_x[k] = x
-                lo_cost[k] = fuel[k, j] + lo_cost[k + 1]
+                lo_cost[k] = fuel[k, j_used] + lo_cost[k + 1]
             else:
                 if x >= bounds[2]:
                     x = bounds[2]
                     hi_clamped[k] = True
                 hi_x[k] = x
-                hi_cost[k] = fuel[k, j] + hi_cost[k + 1]
+                hi_cost[k] = fuel[k, j_used] + hi_cost[k + 1]
         if lo_x[k] > hi_x[k] + BOUNDARY_TOL:
             return k
     return -1
