@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
 from typing import Callable, Sequence
 
 from ems.errors import EmsInputError
@@ -247,6 +248,38 @@ def cmd_dp(args) -> int:
     return 0
 
 
+def cmd_bench(args) -> int:
+    from ems import bench
+
+    if args.vehicles or args.cycles:
+        vehicles = args.vehicles.split(",") if args.vehicles else list(bench.DEFAULT_MATRIX)
+        matrix = {}
+        for v in vehicles:
+            if args.cycles:
+                matrix[v] = tuple(args.cycles.split(","))
+            elif v in bench.DEFAULT_MATRIX:
+                matrix[v] = bench.DEFAULT_MATRIX[v]
+            else:
+                raise EmsInputError(f"no default cycles for vehicle '{v}'; give --cycles",
+                                    parameter="--cycles")
+    else:
+        matrix = None
+    strategies = tuple(args.strategies.split(",")) if args.strategies else \
+        bench.DEFAULT_STRATEGIES
+    t0 = time.perf_counter()
+    rows = bench.run_benchmark(matrix, strategies, initial_soc=args.initial_soc, jobs=args.jobs,
+                               nx=args.nx, nu=args.nu, progress=not args.json)
+    files = bench.write_outputs(rows, args.out)
+    public = [{k: v for k, v in r.items() if not k.startswith("_")} for r in rows]
+    if args.json:
+        print(json.dumps(public, indent=2, default=float))
+    else:
+        print(format_table(public, bench.COLUMNS))
+        print(f"\n{len(rows)} rows in {time.perf_counter() - t0:.1f} s; written: "
+              + ", ".join(str(f) for f in files))
+    return 0
+
+
 VEHICLE_COLUMNS = (("name", "vehicle", "{}"), ("kind", "kind", "{}"),
                    ("mass_kg", "mass [kg]", "{:.0f}"), ("description", "description", "{}"))
 
@@ -351,6 +384,25 @@ def build_parser() -> argparse.ArgumentParser:
                    "the --compare strategy's)")
     p.add_argument("--json", action="store_true", help="print JSON instead of tables")
     p.set_defaults(func=cmd_dp)
+
+    p = sub.add_parser("bench", help="benchmark strategies x cycles x vehicles against the DP "
+                       "bound (the main job)",
+                       description="Without arguments: series_phev on NEDC, WLTC 3b, FTP-75, "
+                                   "HWFET; microcab_h2ev on 8 x UDC and Artemis urban; han_agv on "
+                                   "its AGV cycle; every applicable strategy and the DP bound. "
+                                   "Prints a table and writes CSV, JSON, Markdown and plots.")
+    p.add_argument("--vehicles", help="comma-separated presets (default: the three seed vehicles)")
+    p.add_argument("--cycles", help="comma-separated cycles for every vehicle (default: each "
+                   "vehicle's own)")
+    p.add_argument("--strategies", help="comma-separated strategies (default: all registered "
+                   "ones that apply)")
+    p.add_argument("--initial-soc", type=float, default=None, help="initial SOC [-]")
+    p.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
+    p.add_argument("--nx", type=int, default=1001, help="DP SOC grid points (default 1001)")
+    p.add_argument("--nu", type=int, default=101, help="DP APU power levels (default 101)")
+    p.add_argument("--out", default="bench-results", help="output folder (default bench-results)")
+    p.add_argument("--json", action="store_true", help="print JSON instead of the table")
+    p.set_defaults(func=cmd_bench)
 
     p = sub.add_parser("vehicles", help="list the vehicle presets, or show one with sources",
                        description="Without arguments: list the presets. 'ems vehicles show "

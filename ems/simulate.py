@@ -24,7 +24,10 @@ from ems.errors import EmsInputError
 from ems.powertrains.plant import (CODE_TEXT, N_SIGNALS, N_STATE, SIGNALS, Plant, build_plant,
                                    plant_step)
 from ems.strategies.base import Observation, check_applies, get_strategy
+from ems.powertrains.plant import S_UBATT
+from ems.strategies.ecms import ecms_decide
 from ems.strategies.fixed_power import fixed_power_decide
+from ems.strategies.rules import follower_decide, microcab_decide, soc_band_decide
 from ems.strategies.thermostatic import latch_decide
 
 #: Strategy used when none is named.
@@ -46,16 +49,26 @@ def _run_compiled(code, params, memory, x0, p_bus, dt, t_end, bat, gen, ool, fc,
     sig = np.empty(sig_out.shape[1])
     xn = np.empty(x0.size)
     x_out[0] = x
+    u_batt = 0.0
     for k in range(n):
         if code == 1:
             latch_decide(t_end[k], x[0], params, memory, u)
         elif code == 2:
             fixed_power_decide(t_end[k], x[0], params, memory, u)
+        elif code == 3:
+            soc_band_decide(t_end[k], x, p_bus[k], u_batt, params, memory, u)
+        elif code == 4:
+            follower_decide(t_end[k], x, p_bus[k], u_batt, params, memory, u)
+        elif code == 5:
+            ecms_decide(t_end[k], x, p_bus[k], dt[k], bat, gen, ool, fc, dc, params, memory, u)
+        elif code == 7:
+            microcab_decide(t_end[k], x, p_bus[k], u_batt, params, memory, u)
         else:
             u[0] = 0.0
             u[1] = 0.0
             u[2] = 0.0
         codes[k] = plant_step(x, u, p_bus[k], dt[k], bat, gen, ool, fc, dc, sig, xn)
+        u_batt = sig[S_UBATT]
         sig_out[k] = sig
         x[:] = xn
         x_out[k + 1] = x
@@ -67,14 +80,17 @@ def _run_python(supervisor, plant: Plant, x0, sig_out, x_out, codes):
     x_out[0] = x
     sig = np.empty(N_SIGNALS)
     xn = np.empty(N_STATE)
+    u_batt = 0.0
     for k in range(d.n_steps):
-        obs = Observation(k, float(d.time_s[k]), float(x[0]), float(d.bus_power_w[k]), x.copy())
+        obs = Observation(k, float(d.time_s[k]), float(x[0]), float(d.bus_power_w[k]), x.copy(),
+                          u_batt)
         u = np.asarray(supervisor.step(obs), dtype=float)
         if u.shape != (3,) or not np.all(np.isfinite(u)):
             raise EmsInputError(f"supervisor '{supervisor.name}' returned {u!r} at step {k}; "
                                 "expected a finite (mode, a, b) control", parameter="strategy")
         codes[k] = plant_step(x, u, float(d.bus_power_w[k]), float(d.dt_s[k]), *plant.arrays,
                               sig, xn)
+        u_batt = float(sig[S_UBATT])
         sig_out[k] = sig
         x[:] = xn
         x_out[k + 1] = x

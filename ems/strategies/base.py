@@ -35,6 +35,8 @@ class Observation:
         DC-bus demand of motor and auxiliaries during the step [W].
     state : ndarray
         Full plant state (SOC, RC voltage [V], temperature [K], APU on).
+    battery_voltage_v : float
+        Battery terminal voltage of the previous step [V] (0 at the first).
     """
 
     k: int
@@ -42,6 +44,7 @@ class Observation:
     soc: float
     bus_power_w: float
     state: np.ndarray
+    battery_voltage_v: float = 0.0
 
 
 @runtime_checkable

@@ -103,6 +103,10 @@ def random_cycle(seed):
 @pytest.mark.parametrize("strategy, params", [
     ("thermostatic", {"threshold_fraction": 1.0}),
     ("battery_only", {}),
+    ("soc_band", {"soc_on": 0.449, "soc_off": 0.452}),
+    ("power_follower", {}),
+    ("ecms", {"equivalence_factor": 4.0}),
+    ("aecms", {}),
 ])
 def test_bound_is_never_above_a_strategy_at_the_same_final_soc(seed, strategy, params):
     """Property: on random cycles, no supervisor beats the DP at its own final SOC.

@@ -1,0 +1,271 @@
+"""The strategy benchmark: vehicles x cycles x strategies, against the DP bound.
+
+For every (vehicle, cycle) the plant is built once; every applicable
+supervisor runs on it (ECMS with its equivalence factor tuned to be charge
+sustaining on that cycle), and, where the SOC-only DP applies, the DP bound
+is solved charge-sustaining and re-solved at each strategy's own final SOC,
+so that the gap compares equal final states of charge. A vehicle that
+cannot follow a cycle is reported with the reason and the rest goes on.
+
+SOC correction (column ``fuel_corrected``): the strategy's consumption plus
+the fuel it would take to restore its final SOC to the initial one, at the
+APU's best efficiency from fuel to the battery's chemical energy
+(integral of U_oc dQ between the two SOCs). The DP gap column does not need
+the correction (the DP is re-solved at the strategy's final SOC).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+from ems.errors import EmsInputError
+
+DEFAULT_MATRIX = {
+    "series_phev": ("NEDC", "WLTC3b", "FTP75", "HWFET"),
+    "microcab_h2ev": ("8xUDC", "ARTEMIS_URBAN"),
+    "han_agv": ("AGV",),
+}
+DEFAULT_STRATEGIES = ("thermostatic", "soc_band", "power_follower", "ecms", "aecms",
+                      "fixed_power", "microcab", "load_follower")
+
+COLUMNS = (
+    ("vehicle", "vehicle", "{}"),
+    ("cycle", "cycle", "{}"),
+    ("strategy", "strategy", "{}"),
+    ("consumption", "fuel", "{:.3f}"),
+    ("unit", "unit", "{}"),
+    ("final_soc", "final SOC [-]", "{:.4f}"),
+    ("consumption_corrected", "SOC-corr. fuel", "{:.3f}"),
+    ("apu_on_fraction", "APU on [-]", "{:.3f}"),
+    ("apu_starts", "starts", "{}"),
+    ("dp_at_final_soc", "DP same SOC", "{:.3f}"),
+    ("gap_percent", "gap to DP [%]", "{:+.1f}"),
+    ("wall_time_s", "wall [s]", "{:.3f}"),
+    ("status", "status", "{}"),
+)
+
+
+def _consumption(kpis, vehicle):
+    if vehicle.fuel == "hydrogen":
+        return kpis.get("h2_g_per_km", 0.0), "g H2/km"
+    return kpis.get("fuel_l_per_100km", 0.0), "L/100km"
+
+
+def _soc_correction(vehicle, kpis, plant):
+    """Consumption of the fuel that restores the final SOC to the initial one."""
+    b = vehicle.battery
+    q = np.linspace(kpis["final_soc"], kpis["initial_soc"], 50)
+    chem_j = b.capacity_c * np.trapezoid(b.ocv(q), q)
+    if plant.operating_line is not None:
+        line = plant.operating_line
+        eff = float(np.max(line.power_w / line.fuel_power_w))
+        kg = chem_j / eff / vehicle.genset.engine.fuel_lhv_j_per_kg
+        return kg / vehicle.genset.engine.fuel_density_kg_per_l / (kpis["distance_km"] / 100)
+    from ems.components.fuel_cell import H2_LHV_J_PER_KG
+    t = plant.fuel_cell_table
+    p, h2 = t["net_power_w"][1:], t["hydrogen_kg_s"][1:]
+    eff = float(np.max(p * vehicle.dcdc.efficiency / (h2 * H2_LHV_J_PER_KG)))
+    return chem_j / eff / H2_LHV_J_PER_KG * 1000 / kpis["distance_km"]
+
+
+def run_pair(vehicle_name, cycle_name, strategies, initial_soc=None, nx=1001, nu=101):
+    """All rows of one (vehicle, cycle): strategies, then the DP bound."""
+    from ems import cycles
+    from ems.dp import solve
+    from ems.dp.gap import GAP_TOLERANCE, fuel_kg
+    from ems.powertrains import build_plant
+    from ems.presets import load_vehicle
+    from ems.simulate import run
+    from ems.strategies import REGISTRY, get_strategy, tune_equivalence_factor
+
+    vehicle = load_vehicle(vehicle_name)
+    cycle = cycles.load(cycle_name)
+    base = {"vehicle": vehicle.name, "cycle": cycle.name}
+    plant = build_plant(vehicle, cycle)
+    if plant.demand.infeasible.any():
+        return [{**base, "strategy": "-", "status": "infeasible: "
+                 + plant.demand.first_infeasible()}]
+    soc0 = vehicle.initial_soc if initial_soc is None else initial_soc
+    dp_ok = vehicle.kind == "series" and vehicle.battery.level == "rint"
+    rows = []
+    for name in strategies:
+        cls = REGISTRY[name]
+        if vehicle.kind not in getattr(cls, "applies_to", ()):
+            continue
+        params = {}
+        t0 = time.perf_counter()
+        try:
+            if name == "ecms":
+                tuned = tune_equivalence_factor(vehicle, cycle, initial_soc=soc0)
+                params = {"equivalence_factor": tuned["equivalence_factor"]}
+            if name == "aecms":
+                params = {"equivalence_factor": tune_equivalence_factor(
+                    vehicle, cycle, initial_soc=soc0)["equivalence_factor"]}
+            t0 = time.perf_counter()
+            result = run(plant, get_strategy(name, **params), soc0)
+        except EmsInputError as exc:
+            rows.append({**base, "strategy": name, "status": f"error: {exc}"})
+            continue
+        wall = time.perf_counter() - t0
+        k = result.kpis
+        value, unit = _consumption(k, vehicle)
+        row = {**base, "strategy": name + (f" (s={params['equivalence_factor']:.3f})"
+                                           if params else ""),
+               "consumption": value, "unit": unit, "final_soc": k["final_soc"],
+               "consumption_corrected": value + _soc_correction(vehicle, k, plant),
+               "apu_on_fraction": k["apu_on_fraction"], "apu_starts": k["apu_starts"],
+               "wall_time_s": wall, "status": "ok" if result.feasible else
+               "infeasible: " + k["first_infeasible"]}
+        if dp_ok and result.feasible:
+            try:
+                dp = solve(vehicle, cycle, nx=nx, nu=nu, final_soc=k["final_soc"],
+                           initial_soc=soc0, final_tolerance=GAP_TOLERANCE, plant=plant)
+                row["dp_at_final_soc"] = _consumption(dp.kpis, vehicle)[0]
+                d_kg = fuel_kg(dp.result)
+                row["gap_percent"] = 100 * (fuel_kg(result) / d_kg - 1) if d_kg > 0 else None
+            except EmsInputError as exc:
+                row["status"] += f"; no DP at this final SOC: {exc}"
+        rows.append(row)
+    if dp_ok:
+        t0 = time.perf_counter()
+        try:
+            dp = solve(vehicle, cycle, nx=nx, nu=nu, initial_soc=soc0, plant=plant)
+            k = dp.kpis
+            value, unit = _consumption(k, vehicle)
+            rows.append({**base, "strategy": f"DP bound ({nx}x{nu})", "consumption": value,
+                         "unit": unit, "final_soc": k["final_soc"],
+                         "consumption_corrected": value + _soc_correction(vehicle, k, plant),
+                         "apu_on_fraction": k["apu_on_fraction"],
+                         "apu_starts": k["apu_starts"], "dp_at_final_soc": value,
+                         "gap_percent": 0.0, "wall_time_s": time.perf_counter() - t0,
+                         "status": "ok", "_soc": dp.result.soc.tolist()})
+        except EmsInputError as exc:
+            rows.append({**base, "strategy": "DP bound", "status": f"error: {exc}"})
+    else:
+        rows.append({**base, "strategy": "DP bound", "status": "not computed: the SOC-only DP "
+                     "needs an internal-resistance battery and no step-up bypass; this "
+                     f"vehicle's battery is '{vehicle.battery.level}' (see ems.dp.solve_general)"})
+    return rows
+
+
+def run_benchmark(matrix=None, strategies=DEFAULT_STRATEGIES, *, initial_soc=None, jobs=1,
+                  nx=1001, nu=101, progress=True):
+    """Rows of the benchmark, in a fixed order (reproducible whatever ``jobs`` is)."""
+    from ems.strategies import REGISTRY
+    matrix = DEFAULT_MATRIX if matrix is None else matrix
+    unknown = [s for s in strategies if s not in REGISTRY]
+    if unknown:
+        raise EmsInputError(f"unknown strategies {', '.join(unknown)}; available: "
+                            f"{', '.join(sorted(REGISTRY))}", parameter="--strategies")
+    pairs = [(v, c) for v, cs in matrix.items() for c in cs]
+    results = [None] * len(pairs)
+    done = 0
+
+    def report(i):
+        nonlocal done
+        done += 1
+        if progress:
+            v, c = pairs[i]
+            print(f"[{done}/{len(pairs)}] {v} on {c}", file=sys.stderr, flush=True)
+
+    if jobs > 1:
+        with ProcessPoolExecutor(max_workers=jobs) as pool:
+            futures = [pool.submit(run_pair, v, c, strategies, initial_soc, nx, nu)
+                       for v, c in pairs]
+            for i, f in enumerate(futures):
+                results[i] = f.result()
+                report(i)
+    else:
+        for i, (v, c) in enumerate(pairs):
+            results[i] = run_pair(v, c, strategies, initial_soc, nx, nu)
+            report(i)
+    return [row for rows in results for row in rows]
+
+
+def write_outputs(rows, folder) -> list[Path]:
+    """CSV, JSON, Markdown and plots of the benchmark into ``folder``."""
+    from ems.cli import format_table
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    public = [{k: v for k, v in r.items() if not k.startswith("_")} for r in rows]
+    keys = [c[0] for c in COLUMNS]
+    out = []
+    with (folder / "results.csv").open("w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=keys, extrasaction="ignore")
+        writer.writeheader()
+        writer.writerows(public)
+    out.append(folder / "results.csv")
+    (folder / "results.json").write_text(json.dumps(public, indent=2, default=float))
+    out.append(folder / "results.json")
+    md = ["# ems benchmark", "", "Consumption in the unit column; SOC-corrected: the fuel that "
+          "restores the initial SOC at the APU's best efficiency is added; gap: against the DP "
+          "bound re-solved at the strategy's own final SOC.", "", "```",
+          format_table(public, COLUMNS), "```", ""]
+    (folder / "results.md").write_text("\n".join(md))
+    out.append(folder / "results.md")
+    out += _plots(rows, folder)
+    return out
+
+
+def _plots(rows, folder):
+    from ems.plotting import _pyplot
+    plt = _pyplot()
+    paths = []
+    gaps = [r for r in rows if r.get("gap_percent") is not None and not
+            r["strategy"].startswith("DP")]
+    if gaps:
+        labels = sorted({r["strategy"].split(" ")[0] for r in gaps})
+        cycles = sorted({(r["vehicle"], r["cycle"]) for r in gaps})
+        fig, ax = plt.subplots(figsize=(9, 3.8))
+        width = 0.8 / max(len(labels), 1)
+        for i, lab in enumerate(labels):
+            vals = [next((r["gap_percent"] for r in gaps if r["strategy"].split(" ")[0] == lab
+                          and (r["vehicle"], r["cycle"]) == vc), np.nan) for vc in cycles]
+            ax.bar(np.arange(len(cycles)) + i * width, vals, width, label=lab)
+        ax.set_xticks(np.arange(len(cycles)) + 0.4 - width / 2)
+        ax.set_xticklabels([f"{v}\n{c}" for v, c in cycles], fontsize=8)
+        ax.set_ylabel("gap to DP at equal final SOC [%]")
+        ax.legend(fontsize=8)
+        fig.tight_layout()
+        fig.savefig(folder / "gap_to_dp.png", dpi=100)
+        plt.close(fig)
+        paths.append(folder / "gap_to_dp.png")
+    dp_rows = [r for r in rows if "_soc" in r]
+    if dp_rows:
+        first = dp_rows[0]
+        from ems import cycles as cyc_lib
+        from ems.powertrains import build_plant
+        from ems.presets import load_vehicle
+        from ems.simulate import run
+        from ems.strategies import get_strategy
+        vehicle = load_vehicle(first["vehicle"])
+        cycle = cyc_lib.load(first["cycle"])
+        plant = build_plant(vehicle, cycle)
+        fig, ax = plt.subplots(figsize=(9, 3.5))
+        ax.plot(cycle.time_s, first["_soc"], "k", lw=1.6, label="DP optimum")
+        for r in rows:
+            if (r["vehicle"], r["cycle"]) == (first["vehicle"], first["cycle"]) and \
+                    r.get("status", "").startswith("ok") and not r["strategy"].startswith("DP"):
+                name = r["strategy"].split(" ")[0]
+                params = {}
+                if "(s=" in r["strategy"]:
+                    params["equivalence_factor"] = float(r["strategy"].split("s=")[1][:-1])
+                res = run(plant, get_strategy(name, **params), vehicle.initial_soc)
+                ax.plot(res.time_s, res.soc, lw=0.9, label=name)
+        ax.set_xlabel("time [s]")
+        ax.set_ylabel("SOC [-]")
+        ax.set_title(f"{first['vehicle']} on {first['cycle']}")
+        ax.legend(fontsize=7, ncol=3)
+        fig.tight_layout()
+        name = f"soc_{first['vehicle']}_{first['cycle']}.png"
+        fig.savefig(folder / name, dpi=100)
+        plt.close(fig)
+        paths.append(folder / name)
+    return paths

@@ -1,0 +1,191 @@
+"""ECMS and adaptive ECMS: equivalent-consumption minimisation.
+
+At every step the supervisor picks, among the APU power levels, the one
+that minimises
+
+    P_fuel(u) + s(SOC) * P_chem(u),    s(SOC) = s * (1 - k ((SOC - SOC_ref) / w)^3)
+
+where P_fuel is the fuel (or hydrogen) LHV power and P_chem = U_oc * I the
+battery's chemical power, both evaluated by the plant's own step for each
+candidate (so the battery's losses, not a constant efficiency, enter). The
+cubic term pushes the SOC back toward its reference. The adaptive variant
+(Musardo et al. 2005) updates s on line from the SOC error alone, with no
+knowledge of the cycle ahead: every ``period_s`` seconds,
+s_new = (s + s_previous) / 2 + k_p (SOC_ref - SOC).
+
+References
+----------
+G. Paganelli et al., "Equivalent consumption minimization strategy for
+parallel hybrid powertrains", IEEE VTC 2002, doi:10.1109/VTC.2002.1002989;
+C. Musardo, G. Rizzoni, B. Staccia, "A-ECMS: an adaptive algorithm for
+hybrid electric vehicle energy management", IEEE CDC 2005,
+doi:10.1109/CDC.2005.1582424; L. Serrao, S. Onori, G. Rizzoni, J. Dyn. Sys.
+Meas. Control 133 (2011) 031012.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from ems.errors import EmsInputError
+from ems.powertrains.plant import N_SIGNALS, N_STATE, S_IBATT, S_OCV, S_PFUEL, plant_step
+from ems.strategies.base import register
+
+P_S, P_SOC_REF, P_GAIN, P_WIDTH, P_ADAPTIVE, P_KP, P_PERIOD, P_N = range(8)
+
+
+@njit(cache=True, error_model="numpy")
+def ecms_decide(time_s, x, p_bus, dt, bat, gen, ool, fc, dc, params, memory, u):
+    """Fill ``u`` with the equivalent-consumption minimiser; memory: s, s_previous, last update."""
+    if params[P_ADAPTIVE] > 0.5 and time_s - memory[2] >= params[P_PERIOD]:
+        s_new = 0.5 * (memory[0] + memory[1]) + params[P_KP] * (params[P_SOC_REF] - x[0])
+        memory[1] = memory[0]
+        memory[0] = max(s_new, 0.0)
+        memory[2] = time_s
+    err = (x[0] - params[P_SOC_REF]) / params[P_WIDTH]
+    s_eff = memory[0] * (1.0 - params[P_GAIN] * err * err * err)
+    n = int(params[P_N])
+    sig = np.empty(N_SIGNALS)
+    xn = np.empty(N_STATE)
+    cand = np.zeros(3)
+    best = np.inf
+    best_p = 0.0
+    for c in range(n):
+        p = params[P_N + 1 + c]
+        cand[0] = 1.0 if p > 0.0 else 0.0
+        cand[1] = p
+        code = plant_step(x, cand, p_bus, dt, bat, gen, ool, fc, dc, sig, xn)
+        if code != 0:
+            continue
+        cost = sig[S_PFUEL] + s_eff * sig[S_OCV] * sig[S_IBATT]
+        if cost < best:
+            best = cost
+            best_p = p
+    u[0] = 1.0 if best_p > 0.0 else 0.0
+    u[1] = best_p
+    u[2] = 0.0
+
+
+@register
+class ECMS:
+    """Equivalent-consumption minimisation (series or fuel-cell hybrids).
+
+    Parameters
+    ----------
+    equivalence_factor : float
+        s [-]: fuel power per unit of battery chemical power. See
+        :func:`tune_equivalence_factor` for the charge-sustaining value.
+    soc_ref : float, optional
+        SOC reference of the penalty [-]; default the initial SOC.
+    penalty_gain : float
+        k of the cubic SOC penalty [-].
+    penalty_width : float
+        w: SOC deviation at which the penalty changes s by ``penalty_gain`` [-].
+    n_candidates : int
+        APU power levels evaluated per step (0 .. the APU's maximum).
+    """
+
+    name = "ecms"
+    applies_to = ("series", "fuel_cell")
+    compiled_code = 5
+    adaptive = False
+
+    def __init__(self, equivalence_factor=3.0, soc_ref=None, penalty_gain=1.0,
+                 penalty_width=0.1, n_candidates=41, kp=0.0, period_s=1.0):
+        if equivalence_factor <= 0 or penalty_width <= 0 or n_candidates < 2:
+            raise EmsInputError("equivalence_factor and penalty_width must be > 0 and "
+                                "n_candidates >= 2", parameter="equivalence_factor")
+        self.settings = (float(equivalence_factor), soc_ref, float(penalty_gain),
+                         float(penalty_width), int(n_candidates), float(kp), float(period_s))
+        self.params = np.zeros(P_N + 1)
+        self.memory = np.zeros(3)
+        self.plant = None
+
+    def reset(self, plant, initial_soc):
+        s, soc_ref, gain, width, n, kp, period = self.settings
+        controls = np.linspace(0.0, plant.apu_max_power_w, n)
+        head = np.array([s, initial_soc if soc_ref is None else soc_ref, gain, width,
+                         1.0 if self.adaptive else 0.0, kp, period, n])
+        self.params = np.concatenate((head, controls))
+        self.memory = np.array([s, s, 0.0])
+        self.plant = plant
+
+    def step(self, obs):
+        u = np.zeros(3)
+        d = self.plant.demand
+        ecms_decide(obs.time_s, obs.state, obs.bus_power_w, float(d.dt_s[obs.k]),
+                    *self.plant.arrays, self.params, self.memory, u)
+        return u
+
+
+@register
+class AdaptiveECMS(ECMS):
+    """A-ECMS (Musardo et al. 2005): s adapted every ``period_s`` from the SOC error.
+
+    Parameters
+    ----------
+    equivalence_factor : float
+        Initial s [-].
+    kp : float
+        Gain of the update [per unit of SOC error].
+    period_s : float
+        Update period [s] (1: continuous adaptation).
+    """
+
+    name = "aecms"
+    compiled_code = 5
+    adaptive = True
+
+    def __init__(self, equivalence_factor=3.0, soc_ref=None, penalty_gain=0.0,
+                 penalty_width=0.1, n_candidates=41, kp=20.0, period_s=10.0):
+        super().__init__(equivalence_factor, soc_ref, penalty_gain, penalty_width,
+                         n_candidates, kp, period_s)
+
+
+def tune_equivalence_factor(vehicle, cycle, *, initial_soc=None, low=0.5, high=12.0,
+                            tolerance=2e-4, max_iterations=30, **ecms_params) -> dict:
+    """The equivalence factor that makes ECMS end the cycle at its initial SOC (bisection).
+
+    The final SOC rises with s (dearer battery energy, more APU power), so
+    bisection on [low, high] converges; the cubic penalty is off while
+    tuning unless ``penalty_gain`` is given.
+
+    Returns
+    -------
+    dict
+        ``equivalence_factor``, ``final_soc``, ``iterations``, ``result``.
+    """
+    from ems.simulate import simulate
+
+    ecms_params.setdefault("penalty_gain", 0.0)
+
+    def final(s):
+        r = simulate(vehicle, cycle, "ecms", initial_soc=initial_soc, equivalence_factor=s,
+                     **ecms_params)
+        return r.kpis["final_soc"], r
+
+    soc0 = None
+    lo_soc, _ = final(low)
+    hi_soc, r = final(high)
+    soc0 = r.kpis["initial_soc"]
+    if not lo_soc <= soc0 <= hi_soc:
+        raise EmsInputError(f"no equivalence factor in [{low}, {high}] makes the cycle charge "
+                            f"sustaining (final SOC {lo_soc:.4f} .. {hi_soc:.4f}, target "
+                            f"{soc0:.4f})", parameter="equivalence_factor")
+    # The final SOC moves in small steps with s (the candidates are discrete):
+    # keep the closest run seen.
+    best = (abs(hi_soc - soc0), high, hi_soc, r)
+    for it in range(max_iterations):
+        mid = 0.5 * (low + high)
+        soc, r = final(mid)
+        if abs(soc - soc0) < best[0]:
+            best = (abs(soc - soc0), mid, soc, r)
+        if abs(soc - soc0) <= tolerance or high - low < 1e-6:
+            break
+        if soc < soc0:
+            low = mid
+        else:
+            high = mid
+    return {"equivalence_factor": best[1], "final_soc": best[2], "iterations": it + 1,
+            "result": best[3]}

@@ -1,0 +1,31 @@
+"""The strategy benchmark on a small matrix."""
+
+import json
+
+from ems.cli import main
+
+
+def test_bench_table_files_and_gaps(tmp_path, capsys):
+    out = tmp_path / "bench"
+    assert main(["bench", "--vehicles", "series_phev", "--cycles", "ECE15,EUDC",
+                 "--strategies", "thermostatic,ecms", "--nx", "301", "--nu", "41",
+                 "--out", str(out), "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    assert {(r["cycle"], r["strategy"].split(" ")[0]) for r in rows} >= {
+        ("ECE15", "thermostatic"), ("ECE15", "ecms"), ("EUDC", "DP")}
+    for name in ("results.csv", "results.json", "results.md", "gap_to_dp.png"):
+        assert (out / name).stat().st_size > 100
+    for r in rows:
+        if r.get("gap_percent") is not None:
+            # Equal final SOC: no strategy beats the DP by more than its grid error
+            # (2-3 % at Nx = 301, docs/validation.md: grid convergence).
+            assert r["gap_percent"] > -4.0
+    assert main(["bench", "--vehicles", "microcab_h2ev", "--cycles", "US06", "--strategies",
+                 "ecms", "--out", str(out), "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    assert rows[0]["status"].startswith("infeasible") and "motor speed" in rows[0]["status"]
+
+
+def test_bench_rejects_unknown_strategy(tmp_path, capsys):
+    assert main(["bench", "--strategies", "ecmss", "--out", str(tmp_path)]) == 2
+    assert "unknown strategies ecmss" in capsys.readouterr().err

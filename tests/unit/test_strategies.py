@@ -1,0 +1,74 @@
+"""Supervisors: behaviour of each rule, ECMS tuning, compiled and Python loops alike."""
+
+import numpy as np
+import pytest
+
+from ems.errors import EmsInputError
+from ems.simulate import simulate
+from ems.strategies import REGISTRY, tune_equivalence_factor
+
+RUNS = [("series_phev", "NEDC", "soc_band", {}), ("series_phev", "NEDC", "power_follower", {}),
+        ("series_phev", "NEDC", "ecms", {}), ("series_phev", "NEDC", "aecms", {}),
+        ("microcab_h2ev", "2xUDC", "load_follower", {}),
+        ("microcab_h2ev", "2xUDC", "microcab", {}), ("han_agv", "AGV", "ecms", {})]
+
+
+@pytest.mark.parametrize("vehicle, cycle, strategy, params", RUNS)
+def test_compiled_and_python_loops_agree(vehicle, cycle, strategy, params):
+    fast = simulate(vehicle, cycle, strategy, loop="compiled", **params)
+    slow = simulate(vehicle, cycle, strategy, loop="python", **params)
+    for name in fast.signals:
+        np.testing.assert_array_equal(fast.signals[name], slow.signals[name], err_msg=name)
+
+
+def test_soc_band_switches_with_hysteresis():
+    r = simulate("series_phev", "NEDC", "soc_band", soc_on=0.44, soc_off=0.46)
+    on = r.signals["apu_on"] > 0
+    soc_before = r.soc[:-1]
+    starts = np.flatnonzero(on[1:] & ~on[:-1]) + 1
+    stops = np.flatnonzero(~on[1:] & on[:-1]) + 1
+    assert starts.size >= 1
+    assert np.all(soc_before[starts] < 0.44 + 1e-12)
+    assert np.all(soc_before[stops] > 0.46 - 1e-12)
+
+
+def test_power_follower_respects_limits_and_ramp():
+    r = simulate("series_phev", "NEDC", "power_follower", min_power_w=5000.0,
+                 max_power_w=30000.0, ramp_w_per_s=2000.0)
+    p = r.signals["apu_power_w"][r.signals["apu_on"] > 0]
+    assert p.size and p.max() <= 30000.0 + 1e-6
+    steps = np.diff(r.signals["apu_power_w"])
+    assert np.max(np.abs(steps)) <= 2000.0 + 1e-6
+
+
+def test_ecms_tuning_makes_the_cycle_charge_sustaining():
+    tuned = tune_equivalence_factor("series_phev", "NEDC")
+    assert abs(tuned["final_soc"] - 0.45) < 2e-3
+    low = simulate("series_phev", "NEDC", "ecms", equivalence_factor=0.5 * tuned[
+        "equivalence_factor"], penalty_gain=0.0)
+    assert low.kpis["final_soc"] < tuned["final_soc"]
+
+
+def test_aecms_adapts_the_equivalence_factor_from_the_soc_error():
+    """Started far too low, A-ECMS ends much closer to charge sustaining than ECMS does."""
+    ecms = simulate("series_phev", "WLTC", "ecms", equivalence_factor=2.0, penalty_gain=0.0)
+    aecms = simulate("series_phev", "WLTC", "aecms", equivalence_factor=2.0)
+    assert abs(aecms.kpis["final_soc"] - 0.45) < 0.5 * abs(ecms.kpis["final_soc"] - 0.45)
+
+
+def test_microcab_rule_idles_above_the_voltage_limit():
+    """With a limit the pack reaches, the stack drops to 300 W and later turns off."""
+    r = simulate("microcab_h2ev", "8xUDC", "microcab", voltage_limit_v=76.0,
+                 idle_timeout_s=600.0, wake_power_w=1e9)
+    p = r.signals["apu_power_w"]
+    assert np.any(np.isclose(p, 3000.0)) and np.any(np.isclose(p, 300.0))
+    assert r.signals["apu_on"][-1] == 0.0
+
+
+def test_every_supervisor_documents_its_powertrains():
+    for name, cls in REGISTRY.items():
+        assert cls.__doc__ and getattr(cls, "applies_to", None), name
+    with pytest.raises(EmsInputError, match="drives a fuel_cell powertrain"):
+        simulate("series_phev", "NEDC", "microcab")
+    with pytest.raises(EmsInputError, match="soc_on"):
+        simulate("series_phev", "NEDC", "soc_band", soc_on=0.6, soc_off=0.5)
