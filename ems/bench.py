@@ -75,6 +75,23 @@ def _soc_correction(vehicle, kpis, plant):
     return chem_j / eff / H2_LHV_J_PER_KG * 1000 / kpis["distance_km"]
 
 
+def _warm_up(strategies):
+    """Compile (or load) the loops once, so that wall times exclude JIT warm-up."""
+    from ems.cycles import DriveCycle
+    from ems.simulate import simulate
+    from ems.strategies import REGISTRY
+    tiny = DriveCycle("warm-up", np.arange(4.0), np.array([0.0, 1.0, 2.0, 0.0]))
+    for vehicle in ("series_phev", "han_agv"):
+        for name in strategies:
+            cls = REGISTRY.get(name)
+            if cls is not None and ("series" if vehicle == "series_phev" else "fuel_cell") in \
+                    getattr(cls, "applies_to", ()):
+                try:
+                    simulate(vehicle, tiny, name)
+                except Exception:  # the warm-up must never stop the benchmark
+                    pass
+
+
 def run_pair(vehicle_name, cycle_name, strategies, initial_soc=None, nx=1001, nu=101):
     """All rows of one (vehicle, cycle): strategies, then the DP bound."""
     from ems import cycles
@@ -94,6 +111,7 @@ def run_pair(vehicle_name, cycle_name, strategies, initial_soc=None, nx=1001, nu
                  + plant.demand.first_infeasible()}]
     soc0 = vehicle.initial_soc if initial_soc is None else initial_soc
     dp_ok = vehicle.kind == "series" and vehicle.battery.level == "rint"
+    _warm_up(strategies)
     rows = []
     for name in strategies:
         cls = REGISTRY[name]
@@ -103,8 +121,10 @@ def run_pair(vehicle_name, cycle_name, strategies, initial_soc=None, nx=1001, nu
         t0 = time.perf_counter()
         try:
             if name == "ecms":
+                # Tuned without the SOC penalty, and run as tuned.
                 tuned = tune_equivalence_factor(vehicle, cycle, initial_soc=soc0)
-                params = {"equivalence_factor": tuned["equivalence_factor"]}
+                params = {"equivalence_factor": tuned["equivalence_factor"],
+                          "penalty_gain": 0.0}
             if name == "aecms":
                 params = {"equivalence_factor": tune_equivalence_factor(
                     vehicle, cycle, initial_soc=soc0)["equivalence_factor"]}
@@ -116,8 +136,8 @@ def run_pair(vehicle_name, cycle_name, strategies, initial_soc=None, nx=1001, nu
         wall = time.perf_counter() - t0
         k = result.kpis
         value, unit = _consumption(k, vehicle)
-        row = {**base, "strategy": name + (f" (s={params['equivalence_factor']:.3f})"
-                                           if params else ""),
+        label = name + (f" (s={params['equivalence_factor']:.3f})" if params else "")
+        row = {**base, "strategy": label,
                "consumption": value, "unit": unit, "final_soc": k["final_soc"],
                "consumption_corrected": value + _soc_correction(vehicle, k, plant),
                "apu_on_fraction": k["apu_on_fraction"], "apu_starts": k["apu_starts"],
@@ -257,6 +277,8 @@ def _plots(rows, folder):
                 params = {}
                 if "(s=" in r["strategy"]:
                     params["equivalence_factor"] = float(r["strategy"].split("s=")[1][:-1])
+                    if name == "ecms":
+                        params["penalty_gain"] = 0.0
                 res = run(plant, get_strategy(name, **params), vehicle.initial_soc)
                 ax.plot(res.time_s, res.soc, lw=0.9, label=name)
         ax.set_xlabel("time [s]")

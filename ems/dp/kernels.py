@@ -28,7 +28,7 @@ import numpy as np
 from numba import njit, prange
 
 from ems.components.battery import terminal_current
-from ems.components.interpolation import interp1_clamped
+from ems.components.interpolation import _segment, interp1_clamped
 
 INF = np.inf
 #: SOC tolerance for landing on a boundary line [-].
@@ -109,20 +109,6 @@ def next_soc(x, e, r_dis, r_chg, p, dt, bounds):
     return xn
 
 
-@njit(cache=True, error_model="numpy", inline="always")
-def cell_of(xq, edges, ncell):
-    """Index c of the grid cell with edges[c] <= xq < edges[c + 1] (the last cell at the top)."""
-    lo = 0
-    hi = ncell
-    while hi - lo > 1:
-        mid = (lo + hi) >> 1
-        if edges[mid] <= xq:
-            lo = mid
-        else:
-            hi = mid
-    return lo
-
-
 @njit(cache=True, error_model="numpy", parallel=True)
 def backward_stage(v_next, lo_x, lo_v, hi_x, hi_v, grid0, dx, ocv, r_dis, r_chg, power, fuel,
                    apu_bad, dt, bounds, v_out, policy_out, band_lo=-INF, band_hi=INF):
@@ -200,7 +186,7 @@ def backward_stage(v_next, lo_x, lo_v, hi_x, hi_v, grid0, dx, ocv, r_dis, r_chg,
                     continue
                 xq = min(max(xn, lo_x), hi_x)
                 if c < 0:
-                    c = cell_of(xq, edges, ncell)
+                    c = _segment(xq, edges)
                 while c < ncell - 1 and edges[c + 1] <= xq:
                     c += 1
                 cost = fuel[j] + (slope[c] * xq + offset[c])

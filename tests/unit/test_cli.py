@@ -77,3 +77,21 @@ def test_vehicles_list_and_show_with_sources(capsys):
     params = json.loads(capsys.readouterr().out)["parameters"]
     mass = next(p for p in params if p["parameter"] == "body.mass_kg")
     assert mass["value"] == 1500.0 and "seed 003 Table 1" in mass["source"]
+
+
+def test_a_user_toml_works_wherever_a_preset_name_does(tmp_path, capsys):
+    """A lighter copy of series_phev from a TOML file uses less fuel under the same latch."""
+    import sys
+    sys.path.insert(0, str(__import__("pathlib").Path(__file__).parent))
+    from test_presets import _dump_toml, _modified
+    data = _modified("series_phev")
+    data["body"]["mass_kg"] = 1200.0
+    path = tmp_path / "light.toml"
+    path.write_text(_dump_toml(data))
+    assert main(["simulate", "--vehicle", str(path), "--json"]) == 0
+    light = json.loads(capsys.readouterr().out)
+    assert main(["simulate", "--vehicle", "series_phev", "--json"]) == 0
+    base = json.loads(capsys.readouterr().out)
+    assert light["battery_wh_per_km"] < base["battery_wh_per_km"]
+    assert main(["vehicles", "show", str(path), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["name"] == "series_phev"
