@@ -280,6 +280,35 @@ def cmd_bench(args) -> int:
     return 0
 
 
+def cmd_sweep(args) -> int:
+    from ems import sweep
+
+    params = sweep.parse_params(args.param)
+    cycles = args.cycles.split(",")
+    t0 = time.perf_counter()
+    rows = sweep.run_sweep(args.vehicle, args.strategy, params, cycles,
+                           initial_soc=args.initial_soc, jobs=args.jobs,
+                           scheduler=args.scheduler, dask_workers=args.dask_workers,
+                           progress=not args.json)
+    wall = time.perf_counter() - t0
+    files = sweep.write_sweep(rows, args.out, params, args.objective)
+    best = sweep.best_row(rows, params, args.objective)
+    if args.json:
+        print(json.dumps({"rows": rows, "best": best, "wall_time_s": wall}, indent=2,
+                         default=float))
+    else:
+        cols = [(n, n, "{:g}") for n in params] + [
+            ("cycle", "cycle", "{}"), ("consumption", "fuel", "{:.3f}"), ("unit", "unit", "{}"),
+            ("final_soc", "final SOC [-]", "{:.4f}"), ("fuel_corrected", "SOC-corr. fuel",
+                                                       "{:.3f}"),
+            ("apu_starts", "starts", "{}"), ("feasible", "feasible", "{}")]
+        print(format_table(rows, cols))
+        print(f"\nbest ({args.objective}, mean over cycles, feasible everywhere): {best}")
+        print(f"{len(rows)} runs in {wall:.1f} s ({len(rows) / wall:.0f} runs/s); written: "
+              + ", ".join(str(f) for f in files))
+    return 0
+
+
 VEHICLE_COLUMNS = (("name", "vehicle", "{}"), ("kind", "kind", "{}"),
                    ("mass_kg", "mass [kg]", "{:.0f}"), ("description", "description", "{}"))
 
@@ -403,6 +432,25 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="bench-results", help="output folder (default bench-results)")
     p.add_argument("--json", action="store_true", help="print JSON instead of the table")
     p.set_defaults(func=cmd_bench)
+
+    p = sub.add_parser("sweep", help="tuning and sizing sweeps over strategy and component "
+                       "parameters", description="Runs the grid of --param values on each "
+                       "cycle (in parallel), writes a tidy table and a heat map or Pareto plot. "
+                       "Component parameters are written section.field (battery.capacity_ah).")
+    p.add_argument("--vehicle", default="series_phev", help="preset (default series_phev)")
+    p.add_argument("--strategy", default="thermostatic", help="strategy (default thermostatic)")
+    p.add_argument("--param", action="append", metavar="NAME=lo:hi:n",
+                   help="swept parameter, n values from lo to hi, or NAME=a,b,c (repeatable)")
+    p.add_argument("--cycles", default="NEDC", help="comma-separated cycles (default NEDC)")
+    p.add_argument("--objective", default="fuel_corrected",
+                   choices=["fuel_corrected", "consumption"], help="what --best minimises")
+    p.add_argument("--initial-soc", type=float, default=None, help="initial SOC [-]")
+    p.add_argument("--jobs", type=int, default=1, help="local worker processes")
+    p.add_argument("--scheduler", help="Dask scheduler address, tcp://HOST:PORT")
+    p.add_argument("--dask-workers", type=int, help="start a local Dask cluster of N workers")
+    p.add_argument("--out", default="sweep-results", help="output folder")
+    p.add_argument("--json", action="store_true", help="print JSON instead of the table")
+    p.set_defaults(func=cmd_sweep)
 
     p = sub.add_parser("vehicles", help="list the vehicle presets, or show one with sources",
                        description="Without arguments: list the presets. 'ems vehicles show "
