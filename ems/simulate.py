@@ -50,6 +50,7 @@ def _run_compiled(code, params, memory, x0, p_bus, dt, t_end, bat, gen, ool, fc,
     xn = np.empty(x0.size)
     x_out[0] = x
     u_batt = 0.0
+    work = np.empty((2, 8))
     for k in range(n):
         if code == 1:
             latch_decide(t_end[k], x[0], params, memory, u)
@@ -67,7 +68,7 @@ def _run_compiled(code, params, memory, x0, p_bus, dt, t_end, bat, gen, ool, fc,
             u[0] = 0.0
             u[1] = 0.0
             u[2] = 0.0
-        codes[k] = plant_step(x, u, p_bus[k], dt[k], bat, gen, ool, fc, dc, sig, xn)
+        codes[k] = plant_step(x, u, p_bus[k], dt[k], bat, gen, ool, fc, dc, sig, xn, work)
         u_batt = sig[S_UBATT]
         sig_out[k] = sig
         x[:] = xn

@@ -104,7 +104,7 @@ def _fuel_cell_at_power(p_request, fc, apu):
 
 
 @njit(cache=True, error_model="numpy")
-def plant_step(x, u, p_bus, dt, bat, gen, ool, fc, dc, sig, x_next):
+def plant_step(x, u, p_bus, dt, bat, gen, ool, fc, dc, sig, x_next, work=None):
     """Advance battery and APU by one step; fill ``sig`` and ``x_next``; return a code.
 
     Parameters
@@ -123,11 +123,17 @@ def plant_step(x, u, p_bus, dt, bat, gen, ool, fc, dc, sig, x_next):
         Receives the signals of the step.
     x_next : ndarray (4,)
         Receives the state at the end of the step.
+    work : ndarray (2, 8), optional
+        Scratch space reused across steps by the compiled loops (allocating
+        it on every step cost more than the physics).
     """
     kind = int(dc[0])
     mode = int(u[0])
     code = 0
-    apu = np.zeros(8)
+    if work is None:
+        work = np.empty((2, 8))
+    apu = work[0]
+    apu[:] = 0.0
     # The APU branches live in their own functions: kept out of line, they
     # cost nothing on the many steps with the APU off.
     if kind == APU_GENSET and mode == 1 and u[1] > 0.0:
@@ -156,7 +162,7 @@ def plant_step(x, u, p_bus, dt, bat, gen, ool, fc, dc, sig, x_next):
     i_stack = apu[_A_ISTACK]
     bypass = 0.0
     p_batt = p_bus - bus_in
-    bout = np.empty(8)
+    bout = work[1]
     bcode = battery_step(p_batt, x[0], x[1], x[2], dt, bat[0], bat[1], bat[2], bat[3], bat[4],
                          bout)
     if kind == APU_FUEL_CELL and on > 0.0 and dc[2] > 0.5 and bout[4] < v_stack:
