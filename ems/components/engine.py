@@ -371,7 +371,6 @@ def optimal_operating_line(genset: Genset, n_speed=121, n_torque=121, n_power=10
     order = np.argsort(flat_p)
     flat_p, flat_f, flat_w, flat_t = flat_p[order], flat_f[order], flat_w[order], flat_t[order]
     # Cheapest point delivering at least each level: suffix minimum of fuel.
-    suffix_best = np.minimum.accumulate(flat_f[::-1])[::-1]
     suffix_arg = np.empty(flat_f.size, dtype=int)
     best = flat_f.size - 1
     for i in range(flat_f.size - 1, -1, -1):
@@ -381,7 +380,6 @@ def optimal_operating_line(genset: Genset, n_speed=121, n_torque=121, n_power=10
     idx = np.searchsorted(flat_p, levels - 1e-9)
     idx = np.clip(idx, 0, flat_p.size - 1)
     pick = suffix_arg[idx]
-    # Deliver exactly the level: scale the fuel of the chosen point linearly
-    # in power between it and the next level is not done; the line reports the
-    # fuel of the cheapest point at or above the level (a conservative bound).
-    return OperatingLine(levels, suffix_best[idx], flat_w[pick], flat_t[pick])
+    # Each level gets the fuel of the cheapest grid point delivering at least
+    # that power: slightly conservative, by at most one grid cell of power.
+    return OperatingLine(levels, flat_f[pick], flat_w[pick], flat_t[pick])

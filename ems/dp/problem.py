@@ -17,7 +17,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ems.components.battery import LEVELS
 from ems.components.interpolation import interp1_clamped
 from ems.errors import EmsInputError
 from ems.powertrains.plant import (N_SIGNALS, N_STATE, S_FUEL, S_PAPU_BUS, Plant, plant_step)
@@ -139,4 +138,4 @@ def build_problem(plant: Plant, *, nx: int = 1001, nu: int = 101, soc_min=None,
                      bounds, d.dt_s.copy(), np.broadcast_to(infeasible_u, (n, nu)).copy())
 
 
-__all__ = ["DPProblem", "build_problem", "LEVELS"]
+__all__ = ["DPProblem", "build_problem"]
