@@ -148,9 +148,10 @@ DP_COLUMNS = (
     ("nx", "Nx", "{}"),
     ("nu", "Nu", "{}"),
     ("final_soc_target", "target", "{}"),
-    ("fuel_l_per_100km", "bound [L/100km]", "{:.4f}"),
-    ("h2_g_per_km", "bound [g H2/km]", "{:.3f}"),
-    ("fuel_kg", "fuel [kg]", "{:.5f}"),
+    ("bound_kg", "bound [kg]", "{:.5f}"),
+    ("fuel_kg", "optimal run [kg]", "{:.5f}"),
+    ("fuel_l_per_100km", "optimal run [L/100km]", "{:.4f}"),
+    ("h2_g_per_km", "optimal run [g H2/km]", "{:.3f}"),
     ("final_soc", "final SOC [-]", "{:.4f}"),
     ("apu_on_fraction", "APU on [-]", "{:.3f}"),
     ("apu_starts", "starts", "{}"),
@@ -196,6 +197,9 @@ def cmd_dp(args) -> int:
             print(f"extrapolated bound: {conv['extrapolated_kg']:.6f} kg (observed order "
                   f"{conv['order']:.2f})")
         return 0
+    if args.start_cost_g is not None and not args.start_cost_g >= 0:
+        raise EmsInputError(f"--start-cost-g must be >= 0, got {args.start_cost_g}",
+                            parameter="--start-cost-g")
     start = None if args.start_cost_g is None else args.start_cost_g / 1000.0
     sol = solve(args.vehicle, args.cycle, nx=args.nx, nu=args.nu,
                 final_soc=_final_soc_arg(args.final_soc), initial_soc=args.initial_soc,

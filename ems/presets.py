@@ -358,6 +358,8 @@ def read_vehicle_toml(path) -> dict:
         raise EmsInputError("file not found", source=str(path)) from None
     except tomllib.TOMLDecodeError as exc:
         raise EmsInputError(f"not valid TOML: {exc}", source=str(path)) from None
+    except OSError as exc:
+        raise EmsInputError(f"cannot read the file ({exc.strerror})", source=str(path)) from None
 
 
 @lru_cache(maxsize=32)

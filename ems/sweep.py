@@ -130,6 +130,12 @@ def run_sweep(vehicle, strategy, params: dict, cycles, *, initial_soc=None, jobs
                  for combo in itertools.product(*(params[n] for n in comp_names))]
     strat_grid = [dict(zip(strat_names, combo))
                   for combo in itertools.product(*(params[n] for n in strat_names))]
+    # Check every name once, before any work is sent out: a typo must not
+    # come back as a table of failed runs.
+    from ems.presets import load_vehicle
+    from ems.strategies import get_strategy
+    _vehicle_variant(load_vehicle(vehicle), comp_grid[0])
+    get_strategy(strategy, **strat_grid[0])
     batches = [(vehicle, c, strategy, comp, strat_grid, initial_soc)
                for comp in comp_grid for c in cycles]
     results = [None] * len(batches)

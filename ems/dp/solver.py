@@ -80,10 +80,13 @@ def _final_window(final_soc, soc0, battery, tol=FINAL_TOLERANCE) -> tuple[float,
                                 parameter="final_soc") from None
     if np.ndim(final_soc) == 0:
         x = float(final_soc)
+        if not battery.soc_min <= x <= battery.soc_max:
+            raise EmsInputError(f"final SOC {x} is outside the battery's window "
+                                f"[{battery.soc_min}, {battery.soc_max}]", parameter="final_soc")
         window = (max(x - tol, battery.soc_min), min(x + tol, battery.soc_max))
     else:
         window = tuple(float(v) for v in final_soc)
-        if len(window) != 2 or window[0] > window[1]:
+        if len(window) != 2 or not window[0] <= window[1]:
             raise EmsInputError(f"final SOC window must be (low, high), got {final_soc!r}",
                                 parameter="final_soc")
     if window[0] < battery.soc_min - 1e-12 or window[1] > battery.soc_max + 1e-12:

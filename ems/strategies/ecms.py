@@ -50,7 +50,9 @@ def ecms_decide(time_s, x, p_bus, dt, bat, gen, ool, fc, dc, params, memory, u):
     xn = np.empty(N_STATE)
     cand = np.zeros(3)
     best = np.inf
-    best_p = 0.0
+    # No feasible candidate (the plant will flag the step): the least bad is
+    # full power below the SOC reference, off above it.
+    best_p = params[P_N + n] if x[0] < params[P_SOC_REF] else 0.0
     for c in range(n):
         p = params[P_N + 1 + c]
         cand[0] = 1.0 if p > 0.0 else 0.0

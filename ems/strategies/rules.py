@@ -206,9 +206,13 @@ class LoadFollower(PowerFollower):
                          ramp_w_per_s=ramp_w_per_s, on_power_w=-1e30)
 
     def reset(self, plant, initial_soc):
-        if self.settings["min_power_w"] is None:
+        given = self.settings["min_power_w"]
+        if given is None:
             self.settings["min_power_w"] = 0.05 * plant.apu_max_power_w
-        super().reset(plant, initial_soc)
+        try:
+            super().reset(plant, initial_soc)
+        finally:
+            self.settings["min_power_w"] = given
 
 
 # ------------------------------------------------------------- Microcab rule

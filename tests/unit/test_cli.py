@@ -95,3 +95,21 @@ def test_a_user_toml_works_wherever_a_preset_name_does(tmp_path, capsys):
     assert light["battery_wh_per_km"] < base["battery_wh_per_km"]
     assert main(["vehicles", "show", str(path), "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["name"] == "series_phev"
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["sweep", "--cycles", "ECE15", "--param", "bogus=1:2:3"], "unexpected keyword"),
+    (["dp", "--cycle", "ECE15", "--nx", "101", "--nu", "11", "--start-cost-g", "-5"], ">= 0"),
+    (["dp", "--cycle", "ECE15", "--nx", "101", "--nu", "11", "--final-soc", "1.5"],
+     "outside the battery's window"),
+    (["dp", "--cycle", "ECE15", "--nx", "101", "--nu", "11", "--final-soc", "nan"],
+     "outside the battery's window"),
+])
+def test_bad_options_are_errors_not_results(argv, message, capsys):
+    assert main(argv) == 2
+    assert message in capsys.readouterr().err
+
+
+def test_a_directory_is_not_a_vehicle(tmp_path, capsys):
+    assert main(["simulate", "--vehicle", str(tmp_path), "--cycle", "ECE15"]) == 2
+    assert "cannot read the file" in capsys.readouterr().err
