@@ -42,10 +42,20 @@ class DcDcConverter:
     step_up_bypass : bool
         Model the step-up limit: below the stack voltage the converter is
         bypassed (seed 000). False: an ideal buck-boost converter.
+    present : bool
+        False: no converter at all; the stack is always tied to the battery
+        and its power is set by where its polarisation curve meets the
+        battery voltage (the supervisor only switches it on and off).
     """
 
     efficiency: float = 0.95
     step_up_bypass: bool = False
+    present: bool = True
+
+    @property
+    def mode(self) -> float:
+        """Code for the plant step: 0 ideal converter, 1 step-up with bypass, 2 none."""
+        return 2.0 if not self.present else (1.0 if self.step_up_bypass else 0.0)
 
 
 @njit(cache=True, error_model="numpy")

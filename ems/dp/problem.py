@@ -92,9 +92,10 @@ def build_problem(plant: Plant, *, nx: int = 1001, nu: int = 101, soc_min=None,
             f"the SOC-only DP needs an internal-resistance battery (level 'rint'); "
             f"{v.name} has '{v.battery.level}', whose RC voltage is a second state: use "
             "ems.dp.solve_general (states SOC x RC voltage)", parameter="battery.level")
-    if v.kind == "fuel_cell" and v.dcdc.step_up_bypass:
+    if v.kind == "fuel_cell" and v.dcdc.mode > 0.5:
         raise EmsInputError("the SOC-only DP assumes the APU power does not depend on the "
-                            "battery state; the step-up bypass makes it so: use "
+                            "battery state; a step-up bypass or a stack tied to the battery "
+                            "makes it so: use "
                             "ems.dp.solve_general", parameter="dcdc.step_up_bypass")
     if nx < 3 or nu < 2:
         raise EmsInputError(f"need nx >= 3 and nu >= 2, got {nx}, {nu}", parameter="nx")

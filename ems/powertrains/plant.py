@@ -165,8 +165,10 @@ def plant_step(x, u, p_bus, dt, bat, gen, ool, fc, dc, sig, x_next, work=None):
     bout = work[1]
     bcode = battery_step(p_batt, x[0], x[1], x[2], dt, bat[0], bat[1], bat[2], bat[3], bat[4],
                          bout)
-    if kind == APU_FUEL_CELL and on > 0.0 and dc[2] > 0.5 and bout[4] < v_stack:
-        # Step-up converter bypassed: the stack is tied to the battery.
+    if kind == APU_FUEL_CELL and on > 0.0 and (dc[2] > 1.5 or (dc[2] > 0.5 and
+                                                                bout[4] < v_stack)):
+        # No converter, or a step-up converter bypassed: the stack is tied
+        # to the battery.
         fs = fc[7]
         i_dens, net, bcode = bypass_operating_point(
             p_bus, x[0], x[1], x[2], dt, bat[0], bat[1], bat[2], bat[3], bat[4], fc[5], fc[6],
@@ -307,6 +309,6 @@ def build_plant(vehicle, cycle: DriveCycle) -> Plant:
                         f.idle_power_w, H2_LHV_J_PER_KG]),
               np.array([h2_per_ampere]))
         dc = np.array([APU_FUEL_CELL, vehicle.dcdc.efficiency,
-                       1.0 if vehicle.dcdc.step_up_bypass else 0.0, H2_LHV_J_PER_KG])
+                       vehicle.dcdc.mode, H2_LHV_J_PER_KG])
     return Plant(vehicle, cycle, demand, (bat, gen, ool, fc, dc), line, table)
 

@@ -123,3 +123,18 @@ def test_latch_follows_the_seed_003_code():
     ramp = speed[first:first + 96]
     np.testing.assert_allclose(ramp, 5.0 * np.arange(1, 97))
     np.testing.assert_allclose(r.signals["apu_torque_nm"][first:first + 96], 25 * ramp / 480)
+
+
+def test_fuel_cell_without_converter_is_tied_to_the_battery():
+    """No DC/DC: the stack voltage equals the battery voltage whenever it runs."""
+    from dataclasses import replace
+    from ems.components.converter import DcDcConverter
+    agv = load_vehicle("han_agv")
+    tied = replace(agv, dcdc=DcDcConverter(present=False))
+    r = simulate(tied, "AGV", "fixed_power")
+    on = r.signals["apu_on"] > 0
+    assert on.all() and np.all(r.signals["dcdc_bypass"][on] == 1.0)
+    np.testing.assert_allclose(r.signals["stack_voltage_v"][on],
+                               r.signals["battery_voltage_v"][on], rtol=1e-6)
+    residual, scale = balance_residual(r)
+    assert np.all(np.abs(residual[r.codes == 0]) <= 1e-9 * scale[r.codes == 0] + 1e-6)
