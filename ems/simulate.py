@@ -41,7 +41,7 @@ DEMAND_SIGNALS = ("speed_mps", "acceleration_mps2", "gear", "wheel_power_w", "sh
 
 
 @njit(cache=True, error_model="numpy")
-def _run_compiled(code, params, memory, x0, p_bus, dt, t_end, bat, gen, ool, fc, dc, sig_out,
+def _run_compiled(code, params, memory, x0, p_bus, dt, t_end, pack, offs, shp, dc, sig_out,
                   x_out, codes):
     n = p_bus.size
     x = x0.copy()
@@ -61,14 +61,14 @@ def _run_compiled(code, params, memory, x0, p_bus, dt, t_end, bat, gen, ool, fc,
         elif code == 4:
             follower_decide(t_end[k], x, p_bus[k], u_batt, params, memory, u)
         elif code == 5:
-            ecms_decide(t_end[k], x, p_bus[k], dt[k], bat, gen, ool, fc, dc, params, memory, u)
+            ecms_decide(t_end[k], x, p_bus[k], dt[k], pack, offs, shp, dc, params, memory, u)
         elif code == 7:
             microcab_decide(t_end[k], x, p_bus[k], u_batt, params, memory, u)
         else:
             u[0] = 0.0
             u[1] = 0.0
             u[2] = 0.0
-        codes[k] = plant_step(x, u, p_bus[k], dt[k], bat, gen, ool, fc, dc, sig, xn, work)
+        codes[k] = plant_step(x, u, p_bus[k], dt[k], pack, offs, shp, dc, sig, xn, work)
         u_batt = sig[S_UBATT]
         sig_out[k] = sig
         x[:] = xn

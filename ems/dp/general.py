@@ -53,8 +53,9 @@ def _bilinear(v, x, y, x0, dx, y0, dy):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _evaluate(x, u, p_bus, dt, bat, gen, ool, fc, dc, v_next, second, x0, dx, y0, dy, sig, xn):
-    code = plant_step(x, u, p_bus, dt, bat, gen, ool, fc, dc, sig, xn)
+def _evaluate(x, u, p_bus, dt, pack, offs, shp, dc, v_next, second, x0, dx, y0, dy, sig, xn,
+              work):
+    code = plant_step(x, u, p_bus, dt, pack, offs, shp, dc, sig, xn, work)
     if code != 0:
         return PENALTY_KG
     return min(sig[S_FUEL] * dt + _bilinear(v_next, xn[0], xn[second], x0, dx, y0, dy),
@@ -62,8 +63,8 @@ def _evaluate(x, u, p_bus, dt, bat, gen, ool, fc, dc, v_next, second, x0, dx, y0
 
 
 @njit(cache=True, error_model="numpy", parallel=True)
-def _stage(v_next, soc_grid, y_grid, second, base_state, controls, p_bus, dt, bat, gen, ool,
-           fc, dc, v_out, policy_out):
+def _stage(v_next, soc_grid, y_grid, second, base_state, controls, p_bus, dt, pack, offs, shp,
+           dc, v_out, policy_out):
     nx = soc_grid.size
     ny = y_grid.size
     x0, dx = soc_grid[0], soc_grid[1] - soc_grid[0]
@@ -73,6 +74,7 @@ def _stage(v_next, soc_grid, y_grid, second, base_state, controls, p_bus, dt, ba
         j = flat % ny
         sig = np.empty(N_SIGNALS)
         xn = np.empty(N_STATE)
+        work = np.empty((2, 8))
         x = base_state.copy()
         x[0] = soc_grid[i]
         x[second] = y_grid[j]
@@ -82,8 +84,8 @@ def _stage(v_next, soc_grid, y_grid, second, base_state, controls, p_bus, dt, ba
         for c in range(controls.size):
             u[0] = 1.0 if controls[c] > 0.0 else 0.0
             u[1] = controls[c]
-            cost = _evaluate(x, u, p_bus, dt, bat, gen, ool, fc, dc, v_next, second, x0, dx, y0,
-                             dy, sig, xn)
+            cost = _evaluate(x, u, p_bus, dt, pack, offs, shp, dc, v_next, second, x0, dx, y0,
+                             dy, sig, xn, work)
             if cost < best:
                 best = cost
                 arg = c
@@ -114,7 +116,7 @@ class _Reminimiser:
             u = np.array([1.0 if c > 0 else 0.0, c, 0.0])
             cost = _evaluate(obs.state, u, float(d.bus_power_w[k]), float(d.dt_s[k]),
                              *self.plant.arrays, self.v_all[k + 1], self.second, g[0],
-                             g[1] - g[0], y[0], y[1] - y[0], sig, xn)
+                             g[1] - g[0], y[0], y[1] - y[0], sig, xn, np.empty((2, 8)))
             if cost < best:
                 best, arg = cost, c
         return np.array([1.0 if arg > 0 else 0.0, arg, 0.0])

@@ -60,28 +60,67 @@ CODE_TEXT = {
 APU_NONE, APU_GENSET, APU_FUEL_CELL = 0, 1, 2
 
 
+# Index of each packed array (see pack_arrays): battery 0-4, genset 5-16,
+# optimal operating line 17-20, fuel cell 21-29.
+_BAT, _GEN, _OOL, _FC = 0, 5, 17, 21
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _v(pack, offs, i):
+    """The i-th packed 1-D array (a view)."""
+    return pack[offs[i]:offs[i + 1]]
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _m(pack, offs, shp, i):
+    """The i-th packed 2-D table (a view)."""
+    return pack[offs[i]:offs[i + 1]].reshape(shp[i, 0], shp[i, 1])
+
+
+def pack_arrays(bat, gen, ool, fc):
+    """All plant tables in one float array, with offsets and shapes.
+
+    The step receives these three arrays instead of thirty: numba counts a
+    reference for every array a compiled function receives in a tuple, and
+    at thirty arrays per step that cost more than the physics.
+    """
+    arrays = list(bat) + list(gen) + list(ool) + list(fc)
+    offs = np.zeros(len(arrays) + 1, dtype=np.int64)
+    shp = np.ones((len(arrays), 2), dtype=np.int64)
+    for i, a in enumerate(arrays):
+        offs[i + 1] = offs[i] + a.size
+        shp[i] = a.shape if a.ndim == 2 else (a.size, 1)
+    pack = np.concatenate([np.ascontiguousarray(a, dtype=float).ravel() for a in arrays])
+    return pack, offs, shp
+
+
 # Scratch layout of the APU operating point (see _apu_point).
 _A_P, _A_FUEL_W, _A_FUEL_KG, _A_SPEED, _A_TORQUE, _A_ON, _A_VSTACK, _A_ISTACK = range(8)
 
 
 @njit(cache=True, error_model="numpy")
-def _genset_on_line(p_apu, ool, apu):
+def _genset_on_line(p_apu, pack, offs, apu):
     """Genset at electrical power ``p_apu`` on its optimal operating line."""
-    top = ool[0][ool[0].size - 1]
+    grid = _v(pack, offs, _OOL)
+    top = grid[grid.size - 1]
     apu[_A_P] = p_apu
-    apu[_A_FUEL_W] = interp1_clamped(p_apu, ool[0], ool[1])
-    apu[_A_SPEED] = interp1_clamped(p_apu, ool[0], ool[2])
-    apu[_A_TORQUE] = interp1_clamped(p_apu, ool[0], ool[3])
+    apu[_A_FUEL_W] = interp1_clamped(p_apu, grid, _v(pack, offs, _OOL + 1))
+    apu[_A_SPEED] = interp1_clamped(p_apu, grid, _v(pack, offs, _OOL + 2))
+    apu[_A_TORQUE] = interp1_clamped(p_apu, grid, _v(pack, offs, _OOL + 3))
     apu[_A_ON] = 1.0
     return APU_POWER_RANGE if p_apu > top * (1 + 1e-9) else 0
 
 
 @njit(cache=True, error_model="numpy")
-def _genset_at_point(speed, torque, gen, apu):
+def _genset_at_point(speed, torque, pack, offs, shp, apu):
     """Genset at a commanded generator speed and torque."""
     tmp = np.empty(5)
-    ok = genset_point(speed, torque, gen[0], gen[1], gen[2], gen[3], gen[4], gen[5], gen[6],
-                      gen[7], gen[8], gen[9], gen[10], gen[11], tmp)
+    g = _GEN
+    ok = genset_point(speed, torque, _v(pack, offs, g), _v(pack, offs, g + 1),
+                      _v(pack, offs, g + 2), _m(pack, offs, shp, g + 3), _v(pack, offs, g + 4),
+                      _v(pack, offs, g + 5), _v(pack, offs, g + 6), _v(pack, offs, g + 7),
+                      _v(pack, offs, g + 8), _m(pack, offs, shp, g + 9), _v(pack, offs, g + 10),
+                      _v(pack, offs, g + 11), tmp)
     apu[_A_P] = tmp[0]
     apu[_A_FUEL_W] = tmp[1]
     apu[_A_SPEED] = speed
@@ -91,20 +130,21 @@ def _genset_at_point(speed, torque, gen, apu):
 
 
 @njit(cache=True, error_model="numpy")
-def _fuel_cell_at_power(p_request, fc, apu):
+def _fuel_cell_at_power(p_request, pack, offs, apu):
     """Fuel-cell system at a net power (its idle power when 0 is requested while on)."""
-    p = p_request if p_request > 0.0 else fc[7][4]
-    top = fc[0][fc[0].size - 1]
+    p = p_request if p_request > 0.0 else _v(pack, offs, _FC + 7)[4]
+    grid = _v(pack, offs, _FC)
+    top = grid[grid.size - 1]
     apu[_A_P] = p
-    apu[_A_FUEL_KG] = interp1_clamped(p, fc[0], fc[1])
-    apu[_A_VSTACK] = interp1_clamped(p, fc[0], fc[2])
-    apu[_A_ISTACK] = interp1_clamped(p, fc[0], fc[3])
+    apu[_A_FUEL_KG] = interp1_clamped(p, grid, _v(pack, offs, _FC + 1))
+    apu[_A_VSTACK] = interp1_clamped(p, grid, _v(pack, offs, _FC + 2))
+    apu[_A_ISTACK] = interp1_clamped(p, grid, _v(pack, offs, _FC + 3))
     apu[_A_ON] = 1.0
     return APU_POWER_RANGE if (p > top * (1 + 1e-9) or p < 0.0) else 0
 
 
 @njit(cache=True, error_model="numpy")
-def plant_step(x, u, p_bus, dt, bat, gen, ool, fc, dc, sig, x_next, work=None):
+def plant_step(x, u, p_bus, dt, pack, offs, shp, dc, sig, x_next, work=None):
     """Advance battery and APU by one step; fill ``sig`` and ``x_next``; return a code.
 
     Parameters
@@ -117,8 +157,9 @@ def plant_step(x, u, p_bus, dt, bat, gen, ool, fc, dc, sig, x_next, work=None):
         DC-bus demand of motor and auxiliaries [W].
     dt : float
         Step length [s].
-    bat, gen, ool, fc, dc : tuple / ndarray
-        :attr:`Plant.arrays`.
+    pack, offs, shp, dc : ndarray
+        :attr:`Plant.arrays`: the packed tables (see :func:`pack_arrays`)
+        and the APU/converter codes.
     sig : ndarray (N_SIGNALS,)
         Receives the signals of the step.
     x_next : ndarray (4,)
@@ -137,11 +178,11 @@ def plant_step(x, u, p_bus, dt, bat, gen, ool, fc, dc, sig, x_next, work=None):
     # The APU branches live in their own functions: kept out of line, they
     # cost nothing on the many steps with the APU off.
     if kind == APU_GENSET and mode == 1 and u[1] > 0.0:
-        code = _genset_on_line(u[1], ool, apu)
+        code = _genset_on_line(u[1], pack, offs, apu)
     elif kind == APU_GENSET and mode == 2 and u[1] > 0.0:
-        code = _genset_at_point(u[1], u[2], gen, apu)
+        code = _genset_at_point(u[1], u[2], pack, offs, shp, apu)
     elif kind == APU_FUEL_CELL and mode == 1 and (u[1] > 0.0 or u[2] > 0.5):
-        code = _fuel_cell_at_power(u[1], fc, apu)
+        code = _fuel_cell_at_power(u[1], pack, offs, apu)
     p_apu = apu[_A_P]
     on = apu[_A_ON]
     dc_loss = 0.0
@@ -163,23 +204,27 @@ def plant_step(x, u, p_bus, dt, bat, gen, ool, fc, dc, sig, x_next, work=None):
     bypass = 0.0
     p_batt = p_bus - bus_in
     bout = work[1]
-    bcode = battery_step(p_batt, x[0], x[1], x[2], dt, bat[0], bat[1], bat[2], bat[3], bat[4],
-                         bout)
+    b0 = _v(pack, offs, _BAT)
+    b1 = _v(pack, offs, _BAT + 1)
+    b2 = _v(pack, offs, _BAT + 2)
+    b3 = _v(pack, offs, _BAT + 3)
+    b4 = _v(pack, offs, _BAT + 4)
+    bcode = battery_step(p_batt, x[0], x[1], x[2], dt, b0, b1, b2, b3, b4, bout)
     if kind == APU_FUEL_CELL and on > 0.0 and (dc[2] > 1.5 or (dc[2] > 0.5 and
                                                                 bout[4] < v_stack)):
         # No converter, or a step-up converter bypassed: the stack is tied
         # to the battery.
-        fs = fc[7]
+        fs = _v(pack, offs, _FC + 7)
         i_dens, net, bcode = bypass_operating_point(
-            p_bus, x[0], x[1], x[2], dt, bat[0], bat[1], bat[2], bat[3], bat[4], fc[5], fc[6],
-            fs[0], fs[1], fs[2], fs[3], bout)
+            p_bus, x[0], x[1], x[2], dt, b0, b1, b2, b3, b4, _v(pack, offs, _FC + 5),
+            _v(pack, offs, _FC + 6), fs[0], fs[1], fs[2], fs[3], bout)
         bypass = 1.0
         p_apu = net
         bus_in = net
         dc_loss = 0.0
         i_stack = i_dens * fs[1]
         v_stack = bout[4]
-        fuel_kg_s = fc[8][0] * i_stack
+        fuel_kg_s = _v(pack, offs, _FC + 8)[0] * i_stack
         fuel_w = fuel_kg_s * H2_LHV_J_PER_KG
         p_batt = p_bus - bus_in
     if code == 0:
@@ -226,7 +271,9 @@ class Plant:
     demand : Demand
         Cycle-only part (computed once).
     arrays : tuple
-        ``(bat, gen, ool, fc, dc)`` for :func:`plant_step`.
+        ``(pack, offs, shp, dc)`` for :func:`plant_step`.
+    tables : tuple
+        The same tables unpacked: ``(bat, gen, ool, fc)``.
     operating_line : OperatingLine or None
         Genset optimal operating line (series hybrids).
     fuel_cell_table : dict or None
@@ -239,6 +286,7 @@ class Plant:
     arrays: tuple
     operating_line: object = None
     fuel_cell_table: dict | None = None
+    tables: tuple = ()
 
     @property
     def apu_max_power_w(self) -> float:
@@ -310,5 +358,6 @@ def build_plant(vehicle, cycle: DriveCycle) -> Plant:
               np.array([h2_per_ampere]))
         dc = np.array([APU_FUEL_CELL, vehicle.dcdc.efficiency,
                        vehicle.dcdc.mode, H2_LHV_J_PER_KG])
-    return Plant(vehicle, cycle, demand, (bat, gen, ool, fc, dc), line, table)
+    pack, offs, shp = pack_arrays(bat, gen, ool, fc)
+    return Plant(vehicle, cycle, demand, (pack, offs, shp, dc), line, table, (bat, gen, ool, fc))
 

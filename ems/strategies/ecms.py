@@ -36,7 +36,7 @@ P_S, P_SOC_REF, P_GAIN, P_WIDTH, P_ADAPTIVE, P_KP, P_PERIOD, P_N = range(8)
 
 
 @njit(cache=True, error_model="numpy")
-def ecms_decide(time_s, x, p_bus, dt, bat, gen, ool, fc, dc, params, memory, u):
+def ecms_decide(time_s, x, p_bus, dt, pack, offs, shp, dc, params, memory, u):
     """Fill ``u`` with the equivalent-consumption minimiser; memory: s, s_previous, last update."""
     if params[P_ADAPTIVE] > 0.5 and time_s - memory[2] >= params[P_PERIOD]:
         s_new = 0.5 * (memory[0] + memory[1]) + params[P_KP] * (params[P_SOC_REF] - x[0])
@@ -49,6 +49,7 @@ def ecms_decide(time_s, x, p_bus, dt, bat, gen, ool, fc, dc, params, memory, u):
     sig = np.empty(N_SIGNALS)
     xn = np.empty(N_STATE)
     cand = np.zeros(3)
+    work = np.empty((2, 8))
     best = np.inf
     # No feasible candidate (the plant will flag the step): the least bad is
     # full power below the SOC reference, off above it.
@@ -57,7 +58,7 @@ def ecms_decide(time_s, x, p_bus, dt, bat, gen, ool, fc, dc, params, memory, u):
         p = params[P_N + 1 + c]
         cand[0] = 1.0 if p > 0.0 else 0.0
         cand[1] = p
-        code = plant_step(x, cand, p_bus, dt, bat, gen, ool, fc, dc, sig, xn)
+        code = plant_step(x, cand, p_bus, dt, pack, offs, shp, dc, sig, xn, work)
         if code != 0:
             continue
         cost = sig[S_PFUEL] + s_eff * sig[S_OCV] * sig[S_IBATT]
