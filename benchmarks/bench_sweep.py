@@ -1,6 +1,6 @@
 """Benchmark: sweep throughput (NEDC simulations per second) on all cores vs one by one.
 
-A 20 x 20 grid of the SOC-band supervisor on NEDC (series_phev): in one
+A 40 x 40 grid of the SOC-band supervisor on NEDC (series_phev): in one
 process, one simulation after the other (``simulate`` each time, the plain
 user path), against ``ems.sweep.run_sweep`` with batched work on 2 local
 processes. Worker start-up is included in the sweep's figure. Target: 2000
@@ -18,8 +18,8 @@ def main():
     from ems.simulate import simulate
     from ems.sweep import run_sweep
 
-    params = {"soc_on": list(np.linspace(0.35, 0.44, 20)),
-              "soc_off": list(np.linspace(0.46, 0.6, 20))}
+    params = {"soc_on": list(np.linspace(0.35, 0.44, 40)),
+              "soc_off": list(np.linspace(0.46, 0.6, 40))}
     simulate("series_phev", "NEDC", "soc_band")      # warm-up (JIT, caches)
     t0 = time.perf_counter()
     n_serial = 50

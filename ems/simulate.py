@@ -193,8 +193,15 @@ def simulate(vehicle, cycle, strategy=None, *, initial_soc=None, loop="auto",
     return run(plant, supervisor, soc0, loop=loop)
 
 
-def run(plant: Plant, supervisor, initial_soc: float, *, loop: str = "auto") -> Result:
-    """Run ``supervisor`` on an already built plant (reused across runs by sweeps)."""
+def run(plant: Plant, supervisor, initial_soc: float, *, loop: str = "auto",
+        summary: bool = False):
+    """Run ``supervisor`` on an already built plant (reused across runs by sweeps).
+
+    With ``summary=True`` only the headline KPIs are returned (a dict:
+    fuel, final SOC, APU on-time and starts, feasibility), without
+    assembling the time series: sweeps need nothing else, and building the
+    full :class:`Result` costs about as much as the run itself.
+    """
     if loop not in ("auto", "compiled", "python"):
         raise EmsInputError(f"loop must be auto, compiled or python, got {loop!r}",
                             parameter="loop")
@@ -214,7 +221,36 @@ def run(plant: Plant, supervisor, initial_soc: float, *, loop: str = "auto") -> 
                       d.time_s, *plant.arrays, sig, states, codes)
     else:
         _run_python(supervisor, plant, x0, sig, states, codes)
+    if summary:
+        return summary_kpis(plant, sig, states, codes)
     return _result(plant, supervisor.name, sig, states, codes)
+
+
+def summary_kpis(plant: Plant, sig, states, codes) -> dict:
+    """Headline KPIs straight from the step arrays (the same definitions as compute_kpis)."""
+    d = plant.demand
+    v = plant.vehicle
+    fuel_kg = float(np.dot(sig[:, SIGNALS.index("fuel_rate_kg_s")], d.dt_s))
+    km = d.distance_m / 1000.0
+    on = sig[:, SIGNALS.index("apu_on")] > 0.5
+    out = {"distance_km": km, "initial_soc": float(states[0, 0]),
+           "final_soc": float(states[-1, 0]), "apu_on_fraction": float(np.dot(on, d.dt_s)
+                                                                      / np.sum(d.dt_s)),
+           "apu_starts": int(np.sum(on[1:] & ~on[:-1]) + (1 if on.size and on[0] else 0)),
+           "feasible": bool(not np.any(codes) and not d.infeasible.any())}
+    if v.fuel == "gasoline":
+        density = (v.engine or v.genset.engine).fuel_density_kg_per_l
+        out["fuel_kg"] = fuel_kg
+        out["fuel_l_per_100km"] = fuel_kg / density / km * 100 if km > 0 else float("nan")
+    elif v.fuel == "hydrogen":
+        out["h2_g"] = fuel_kg * 1000.0
+        out["h2_g_per_km"] = fuel_kg * 1000.0 / km if km > 0 else float("nan")
+    if not out["feasible"]:
+        k = int(np.flatnonzero((codes != 0) | d.infeasible)[0])
+        out["first_infeasible"] = (f"step {k + 1} (t = {d.time_s[k]:g} s): "
+                                   + (d.reason[k] if d.infeasible[k]
+                                      else CODE_TEXT.get(int(codes[k]), "?")))
+    return out
 
 
 def _demand_signals(d):

@@ -3,9 +3,9 @@
 A parameter is either a strategy parameter (``soc_on``) or a component
 field written ``section.field`` (``battery.capacity_ah``, ``body.mass_kg``),
 swept as ``lo:hi:n`` (n values, ends included) or as a comma list. The
-grid runs in batches: one batch per (component variant, cycle), so each
-batch builds its plant once and runs its strategy variants on it through the
-compiled loop; batches go to local worker processes or to a Dask cluster
+grid runs in batches of up to 100 runs on one (component variant, cycle), so
+each batch builds its plant once and runs its strategy variants on it
+through the compiled loop; batches go to local worker processes or to a Dask cluster
 (``distributed``), and the rows come back in the grid's order whatever
 ran where, so local and distributed runs give identical tables.
 """
@@ -23,6 +23,8 @@ import numpy as np
 from ems.errors import EmsInputError
 
 COMPONENT_SECTIONS = ("body", "battery", "transmission", "auxiliary", "regen", "tank")
+#: Runs per batch sent to a worker.
+BATCH = 100
 
 
 def parse_values(spec: str, name: str) -> list[float]:
@@ -89,17 +91,16 @@ def run_batch(vehicle_name, cycle_name, strategy, component_changes, strategy_gr
     for params in strategy_grid:
         row = {**component_changes, **params, "cycle": cycle.name}
         try:
-            result = run(plant, get_strategy(strategy, **params), soc0)
+            k = run(plant, get_strategy(strategy, **params), soc0, summary=True)
         except EmsInputError as exc:
             rows.append({**row, "feasible": False, "status": str(exc)})
             continue
-        k = result.kpis
         value, unit = _consumption(k, vehicle)
         rows.append({**row, "consumption": value, "unit": unit, "final_soc": k["final_soc"],
                      "fuel_corrected": value + _soc_correction(vehicle, k, plant),
                      "apu_starts": k["apu_starts"], "apu_on_fraction": k["apu_on_fraction"],
-                     "feasible": result.feasible,
-                     "status": "ok" if result.feasible else k["first_infeasible"]})
+                     "feasible": k["feasible"],
+                     "status": "ok" if k["feasible"] else k["first_infeasible"]})
     return rows
 
 
@@ -136,13 +137,16 @@ def run_sweep(vehicle, strategy, params: dict, cycles, *, initial_soc=None, jobs
     from ems.strategies import get_strategy
     _vehicle_variant(load_vehicle(vehicle), comp_grid[0])
     get_strategy(strategy, **strat_grid[0])
-    batches = [(vehicle, c, strategy, comp, strat_grid, initial_soc)
-               for comp in comp_grid for c in cycles]
+    # Batches of at most BATCH runs on one plant: big enough that scheduling
+    # costs little against sub-millisecond runs, small enough to spread.
+    chunks = [strat_grid[i:i + BATCH] for i in range(0, len(strat_grid), BATCH)]
+    batches = [(vehicle, c, strategy, comp, chunk, initial_soc)
+               for comp in comp_grid for c in cycles for chunk in chunks]
     results = [None] * len(batches)
 
     def note(i):
         if progress:
-            print(f"\r[{i + 1}/{len(batches)} batches, {len(strat_grid)} runs each]",
+            print(f"\r[{i + 1}/{len(batches)} batches of up to {BATCH} runs]",
                   end="", file=sys.stderr, flush=True)
 
     if scheduler or dask_workers:
