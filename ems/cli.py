@@ -12,7 +12,7 @@ import argparse
 import json
 import sys
 import time
-from typing import Callable, Sequence
+from typing import Sequence
 
 from ems.errors import EmsInputError
 

@@ -28,9 +28,11 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+
 from ems.errors import EmsInputError
 from ems.powertrains.plant import N_SIGNALS, N_STATE, S_IBATT, S_OCV, S_PFUEL, plant_step
 from ems.strategies.base import register
+from ems.strategies.control import set_control
 
 P_S, P_SOC_REF, P_GAIN, P_WIDTH, P_ADAPTIVE, P_KP, P_PERIOD, P_N = range(8)
 
@@ -65,9 +67,7 @@ def ecms_decide(time_s, x, p_bus, dt, pack, offs, shp, dc, params, memory, u):
         if cost < best:
             best = cost
             best_p = p
-    u[0] = 1.0 if best_p > 0.0 else 0.0
-    u[1] = best_p
-    u[2] = 0.0
+    set_control(u, 1.0 if best_p > 0.0 else 0.0, best_p, 0.0)
 
 
 @register

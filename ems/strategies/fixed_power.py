@@ -15,20 +15,18 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+
 from ems.strategies.base import register
+from ems.strategies.control import set_control
 
 
 @njit(cache=True, error_model="numpy")
 def fixed_power_decide(time_s, soc, params, memory, u):
     """Fill ``u`` = (1, power, 1) from ``params`` = (net power [W], start time [s])."""
     if time_s > params[1]:
-        u[0] = 1.0
-        u[1] = params[0]
-        u[2] = 1.0
+        set_control(u, 1.0, params[0], 1.0)
     else:
-        u[0] = 0.0
-        u[1] = 0.0
-        u[2] = 0.0
+        set_control(u, 0.0, 0.0, 0.0)
 
 
 @register

@@ -16,8 +16,10 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+
 from ems.errors import EmsInputError
 from ems.strategies.base import register
+from ems.strategies.control import set_control
 
 
 def _check_fraction(name, value):
@@ -47,12 +49,9 @@ def soc_band_decide(time_s, x, p_bus, u_batt, params, memory, u):
     step = params[3]
     memory[1] = min(max(target, memory[1] - step), memory[1] + step)
     if memory[1] > 0.0:
-        u[0] = 1.0
-        u[1] = memory[1]
+        set_control(u, 1.0, memory[1], 0.0)
     else:
-        u[0] = 0.0
-        u[1] = 0.0
-    u[2] = 0.0
+        set_control(u, 0.0, 0.0, 0.0)
 
 
 @register
@@ -120,13 +119,9 @@ def follower_decide(time_s, x, p_bus, u_batt, params, memory, u):
     step = params[4]
     memory[1] = min(max(target, memory[1] - step), memory[1] + step)
     if memory[1] > 0.0:
-        u[0] = 1.0
-        u[1] = memory[1]
-        u[2] = 0.0
+        set_control(u, 1.0, memory[1], 0.0)
     else:
-        u[0] = 0.0
-        u[1] = 0.0
-        u[2] = 0.0
+        set_control(u, 0.0, 0.0, 0.0)
 
 
 @register
@@ -237,17 +232,11 @@ def microcab_decide(time_s, x, p_bus, u_batt, params, memory, u):
         mode = 0.0
     memory[0] = mode
     if mode == 0.0:
-        u[0] = 1.0
-        u[1] = params[0]
-        u[2] = 1.0
+        set_control(u, 1.0, params[0], 1.0)
     elif mode == 1.0:
-        u[0] = 1.0
-        u[1] = params[2]
-        u[2] = 1.0
+        set_control(u, 1.0, params[2], 1.0)
     else:
-        u[0] = 0.0
-        u[1] = 0.0
-        u[2] = 0.0
+        set_control(u, 0.0, 0.0, 0.0)
 
 
 @register

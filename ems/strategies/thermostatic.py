@@ -21,7 +21,9 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+
 from ems.strategies.base import register
+from ems.strategies.control import set_control
 
 P_THRESHOLD, P_RAMP, P_TARGET_SPEED, P_TARGET_TORQUE, P_HOLD_UNTIL = range(5)
 
@@ -36,9 +38,7 @@ def latch_decide(time_s, soc, params, memory, u):
     target = params[P_TARGET_SPEED]
     if clk <= params[P_HOLD_UNTIL]:
         memory[1] = clk
-        u[0] = 0.0
-        u[1] = 0.0
-        u[2] = 0.0
+        set_control(u, 0.0, 0.0, 0.0)
         return
     if soc < params[P_THRESHOLD]:
         if memory[0] < target:
@@ -61,13 +61,9 @@ def latch_decide(time_s, soc, params, memory, u):
             speed = 0.0
             torque = 0.0
     if speed > 0.0:
-        u[0] = 2.0
-        u[1] = speed
-        u[2] = torque
+        set_control(u, 2.0, speed, torque)
     else:
-        u[0] = 0.0
-        u[1] = 0.0
-        u[2] = 0.0
+        set_control(u, 0.0, 0.0, 0.0)
 
 
 @register
