@@ -179,6 +179,15 @@ def _read_limit_csv(path: Path):
     return data[:, 0], data[:, 1]
 
 
+def read_qss_map_pair(map_path, limits_path):
+    """A QSS matrix CSV and its limit curve: (rows, columns, table, limit x, limit y)."""
+    map_path, limits_path = Path(map_path), Path(limits_path)
+    for p in (map_path, limits_path):
+        if not p.is_file():
+            raise EmsInputError("file not found", source=str(p))
+    return (*_read_matrix_csv(map_path), *_read_limit_csv(limits_path))
+
+
 def machine_from_qss_csv(map_path, limits_path, scaling_factor: float = 1.0,
                          inertia_kg_m2: float = 0.0) -> MachineMap:
     """Read a QSS-Toolbox motor or generator map (CSV export) and scale it.
@@ -193,14 +202,9 @@ def machine_from_qss_csv(map_path, limits_path, scaling_factor: float = 1.0,
     scaling_factor : float
         QSS scaling factor (torque axis and limit).
     """
-    map_path, limits_path = Path(map_path), Path(limits_path)
-    for p in (map_path, limits_path):
-        if not p.is_file():
-            raise EmsInputError("file not found", source=str(p))
-    w, t, table = _read_matrix_csv(map_path)
-    lw, lt = _read_limit_csv(limits_path)
+    w, t, table, lw, lt = read_qss_map_pair(map_path, limits_path)
     base = MachineMap(w, t, table, FACTOR, lw, lt, float(lw.max()), inertia_kg_m2,
-                      name=f"QSS {map_path.stem}")
+                      name=f"QSS {Path(map_path).stem}")
     return base.scaled(scaling_factor) if scaling_factor != 1.0 else base
 
 

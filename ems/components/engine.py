@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 from numba import njit
 
-from ems.components.electric_machine import FACTOR, MachineMap, _read_limit_csv, _read_matrix_csv
+from ems.components.electric_machine import FACTOR, MachineMap, read_qss_map_pair
 from ems.components.interpolation import interp1, interp2
 from ems.components.transmission import Transmission
 from ems.errors import EmsInputError
@@ -158,17 +158,12 @@ def engine_from_qss_csv(fuel_map_path, limits_path, *, displacement_l, scaling_f
         0.7 L). True multiplies the fuel flow by V_d / map_displacement_l,
         keeping the map's efficiency.
     """
-    fuel_map_path, limits_path = Path(fuel_map_path), Path(limits_path)
-    for p in (fuel_map_path, limits_path):
-        if not p.is_file():
-            raise EmsInputError("file not found", source=str(p))
-    w, pme, fuel = _read_matrix_csv(fuel_map_path)
-    lw, lp = _read_limit_csv(limits_path)
+    w, pme, fuel, lw, lp = read_qss_map_pair(fuel_map_path, limits_path)
     to_torque = displacement_l / 1000.0 / (4 * np.pi)
     scale = scaling_factor * (displacement_l / map_displacement_l
                               if fuel_scales_with_displacement else 1.0)
     return EngineMap(w, pme * to_torque, fuel * scale, lw, lp * to_torque,
-                     name=f"QSS {fuel_map_path.stem}", **kwargs)
+                     name=f"QSS {Path(fuel_map_path).stem}", **kwargs)
 
 
 @njit(cache=True, error_model="numpy")

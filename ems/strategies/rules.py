@@ -33,6 +33,16 @@ def _apu_power(plant, value_w, fraction):
     return min(top, value_w) if value_w is not None else fraction * top
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _ramp_to(target, step, memory, u):
+    """Move the APU power (``memory[1]``) toward ``target`` by at most ``step``; set ``u``."""
+    memory[1] = min(max(target, memory[1] - step), memory[1] + step)
+    if memory[1] > 0.0:
+        set_control(u, 1.0, memory[1], 0.0)
+    else:
+        set_control(u, 0.0, 0.0, 0.0)
+
+
 # ------------------------------------------------------------------ SOC band
 @njit(cache=True, error_model="numpy")
 def soc_band_decide(time_s, x, p_bus, u_batt, params, memory, u):
@@ -46,12 +56,7 @@ def soc_band_decide(time_s, x, p_bus, u_batt, params, memory, u):
     elif soc > params[1]:
         memory[0] = 0.0
     target = params[2] if memory[0] > 0.5 else 0.0
-    step = params[3]
-    memory[1] = min(max(target, memory[1] - step), memory[1] + step)
-    if memory[1] > 0.0:
-        set_control(u, 1.0, memory[1], 0.0)
-    else:
-        set_control(u, 0.0, 0.0, 0.0)
+    _ramp_to(target, params[3], memory, u)
 
 
 @register
@@ -116,12 +121,7 @@ def follower_decide(time_s, x, p_bus, u_batt, params, memory, u):
         target = min(max(target, params[0]), params[1])
     else:
         target = 0.0
-    step = params[4]
-    memory[1] = min(max(target, memory[1] - step), memory[1] + step)
-    if memory[1] > 0.0:
-        set_control(u, 1.0, memory[1], 0.0)
-    else:
-        set_control(u, 0.0, 0.0, 0.0)
+    _ramp_to(target, params[4], memory, u)
 
 
 @register
