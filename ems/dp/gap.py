@@ -49,14 +49,17 @@ def gap_to_optimum(vehicle, cycle, strategy, *, nx=1001, nu=101, initial_soc=Non
     return out
 
 
-def grid_convergence(vehicle, cycle, *, grids=((251, 101), (501, 101), (1001, 101),
-                                               (2001, 101), (4001, 101)), final_soc="initial",
+def grid_convergence(vehicle, cycle, *, grids=((251, 26), (501, 51), (1001, 101),
+                                               (2001, 201), (4001, 401)), final_soc="initial",
                      initial_soc=None) -> dict:
-    """The bound on successively finer SOC grids, and its Richardson extrapolation.
+    """The bound on successively finer grids, and its Richardson extrapolation.
 
-    The SOC grid is refined by 2 at each level; assuming error ~ h^p, the
-    order p and the extrapolated bound follow from the last three levels.
-    Returns the rows (nx, nu, bound_kg, forward fuel_kg) and the estimate.
+    Both spacings (SOC and APU power) are halved at each level, since both
+    errors matter; assuming error ~ h^p, the order p and the extrapolated
+    bound follow from the last three levels. Each level uses ``solve``'s
+    automatic SOC band (the same band at every level: it comes from the same
+    coarse pilot). Returns the rows (nx, nu, bound_kg, forward fuel_kg) and
+    the estimate.
     """
     rows = []
     for nx, nu in grids:

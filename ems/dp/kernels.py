@@ -224,25 +224,45 @@ def _extreme_step(x, k, side, power, dt, bounds, soc_grid_b, ocv_b, rdis_b, rchg
 
 @njit(cache=True, error_model="numpy")
 def boundary_lines(final_lo, final_hi, power, fuel, dt, bounds, soc_grid_b, ocv_b, rdis_b,
-                   rchg_b, lo_x, hi_x, lo_cost, hi_cost, lo_clamped, hi_clamped):
+                   rchg_b, lo_x, hi_x, lo_step, hi_step, lo_clamped, hi_clamped):
     """Lowest and highest SOC per step from which the final window is reachable.
 
     The lower line charges at the largest APU power the battery can take,
     the upper one at the smallest the battery can do with (off where the
     battery alone can drive); each point is found by bisection on the
     battery's own step (monotone in the starting SOC). Where a line leaves
-    the SOC window it is clamped to it (``*_clamped``), and its cost is then
-    taken from the grid recursion instead. Returns the first step (counted
+    the SOC window it is clamped to it (``*_clamped``). ``lo_step`` and
+    ``hi_step`` receive the fuel of each line's step [kg]; the backward pass
+    accumulates them into the lines' costs, taking a clamped point's cost
+    from the grid, so that a line that leaves the window edge again carries
+    the cost of where it really continues. Returns the first step (counted
     from the end) at which the lines cross, or -1.
     """
     n = dt.size
     lo_x[n] = final_lo
     hi_x[n] = final_hi
-    lo_cost[n] = 0.0
-    hi_cost[n] = 0.0
+    lo_step[n] = 0.0
+    hi_step[n] = 0.0
     for k in range(n - 1, -1, -1):
         for side in range(2):
             target = lo_x[k + 1] if side == 0 else hi_x[k + 1]
+            # Clamped: from the window's edge the extreme control still lands
+            # inside the next band (checked directly: bisection never returns
+            # the edge itself, and a line taken for unclamped there would carry
+            # the cost of a landing point it does not reach).
+            edge = bounds[1] if side == 0 else bounds[2]
+            xe, je = _extreme_step(edge, k, side, power, dt, bounds, soc_grid_b, ocv_b, rdis_b,
+                                   rchg_b)
+            if je >= 0 and ((side == 0 and xe >= target) or (side == 1 and xe <= target)):
+                if side == 0:
+                    lo_x[k] = edge
+                    lo_clamped[k] = True
+                    lo_step[k] = fuel[k, je]
+                else:
+                    hi_x[k] = edge
+                    hi_clamped[k] = True
+                    hi_step[k] = fuel[k, je]
+                continue
             a = bounds[1]
             b = bounds[2]
             j_used = -1
@@ -268,13 +288,13 @@ def boundary_lines(final_lo, final_hi, power, fuel, dt, bounds, soc_grid_b, ocv_
                     x = bounds[1]
                     lo_clamped[k] = True
                 lo_x[k] = x
-                lo_cost[k] = fuel[k, j_used] + lo_cost[k + 1]
+                lo_step[k] = fuel[k, j_used]
             else:
                 if x >= bounds[2]:
                     x = bounds[2]
                     hi_clamped[k] = True
                 hi_x[k] = x
-                hi_cost[k] = fuel[k, j_used] + hi_cost[k + 1]
+                hi_step[k] = fuel[k, j_used]
         if lo_x[k] > hi_x[k] + BOUNDARY_TOL:
             return k
     return -1

@@ -32,7 +32,9 @@ class DPProblem:
     soc_grid : ndarray (Nx,)
         Uniform SOC grid [-].
     control_w : ndarray (Nu,)
-        APU electrical power levels [W]; 0 is "off".
+        APU electrical power levels [W], increasing; 0 is "off". Uniform,
+        except that the APU's best-efficiency power replaces its nearest
+        level.
     battery_power_w : ndarray (N, Nu)
         Battery terminal power at each step and control [W].
     fuel_kg : ndarray (N, Nu)
@@ -77,7 +79,11 @@ def build_problem(plant: Plant, *, nx: int = 1001, nu: int = 101, soc_min=None,
     nx, nu : int
         SOC grid points and APU power levels (0 .. the APU's maximum).
     soc_min, soc_max : float, optional
-        SOC window of the grid; default the battery's.
+        SOC band of the grid; default the battery's window. A narrower band
+        is a state constraint of the problem (the kernels' SOC limits become
+        the grid's ends), so the grid never extrapolates; ``solve`` chooses
+        the band around the optimal trajectory and checks that it is not
+        active.
     align_to : float, optional
         A SOC (the initial one) that must be a grid point: the uniform grid
         is shifted down by less than one spacing so that it is, and its top
@@ -103,8 +109,10 @@ def build_problem(plant: Plant, *, nx: int = 1001, nu: int = 101, soc_min=None,
         raise EmsInputError("the drivetrain cannot follow the cycle, no DP is possible: "
                             + plant.demand.first_infeasible(), parameter="cycle")
     b = v.battery
-    lo = b.soc_min if soc_min is None else soc_min
-    hi = b.soc_max if soc_max is None else soc_max
+    lo = b.soc_min if soc_min is None else max(float(soc_min), b.soc_min)
+    hi = b.soc_max if soc_max is None else min(float(soc_max), b.soc_max)
+    if not hi > lo:
+        raise EmsInputError(f"empty SOC band [{lo}, {hi}] for the DP grid", parameter="soc_band")
     soc_grid = np.linspace(lo, hi, nx)
     if align_to is not None and lo <= align_to <= hi:
         dx = soc_grid[1] - soc_grid[0]
@@ -113,30 +121,49 @@ def build_problem(plant: Plant, *, nx: int = 1001, nu: int = 101, soc_min=None,
         soc_grid = soc_grid[soc_grid <= hi + 1e-12]
         if soc_grid.size < 3:
             raise EmsInputError("the SOC window holds fewer than 3 grid points", parameter="nx")
+    x_ref = plant.initial_state(0.5 * (lo + hi))
     control = np.linspace(0.0, plant.apu_max_power_w, nu)
+    # The APU's best-efficiency power replaces the nearest level: a
+    # charge-sustaining optimum runs there much of the time, and a level half
+    # a spacing away costs more fuel than the whole SOC-grid error.
+    fine = np.linspace(0.0, plant.apu_max_power_w, 20 * nu + 1)[1:]
+    fine_bus, fine_fuel, fine_bad = _apu_levels(plant, x_ref, fine)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        efficiency = np.where(fine_bad | (fine_fuel <= 0.0), 0.0, fine_bus / fine_fuel)
+    if efficiency.max() > 0.0 and nu > 2:
+        best = fine[int(np.argmax(efficiency))]
+        j = int(np.clip(np.rint(best / control[1]), 1, nu - 1))
+        control[j] = best
+    bus_in, fuel_rate, infeasible_u = _apu_levels(plant, x_ref, control)
     d = plant.demand
     n = d.n_steps
-    bus_in = np.empty(nu)
-    fuel_rate = np.empty(nu)
-    infeasible_u = np.zeros(nu, dtype=bool)
-    sig = np.zeros(N_SIGNALS)
-    xn = np.zeros(N_STATE)
-    x_ref = plant.initial_state(0.5 * (lo + hi))
-    for j, p in enumerate(control):
-        u = np.array([1.0 if p > 0 else 0.0, p, 0.0])
-        code = plant_step(x_ref, u, 0.0, 1.0, *plant.arrays, sig, xn)
-        bus_in[j] = sig[S_PAPU_BUS]
-        fuel_rate[j] = sig[S_FUEL]
-        infeasible_u[j] = code >= 10
     battery_power = d.bus_power_w[:, None] - bus_in[None, :]
     fuel = d.dt_s[:, None] * fuel_rate[None, :]
     s, grid, ocv, r_dis, r_chg = b.packed()
-    bounds = np.array([b.capacity_c, b.soc_min, b.soc_max, b.max_discharge_current_a,
+    band_lo = b.soc_min if soc_min is None else float(soc_grid[0])
+    band_hi = b.soc_max if soc_max is None else float(soc_grid[-1])
+    bounds = np.array([b.capacity_c, band_lo, band_hi, b.max_discharge_current_a,
                        b.max_charge_current_a, b.min_voltage_v, b.max_voltage_v, 0.0])
     at_grid = (lambda table: np.array([interp1_clamped(x, grid, table) for x in soc_grid]))
     return DPProblem(plant, soc_grid, control, np.ascontiguousarray(battery_power),
                      np.ascontiguousarray(fuel), at_grid(ocv), at_grid(r_dis), at_grid(r_chg),
                      bounds, d.dt_s.copy(), np.broadcast_to(infeasible_u, (n, nu)).copy())
+
+
+def _apu_levels(plant: Plant, x_ref, control):
+    """Bus power [W], fuel rate [kg/s] and infeasibility of each APU level, from the plant step."""
+    bus_in = np.empty(control.size)
+    fuel_rate = np.empty(control.size)
+    infeasible = np.zeros(control.size, dtype=bool)
+    sig = np.zeros(N_SIGNALS)
+    xn = np.zeros(N_STATE)
+    for j, p in enumerate(control):
+        u = np.array([1.0 if p > 0 else 0.0, p, 0.0])
+        code = plant_step(x_ref, u, 0.0, 1.0, *plant.arrays, sig, xn)
+        bus_in[j] = sig[S_PAPU_BUS]
+        fuel_rate[j] = sig[S_FUEL]
+        infeasible[j] = code >= 10
+    return bus_in, fuel_rate, infeasible
 
 
 __all__ = ["DPProblem", "build_problem"]

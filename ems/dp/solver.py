@@ -28,6 +28,13 @@ from ems.simulate import Result, resolve_vehicle, run
 #: about 4 Wh on the 18 kWh seed 003 pack (about 1 g of fuel, 0.3 % of an
 #: NEDC bound), so that "charge sustaining" does not lend the optimum charge.
 FINAL_TOLERANCE = 2e-4
+#: Grid points of the first, coarse pass that locates the optimal SOC band.
+BAND_PILOT_NX = 201
+#: Least margin of the SOC band around the pilot trajectory [-].
+BAND_MIN_MARGIN = 0.02
+#: The band counts as active when the trajectory comes this close to an edge
+#: that is not the battery's own limit (fraction of the band's width).
+BAND_ACTIVE_FRACTION = 0.05
 
 
 @dataclass(frozen=True, eq=False)
@@ -49,6 +56,8 @@ class DPSolution:
         (Nx, Nu).
     policy : ndarray (N, Nx) of uint16
         Optimal control index per step and grid point.
+    soc_band : (float, float) or None
+        SOC band the grid spans [-] (None: the battery's window).
     """
 
     bound_kg: float
@@ -59,6 +68,7 @@ class DPSolution:
     method: str
     policy: np.ndarray = field(repr=False)
     cost_to_go: np.ndarray | None = field(default=None, repr=False)
+    soc_band: tuple | None = None
 
     @property
     def kpis(self) -> Mapping:
@@ -97,14 +107,13 @@ def _final_window(final_soc, soc0, battery, tol=FINAL_TOLERANCE) -> tuple[float,
 
 @njit(cache=True)
 def _backward_all(prob_power, prob_fuel, apu_bad, dt, bounds, grid0, dx, ocv, r_dis, r_chg,
-                  v_final, lo_x, lo_cost, hi_x, hi_cost, lo_clamped, hi_clamped, policy,
-                  keep_all, v_all):
+                  v_final, lo_x, lo_step, hi_x, hi_step, lo_clamped, hi_clamped, policy,
+                  keep_all, v_all, lo_v, hi_v):
+    """All stages; ``lo_v``/``hi_v`` hold the lines' final costs at [n] and receive the rest."""
     n = dt.size
     v_next = v_final.copy()
     v_out = np.empty_like(v_next)
     pol = np.empty(v_next.size, dtype=np.int64)
-    lo_v = lo_cost.copy()
-    hi_v = hi_cost.copy()
     if keep_all:
         v_all[n] = v_next
     for k in range(n - 1, -1, -1):
@@ -113,21 +122,28 @@ def _backward_all(prob_power, prob_fuel, apu_bad, dt, bounds, grid0, dx, ocv, r_
                        v_out, pol, lo_x[k], hi_x[k])
         for i in range(pol.size):
             policy[k, i] = pol[i]
-        # A clamped boundary sits on the grid edge: its cost is the grid's.
-        if lo_clamped[k]:
-            lo_v[k] = v_out[0]
-        if hi_clamped[k]:
-            hi_v[k] = v_out[v_out.size - 1]
+        _line_costs(k, v_out, lo_step, hi_step, lo_clamped, hi_clamped, lo_v, hi_v)
         if keep_all:
             v_all[k] = v_out
         v_next, v_out = v_out, v_next
-    return v_next, lo_v, hi_v
+    return v_next
+
+
+@njit(cache=True)
+def _line_costs(k, v_out, lo_step, hi_step, lo_clamped, hi_clamped, lo_v, hi_v):
+    """Costs of the boundary lines at step k from those at k + 1.
+
+    A clamped line sits on the grid edge and its cost is the grid's;
+    otherwise it is its step's fuel plus its cost one step later.
+    """
+    lo_v[k] = v_out[0] if lo_clamped[k] else lo_step[k] + lo_v[k + 1]
+    hi_v[k] = v_out[v_out.size - 1] if hi_clamped[k] else hi_step[k] + hi_v[k + 1]
 
 
 @njit(cache=True)
 def _backward_all_onoff(prob_power, prob_fuel, apu_bad, dt, bounds, grid0, dx, ocv, r_dis,
-                        r_chg, v_final, lo_x, lo_cost, hi_x, hi_cost, lo_clamped, hi_clamped,
-                        start_cost, stop_cost, policy_off, policy_on):
+                        r_chg, v_final, lo_x, lo_step, hi_x, hi_step, lo_clamped, hi_clamped,
+                        lo_final, hi_final, start_cost, stop_cost, policy_off, policy_on):
     """Two layers (APU off / on at the start of the step) with start and stop costs.
 
     From either layer, control 0 leads to the off layer and any other to
@@ -148,8 +164,10 @@ def _backward_all_onoff(prob_power, prob_fuel, apu_bad, dt, bounds, grid0, dx, o
     only_off[0] = False
     # Layer values along the boundary lines: the lower line runs the APU
     # (on layer), the upper line leaves it off.
-    lo_on = lo_cost.copy()
-    hi_off = hi_cost.copy()
+    lo_on = np.empty(n + 1)
+    hi_off = np.empty(n + 1)
+    lo_on[n] = lo_final
+    hi_off[n] = hi_final
     for k in range(n - 1, -1, -1):
         bad_on = apu_bad[k].copy()
         bad_on[0] = True
@@ -175,10 +193,8 @@ def _backward_all_onoff(prob_power, prob_fuel, apu_bad, dt, bounds, grid0, dx, o
             else:
                 v_on[i] = a[i]
                 policy_on[k, i] = pa[i]
-        if lo_clamped[k]:
-            lo_on[k] = v_on[0]
-        if hi_clamped[k]:
-            hi_off[k] = v_off[nx - 1]
+        lo_on[k] = v_on[0] if lo_clamped[k] else lo_step[k] + lo_on[k + 1]
+        hi_off[k] = v_off[nx - 1] if hi_clamped[k] else hi_step[k] + hi_off[k + 1]
     return v_off, v_on
 
 
@@ -217,13 +233,13 @@ def backward(problem: DPProblem, window, *, terminal_cost=None, method="boundary
     s, bgrid, bocv, brd, brc = b.packed()
     lo_x = np.empty(n + 1)
     hi_x = np.empty(n + 1)
-    lo_cost = np.empty(n + 1)
-    hi_cost = np.empty(n + 1)
+    lo_step = np.empty(n + 1)
+    hi_step = np.empty(n + 1)
     lo_clamped = np.zeros(n + 1, dtype=np.bool_)
     hi_clamped = np.zeros(n + 1, dtype=np.bool_)
     crossed = boundary_lines(window[0], window[1], problem.battery_power_w, problem.fuel_kg,
                              problem.dt_s, problem.bounds, bgrid, bocv, brd, brc, lo_x, hi_x,
-                             lo_cost, hi_cost, lo_clamped, hi_clamped)
+                             lo_step, hi_step, lo_clamped, hi_clamped)
     if crossed >= 0:
         t = problem.plant.demand.time_s[crossed]
         raise EmsInputError(
@@ -236,20 +252,20 @@ def backward(problem: DPProblem, window, *, terminal_cost=None, method="boundary
     terminal = np.zeros(nx) if terminal_cost is None else np.asarray(terminal_cost(grid), float)
     v_final = np.where((grid >= window[0] - 1e-12) & (grid <= window[1] + 1e-12), terminal,
                        np.inf)
+    # Line costs at the end: the terminal cost at the window's edges.
+    lo_v = np.zeros(n + 1)
+    hi_v = np.zeros(n + 1)
     if terminal_cost is not None:
-        lo_cost[n] = float(terminal_cost(np.array([window[0]]))[0])
-        hi_cost[n] = float(terminal_cost(np.array([window[1]]))[0])
-        # Costs along the lines include the terminal cost at their end.
-        lo_cost[:n] += lo_cost[n]
-        hi_cost[:n] += hi_cost[n]
+        lo_v[n] = float(terminal_cost(np.array([window[0]]))[0])
+        hi_v[n] = float(terminal_cost(np.array([window[1]]))[0])
     if method == "naive":
         # Plain grid: the "boundary" is the grid edge, valued by the grid.
         lo_x[:] = grid[0]
         hi_x[:] = grid[-1]
         lo_clamped[:] = True
         hi_clamped[:] = True
-        lo_cost[n] = v_final[0]
-        hi_cost[n] = v_final[-1]
+        lo_v[n] = v_final[0]
+        hi_v[n] = v_final[-1]
     policy = np.empty((n, nx), dtype=np.uint16)
     v_all = np.empty((n + 1, nx) if keep_cost_to_go else (1, 1))
     if start_cost_kg is not None or stop_cost_kg is not None:
@@ -260,20 +276,19 @@ def backward(problem: DPProblem, window, *, terminal_cost=None, method="boundary
         v_off, v_on = _backward_all_onoff(
             problem.battery_power_w, problem.fuel_kg, problem.apu_infeasible, problem.dt_s,
             problem.bounds, grid0, dx, problem.ocv_v, problem.r_discharge_ohm,
-            problem.r_charge_ohm, v_final, lo_x, lo_cost, hi_x, hi_cost, lo_clamped, hi_clamped,
-            float(start_cost_kg or 0.0), float(stop_cost_kg or 0.0), policy, policy_on)
+            problem.r_charge_ohm, v_final, lo_x, lo_step, hi_x, hi_step, lo_clamped, hi_clamped,
+            lo_v[n], hi_v[n], float(start_cost_kg or 0.0), float(stop_cost_kg or 0.0), policy,
+            policy_on)
         lines = dict(lo_x=lo_x, hi_x=hi_x)
         return v_off, (policy, policy_on), lines, v_on
     if implementation == "numba":
-        v0, lo_v, hi_v = _backward_all(problem.battery_power_w, problem.fuel_kg,
-                                       problem.apu_infeasible, problem.dt_s, problem.bounds,
-                                       grid0, dx, problem.ocv_v, problem.r_discharge_ohm,
-                                       problem.r_charge_ohm, v_final, lo_x, lo_cost, hi_x,
-                                       hi_cost, lo_clamped, hi_clamped, policy,
-                                       keep_cost_to_go, v_all)
+        v0 = _backward_all(problem.battery_power_w, problem.fuel_kg, problem.apu_infeasible,
+                           problem.dt_s, problem.bounds, grid0, dx, problem.ocv_v,
+                           problem.r_discharge_ohm, problem.r_charge_ohm, v_final, lo_x, lo_step,
+                           hi_x, hi_step, lo_clamped, hi_clamped, policy, keep_cost_to_go, v_all,
+                           lo_v, hi_v)
     else:
         v_next = v_final.copy()
-        lo_v, hi_v = lo_cost.copy(), hi_cost.copy()
         if keep_cost_to_go:
             v_all[n] = v_next
         for k in range(n - 1, -1, -1):
@@ -283,10 +298,7 @@ def backward(problem: DPProblem, window, *, terminal_cost=None, method="boundary
                 problem.battery_power_w[k], problem.fuel_kg[k], problem.apu_infeasible[k],
                 problem.dt_s[k], problem.bounds)
             policy[k] = pol
-            if lo_clamped[k]:
-                lo_v[k] = v_out[0]
-            if hi_clamped[k]:
-                hi_v[k] = v_out[-1]
+            _line_costs(k, v_out, lo_step, hi_step, lo_clamped, hi_clamped, lo_v, hi_v)
             if keep_cost_to_go:
                 v_all[k] = v_out
             v_next = v_out
@@ -401,7 +413,7 @@ class DPPolicy:
 def solve(vehicle, cycle, *, nx: int = 1001, nu: int = 101, final_soc="initial",
           initial_soc=None, terminal_cost=None, method="boundary", implementation="numba",
           keep_cost_to_go=None, start_cost_kg=None, stop_cost_kg=None,
-          final_tolerance=FINAL_TOLERANCE, forward="reminimise",
+          final_tolerance=FINAL_TOLERANCE, forward="reminimise", soc_band="auto",
           plant: Plant | None = None) -> DPSolution:
     """The cycle-optimal fuel of a series or fuel-cell hybrid (DP lower bound).
 
@@ -434,17 +446,81 @@ def solve(vehicle, cycle, *, nx: int = 1001, nu: int = 101, final_soc="initial",
         APU start and stop costs [kg]; make the APU state a discrete state.
     final_tolerance : float
         Half-width of the final window for an exact target [-].
+    soc_band : "auto", "battery" or (low, high)
+        SOC span of the grid. ``"auto"`` (default): a coarse pilot solve
+        (:data:`BAND_PILOT_NX` points over the battery window) locates the
+        optimal trajectory, the grid then spans it with a margin, and the
+        solve is repeated with a wider band whenever its trajectory comes
+        near a band edge that is not the battery's limit (the band is then
+        a constraint that binds). The point: linear interpolation of the
+        cost-to-go charges a "spread" of about V'' dx per unit of SOC moved
+        up and down, an error of first order in the spacing that sums over
+        every step; on NEDC a band 17 times narrower than the window takes
+        the default grid from 1.1 % to within 0.05 % of the converged bound
+        (``docs/validation.md``). ``"battery"``: the whole window.
     """
     vehicle = resolve_vehicle(vehicle)
     if plant is None:
         cycle = cycle if isinstance(cycle, DriveCycle) else load_cycle(cycle)
         plant = build_plant(vehicle, cycle)
     soc0 = vehicle.initial_soc if initial_soc is None else float(initial_soc)
-    problem = build_problem(plant, nx=nx, nu=nu, align_to=soc0)
-    window = _final_window(final_soc, soc0, vehicle.battery, final_tolerance)
+    b = vehicle.battery
+    window = _final_window(final_soc, soc0, b, final_tolerance)
     if forward not in ("reminimise", "policy"):
         raise EmsInputError(f"forward must be 'reminimise' or 'policy', got {forward!r}",
                             parameter="forward")
+    options = dict(window=window, soc0=soc0, terminal_cost=terminal_cost, method=method,
+                   implementation=implementation, keep_cost_to_go=keep_cost_to_go,
+                   start_cost_kg=start_cost_kg, stop_cost_kg=stop_cost_kg, forward=forward)
+    if isinstance(soc_band, str):
+        if soc_band == "battery":
+            return _solve_on(plant, nx, nu, None, **options)
+        if soc_band != "auto":
+            raise EmsInputError(f"soc_band must be 'auto', 'battery' or (low, high), got "
+                                f"{soc_band!r}", parameter="soc_band")
+    else:
+        try:
+            lo, hi = (float(v) for v in soc_band)
+        except (TypeError, ValueError):
+            raise EmsInputError(f"soc_band must be 'auto', 'battery' or (low, high), got "
+                                f"{soc_band!r}", parameter="soc_band") from None
+        return _solve_on(plant, nx, nu, (lo, hi), **options)
+    if nx <= BAND_PILOT_NX or method == "naive":
+        return _solve_on(plant, nx, nu, None, **options)
+    pilot = _solve_on(plant, BAND_PILOT_NX, nu, None, **options)
+    soc = pilot.result.soc
+    lo = min(float(soc.min()), window[0], soc0)
+    hi = max(float(soc.max()), window[1], soc0)
+    margin = max(0.5 * (hi - lo), BAND_MIN_MARGIN)
+    while True:
+        band = (max(lo - margin, b.soc_min), min(hi + margin, b.soc_max))
+        whole = band[0] <= b.soc_min and band[1] >= b.soc_max
+        try:
+            sol = _solve_on(plant, nx, nu, None if whole else band, **options)
+        except EmsInputError:
+            if whole:
+                raise
+            margin *= 2.0  # the band itself may make the window unreachable
+            continue
+        if whole or not _band_active(sol.result.soc, band, b):
+            return sol
+        lo, hi = min(lo, float(sol.result.soc.min())), max(hi, float(sol.result.soc.max()))
+        margin *= 2.0
+
+
+def _band_active(soc, band, battery) -> bool:
+    """Whether a trajectory comes near an edge of the band that is not the battery's own."""
+    edge = BAND_ACTIVE_FRACTION * (band[1] - band[0])
+    low = band[0] > battery.soc_min and soc.min() < band[0] + edge
+    high = band[1] < battery.soc_max and soc.max() > band[1] - edge
+    return bool(low or high)
+
+
+def _solve_on(plant, nx, nu, band, *, window, soc0, terminal_cost, method, implementation,
+              keep_cost_to_go, start_cost_kg, stop_cost_kg, forward) -> DPSolution:
+    """One backward pass and forward re-simulation on a grid over ``band`` (None: the window)."""
+    lo, hi = (None, None) if band is None else band
+    problem = build_problem(plant, nx=nx, nu=nu, soc_min=lo, soc_max=hi, align_to=soc0)
     layered = start_cost_kg is not None or stop_cost_kg is not None
     if layered:
         forward = "policy"
@@ -483,4 +559,5 @@ def solve(vehicle, cycle, *, nx: int = 1001, nu: int = 101, final_soc="initial",
     result = run(plant, supervisor, soc0, loop="python")
     if isinstance(policy, tuple):
         policy = np.stack(policy)
-    return DPSolution(bound, result, window, runtime, (nx, nu), method, policy, v_all)
+    return DPSolution(bound, result, window, runtime, (nx, nu), method, policy, v_all,
+                      None if band is None else (float(grid[0]), float(grid[-1])))

@@ -34,7 +34,8 @@ def test_dp_equals_exhaustive_search_on_a_tiny_problem():
     """
     plant = build_plant(PHEV, tiny_cycle())
     nu, x0, lam = 4, 0.45, 8.0
-    controls = np.linspace(0, plant.apu_max_power_w, nu)
+    # The DP's own levels: uniform, with the APU's best-efficiency power in place of one.
+    controls = build_problem(plant, nx=11, nu=nu).control_w
     best, first = np.inf, None
     for seq in itertools.product(range(nu), repeat=plant.demand.n_steps):
         x, cost = plant.initial_state(x0), 0.0
