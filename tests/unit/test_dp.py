@@ -189,3 +189,34 @@ def test_dp_needs_an_apu_and_a_fitting_battery():
         solve("bev", "NEDC", nx=51, nu=11)
     with pytest.raises(EmsInputError, match="solve_general"):
         solve("microcab_h2ev", "ECE15", nx=51, nu=11)
+
+
+@pytest.mark.parametrize("band", [(0.40, 0.50), (0.4286, 0.4603), "battery"])
+def test_backward_value_is_the_fuel_of_the_re_simulated_trajectory(band):
+    """On any SOC band the backward value equals the forward trajectory's fuel (0.5 %).
+
+    0.5 % is the interpolation error of a 401-point grid on the battery's
+    whole window, the coarsest case here. Regression: a boundary line that
+    left a clamped band edge once carried the cost of a point it does not
+    reach, and on the narrow band the value fell to a sixth of the fuel.
+    """
+    sol = solve(PHEV, "NEDC", nx=401, nu=51, soc_band=band)
+    assert sol.bound_kg == pytest.approx(fuel_kg(sol.result), rel=5e-3)
+
+
+def test_automatic_band_is_not_a_binding_constraint():
+    """The default grid spans a band around the optimum that the trajectory never presses on."""
+    sol = solve(PHEV, "NEDC", nx=601, nu=51)
+    lo, hi = sol.soc_band
+    soc = sol.result.soc
+    assert hi - lo < 0.5 * (PHEV.battery.soc_max - PHEV.battery.soc_min)
+    margin = 0.05 * (hi - lo)
+    assert lo + margin < soc.min() and soc.max() < hi - margin
+    # Same grid on the whole window: coarser spacing, never a lower value.
+    whole = solve(PHEV, "NEDC", nx=601, nu=51, soc_band="battery")
+    assert sol.bound_kg <= whole.bound_kg
+
+
+def test_explicit_band_must_be_two_numbers():
+    with pytest.raises(EmsInputError, match="soc_band"):
+        solve(PHEV, "ECE15", soc_band="narrow")

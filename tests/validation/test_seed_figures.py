@@ -15,6 +15,7 @@ from ems import cycles
 from ems.components.auxiliaries import AuxiliaryLoad
 from ems.presets import load_vehicle, with_qss_maps
 from ems.simulate import simulate
+from ems.dp.gap import grid_convergence
 
 
 # ------------------------------------------------------------------ seed 003
@@ -281,3 +282,17 @@ def test_seed003_dp_formulation_reproduces_published_bound(qss_dir, qss_nedc):
     sol = solve(literal, qss_nedc, nx=101, nu=21, final_soc="free",
                 terminal_cost=seed003_terminal_penalty_kg)
     assert sol.kpis["fuel_l_per_100km"] == pytest.approx(1.285, rel=0.10)
+
+
+def test_default_dp_grid_is_within_0_2_percent_of_the_converged_bound():
+    """Issue 4: the default grid (1001 SOC x 101 APU levels) within 0.2 % of the converged bound.
+
+    series_phev on NEDC, charge-sustaining. Both spacings are halved per
+    level; the converged value is the Richardson extrapolation of the three
+    levels. Refining one spacing at a time (docs/validation.md) puts the
+    default 0.15 % above the converged value, most of it from the APU levels.
+    """
+    conv = grid_convergence("series_phev", "NEDC", grids=((1001, 101), (2001, 201), (4001, 401)))
+    default = conv["rows"][0]
+    assert np.isfinite(conv["order"]) and conv["order"] > 0.5
+    assert 0.0 <= default["error_vs_extrapolated"] < 2e-3
