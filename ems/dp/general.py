@@ -21,12 +21,14 @@ second state changes.
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 
 import numpy as np
 from numba import njit, prange
 
+from ems.components.fuel_cell import H2_LHV_J_PER_KG
 from ems.cycles import DriveCycle, load as load_cycle
-from ems.dp.solver import DPSolution, FINAL_TOLERANCE, _final_window
+from ems.dp.solver import BAND_MIN_MARGIN, DPSolution, FINAL_TOLERANCE, _final_window, solve
 from ems.errors import EmsInputError
 from ems.powertrains.plant import N_SIGNALS, N_STATE, S_FUEL, build_plant, plant_step
 from ems.simulate import resolve_vehicle, run
@@ -40,10 +42,17 @@ INFEASIBLE_KG = 1.0e3
 @njit(cache=True, error_model="numpy", inline="always")
 def _bilinear(v, x, y, x0, dx, y0, dy):
     nx, ny = v.shape
+    # The grid spans a band chosen around the optimum, not a limit of the
+    # plant (the plant step flags those). Above the band's top and outside
+    # the second state's range a state takes the edge's value (more charge
+    # valued as less: it overstates the cost, never creates free charge);
+    # below the band's bottom it is infeasible, since the edge's value would
+    # make discharging free.
     fx = (x - x0) / dx
-    fy = (y - y0) / dy
-    if fx < -1e-9 or fx > nx - 1 + 1e-9 or fy < -1e-9 or fy > ny - 1 + 1e-9:
+    if fx < -1e-9:
         return np.inf
+    fx = min(max(fx, 0.0), nx - 1.0)
+    fy = min(max((y - y0) / dy, 0.0), ny - 1.0)
     i = min(max(int(fx), 0), nx - 2)
     j = min(max(int(fy), 0), ny - 2)
     wx = min(max(fx - i, 0.0), 1.0)
@@ -122,8 +131,54 @@ class _Reminimiser:
         return np.array([1.0 if arg > 0 else 0.0, arg, 0.0])
 
 
+def _rint_surrogate(vehicle):
+    """The vehicle with a quasi-steady internal-resistance battery (R0 + R1) and an ideal DC/DC.
+
+    Only for locating the SOC band of the optimum (a pilot solve), never
+    for a reported figure.
+    """
+    b = vehicle.battery
+    battery = replace(b, level="rint", r_discharge_ohm=b.r_discharge_ohm + b.r1_ohm,
+                      r_charge_ohm=b.r_charge_ohm + b.r1_ohm)
+    dcdc = vehicle.dcdc
+    if dcdc is not None and dcdc.mode > 0.5:
+        dcdc = replace(dcdc, step_up_bypass=False, present=True)
+    return replace(vehicle, battery=battery, dcdc=dcdc)
+
+
+def _pilot_band(vehicle, cycle, window, soc0):
+    """SOC band around the optimum of the R0 + R1 surrogate, with a margin."""
+    b = vehicle.battery
+    try:
+        pilot = solve(_rint_surrogate(vehicle), cycle, nx=201, nu=51, final_soc=window,
+                      initial_soc=soc0, soc_band="battery")
+        soc = pilot.result.soc
+        lo, hi = min(float(soc.min()), window[0], soc0), max(float(soc.max()), window[1], soc0)
+    except EmsInputError:
+        return b.soc_min, b.soc_max
+    margin = max(0.5 * (hi - lo), BAND_MIN_MARGIN)
+    return max(lo - margin, b.soc_min), min(hi + margin, b.soc_max)
+
+
+def _exact_penalty_kg_per_soc(vehicle) -> float:
+    """Slope of the terminal penalty outside the final window [kg per unit SOC].
+
+    An L1 penalty steeper than the marginal value of charge is *exact*: the
+    penalised optimum meets the window whenever a trajectory can (the
+    multiplier theorem of exact penalties), and, being piecewise linear
+    with its kinks on the window's edges, the grid interpolates it without
+    the smearing of a "myInf" value. The slope prices a unit of SOC at ten
+    times its energy made at 10 % APU efficiency, far above any real value.
+    """
+    b = vehicle.battery
+    energy_j = b.capacity_ah * 3600.0 * float(np.max(b.ocv_v))
+    heating_value = (H2_LHV_J_PER_KG if vehicle.kind == "fuel_cell"
+                     else vehicle.genset.engine.fuel_lhv_j_per_kg)
+    return 10.0 * energy_j / (0.1 * heating_value)
+
+
 def solve_general(vehicle, cycle, *, nx=41, ny=9, nu=21, second="v_rc", second_range=None,
-                  soc_range=None, final_soc="initial", initial_soc=None,
+                  soc_range="auto", final_soc="initial", initial_soc=None,
                   final_tolerance=FINAL_TOLERANCE, terminal_cost=None) -> DPSolution:
     """DP bound over SOC x a second continuous state with the full plant step.
 
@@ -138,9 +193,12 @@ def solve_general(vehicle, cycle, *, nx=41, ny=9, nu=21, second="v_rc", second_r
     second_range : (float, float), optional
         Grid range of the second state; default +-(R1 x the largest current)
         for the RC voltage, ambient .. ambient + 30 K for the temperature.
-    soc_range : (float, float), optional
-        SOC span of the grid (default the battery window). A span that just
-        covers the reachable SOCs keeps the grid fine where it matters.
+    soc_range : "auto", "battery" or (float, float)
+        SOC span of the grid. ``"auto"`` (default): around the optimum of a
+        pilot SOC-only solve of the vehicle with an R0 + R1 battery and an
+        ideal converter, with a margin (as :func:`ems.dp.solve` does), so
+        the few SOC points sit where the optimum lives; ``"battery"``: the
+        window.
     final_soc, initial_soc, final_tolerance, terminal_cost :
         As :func:`ems.dp.solve`.
     """
@@ -167,20 +225,32 @@ def solve_general(vehicle, cycle, *, nx=41, ny=9, nu=21, second="v_rc", second_r
             second_range = (b.ambient_temp_k, b.ambient_temp_k + 30.0)
     soc0 = vehicle.initial_soc if initial_soc is None else float(initial_soc)
     window = _final_window(final_soc, soc0, b, final_tolerance)
-    lo, hi = (b.soc_min, b.soc_max) if soc_range is None else soc_range
-    soc_grid = np.linspace(max(lo, b.soc_min), min(hi, b.soc_max), nx)
+    if isinstance(soc_range, str):
+        if soc_range not in ("auto", "battery"):
+            raise EmsInputError(f"soc_range must be 'auto', 'battery' or (low, high), got "
+                                f"{soc_range!r}", parameter="soc_range")
+        lo, hi = (_pilot_band(vehicle, cycle, window, soc0) if soc_range == "auto"
+                  else (b.soc_min, b.soc_max))
+    else:
+        lo, hi = (float(v) for v in soc_range)
+    lo, hi = max(lo, b.soc_min), min(hi, b.soc_max)
+    # Uniform, with the final window's centre on a grid point.
+    dx = (hi - lo) / (nx - 1)
+    centre = 0.5 * (window[0] + window[1])
+    start = centre - np.floor((centre - lo) / dx + 1e-9) * dx
+    soc_grid = start + dx * np.arange(nx)
+    soc_grid = soc_grid[soc_grid <= hi + 1e-12]
     y_grid = np.linspace(second_range[0], second_range[1], ny)
     controls = np.linspace(0.0, plant.apu_max_power_w, nu)
     d = plant.demand
     n = d.n_steps
+    nx = soc_grid.size
     v_all = np.empty((n + 1, nx, ny))
-    inside = (soc_grid >= window[0] - 1e-12) & (soc_grid <= window[1] + 1e-12)
-    if not inside.any():
-        raise EmsInputError(f"no SOC grid point lies in the final window {window}; widen it "
-                            "or refine nx", parameter="final_soc")
     terminal = np.zeros(nx) if terminal_cost is None else np.asarray(terminal_cost(soc_grid),
                                                                      float)
-    v_all[n] = np.where(inside, terminal, PENALTY_KG)[:, None] * np.ones((1, ny))
+    outside = np.maximum.reduce([window[0] - soc_grid, soc_grid - window[1], np.zeros(nx)])
+    v_all[n] = (terminal + _exact_penalty_kg_per_soc(vehicle) * outside)[:, None] * np.ones(
+        (1, ny))
     policy = np.empty((n, nx, ny), dtype=np.uint16)
     base = plant.initial_state(soc0)
     t0 = time.perf_counter()
@@ -201,4 +271,5 @@ def solve_general(vehicle, cycle, *, nx=41, ny=9, nu=21, second="v_rc", second_r
                             f"{window} on this grid", parameter="initial_soc")
     result = run(plant, _Reminimiser(plant, v_all, soc_grid, y_grid, axis, controls), soc0,
                  loop="python")
-    return DPSolution(bound, result, window, runtime, (nx, ny, nu), "grid", policy, v_all)
+    return DPSolution(bound, result, window, runtime, (nx, ny, nu), "exact-penalty", policy,
+                      v_all, (float(soc_grid[0]), float(soc_grid[-1])))
