@@ -6,17 +6,19 @@ quasi-static loop with a speed-tracking driver and the dynamics of
 :class:`ForwardDynamics` (genset speed ramp and inertia, APU start-up,
 fuel-cell power lag and compressor shutdown); ``compare_forward`` reports
 both side by side and decomposes their difference by cause.
+
+The names load on first use, so that ``ems --help`` does not import numba.
 """
 
-from ems.forward.params import DriverParams, ForwardDynamics
-from ems.forward.simulate import ForwardResult, simulate_forward
+_WHERE = {"DriverParams": "params", "ForwardDynamics": "params", "ForwardResult": "simulate",
+          "simulate_forward": "simulate", "compare_forward": "compare", "decompose": "compare",
+          "seed003_comparison": "compare"}
 
-__all__ = ["DriverParams", "ForwardDynamics", "ForwardResult", "simulate_forward",
-           "compare_forward", "decompose"]
+__all__ = sorted(_WHERE)
 
 
 def __getattr__(name):
-    if name in ("compare_forward", "decompose"):
-        from ems.forward import compare
-        return getattr(compare, name)
-    raise AttributeError(name)
+    if name in _WHERE:
+        from importlib import import_module
+        return getattr(import_module(f"ems.forward.{_WHERE[name]}"), name)
+    raise AttributeError(f"module 'ems.forward' has no attribute {name!r}")

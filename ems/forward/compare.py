@@ -22,6 +22,7 @@ from __future__ import annotations
 import numpy as np
 
 from ems.cycles import DriveCycle, load as load_cycle
+from ems.forward.drivetrain import pack_drivetrain
 from ems.forward.params import DriverParams, ForwardDynamics
 from ems.forward.simulate import simulate_forward
 from ems.simulate import resolve_vehicle, simulate
@@ -52,7 +53,8 @@ def soc_corrected(vehicle, kpis, signals, dt_s, reference_soc) -> float:
 
     The energy difference (capacity x OCV at the reference x delta SOC) is
     converted at the run's own mean APU efficiency (bus energy over fuel
-    energy); for a BEV the energy is simply added.
+    energy), or at the APU's best efficiency if it never ran; for a BEV the
+    energy is simply added.
     """
     battery = vehicle.battery
     km = kpis["distance_km"]
@@ -62,15 +64,29 @@ def soc_corrected(vehicle, kpis, signals, dt_s, reference_soc) -> float:
         return consumption(vehicle, kpis) + delta_j / 3600.0 / km
     fuel_j = float(np.sum(signals["fuel_power_w"] * dt_s))
     bus_j = float(np.sum(signals["apu_bus_power_w"] * dt_s))
-    if fuel_j <= 0 or bus_j <= 0:
-        return float("nan")
-    extra_fuel_j = delta_j * fuel_j / bus_j
+    efficiency = bus_j / fuel_j if fuel_j > 0 and bus_j > 0 else best_apu_efficiency(vehicle)
+    extra_fuel_j = delta_j / efficiency
     if vehicle.fuel == "gasoline":
         engine = vehicle.genset.engine
         litres = extra_fuel_j / engine.fuel_lhv_j_per_kg / engine.fuel_density_kg_per_l
         return consumption(vehicle, kpis) + litres / km * 100.0
     from ems.components.fuel_cell import H2_LHV_J_PER_KG
     return consumption(vehicle, kpis) + extra_fuel_j / H2_LHV_J_PER_KG * 1000.0 / km
+
+
+def best_apu_efficiency(vehicle) -> float:
+    """Highest electrical output over fuel power of the APU [-] (its plant tables)."""
+    from ems.powertrains.plant import build_plant
+    from ems.cycles.drive_cycle import DriveCycle as _Cycle
+    stand = _Cycle("standstill", np.array([0.0, 1.0]), np.zeros(2))
+    plant = build_plant(vehicle, stand)
+    if plant.operating_line is not None:
+        line = plant.operating_line
+        return float(np.max(line.power_w / line.fuel_power_w))
+    from ems.components.fuel_cell import H2_LHV_J_PER_KG
+    table = plant.fuel_cell_table
+    ok = table["hydrogen_kg_s"] > 0
+    return float(np.max(table["net_power_w"][ok] / (table["hydrogen_kg_s"][ok] * H2_LHV_J_PER_KG)))
 
 
 def _row(name, vehicle, res, reference_soc, dt):
@@ -120,6 +136,7 @@ def compare_forward(vehicle, cycle, strategy=None, *, dt_s=0.01, driver=None, dy
     driver = DriverParams() if driver is None else driver
     dynamics = ForwardDynamics() if dynamics is None else dynamics
     fparams = dict(strategy_params, **(forward_strategy_params or {}))
+    pack_drivetrain(vehicle)  # rejects a powertrain the forward model does not drive
     qss = simulate(vehicle, cycle, strategy, initial_soc=initial_soc, **strategy_params)
     soc_ref = float(qss.kpis["final_soc"])
     dt_cycle = np.diff(cycle.time_s)

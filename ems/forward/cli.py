@@ -1,0 +1,102 @@
+"""``ems compare-forward``: quasi-static against forward-dynamic, with the difference by cause."""
+
+from __future__ import annotations
+
+import json
+
+from ems.errors import EmsInputError
+
+RUN_COLUMNS = (
+    ("run", "run", "{}"),
+    ("consumption", "consumption [{unit}]", "{:.4f}"),
+    ("consumption_soc_corrected", "SOC-corrected [{unit}]", "{:.4f}"),
+    ("final_soc", "final SOC [-]", "{:.4f}"),
+    ("apu_on_time_s", "APU on [s]", "{:.1f}"),
+    ("apu_starts", "APU starts", "{}"),
+    ("speed_error_rms_kmh", "speed error rms [km/h]", "{:.3f}"),
+    ("speed_error_max_kmh", "max [km/h]", "{:.2f}"),
+    ("time_outside_band_s", "outside +-2 km/h [s]", "{:.1f}"),
+)
+SHARE_COLUMNS = (
+    ("cause", "cause", "{}"),
+    ("delta", "delta [{unit}]", "{:+.4f}"),
+    ("share_of_qss_percent", "of QSS [%]", "{:+.2f}"),
+    ("delta_soc_corrected", "SOC-corrected delta [{unit}]", "{:+.4f}"),
+    ("share_soc_corrected_percent", "of QSS [%] ", "{:+.2f}"),
+)
+
+#: JSON names with units for the consumption fields, per unit.
+_UNIT_SUFFIX = {"L/100km": "l_per_100km", "g/km": "g_per_km", "Wh/km": "wh_per_km"}
+
+
+def _with_units(row: dict, unit: str) -> dict:
+    suffix = _UNIT_SUFFIX[unit]
+    renamed = {}
+    for key, value in row.items():
+        if key == "consumption":
+            key = f"consumption_{suffix}"
+        elif key == "consumption_soc_corrected":
+            key = f"consumption_soc_corrected_{suffix}"
+        elif key in ("delta", "delta_soc_corrected"):
+            key = f"{key}_{suffix}"
+        renamed[key] = value
+    return renamed
+
+
+def cmd_compare_forward(args) -> int:
+    from ems.cli import _parse_params, format_table
+    from ems.forward.compare import compare_forward
+    from ems.forward.params import DriverParams, dynamics_from_names
+
+    if args.driver not in ("pi", "perfect"):
+        raise EmsInputError(f"--driver must be pi or perfect, got {args.driver!r}",
+                            parameter="--driver")
+    dynamics = dynamics_from_names(args.dynamics)
+    out = compare_forward(args.vehicle, args.cycle, args.strategy, dt_s=args.dt,
+                          driver=DriverParams(perfect=args.driver == "perfect"),
+                          dynamics=dynamics, initial_soc=args.initial_soc,
+                          decompose=not args.no_decompose, **_parse_params(args.param))
+    unit = out["unit"]
+    payload = {key: value for key, value in out.items() if key not in ("runs", "shares")}
+    payload["runs"] = [_with_units(r, unit) for r in out["runs"]]
+    if "shares" in out:
+        payload["shares"] = [_with_units(s, unit) for s in out["shares"]]
+    if args.json:
+        print(json.dumps(payload, indent=2))
+        return 0
+    fill = (lambda cols: [(k, h.format(unit=unit), f) for k, h, f in cols])
+    print(f"{out['vehicle']} on {out['cycle']}, {out['strategy']}, forward step "
+          f"{out['dt_s']:g} s")
+    print(format_table(out["runs"], fill(RUN_COLUMNS)))
+    print(f"forward vs QSS: {out['difference_percent']:+.2f} % "
+          f"({out['difference_soc_corrected_percent']:+.2f} % SOC-corrected)")
+    if "shares" in out:
+        print()
+        print(format_table(out["shares"], fill(SHARE_COLUMNS)))
+    return 0
+
+
+def add_commands(subparsers) -> None:
+    """Register ``compare-forward``."""
+    p = subparsers.add_parser(
+        "compare-forward", help="quasi-static against forward-dynamic, difference by cause",
+        description="Runs the quasi-static loop and the forward-dynamic model (PI driver, "
+                    "vehicle speed as a state, genset ramp and inertia, APU start-up, fuel-cell "
+                    "lag and compressor shutdown, causal supervisor) with the same vehicle, "
+                    "cycle and supervisor; reports consumption, final SOC, APU on-time and "
+                    "speed error side by side, and the difference by cause (each dynamic "
+                    "switched off in turn).")
+    p.add_argument("--vehicle", default="series_phev", help="preset or TOML (default series_phev)")
+    p.add_argument("--cycle", default="NEDC", help="cycle name or file (default NEDC)")
+    p.add_argument("--strategy", default=None, help="strategy name (default per powertrain)")
+    p.add_argument("--initial-soc", type=float, default=None, help="initial SOC [-]")
+    p.add_argument("--param", action="append", metavar="NAME=VALUE",
+                   help="strategy parameter (repeatable)")
+    p.add_argument("--dt", type=float, default=0.01, help="forward fine step [s] (default 0.01)")
+    p.add_argument("--driver", default="pi", help="pi (default) or perfect (speed imposed)")
+    p.add_argument("--dynamics", default="all",
+                   help="all (default), none, or a comma list of genset_ramp, genset_inertia, "
+                        "apu_start, fuel_cell_lag, compressor_limit, supervisor_preview")
+    p.add_argument("--no-decompose", action="store_true", help="skip the decomposition runs")
+    p.add_argument("--json", action="store_true", help="print JSON instead of tables")
+    p.set_defaults(func=cmd_compare_forward)
