@@ -240,3 +240,29 @@ def test_cli_bad_input_exits_2(capsys):
     assert main(["compare-forward", "--cycle", "ECE15", "--dt", "-1"]) == 2
     assert main(["compare-forward", "--vehicle", "ice_baseline"]) == 2
     assert "error" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("vehicle, strategy, kw", [
+    ("series_phev", "thermostatic", dict(threshold_fraction=0.995)),   # driver, rint battery
+    ("microcab_h2ev", "power_follower", {}),                           # Thevenin RC state
+])
+def test_fixed_step_agrees_with_adaptive_solve_ivp(vehicle, strategy, kw):
+    # solve_ivp (RK45, rtol 1e-8) between supervisor samples against the
+    # fixed 1 ms step, APU dynamics off. Observed: fuel within 2e-8,
+    # SOC within 1e-8, distance within 1e-6; tolerances 50x those.
+    from ems.forward.ivp import simulate_forward_ivp
+    dyn = ForwardDynamics.off(supervisor_preview=False)
+    ref = simulate_forward_ivp(vehicle, "ECE15", strategy, dynamics=dyn, **kw)
+    f = simulate_forward(vehicle, "ECE15", strategy, dt_s=0.001, dynamics=dyn,
+                         store_fine=False, **kw).kpis
+    fuel = f["fuel_kg"] if "fuel_kg" in f else f["h2_g"] / 1000.0
+    assert ref["fuel_kg"] > 0
+    assert fuel == pytest.approx(ref["fuel_kg"], rel=1e-6)
+    assert f["final_soc"] == pytest.approx(ref["final_soc"], abs=5e-7)
+    assert f["driven_distance_km"] == pytest.approx(ref["driven_distance_km"], rel=5e-5)
+
+
+def test_solve_ivp_check_rejects_apu_dynamics():
+    from ems.forward.ivp import simulate_forward_ivp
+    with pytest.raises(EmsInputError, match="switch off"):
+        simulate_forward_ivp("series_phev", "ECE15", dynamics=ForwardDynamics())

@@ -1,0 +1,159 @@
+"""Variable-step check of the fixed-step forward model through ``scipy.integrate.solve_ivp``.
+
+The same driver, wheel-to-bus chain and plant step as :mod:`ems.forward.loop`,
+written as a continuous-time right-hand side and integrated by an adaptive
+Runge-Kutta method between supervisor samples (the control, the gear and the
+reference's slope change only there, so each interval is smooth). It is a
+reference for the fixed-step integrator, not a production path: the
+right-hand side runs in Python (about a second per NEDC).
+
+The battery's derivatives come from the plant step itself: a step of
+``h = 1e-6 s`` gives (x(t + h) - x(t)) / h, exact for the SOC and the lumped
+temperature (both Euler-linear in the step) and within h / tau of the RC
+voltage, so no battery equation is written twice.
+
+Discrete events (APU start-up timer, compressor latch) and the APU's own
+lags are not part of this check: it accepts only dynamics with those
+switched off (the driver, the vehicle and the battery states are what an
+adaptive step can check).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ems.components.auxiliaries import auxiliary_power_w
+from ems.cycles import DriveCycle, load as load_cycle
+from ems.errors import EmsInputError
+from ems.forward.drivetrain import (N_OUT, O_LIMIT, O_PEL, O_TREQ, accel_at_force,
+                                    accel_at_torque_limit, drivetrain_point, pack_drivetrain,
+                                    wheel_force_n)
+from ems.forward.params import DriverParams, ForwardDynamics, pack_driver
+from ems.powertrains.plant import N_SIGNALS, S_FUEL, S_UBATT, build_plant, plant_step
+from ems.simulate import DEFAULT_STRATEGY, resolve_vehicle
+from ems.strategies.base import Observation, check_applies, get_strategy
+
+_H = 1e-6
+_UNSUPPORTED = ("genset_ramp", "genset_inertia", "apu_start", "fuel_cell_lag", "compressor_limit")
+
+
+def simulate_forward_ivp(vehicle, cycle, strategy=None, *, driver=None, dynamics=None,
+                         initial_soc=None, method="RK45", rtol=1e-8, atol=1e-10,
+                         **strategy_params) -> dict:
+    """Integrate the forward model with ``solve_ivp`` (adaptive step) for checking.
+
+    Parameters
+    ----------
+    vehicle, cycle, strategy, initial_soc, **strategy_params
+        As :func:`ems.forward.simulate_forward`.
+    driver : DriverParams, optional
+        Default: the PI driver.
+    dynamics : ForwardDynamics, optional
+        Default ``ForwardDynamics.off(supervisor_preview=False)``; the APU
+        dynamics must be off (see the module docstring).
+    method, rtol, atol
+        Passed to ``scipy.integrate.solve_ivp``.
+
+    Returns
+    -------
+    dict
+        ``fuel_kg``, ``final_soc``, ``final_v_rc_v``, ``final_temp_k``,
+        ``speed_error_rms_kmh``, ``driven_distance_km``, ``bus_energy_j``,
+        ``rhs_evaluations``.
+    """
+    from scipy.integrate import solve_ivp
+
+    vehicle = resolve_vehicle(vehicle)
+    cycle = cycle if isinstance(cycle, DriveCycle) else load_cycle(cycle)
+    driver = DriverParams() if driver is None else driver
+    dynamics = ForwardDynamics.off(supervisor_preview=False) if dynamics is None else dynamics
+    on = [name for name in _UNSUPPORTED if getattr(dynamics, name)]
+    if on:
+        raise EmsInputError(f"the solve_ivp check integrates driver, vehicle and battery only; "
+                            f"switch off {', '.join(on)}", parameter="dynamics")
+    veh = pack_drivetrain(vehicle)
+    plant = build_plant(vehicle, cycle)
+    drv = pack_driver(driver, vehicle.body.mass_kg)
+    soc0 = vehicle.initial_soc if initial_soc is None else float(initial_soc)
+    if strategy is None:
+        strategy = DEFAULT_STRATEGY[vehicle.kind]
+    supervisor = get_strategy(strategy, **strategy_params)
+    check_applies(supervisor, vehicle)
+    supervisor.reset(plant, soc0)
+    d = plant.demand
+    t_c, v_c = cycle.time_s, cycle.speed_mps
+    grade_c = np.zeros(t_c.size) if cycle.grade_rad is None else cycle.grade_rad
+    out = np.empty(N_OUT)
+    sig = np.empty(N_SIGNALS)
+    xn = np.empty(4)
+    work = np.empty((2, 8))
+    u = np.zeros(3)
+    calls = [0]
+    s, ratios, mw, mt, mtab, mlw, mlt = veh
+
+    def rhs(t, y, k):
+        calls[0] += 1
+        a_ref = (v_c[k + 1] - v_c[k]) / (t_c[k + 1] - t_c[k])
+        v_ref = v_c[k] + a_ref * (t - t_c[k])
+        grade = grade_c[k] + (grade_c[k + 1] - grade_c[k]) * (t - t_c[k]) / (t_c[k + 1] - t_c[k])
+        gear = int(d.gear[k])
+        dy = np.zeros_like(y)
+        if drv[0] > 0.5:
+            v, a = v_ref, a_ref
+        else:
+            v = y[0]
+            err = v_ref - v
+            a = drv[3] * a_ref + drv[1] * err + drv[2] * y[1]
+            saturated = False
+            force = wheel_force_n(v, a, grade, s)
+            if force > 0.0:
+                if ratios[gear] <= 0.0:
+                    a = accel_at_force(v, 0.0, grade, 0.0, s)
+                    saturated = True
+                else:
+                    drivetrain_point(v, a, grade, gear, s, ratios, mw, mt, mtab, mlw, mlt, out)
+                    if out[O_TREQ] > out[O_LIMIT]:
+                        a = accel_at_torque_limit(v, a, grade, gear, 0.0, s, ratios, mw, mt,
+                                                  mtab, mlw, mlt, out)
+                        saturated = True
+            elif force < -drv[4]:
+                a = accel_at_force(v, -drv[4], grade, 0.0, s)
+                saturated = True
+            if v <= 0.0 and a < 0.0:
+                a = 0.0
+            dy[1] = 0.0 if saturated else err
+            dy[8] = err * err
+        drivetrain_point(v, a, grade, gear, s, ratios, mw, mt, mtab, mlw, mlt, out)
+        p_bus = out[O_PEL] + float(auxiliary_power_w(vehicle.auxiliary, t))
+        x = np.array([y[2], y[3], y[4], 0.0])
+        plant_step(x, u, p_bus, _H, *plant.arrays, sig, xn, work)
+        dy[0] = a
+        dy[2:5] = (xn[:3] - x[:3]) / _H
+        dy[5] = sig[S_FUEL]
+        dy[6] = p_bus
+        dy[7] = v
+        return dy
+
+    x0 = plant.initial_state(soc0)
+    y = np.array([v_c[0], 0.0, x0[0], x0[1], x0[2], 0.0, 0.0, 0.0, 0.0])
+    u_batt = 0.0
+    p_measured = 0.0
+    for k in range(d.n_steps):
+        p_obs = float(d.bus_power_w[k]) if dynamics.supervisor_preview else p_measured
+        state = np.array([y[2], y[3], y[4], 0.0])
+        u[:] = np.asarray(supervisor.step(Observation(k, float(d.time_s[k]), float(y[2]), p_obs,
+                                                      state, u_batt)), dtype=float)
+        e_bus = y[6]
+        sol = solve_ivp(rhs, (t_c[k], t_c[k + 1]), y, method=method, rtol=rtol, atol=atol,
+                        args=(k,))
+        if not sol.success:
+            raise RuntimeError(f"solve_ivp failed in step {k}: {sol.message}")
+        y = sol.y[:, -1].copy()
+        p_measured = (y[6] - e_bus) / (t_c[k + 1] - t_c[k])
+        u_batt = float(sig[S_UBATT])
+    duration = t_c[-1] - t_c[0]
+    return {"fuel_kg": float(y[5]), "final_soc": float(y[2]), "final_v_rc_v": float(y[3]),
+            "final_temp_k": float(y[4]),
+            "speed_error_rms_kmh": float(np.sqrt(max(y[8], 0.0) / duration) * 3.6),
+            "driven_distance_km": float(y[7] / 1000.0), "bus_energy_j": float(y[6]),
+            "rhs_evaluations": calls[0]}
