@@ -43,6 +43,17 @@ def _with_units(row: dict, unit: str) -> dict:
     return renamed
 
 
+def _json_safe(value):
+    """NaN (a percentage of zero consumption) as null: JSON has no NaN."""
+    if isinstance(value, float) and value != value:
+        return None
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_json_safe(v) for v in value]
+    return value
+
+
 def cmd_compare_forward(args) -> int:
     from ems.cli import _parse_params, format_table
     from ems.forward.compare import compare_forward
@@ -62,17 +73,17 @@ def cmd_compare_forward(args) -> int:
     if "shares" in out:
         payload["shares"] = [_with_units(s, unit) for s in out["shares"]]
     if args.json:
-        print(json.dumps(payload, indent=2))
+        print(json.dumps(_json_safe(payload), indent=2, allow_nan=False))
         return 0
     fill = (lambda cols: [(k, h.format(unit=unit), f) for k, h, f in cols])
     print(f"{out['vehicle']} on {out['cycle']}, {out['strategy']}, forward step "
           f"{out['dt_s']:g} s")
-    print(format_table(out["runs"], fill(RUN_COLUMNS)))
+    print(format_table(_json_safe(out["runs"]), fill(RUN_COLUMNS)))
     print(f"forward vs QSS: {out['difference_percent']:+.2f} % "
           f"({out['difference_soc_corrected_percent']:+.2f} % SOC-corrected)")
     if "shares" in out:
         print()
-        print(format_table(out["shares"], fill(SHARE_COLUMNS)))
+        print(format_table(_json_safe(out["shares"]), fill(SHARE_COLUMNS)))
     return 0
 
 

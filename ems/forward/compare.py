@@ -22,7 +22,6 @@ from __future__ import annotations
 import numpy as np
 
 from ems.cycles import DriveCycle, load as load_cycle
-from ems.forward.drivetrain import pack_drivetrain
 from ems.forward.params import DriverParams, ForwardDynamics
 from ems.forward.simulate import simulate_forward
 from ems.simulate import resolve_vehicle, simulate
@@ -31,7 +30,7 @@ from ems.simulate import resolve_vehicle, simulate
 APPLICABLE = {"series": ("genset_ramp", "genset_inertia", "apu_start", "supervisor_preview"),
               "fuel_cell": ("apu_start", "fuel_cell_lag", "compressor_limit",
                             "supervisor_preview"),
-              "bev": ()}
+              "bev": (), "conventional": ()}
 
 
 def consumption(vehicle, kpis) -> float:
@@ -57,6 +56,8 @@ def soc_corrected(vehicle, kpis, signals, dt_s, reference_soc) -> float:
     energy is simply added.
     """
     battery = vehicle.battery
+    if battery is None:
+        return consumption(vehicle, kpis)
     km = kpis["distance_km"]
     delta_j = (reference_soc - kpis["final_soc"]) * battery.capacity_c * float(
         battery.ocv(reference_soc))
@@ -94,7 +95,7 @@ def _row(name, vehicle, res, reference_soc, dt):
     return {"run": name, "consumption": consumption(vehicle, k),
             "consumption_soc_corrected": soc_corrected(vehicle, k, res.signals, dt,
                                                        reference_soc),
-            "final_soc": float(k["final_soc"]), "apu_on_time_s": float(k["apu_on_time_s"]),
+            "final_soc": float(k["final_soc"]) if "final_soc" in k else None, "apu_on_time_s": float(k["apu_on_time_s"]),
             "apu_starts": int(k["apu_starts"]),
             "speed_error_rms_kmh": float(k.get("speed_error_rms_kmh", 0.0)),
             "speed_error_max_kmh": float(k.get("speed_error_max_kmh", 0.0)),
@@ -136,9 +137,8 @@ def compare_forward(vehicle, cycle, strategy=None, *, dt_s=0.01, driver=None, dy
     driver = DriverParams() if driver is None else driver
     dynamics = ForwardDynamics() if dynamics is None else dynamics
     fparams = dict(strategy_params, **(forward_strategy_params or {}))
-    pack_drivetrain(vehicle)  # rejects a powertrain the forward model does not drive
     qss = simulate(vehicle, cycle, strategy, initial_soc=initial_soc, **strategy_params)
-    soc_ref = float(qss.kpis["final_soc"])
+    soc_ref = float(qss.kpis.get("final_soc", float("nan")))
     dt_cycle = np.diff(cycle.time_s)
 
     def forward(drv, dyn):

@@ -23,34 +23,54 @@ import numpy as np
 from numba import njit
 
 from ems.components.electric_machine import FACTOR
-from ems.components.interpolation import interp2
+from ems.components.engine import engine_feasible, engine_fuel_power_w
+from ems.components.interpolation import interp1, interp2
 from ems.components.road_load import GRAVITY_MPS2
-from ems.errors import EmsInputError
 
-# Packed vehicle scalars (see pack_drivetrain).
+# Packed vehicle scalars (see pack_drivetrain); V_ES.. the engine's packed scalars.
 (V_MEQ, V_AERO, V_ROLL, V_WEIGHT, V_RADIUS, V_EFF, V_P0, V_WMIN, V_J, V_REGEN_FRAC,
- V_REGEN_VMIN, V_REGEN_PMAX, V_FACTOR, V_WMAX, V_MASS) = range(15)
+ V_REGEN_VMIN, V_REGEN_PMAX, V_FACTOR, V_WMAX, V_MASS, V_ENGINE, V_ES) = range(17)
+N_SCALARS = V_ES + 6
 
 # Outputs of drivetrain_point.
 (O_PWHEEL, O_SPEED, O_TORQUE, O_TLOSS, O_ROTOR, O_FRICTION, O_MLOSS, O_NEUTRAL, O_PEL, O_TREQ,
- O_FEASIBLE, O_LIMIT, O_FORCE) = range(13)
-N_OUT = 13
+ O_FEASIBLE, O_LIMIT, O_FORCE, O_FUEL) = range(14)
+N_OUT = 14
 
 
 def pack_drivetrain(vehicle):
-    """Scalars and tables of the chain: (scalars, total ratios, motor tables...).
+    """Scalars and tables of the chain: (scalars, total ratios, machine tables...).
 
-    The products are formed as the NumPy code forms them (e.g. the
-    aerodynamic constant 0.5 rho c_d A before the speed term), so the
-    compiled chain reproduces it bit for bit where the operations agree.
+    The machine is the traction motor, or for a conventional vehicle the
+    engine (its fuel table and full-load curve in the same slots, its packed
+    scalars at ``V_ES``). The products are formed as the NumPy code forms
+    them (e.g. the aerodynamic constant 0.5 rho c_d A before the speed
+    term), so the compiled chain reproduces it bit for bit where the
+    operations agree.
     """
-    if vehicle.kind == "conventional":
-        raise EmsInputError("the forward model drives electric traction (bev, series, "
-                            "fuel_cell); conventional vehicles are not supported",
-                            parameter="vehicle.kind")
-    body, tr, motor, regen = vehicle.body, vehicle.transmission, vehicle.motor, vehicle.regen
+    body, tr, regen = vehicle.body, vehicle.transmission, vehicle.regen
     weight = body.mass_kg * GRAVITY_MPS2
-    s = np.zeros(15)
+    s = np.zeros(N_SCALARS)
+    ratios = np.concatenate(([0.0], np.asarray(tr.gear_ratios, float))) * tr.final_drive_ratio
+    if vehicle.kind == "conventional":
+        engine = vehicle.engine
+        es, ew, et, efuel, elw, elt = engine.packed()
+        s[V_ENGINE] = 1.0
+        s[V_ES:V_ES + 6] = es
+        s[V_J] = engine.inertia_kg_m2
+        s[V_WMAX] = engine.max_speed_rad_s
+        tables = (np.asarray(ew, float), np.asarray(et, float), np.ascontiguousarray(efuel, float),
+                  np.asarray(elw, float), np.asarray(elt, float))
+    else:
+        motor = vehicle.motor
+        s[V_J] = motor.inertia_kg_m2
+        s[V_FACTOR] = 1.0 if motor.kind == FACTOR else 0.0
+        s[V_WMAX] = motor.max_speed_rad_s
+        tables = (np.asarray(motor.speed_grid_rad_s, float),
+                  np.asarray(motor.torque_grid_nm, float),
+                  np.ascontiguousarray(motor.table, float),
+                  np.asarray(motor.limit_speed_rad_s, float),
+                  np.asarray(motor.limit_torque_nm, float))
     s[V_MEQ] = body.equivalent_mass_kg
     s[V_AERO] = 0.5 * body.air_density_kg_m3 * body.drag_coefficient * body.frontal_area_m2
     s[V_ROLL] = weight * body.rolling_resistance_coefficient
@@ -59,17 +79,11 @@ def pack_drivetrain(vehicle):
     s[V_EFF] = tr.efficiency
     s[V_P0] = tr.idle_loss_w
     s[V_WMIN] = tr.min_output_speed_rad_s
-    s[V_J] = motor.inertia_kg_m2
     s[V_REGEN_FRAC] = regen.fraction
     s[V_REGEN_VMIN] = regen.min_speed_mps
     s[V_REGEN_PMAX] = regen.max_power_w
-    s[V_FACTOR] = 1.0 if motor.kind == FACTOR else 0.0
-    s[V_WMAX] = motor.max_speed_rad_s
     s[V_MASS] = body.mass_kg
-    ratios = np.concatenate(([0.0], np.asarray(tr.gear_ratios, float))) * tr.final_drive_ratio
-    return (s, ratios, np.asarray(motor.speed_grid_rad_s, float),
-            np.asarray(motor.torque_grid_nm, float), np.ascontiguousarray(motor.table, float),
-            np.asarray(motor.limit_speed_rad_s, float), np.asarray(motor.limit_torque_nm, float))
+    return (s, ratios) + tables
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -123,6 +137,24 @@ def drivetrain_point(v_mean, a, grade, gear, s, ratios, mw, mt, mtab, mlw, mlt, 
     dw = gamma * dw_wheel
     loss = t_in * w - t_wheel * w_wheel if engaged else 0.0
     t_req = t_in + s[V_J] * dw
+    if s[V_ENGINE] > 0.5:
+        es = s[V_ES:V_ES + 6]
+        t = max(t_req, 0.0)
+        out[O_FUEL] = engine_fuel_power_w(w, t, es, mw, mt, mtab)
+        out[O_PWHEEL] = p_wheel
+        out[O_SPEED] = w
+        out[O_TORQUE] = t
+        out[O_TLOSS] = loss
+        out[O_ROTOR] = s[V_J] * dw * w
+        out[O_FRICTION] = (t - t_req) * w
+        out[O_MLOSS] = 0.0
+        out[O_NEUTRAL] = p_wheel if gear == 0 else 0.0
+        out[O_PEL] = 0.0
+        out[O_TREQ] = t_req
+        out[O_FEASIBLE] = 1.0 if engine_feasible(w, t, es, mlw, mlt) else 0.0
+        out[O_LIMIT] = interp1(w, mlw, mlt)
+        out[O_FORCE] = force
+        return
     limit = np.interp(w, mlw, mlt)
     t = t_req
     if t_req < 0:
@@ -151,6 +183,7 @@ def drivetrain_point(v_mean, a, grade, gear, s, ratios, mw, mt, mtab, mlw, mlt, 
     out[O_FEASIBLE] = 1.0 if feasible else 0.0
     out[O_LIMIT] = limit
     out[O_FORCE] = force
+    out[O_FUEL] = 0.0
 
 
 @njit(cache=True, error_model="numpy")

@@ -71,6 +71,9 @@ def simulate_forward_ivp(vehicle, cycle, strategy=None, *, driver=None, dynamics
     if on:
         raise EmsInputError(f"the solve_ivp check integrates driver, vehicle and battery only; "
                             f"switch off {', '.join(on)}", parameter="dynamics")
+    if vehicle.kind == "conventional":
+        raise EmsInputError("the solve_ivp check needs a battery (bev, series, fuel_cell)",
+                            parameter="vehicle.kind")
     veh = pack_drivetrain(vehicle)
     plant = build_plant(vehicle, cycle)
     drv = pack_driver(driver, vehicle.body.mass_kg)

@@ -27,9 +27,10 @@ from numba import njit
 
 from ems.components.engine import engine_fuel_power_w, genset_point
 from ems.components.interpolation import interp1_clamped
-from ems.forward.drivetrain import (N_OUT, O_FEASIBLE, O_FORCE, O_FRICTION, O_LIMIT, O_MLOSS,
+from ems.forward.drivetrain import (N_OUT, O_FEASIBLE, O_FORCE, O_FRICTION, O_FUEL, O_LIMIT,
+                                    O_MLOSS,
                                     O_NEUTRAL, O_PEL, O_PWHEEL, O_ROTOR, O_SPEED, O_TLOSS,
-                                    O_TORQUE, O_TREQ, V_MEQ, accel_at_force,
+                                    O_TORQUE, O_TREQ, accel_at_force,
                                     accel_at_torque_limit, drivetrain_point, wheel_force_n)
 from ems.forward.params import (D_ACC_GEN, D_AMB_COMP, D_COMP, D_FC_LAG, D_FC_RATED, D_INERTIA,
                                 D_J_GEN, D_MAX_COMP, D_MIN_GEN, D_PREVIEW, D_RAMP,
@@ -53,10 +54,13 @@ RECORD = ("speed_mps", "reference_speed_mps", "acceleration_mps2", "accelerator"
           "rotor_kinetic_w", "friction_brake_w", "motor_loss_w", "untransmitted_wheel_w",
           "motor_power_w", "auxiliary_power_w", "bus_power_w", "genset_speed_state_rad_s",
           "fuel_cell_power_state_w", "compressor_temp_k", "apu_start_fuel_w",
-          "genset_inertia_fuel_w")
+          "genset_inertia_fuel_w", "engine_fuel_power_w")
 (R_V, R_VREF, R_A, R_ACCEL, R_BRAKE, R_PWHEEL, R_SPEED, R_TORQUE, R_TLOSS, R_ROTOR, R_FRICTION,
  R_MLOSS, R_NEUTRAL, R_PEL, R_AUX, R_PBUS, R_WG, R_PFC, R_TC, R_START_FUEL,
- R_INERTIA_FUEL) = range(len(RECORD))
+ R_INERTIA_FUEL, R_ENGINE_FUEL) = range(len(RECORD))
+
+#: ``dc[0]`` of a conventional vehicle (no plant step: engine on the wheels).
+CONVENTIONAL = -1
 N_RECORD = len(RECORD)
 
 #: Code of a step whose speed the motor cannot deliver (perfect driver only).
@@ -300,7 +304,18 @@ def forward_steps(i0, i1, code, params, memory, x, fs, u, t_f, vref, grade_f, au
             u_eff[0] = u[0]
             u_eff[1] = u[1]
             u_eff[2] = u[2]
-        c = plant_step(x, u_eff, p_bus, dt, pack, offs, shp, dc, sig, xn, work)
+        if kind == CONVENTIONAL:
+            # The engine drives the wheels: its fuel is the chain's, as in
+            # ems.simulate._conventional_result.
+            sig[:] = 0.0
+            sig[S_PFUEL] = out[O_FUEL]
+            sig[S_FUEL] = out[O_FUEL] / dc[3]
+            sig[S_APULOSS] = out[O_FUEL] - out[O_SPEED] * out[O_TORQUE]
+            sig[S_APU_ON] = 1.0
+            xn[:] = x
+            c = 0
+        else:
+            c = plant_step(x, u_eff, p_bus, dt, pack, offs, shp, dc, sig, xn, work)
         if c == 0 and perfect and out[O_FEASIBLE] < 0.5:
             c = MOTOR_LIMIT
         add = extra[0] + extra[1]
@@ -358,6 +373,7 @@ def forward_steps(i0, i1, code, params, memory, x, fs, u, t_f, vref, grade_f, au
         rec[R_TC] = fs[F_TC]
         rec[R_START_FUEL] = extra[0]
         rec[R_INERTIA_FUEL] = extra[1]
+        rec[R_ENGINE_FUEL] = out[O_FUEL]
         k = cyc_k[i]
         for j in range(N_RECORD):
             acc[k, j] += rec[j] * dt

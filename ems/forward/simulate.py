@@ -27,8 +27,8 @@ from ems.components.auxiliaries import auxiliary_power_w
 from ems.cycles import DriveCycle, load as load_cycle
 from ems.errors import EmsInputError
 from ems.forward.drivetrain import pack_drivetrain
-from ems.forward.loop import (F_DIST, F_E2, F_EMAX, F_NSHUT, F_TC, F_TIME, F_TOUT, F_V,
-                              MOTOR_LIMIT, N_FSTATE, N_RECORD, RECORD, forward_steps)
+from ems.forward.loop import (CONVENTIONAL, F_DIST, F_E2, F_EMAX, F_NSHUT, F_TC, F_TIME,
+                              F_TOUT, F_V, MOTOR_LIMIT, N_FSTATE, N_RECORD, RECORD, forward_steps)
 from ems.forward.params import DriverParams, ForwardDynamics, pack_driver, pack_dynamics
 from ems.powertrains.plant import CODE_TEXT, N_SIGNALS, N_STATE, SIGNALS, build_plant
 from ems.simulate import DEFAULT_STRATEGY, Result, compute_kpis, resolve_vehicle
@@ -37,7 +37,8 @@ from ems.strategies.base import Observation, check_applies, get_strategy
 #: Fine steps above which the fine signals are not kept unless asked for.
 MAX_STORED_STEPS = 2_000_000
 
-FORWARD_CODE_TEXT = {**CODE_TEXT, MOTOR_LIMIT: "motor: torque or speed beyond its limit"}
+FORWARD_CODE_TEXT = {**CODE_TEXT, MOTOR_LIMIT: "traction machine (motor or engine): torque or speed "
+                                 "beyond its limit"}
 
 
 @dataclass(frozen=True, eq=False)
@@ -155,7 +156,8 @@ def simulate_forward(vehicle, cycle, strategy=None, *, dt_s: float = 0.01,
     Parameters
     ----------
     vehicle : Vehicle, str or path
-        As :func:`ems.simulate.simulate` (bev, series or fuel_cell).
+        As :func:`ems.simulate.simulate` (every powertrain; a conventional
+        vehicle has no supervisor).
     cycle : DriveCycle, str or path
         The reference speed trace.
     strategy : str or Supervisor, optional
@@ -197,10 +199,18 @@ def simulate_forward(vehicle, cycle, strategy=None, *, dt_s: float = 0.01,
     soc0 = vehicle.initial_soc if initial_soc is None else float(initial_soc)
     if not 0 <= soc0 <= 1:
         raise EmsInputError(f"initial SOC must be in [0, 1], got {soc0}", parameter="initial_soc")
-    if strategy is None:
-        strategy = DEFAULT_STRATEGY[vehicle.kind]
-    supervisor = get_strategy(strategy, **strategy_params)
-    check_applies(supervisor, vehicle)
+    conventional = vehicle.kind == "conventional"
+    if conventional:
+        supervisor = _EngineOnly()
+        plant_arrays = (np.zeros(1), np.zeros(32, dtype=np.int64),
+                        np.ones((31, 2), dtype=np.int64),
+                        np.array([CONVENTIONAL, 1.0, 0.0, vehicle.engine.fuel_lhv_j_per_kg]))
+    else:
+        if strategy is None:
+            strategy = DEFAULT_STRATEGY[vehicle.kind]
+        supervisor = get_strategy(strategy, **strategy_params)
+        check_applies(supervisor, vehicle)
+        plant_arrays = plant.arrays
 
     d = plant.demand
     t_f, cyc_k, last = fine_grid(cycle, dt_s)
@@ -227,7 +237,7 @@ def simulate_forward(vehicle, cycle, strategy=None, *, dt_s: float = 0.01,
 
     drv = pack_driver(driver, vehicle.body.mass_kg)
     dyn = pack_dynamics(dynamics, vehicle)
-    x = plant.initial_state(soc0)
+    x = np.zeros(N_STATE) if conventional else plant.initial_state(soc0)
     fs = np.zeros(N_FSTATE)
     fs[F_V] = vref[0]
     fs[F_TC] = dynamics.compressor_ambient_k
@@ -247,7 +257,7 @@ def simulate_forward(vehicle, cycle, strategy=None, *, dt_s: float = 0.01,
         fine_sig = np.empty((1, N_SIGNALS))
         fine_x = np.empty((1, N_STATE))
     arrays = (t_f, vref, grade_f, aux_f, gear_f, cyc_k, start, end, sdt, p_preview, drv, dyn,
-              *veh, *plant.arrays, acc, x_cyc, codes, bool(store_fine), fine, fine_sig, fine_x)
+              *veh, *plant_arrays, acc, x_cyc, codes, bool(store_fine), fine, fine_sig, fine_x)
     code = getattr(supervisor, "compiled_code", None)
     if loop == "compiled" and code is None:
         raise EmsInputError(f"strategy '{supervisor.name}' has no compiled form; use "
@@ -262,6 +272,21 @@ def simulate_forward(vehicle, cycle, strategy=None, *, dt_s: float = 0.01,
     wall = _time.perf_counter() - began
     return _assemble(plant, supervisor.name, cycle, t_f, acc, x_cyc, codes, fs, dt_s, wall,
                      store_fine, fine, fine_sig, fine_x)
+
+
+class _EngineOnly:
+    """A conventional vehicle has no supervisor: the compiled loop's no-decision code."""
+
+    name = "engine"
+    compiled_code = 0
+    params = np.zeros(1)
+    memory = np.zeros(1)
+
+    def reset(self, plant, initial_soc):
+        pass
+
+    def step(self, obs):
+        return np.zeros(3)
 
 
 def _python_loop(supervisor, plant, dynamics, x, fs, u, start, end, p_preview, arrays):
@@ -295,7 +320,6 @@ def _assemble(plant, strategy_name, cycle, t_f, acc, x_cyc, codes, fs, dt_s, wal
     signals = {name: means[:, j].copy() for j, name in enumerate(RECORD)}
     signals.update({name: means[:, N_RECORD + j].copy() for j, name in enumerate(SIGNALS)})
     signals["gear"] = d.gear.astype(float)
-    signals["engine_fuel_power_w"] = np.zeros(d.n_steps)
     # The forward run follows the trace as far as the actuators allow: the
     # quasi-static infeasibility of the trace is not an infeasibility here.
     driven = dataclasses.replace(d, infeasible=np.zeros(d.n_steps, dtype=bool),

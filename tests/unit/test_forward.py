@@ -34,6 +34,7 @@ QSS_CASES = [
     ("microcab_h2ev", "ECE15", "microcab", {}),
     ("han_agv", "AGV", "fixed_power", {}),
     ("bev", "US06", "battery_only", {}),
+    ("ice_baseline", "NEDC", None, {}),
 ]
 
 
@@ -54,12 +55,19 @@ def test_dynamics_off_and_perfect_driver_reproduce_the_qss_plant(vehicle, cycle,
     np.testing.assert_array_equal(f.codes != 0, (q.codes != 0) | demand.infeasible)
     for key in ("fuel_energy_j", "battery_energy_j", "final_soc", "apu_on_time_s",
                 "regenerated_energy_j", "friction_brake_energy_j"):
-        assert f.kpis[key] == pytest.approx(q.kpis[key], rel=1e-12, abs=1e-9), key
+        if key in q.kpis:
+            assert f.kpis[key] == pytest.approx(q.kpis[key], rel=1e-12, abs=1e-9), key
 
 
-def test_conventional_vehicle_is_rejected():
-    with pytest.raises(EmsInputError, match="conventional"):
-        simulate_forward("ice_baseline", "ECE15")
+def test_conventional_vehicle_with_the_pi_driver():
+    # The engine on the wheels: braking goes to the friction brakes, the
+    # driver tracks NEDC; fuel within 2 % of the quasi-static baseline
+    # (observed +0.3 %: the neutral steps, see docs/validation.md).
+    q = simulate("ice_baseline", "NEDC")
+    f = simulate_forward("ice_baseline", "NEDC", dt_s=0.01)
+    assert f.kpis["time_outside_band_s"] == 0.0
+    assert f.kpis["fuel_l_per_100km"] == pytest.approx(q.kpis["fuel_l_per_100km"], rel=0.02)
+    assert f.kpis["regenerated_energy_j"] == 0.0
 
 
 @pytest.mark.parametrize("bad", [dict(dt_s=0.0), dict(dt_s=-0.01), dict(dt_s=float("nan")),
@@ -238,7 +246,7 @@ def test_cli_compare_forward_json(capsys):
 def test_cli_bad_input_exits_2(capsys):
     from ems.cli import main
     assert main(["compare-forward", "--cycle", "ECE15", "--dt", "-1"]) == 2
-    assert main(["compare-forward", "--vehicle", "ice_baseline"]) == 2
+    assert main(["compare-forward", "--vehicle", "no_such_vehicle"]) == 2
     assert "error" in capsys.readouterr().err
 
 
@@ -262,7 +270,9 @@ def test_fixed_step_agrees_with_adaptive_solve_ivp(vehicle, strategy, kw):
     assert f["driven_distance_km"] == pytest.approx(ref["driven_distance_km"], rel=5e-5)
 
 
-def test_solve_ivp_check_rejects_apu_dynamics():
+def test_solve_ivp_check_rejects_apu_dynamics_and_batteryless_vehicles():
     from ems.forward.ivp import simulate_forward_ivp
     with pytest.raises(EmsInputError, match="switch off"):
         simulate_forward_ivp("series_phev", "ECE15", dynamics=ForwardDynamics())
+    with pytest.raises(EmsInputError, match="battery"):
+        simulate_forward_ivp("ice_baseline", "ECE15")
