@@ -276,3 +276,28 @@ def test_solve_ivp_check_rejects_apu_dynamics_and_batteryless_vehicles():
         simulate_forward_ivp("series_phev", "ECE15", dynamics=ForwardDynamics())
     with pytest.raises(EmsInputError, match="battery"):
         simulate_forward_ivp("ice_baseline", "ECE15")
+
+
+def test_step_up_bypass_follows_the_battery_voltage_at_the_fine_step():
+    # han_agv (seed 000): at the fixed 3 kW the NiCd pack sits below the
+    # stack voltage, so the step-up converter is bypassed on every QSS step;
+    # the forward run, which evaluates the bypass at each 100 ms step from
+    # the actual battery voltage, must find the same except during the 1 s
+    # start-up (no stack current yet).
+    q = simulate("han_agv", "AGV")
+    f = simulate_forward("han_agv", "AGV", dt_s=0.1)
+    assert np.all(q.signals["dcdc_bypass"] == 1.0)
+    bypassed_s = float(np.sum((f.fine["dcdc_bypass"] > 0.5) * np.diff(f.fine_time_s)))
+    assert bypassed_s == pytest.approx(q.kpis["duration_s"] - 1.0, abs=0.11)
+
+
+def test_supervisor_holds_its_control_over_its_own_sample_time():
+    dyn = ForwardDynamics.off(supervisor_preview=False)
+    f = simulate_forward("microcab_h2ev", "ECE15", "power_follower", dt_s=0.1,
+                         supervisor_dt_s=5.0, dynamics=dyn)
+    t = f.fine_time_s[:-1]
+    p = f.fine["apu_power_w"]
+    window = np.floor(t / 5.0 + 1e-9)
+    for w in np.unique(window):
+        assert np.ptp(p[window == w]) == 0.0      # held between samples
+    assert np.unique(p).size > 5                   # and it does change at samples
