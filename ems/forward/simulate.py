@@ -82,6 +82,46 @@ class ForwardResult:
         """The KPIs of :attr:`result` (tracking figures included)."""
         return self.result.kpis
 
+    def signals_at(self, time_s, names=None) -> dict:
+        """Fine signals sampled at ``time_s`` [s], as a data logger would record them.
+
+        Each time takes the value of the fine step that contains it (the
+        step (t[i], t[i+1]] for t[i] < time <= t[i+1]; the first step at
+        the start), states (``soc``, ``v_rc_v``, ``battery_temp_k``) at the
+        nearest fine sample before. Needs ``store_fine``.
+
+        Parameters
+        ----------
+        time_s : array_like
+            Sample times [s] within the cycle.
+        names : sequence of str, optional
+            Signals to return (default all).
+        """
+        if self.fine is None:
+            raise EmsInputError("this run kept no fine signals; run with store_fine=True",
+                                parameter="store_fine")
+        t = np.asarray(time_s, float)
+        t_f = self.fine_time_s
+        if np.any(t < t_f[0]) or np.any(t > t_f[-1]):
+            raise EmsInputError(f"sample times must lie in [{t_f[0]:g}, {t_f[-1]:g}] s",
+                                parameter="time_s")
+        step = np.clip(np.searchsorted(t_f, t, side="left") - 1, 0, t_f.size - 2)
+        sample = np.clip(np.searchsorted(t_f, t, side="right") - 1, 0, t_f.size - 1)
+        wanted = list(self.fine) if names is None else list(names)
+        out = {}
+        for name in wanted:
+            if name in self.fine:
+                out[name] = self.fine[name][step]
+            elif name in ("soc", "v_rc_v", "battery_temp_k"):
+                out[name] = self.fine_state[sample, ("soc", "v_rc_v", "battery_temp_k").index(
+                    name)]
+            else:
+                raise EmsInputError(f"unknown signal {name!r}", parameter="names")
+        if names is None:
+            for j, name in enumerate(("soc", "v_rc_v", "battery_temp_k")):
+                out[name] = self.fine_state[sample, j]
+        return out
+
 
 def fine_grid(cycle: DriveCycle, dt_s: float):
     """Fine sample times, with every cycle sample on the grid.

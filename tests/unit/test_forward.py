@@ -301,3 +301,20 @@ def test_supervisor_holds_its_control_over_its_own_sample_time():
     for w in np.unique(window):
         assert np.ptp(p[window == w]) == 0.0      # held between samples
     assert np.unique(p).size > 5                   # and it does change at samples
+
+
+def test_signals_at_samples_the_fine_run_like_a_logger():
+    f = simulate_forward("microcab_h2ev", "ECE15", "power_follower", dt_s=0.01)
+    times = np.arange(0.0, 195.0, 0.1)
+    got = f.signals_at(times, ["battery_current_a", "soc"])
+    i = 1234                                   # time 12.34 s ends fine step 1233
+    np.testing.assert_array_equal(f.signals_at([12.34], ["battery_current_a"])[
+        "battery_current_a"], f.fine["battery_current_a"][i - 1])
+    assert got["soc"][0] == f.fine_state[0, 0]
+    assert got["battery_current_a"].shape == times.shape
+    with pytest.raises(EmsInputError):
+        f.signals_at([500.0])
+    lean = simulate_forward("microcab_h2ev", "ECE15", "power_follower", dt_s=0.1,
+                            store_fine=False)
+    with pytest.raises(EmsInputError, match="store_fine"):
+        lean.signals_at([1.0])
