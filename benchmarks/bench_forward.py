@@ -52,19 +52,23 @@ def main() -> int:
     qss_s, _ = _median_time(lambda: run(plant, latch, 0.45), 200)
     full_s, res = _median_time(lambda: simulate_forward(vehicle, nedc, "thermostatic",
                                                         dt_s=0.01), 7)
-    lean_s, lean = _median_time(lambda: simulate_forward(vehicle, nedc, "thermostatic",
+    lean_s, _ = _median_time(lambda: simulate_forward(vehicle, nedc, "thermostatic",
                                                          dt_s=0.01, store_fine=False), 7)
     steps = res.kpis["fine_steps"]
-    loop_s = lean.wall_time_s
+    loop_s = statistics.median(
+        simulate_forward(vehicle, nedc, "thermostatic", dt_s=0.01, store_fine=False).wall_time_s
+        for _ in range(7))
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
           f"Python {platform.python_version()}")
     print(f"NEDC at 10 ms ({steps} steps), series_phev, thermostatic, PI driver, all dynamics")
-    print(f"  compiled loop                 : {loop_s:8.3f} s  ({loop_s / steps * 1e6:.2f} us/step)")
+    print(f"  compiled loop                 : {loop_s:8.3f} s  "
+          f"({loop_s / steps * 1e6:.2f} us/step)")
     print(f"  simulate_forward, fine kept   : {full_s:8.3f} s  (target < 0.5 s)")
     print(f"  simulate_forward, cycle base  : {lean_s:8.3f} s")
     print(f"  baseline: QSS loop, 1180 steps: {qss_s * 1e3:8.3f} ms "
           f"({qss_s / nedc.time_s.size * 1e6:.2f} us/step)")
-    print(f"  forward / QSS cost per step   : {loop_s / steps / (qss_s / (nedc.time_s.size - 1)):8.1f} x")
+    ratio = loop_s / steps / (qss_s / (nedc.time_s.size - 1))
+    print(f"  forward / QSS cost per step   : {ratio:8.1f} x")
     if "--quick" in sys.argv:
         return 0
     fc = load_vehicle("microcab_h2ev")
