@@ -318,3 +318,17 @@ def test_signals_at_samples_the_fine_run_like_a_logger():
                             store_fine=False)
     with pytest.raises(EmsInputError, match="store_fine"):
         lean.signals_at([1.0])
+
+
+def test_graded_cycle_matches_the_qss_plant():
+    from ems.cycles.drive_cycle import DriveCycle
+    base = load_cycle("ECE15")
+    grade = 0.04 * np.sin(base.time_s / 30.0)           # +-4 % hills [rad]
+    hilly = DriveCycle("hilly ECE15", base.time_s, base.speed_mps, grade_rad=grade)
+    q = simulate("bev", hilly)
+    f = simulate_forward("bev", hilly, dt_s=1.0, driver=PERFECT, dynamics=OFF).result
+    for name in ("wheel_power_w", "motor_power_w", "battery_power_w"):
+        np.testing.assert_allclose(f.signals[name], q.signals[name], rtol=1e-12, atol=1e-9)
+    flat = simulate("bev", base)
+    # the grade acts (otherwise the comparison above would prove nothing)
+    assert q.kpis["battery_energy_j"] != pytest.approx(flat.kpis["battery_energy_j"], rel=1e-3)
