@@ -203,7 +203,9 @@ def simulate_forward(vehicle, cycle, strategy=None, *, dt_s: float = 0.01,
     strategy : str or Supervisor, optional
         Registered name or object; default as the quasi-static loop.
     dt_s : float
-        Fine step [s] (default 0.01; 0.001 as in seed 001 works).
+        Fine step [s] (default 0.01; 0.001 as in seed 001 works). Each
+        cycle step is split into round(T / dt_s) equal steps, at least one:
+        a ``dt_s`` longer than the cycle's step gives the cycle's step.
     driver : DriverParams, optional
         Default: the PI driver with feed-forward.
     dynamics : ForwardDynamics, optional
@@ -381,7 +383,7 @@ def _assemble(plant, strategy_name, cycle, t_f, acc, x_cyc, codes, fs, dt_s, wal
                 "time_outside_band_s": float(fs[F_TOUT]),
                 "driven_distance_km": float(fs[F_DIST] / 1000.0),
                 "fuel_cell_shutdowns": int(fs[F_NSHUT]),
-                "fine_step_s": float(dt_s), "fine_steps": int(t_f.size - 1)}
+                "fine_step_s": float(np.max(np.diff(t_f))), "fine_steps": int(t_f.size - 1)}
     kpis.update(tracking)
     result = Result(plant.vehicle.name, cycle.name, strategy_name, cycle.time_s.copy(),
                     x_cyc[:, 0].copy(), x_cyc, _freeze(signals), codes, MappingProxyType(kpis))
