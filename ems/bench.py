@@ -95,7 +95,7 @@ def _warm_up(strategies):
 def run_pair(vehicle_name, cycle_name, strategies, initial_soc=None, nx=1001, nu=101):
     """All rows of one (vehicle, cycle): strategies, then the DP bound."""
     from ems import cycles
-    from ems.dp import solve
+    from ems.dp import solve, solve_general
     from ems.dp.gap import GAP_TOLERANCE, fuel_kg
     from ems.powertrains import build_plant
     from ems.presets import load_vehicle
@@ -111,6 +111,15 @@ def run_pair(vehicle_name, cycle_name, strategies, initial_soc=None, nx=1001, nu
                  + plant.demand.first_infeasible()}]
     soc0 = vehicle.initial_soc if initial_soc is None else initial_soc
     dp_ok = vehicle.kind == "series" and vehicle.battery.level == "rint"
+    # Otherwise (Thevenin battery, step-up bypass): the two-state DP, SOC x RC voltage.
+    two_state = not dp_ok and vehicle.has_apu and vehicle.battery.level == "thevenin"
+
+    def bound(final_soc, tolerance):
+        if dp_ok:
+            return solve(vehicle, cycle, nx=nx, nu=nu, final_soc=final_soc, initial_soc=soc0,
+                         final_tolerance=tolerance, plant=plant)
+        return solve_general(vehicle, cycle, final_soc=final_soc, initial_soc=soc0,
+                             final_tolerance=tolerance)
     _warm_up(strategies)
     rows = []
     for name in strategies:
@@ -143,23 +152,28 @@ def run_pair(vehicle_name, cycle_name, strategies, initial_soc=None, nx=1001, nu
                "apu_on_fraction": k["apu_on_fraction"], "apu_starts": k["apu_starts"],
                "wall_time_s": wall, "status": "ok" if result.feasible else
                "infeasible: " + k["first_infeasible"]}
+        # Gaps at equal final SOC need one DP per strategy: done with the SOC-only DP;
+        # the two-state DP (several seconds per solve) gives the charge-sustaining row only.
         if dp_ok and result.feasible:
             try:
-                dp = solve(vehicle, cycle, nx=nx, nu=nu, final_soc=k["final_soc"],
-                           initial_soc=soc0, final_tolerance=GAP_TOLERANCE, plant=plant)
+                dp = bound(k["final_soc"], GAP_TOLERANCE)
                 row["dp_at_final_soc"] = _consumption(dp.kpis, vehicle)[0]
                 d_kg = fuel_kg(dp.result)
                 row["gap_percent"] = 100 * (fuel_kg(result) / d_kg - 1) if d_kg > 0 else None
             except EmsInputError as exc:
                 row["status"] += f"; no DP at this final SOC: {exc}"
         rows.append(row)
-    if dp_ok:
+    if dp_ok or two_state:
         t0 = time.perf_counter()
         try:
-            dp = solve(vehicle, cycle, nx=nx, nu=nu, initial_soc=soc0, plant=plant)
+            from ems.dp.solver import FINAL_TOLERANCE
+            dp = bound("initial", FINAL_TOLERANCE)
             k = dp.kpis
             value, unit = _consumption(k, vehicle)
-            rows.append({**base, "strategy": f"DP bound ({nx}x{nu})", "consumption": value,
+            grid = "x".join(str(g) for g in dp.grid)
+            label = (f"DP bound ({grid})" if dp_ok else
+                     f"DP, SOC x RC voltage ({grid}; reference, not a certified bound)")
+            rows.append({**base, "strategy": label, "consumption": value,
                          "unit": unit, "final_soc": k["final_soc"],
                          "consumption_corrected": value + _soc_correction(vehicle, k, plant),
                          "apu_on_fraction": k["apu_on_fraction"],
@@ -169,9 +183,9 @@ def run_pair(vehicle_name, cycle_name, strategies, initial_soc=None, nx=1001, nu
         except EmsInputError as exc:
             rows.append({**base, "strategy": "DP bound", "status": f"error: {exc}"})
     else:
-        rows.append({**base, "strategy": "DP bound", "status": "not computed: the SOC-only DP "
-                     "needs an internal-resistance battery and no step-up bypass; this "
-                     f"vehicle's battery is '{vehicle.battery.level}' (see ems.dp.solve_general)"})
+        rows.append({**base, "strategy": "DP bound", "status": "not computed: the DP needs an "
+                     "APU and an internal-resistance or Thevenin battery; this vehicle's "
+                     f"battery is '{vehicle.battery.level}'"})
     return rows
 
 

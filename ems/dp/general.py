@@ -37,6 +37,7 @@ SECOND_STATES = {"v_rc": 1, "temp": 2}
 #: Cost of an infeasible step or final state [kg]; totals above INFEASIBLE_KG are infeasible.
 PENALTY_KG = 1.0e4
 INFEASIBLE_KG = 1.0e3
+_NOT_FINAL = np.zeros(4)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -63,17 +64,26 @@ def _bilinear(v, x, y, x0, dx, y0, dy):
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _evaluate(x, u, p_bus, dt, pack, offs, shp, dc, v_next, second, x0, dx, y0, dy, sig, xn,
-              work):
+              work, final):
+    """Stage cost + cost-to-go of one (state, control) pair.
+
+    ``final`` = (flag, window low, window high, penalty slope): at the last
+    step the exact terminal penalty of the true next SOC replaces the
+    interpolated one (a window narrower than a cell is not smeared).
+    """
     code = plant_step(x, u, p_bus, dt, pack, offs, shp, dc, sig, xn, work)
     if code != 0:
         return PENALTY_KG
+    if final[0] > 0.5:
+        outside = max(final[1] - xn[0], xn[0] - final[2], 0.0)
+        return min(sig[S_FUEL] * dt + final[3] * outside, PENALTY_KG)
     return min(sig[S_FUEL] * dt + _bilinear(v_next, xn[0], xn[second], x0, dx, y0, dy),
                PENALTY_KG)
 
 
 @njit(cache=True, error_model="numpy", parallel=True)
 def _stage(v_next, soc_grid, y_grid, second, base_state, controls, p_bus, dt, pack, offs, shp,
-           dc, v_out, policy_out):
+           dc, final, v_out, policy_out):
     nx = soc_grid.size
     ny = y_grid.size
     x0, dx = soc_grid[0], soc_grid[1] - soc_grid[0]
@@ -94,7 +104,7 @@ def _stage(v_next, soc_grid, y_grid, second, base_state, controls, p_bus, dt, pa
             u[0] = 1.0 if controls[c] > 0.0 else 0.0
             u[1] = controls[c]
             cost = _evaluate(x, u, p_bus, dt, pack, offs, shp, dc, v_next, second, x0, dx, y0,
-                             dy, sig, xn, work)
+                             dy, sig, xn, work, final)
             if cost < best:
                 best = cost
                 arg = c
@@ -107,8 +117,8 @@ class _Reminimiser:
 
     name = "dp_general"
 
-    def __init__(self, plant, v_all, soc_grid, y_grid, second, controls):
-        self.plant, self.v_all = plant, v_all
+    def __init__(self, plant, v_all, soc_grid, y_grid, second, controls, finals):
+        self.plant, self.v_all, self.finals = plant, v_all, finals
         self.soc_grid, self.y_grid, self.second, self.controls = soc_grid, y_grid, second, controls
 
     def reset(self, plant, initial_soc):
@@ -125,7 +135,8 @@ class _Reminimiser:
             u = np.array([1.0 if c > 0 else 0.0, c, 0.0])
             cost = _evaluate(obs.state, u, float(d.bus_power_w[k]), float(d.dt_s[k]),
                              *self.plant.arrays, self.v_all[k + 1], self.second, g[0],
-                             g[1] - g[0], y[0], y[1] - y[0], sig, xn, np.empty((2, 8)))
+                             g[1] - g[0], y[0], y[1] - y[0], sig, xn, np.empty((2, 8)),
+                             self.finals[k])
             if cost < best:
                 best, arg = cost, c
         return np.array([1.0 if arg > 0 else 0.0, arg, 0.0])
@@ -167,14 +178,18 @@ def _exact_penalty_kg_per_soc(vehicle) -> float:
     penalised optimum meets the window whenever a trajectory can (the
     multiplier theorem of exact penalties), and, being piecewise linear
     with its kinks on the window's edges, the grid interpolates it without
-    the smearing of a "myInf" value. The slope prices a unit of SOC at ten
-    times its energy made at 10 % APU efficiency, far above any real value.
+    the smearing of a "myInf" value. But a steep penalty makes the
+    cost-to-go steep near the edge of the set that can still reach the
+    window, and the coarse two-state grid interpolates that edge badly; the
+    slope therefore prices a unit of SOC at twice its energy made at 30 %
+    APU efficiency (the marginal value of charge is its energy at the APU's
+    efficiency at the margin, 40-60 % for these APUs, below this slope).
     """
     b = vehicle.battery
     energy_j = b.capacity_ah * 3600.0 * float(np.max(b.ocv_v))
     heating_value = (H2_LHV_J_PER_KG if vehicle.kind == "fuel_cell"
                      else vehicle.genset.engine.fuel_lhv_j_per_kg)
-    return 10.0 * energy_j / (0.1 * heating_value)
+    return 2.0 * energy_j / (0.3 * heating_value)
 
 
 def solve_general(vehicle, cycle, *, nx=41, ny=9, nu=21, second="v_rc", second_range=None,
@@ -253,10 +268,14 @@ def solve_general(vehicle, cycle, *, nx=41, ny=9, nu=21, second="v_rc", second_r
         (1, ny))
     policy = np.empty((n, nx, ny), dtype=np.uint16)
     base = plant.initial_state(soc0)
+    # The last step lands on the exact penalty unless a terminal cost is given.
+    final = np.array([0.0 if terminal_cost is not None else 1.0, window[0], window[1],
+                      _exact_penalty_kg_per_soc(vehicle)])
+    finals = [final if k == n - 1 else _NOT_FINAL for k in range(n)]
     t0 = time.perf_counter()
     for k in range(n - 1, -1, -1):
         _stage(v_all[k + 1], soc_grid, y_grid, axis, base, controls, float(d.bus_power_w[k]),
-               float(d.dt_s[k]), *plant.arrays, v_all[k], policy[k])
+               float(d.dt_s[k]), *plant.arrays, finals[k], v_all[k], policy[k])
         if not (v_all[k] < INFEASIBLE_KG).any():
             raise EmsInputError(f"no trajectory meets the final SOC window {window}: the set of "
                                 f"states that reach it is empty from step {k + 1} "
@@ -269,7 +288,7 @@ def solve_general(vehicle, cycle, *, nx=41, ny=9, nu=21, second="v_rc", second_r
     if not bound < INFEASIBLE_KG:
         raise EmsInputError(f"the initial state (SOC {soc0}) cannot reach the final window "
                             f"{window} on this grid", parameter="initial_soc")
-    result = run(plant, _Reminimiser(plant, v_all, soc_grid, y_grid, axis, controls), soc0,
-                 loop="python")
+    result = run(plant, _Reminimiser(plant, v_all, soc_grid, y_grid, axis, controls, finals),
+                 soc0, loop="python")
     return DPSolution(bound, result, window, runtime, (nx, ny, nu), "exact-penalty", policy,
                       v_all, (float(soc_grid[0]), float(soc_grid[-1])))

@@ -24,6 +24,15 @@ def test_bench_table_files_and_gaps(tmp_path, capsys):
                  "ecms", "--out", str(out), "--json"]) == 0
     rows = json.loads(capsys.readouterr().out)
     assert rows[0]["status"].startswith("infeasible") and "motor speed" in rows[0]["status"]
+    # A fuel-cell hybrid with a Thevenin battery gets the two-state DP row.
+    assert main(["bench", "--vehicles", "microcab_h2ev", "--cycles", "ECE15", "--strategies",
+                 "load_follower", "--out", str(out), "--json"]) == 0
+    rows = {r["strategy"].split(" ")[0].rstrip(","): r for r in
+            json.loads(capsys.readouterr().out)}
+    assert rows["DP"]["status"] == "ok" and "RC voltage" in next(
+        r for r in rows.values() if r["strategy"].startswith("DP"))["strategy"]
+    # The rule ends below the initial SOC: compare with its SOC-corrected figure.
+    assert rows["DP"]["consumption"] < rows["load_follower"]["consumption_corrected"]
 
 
 def test_bench_rejects_unknown_strategy(tmp_path, capsys):

@@ -220,3 +220,23 @@ def test_automatic_band_is_not_a_binding_constraint():
 def test_explicit_band_must_be_two_numbers():
     with pytest.raises(EmsInputError, match="soc_band"):
         solve(PHEV, "ECE15", soc_band="narrow")
+
+
+def test_two_state_dp_on_a_fuel_cell_hybrid_meets_the_target_and_beats_a_rule():
+    """microcab_h2ev (Thevenin battery): SOC x RC voltage DP at a strategy's final SOC.
+
+    The exact terminal penalty lands the forward trajectory inside the
+    +-1e-4 window although no grid node lies in it, and the DP uses less
+    hydrogen than the load follower at the same final SOC (3.2 against
+    3.5 g). Against a tuned ECMS the default 41 x 9 x 21 grid is still
+    about 1 % above (docs/validation.md), so that is not asserted.
+    """
+    from ems.dp.gap import GAP_TOLERANCE
+    from ems.simulate import simulate
+    rule = simulate("microcab_h2ev", "ECE15", "load_follower")
+    target = rule.kpis["final_soc"]
+    dp = solve_general("microcab_h2ev", "ECE15", final_soc=target, final_tolerance=GAP_TOLERANCE)
+    assert abs(dp.kpis["final_soc"] - target) <= GAP_TOLERANCE + 1e-9
+    assert fuel_kg(dp.result) < fuel_kg(rule)
+    lo, hi = dp.soc_band
+    assert lo < min(target, 0.95) and max(target, 0.95) < hi
