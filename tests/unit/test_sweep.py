@@ -47,3 +47,16 @@ def test_sweep_cli_writes_table_and_heatmap(tmp_path, capsys):
     data = json.loads(capsys.readouterr().out)
     assert len(data["rows"]) == 4 and set(data["best"]) >= {"soc_on", "soc_off"}
     assert (out / "sweep.csv").exists() and (out / "heatmap.png").stat().st_size > 5000
+
+
+def test_parquet_table_equals_the_csv_rows(tmp_path):
+    """The Parquet file (pyarrow, in the test extra) holds the same tidy rows as the CSV."""
+    pq = pytest.importorskip("pyarrow.parquet")
+    from ems.sweep import write_sweep
+    params = {"soc_on": [0.40, 0.44]}
+    rows = run_sweep("series_phev", "soc_band", params, ["ECE15"], progress=False)
+    written = write_sweep(rows, tmp_path, params)
+    assert tmp_path / "sweep.parquet" in written
+    table = pq.read_table(tmp_path / "sweep.parquet").to_pylist()
+    assert [r["soc_on"] for r in table] == [0.40, 0.44]
+    assert [r["consumption"] for r in table] == [r["consumption"] for r in rows]
