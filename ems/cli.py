@@ -145,8 +145,8 @@ def cmd_simulate(args) -> int:
 DP_COLUMNS = (
     ("vehicle", "vehicle", "{}"),
     ("cycle", "cycle", "{}"),
-    ("nx", "Nx", "{}"),
-    ("nu", "Nu", "{}"),
+    ("states", "states", "{}"),
+    ("grid", "grid", "{}"),
     ("final_soc_target", "target", "{}"),
     ("bound_kg", "bound [kg]", "{:.5f}"),
     ("fuel_kg", "optimal run [kg]", "{:.5f}"),
@@ -178,8 +178,7 @@ def _final_soc_arg(text):
 
 
 def cmd_dp(args) -> int:
-    from ems.dp import solve
-    from ems.dp.gap import fuel_kg, gap_to_optimum, grid_convergence
+    from ems.dp.gap import fuel_kg, gap_to_optimum, grid_convergence, solve_bound
 
     if args.convergence:
         conv = grid_convergence(args.vehicle, args.cycle, final_soc=_final_soc_arg(
@@ -201,12 +200,14 @@ def cmd_dp(args) -> int:
         raise EmsInputError(f"--start-cost-g must be >= 0, got {args.start_cost_g}",
                             parameter="--start-cost-g")
     start = None if args.start_cost_g is None else args.start_cost_g / 1000.0
-    sol = solve(args.vehicle, args.cycle, nx=args.nx, nu=args.nu,
-                final_soc=_final_soc_arg(args.final_soc), initial_soc=args.initial_soc,
-                start_cost_kg=start)
+    sol = solve_bound(args.vehicle, args.cycle, nx=args.nx, nu=args.nu,
+                      final_soc=_final_soc_arg(args.final_soc), initial_soc=args.initial_soc,
+                      start_cost_kg=start)
     k = sol.kpis
-    row = {"vehicle": sol.result.vehicle, "cycle": sol.result.cycle, "nx": args.nx,
-           "nu": args.nu, "final_soc_target": args.final_soc, "bound_kg": sol.bound_kg,
+    row = {"vehicle": sol.result.vehicle, "cycle": sol.result.cycle,
+           "states": "SOC x RC voltage" if len(sol.grid) == 3 else "SOC",
+           "grid": "x".join(str(g) for g in sol.grid), "nx": sol.grid[0], "nu": sol.grid[-1],
+           "final_soc_target": args.final_soc, "bound_kg": sol.bound_kg,
            "runtime_s": sol.runtime_s, **dict(k)}
     payload = {"bound": row}
     rows_gap = []

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ems.dp.general import solve_general
 from ems.dp.solver import solve
 from ems.errors import EmsInputError
 from ems.simulate import Result, resolve_vehicle, simulate
@@ -17,6 +18,33 @@ def fuel_kg(result: Result) -> float:
     """Fuel (or hydrogen) mass of a run [kg]."""
     k = result.kpis
     return k["fuel_kg"] if "fuel_kg" in k else k.get("h2_g", 0.0) / 1000.0
+
+
+def needs_two_states(vehicle) -> bool:
+    """Whether the vehicle's DP needs the RC voltage as a second state.
+
+    A Thevenin battery, or a fuel cell behind a step-up converter with
+    bypass (its power depends on the battery voltage).
+    """
+    vehicle = resolve_vehicle(vehicle)
+    bypass = vehicle.kind == "fuel_cell" and vehicle.dcdc is not None and vehicle.dcdc.mode > 0.5
+    return vehicle.battery is not None and (vehicle.battery.level == "thevenin" or bypass)
+
+
+def solve_bound(vehicle, cycle, *, nx=1001, nu=101, **options):
+    """The DP bound with the solver the vehicle needs: SOC only, or SOC x RC voltage.
+
+    The two-state solver keeps its own (coarser) default grid; ``nx`` and
+    ``nu`` apply to the SOC-only solver.
+    """
+    vehicle = resolve_vehicle(vehicle)
+    if needs_two_states(vehicle):
+        for key in ("start_cost_kg", "stop_cost_kg"):
+            if options.pop(key, None) is not None:
+                raise EmsInputError("APU start costs are solved by the SOC-only DP only",
+                                    parameter=key)
+        return solve_general(vehicle, cycle, **options)
+    return solve(vehicle, cycle, nx=nx, nu=nu, **options)
 
 
 def gap_to_optimum(vehicle, cycle, strategy, *, nx=1001, nu=101, initial_soc=None,
@@ -37,8 +65,8 @@ def gap_to_optimum(vehicle, cycle, strategy, *, nx=1001, nu=101, initial_soc=Non
         raise EmsInputError(f"the strategy's run is infeasible ({run.kpis['first_infeasible']}); "
                             "no gap at equal final SOC", parameter="strategy")
     target = run.kpis["final_soc"]
-    dp = solve(vehicle, cycle, nx=nx, nu=nu, final_soc=target, initial_soc=initial_soc,
-               final_tolerance=tolerance)
+    dp = solve_bound(vehicle, cycle, nx=nx, nu=nu, final_soc=target, initial_soc=initial_soc,
+                     final_tolerance=tolerance)
     s_kg, d_kg = fuel_kg(run), fuel_kg(dp.result)
     out = {"strategy": run.strategy, "strategy_fuel_kg": s_kg, "strategy_final_soc": target,
            "dp_fuel_kg": d_kg, "dp_bound_kg": dp.bound_kg, "dp_final_soc": dp.kpis["final_soc"],
