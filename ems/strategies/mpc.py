@@ -1,0 +1,350 @@
+"""Model-predictive control of the APU power (CasADi NLP, IPOPT).
+
+At every step the supervisor solves, over a horizon of H steps, for the APU
+on-fractions sigma_k in [0, 1] and on-levels P_k (electrical power while on,
+between the APU's smallest and largest power) that minimise
+
+    sum_k dt_k sigma_k f(P_k)  +  V(SOC_H)
+
+subject to the SOC dynamics (battery P = U_oc I - R I^2 with U_oc and R
+from the battery's tables at the measured SOC), the SOC window, the
+battery current limits at the on-level and on average, and the APU's ramp
+limit on the on-level. f is the APU fuel (or hydrogen) LHV power, a cubic
+fitted to the plant's table (:mod:`ems.strategies.mpc_model`); the terminal
+term values the charge left in the battery as fuel:
+
+    V(SOC) = s Q U_oc [(SOC_ref - SOC) + (SOC_ref - SOC)^2 / (2 w)],
+
+an equivalence factor s at the reference SOC that grows linearly below it
+(doubles at SOC_ref - w) and falls above it, which keeps the vehicle charge
+sustaining. The first move is applied: the APU is on at P_0 when
+sigma_0 >= 0.5 and off otherwise.
+
+Why on-fractions: a genset (and a fuel cell) is either off or burns at
+least its idle fuel; with the electrical power as the only variable the
+fuel would jump at zero. With sigma the step's fuel is sigma f(P) and its
+charge sigma I(P_bus - P) + (1 - sigma) I(P_bus), a smooth relaxation of
+the on/off choice; the cost is nearly linear in sigma, so the optimum
+sits at sigma = 0 or 1 except at ties, and rounding sigma_0 loses little.
+
+Speed: the NLP is built once per horizon length (all vehicle data are
+parameters, so one solver serves every plant) as a CasADi ``nlpsol`` with
+IPOPT; every step updates only the parameters and warm-starts from the
+previous solution shifted by one step (primal and dual). A failed solve
+(IPOPT status not successful, or an exception) is never fatal: the step
+takes the previous plan's next move (or, without one, a rule: best
+efficiency power below the reference SOC, off above), and the failures are
+counted in the run's KPIs (``mpc_solver_failures``).
+
+References
+----------
+H. Borhan et al., "MPC-based energy management of a power-split hybrid
+electric vehicle", IEEE Trans. Control Syst. Technol. 20 (2012) 593-603,
+doi:10.1109/TCST.2011.2134852; L. Serrao, S. Onori, G. Rizzoni, J. Dyn.
+Sys. Meas. Control 133 (2011) 031012 (ECMS as the horizon-1 limit, the
+equivalence factor as the co-state); J. A. E. Andersson et al., "CasADi",
+Math. Prog. Comp. 11 (2019) 1-36, doi:10.1007/s12532-018-0139-4.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from ems.errors import EmsInputError
+from ems.powertrains.plant import N_SIGNALS, N_STATE, plant_step
+from ems.strategies.base import register
+from ems.strategies.mpc_model import (FIT_DEGREE, battery_point, check_supported,
+                                      fit_apu_fuel)
+from ems.strategies.predictors import PREDICTORS, DemandPredictor
+
+#: Objective scale [J of fuel energy per unit of the NLP's objective].
+OBJECTIVE_SCALE_J = 1.0e6
+#: Weight of the on-level smoothing term (keeps P_k determined where sigma_k = 0).
+SMOOTHING_WEIGHT = 1.0e-4
+
+# Layout of the NLP's parameter vector (then p_bus[H], dt[H]).
+(_SOC0, _OCV, _DOCV, _RDIS, _RCHG, _QC, _IDIS, _ICHG, _SREF, _S, _WIDTH, _SCALE, _ETA, _PPREV,
+ _RAMP, _C0) = range(16)
+_NP = _C0 + FIT_DEGREE + 1
+
+#: Default IPOPT options (quiet, warm start, small problem: exact Hessian).
+IPOPT_OPTIONS = {
+    "print_level": 0, "sb": "yes", "max_iter": 50, "tol": 1e-4, "acceptable_tol": 1e-3,
+    "warm_start_init_point": "yes", "warm_start_bound_push": 1e-6,
+    "warm_start_mult_bound_push": 1e-6, "mu_init": 1e-5, "linear_solver": "mumps",
+    "hessian_approximation": "exact",
+}
+
+_SOLVERS: dict = {}
+
+
+def build_solver(horizon_steps: int, ipopt_options=None, jit=False):
+    """The horizon NLP as a CasADi ``nlpsol`` (IPOPT), with its constraint layout.
+
+    Parameters
+    ----------
+    horizon_steps : int
+        H, steps in the horizon.
+    ipopt_options : dict, optional
+        Overrides of :data:`IPOPT_OPTIONS`.
+    jit : bool
+        Compile the NLP's functions with the C compiler (CasADi ``jit``).
+
+    Returns
+    -------
+    solver : casadi.Function
+    n_g : int
+        Number of constraints (SOC dynamics, on-level current, average current, ramp).
+    """
+    import casadi as ca
+
+    h = int(horizon_steps)
+    sigma = ca.SX.sym("sigma", h)
+    power = ca.SX.sym("power", h)
+    # Multiple shooting: the SOC at the end of each step is a variable, so
+    # every constraint touches a few variables and the KKT system is banded.
+    soc_end = ca.SX.sym("soc", h)
+    p = ca.SX.sym("p", _NP + 2 * h)
+    p_bus = p[_NP:_NP + h]
+    dt = p[_NP + h:_NP + 2 * h]
+    soc0 = p[_SOC0]
+
+    def current(pb, soc):
+        # Battery current at terminal power pb: P = U I - R I^2, the stable root.
+        u = p[_OCV] + p[_DOCV] * (soc - soc0)
+        r = ca.if_else(pb >= 0, p[_RDIS], p[_RCHG])
+        disc = ca.fmax(u * u - 4 * r * pb, 1e-3 * u * u)
+        return 2 * pb / (u + ca.sqrt(disc))
+
+    x = power / p[_SCALE]
+    fuel = sum(p[_C0 + i] * x ** i for i in range(FIT_DEGREE + 1))
+    cost = 0
+    g_dyn, g_ion, g_iavg, g_up, g_down = [], [], [], [], []
+    prev = p[_PPREV]
+    soc = soc0
+    for k in range(h):
+        i_on = current(p_bus[k] - p[_ETA] * power[k], soc)
+        i_off = current(p_bus[k], soc)
+        i_avg = sigma[k] * i_on + (1 - sigma[k]) * i_off
+        g_dyn.append((soc - dt[k] * i_avg / p[_QC] - soc_end[k]) * 1e3)
+        cost += dt[k] * sigma[k] * fuel[k]
+        cost += SMOOTHING_WEIGHT * OBJECTIVE_SCALE_J * ((power[k] - prev) / p[_SCALE]) ** 2
+        g_ion.append(i_on)
+        g_iavg.append(i_avg)
+        g_up.append(power[k] - prev - p[_RAMP] * dt[k])
+        g_down.append(prev - power[k] - p[_RAMP] * dt[k])
+        prev = power[k]
+        soc = soc_end[k]
+    e = p[_SREF] - soc
+    cost += p[_S] * p[_QC] * p[_OCV] * (e + e * e / (2 * p[_WIDTH]))
+    g = ca.vertcat(*g_dyn, *g_ion, *g_iavg, *g_up, *g_down)
+    nlp = {"x": ca.vertcat(sigma, power, soc_end), "p": p, "f": cost / OBJECTIVE_SCALE_J, "g": g}
+    opts = {"ipopt": {**IPOPT_OPTIONS, **(ipopt_options or {})}, "print_time": False,
+            "error_on_fail": False}
+    if jit:
+        opts.update({"jit": True, "compiler": "shell",
+                     "jit_options": {"flags": ["-O2"], "verbose": False}})
+    return ca.nlpsol("mpc", "ipopt", nlp, opts), int(g.shape[0])
+
+
+def cached_solver(horizon_steps, ipopt_options=None, jit=False):
+    """:func:`build_solver`, built once per (horizon, options) in this process."""
+    key = (int(horizon_steps), tuple(sorted((ipopt_options or {}).items())), bool(jit))
+    if key not in _SOLVERS:
+        _SOLVERS[key] = build_solver(horizon_steps, ipopt_options, jit)
+    return _SOLVERS[key]
+
+
+def _shift_blocks(values, h, out):
+    """Shift each block of ``h`` values in ``values`` by one step into ``out``."""
+    v = values.reshape(-1, h)
+    o = out.reshape(-1, h)
+    o[:, :-1] = v[:, 1:]
+    o[:, -1] = v[:, -1]
+
+
+@register
+class MPC:
+    """Model-predictive APU control over a receding horizon (series or fuel-cell hybrids).
+
+    Parameters
+    ----------
+    horizon_s : float
+        Horizon length [s] (H = horizon / the cycle's step, at least 1).
+    predictor : {"preview", "constant", "exponential"}
+        Demand over the horizon (see :mod:`ems.strategies.predictors`).
+    equivalence_factor : float, optional
+        s at the reference SOC [J of fuel per J of battery charge at OCV];
+        default the inverse of the APU's best efficiency from fuel to bus.
+    soc_ref : float, optional
+        Reference SOC [-]; default the initial SOC.
+    soc_width : float
+        w: SOC deviation that doubles (below) or cancels (above) s [-].
+    ramp_w_per_s : float, optional
+        Largest change of the APU on-level per second [W/s]; default none.
+    predictor_tau_s : float
+        Decay time of the ``exponential`` predictor [s].
+    ipopt_options : dict, optional
+        Overrides of :data:`IPOPT_OPTIONS` (e.g. ``{"max_iter": 0}`` to test
+        the fallback).
+    jit : bool
+        Compile the NLP functions with the C compiler.
+    """
+
+    name = "mpc"
+    applies_to = ("series", "fuel_cell")
+
+    def __init__(self, horizon_s=20.0, predictor="preview", equivalence_factor=None,
+                 soc_ref=None, soc_width=0.1, ramp_w_per_s=None, predictor_tau_s=10.0,
+                 ipopt_options=None, jit=False):
+        if not horizon_s > 0:
+            raise EmsInputError(f"horizon_s must be positive, got {horizon_s}",
+                                parameter="horizon_s")
+        if predictor not in PREDICTORS:
+            raise EmsInputError(f"predictor must be one of {', '.join(PREDICTORS)}, got "
+                                f"{predictor!r}", parameter="predictor")
+        if equivalence_factor is not None and not equivalence_factor > 0:
+            raise EmsInputError("equivalence_factor must be positive",
+                                parameter="equivalence_factor")
+        if not soc_width > 0:
+            raise EmsInputError("soc_width must be positive", parameter="soc_width")
+        if ramp_w_per_s is not None and not ramp_w_per_s > 0:
+            raise EmsInputError("ramp_w_per_s must be positive", parameter="ramp_w_per_s")
+        self.horizon_s = float(horizon_s)
+        self.predictor = DemandPredictor(predictor, tau_s=predictor_tau_s)
+        self.equivalence_factor = equivalence_factor
+        self.soc_ref = soc_ref
+        self.soc_width = float(soc_width)
+        self.ramp_w_per_s = ramp_w_per_s
+        self.ipopt_options = dict(ipopt_options or {})
+        self.jit = bool(jit)
+        self.plant = None
+
+    # ------------------------------------------------------------------ run
+    def reset(self, plant, initial_soc):
+        check_supported(plant)
+        self.plant = plant
+        d = plant.demand
+        dt_typ = float(np.median(d.dt_s)) if d.n_steps else 1.0
+        self.h = h = max(1, int(round(self.horizon_s / dt_typ)))
+        self.solver, n_g = cached_solver(h, self.ipopt_options, self.jit)
+        self.fit = fit = fit_apu_fuel(plant)
+        b = plant.vehicle.battery
+        self.battery = b
+        eff = np.linspace(fit.min_power_w, fit.max_power_w, 200)
+        best = eff[np.argmax(eff * fit.bus_efficiency / fit.fuel_power_w(eff))]
+        self.best_power_w = float(best)
+        s = self.equivalence_factor
+        if s is None:
+            s = float(fit.fuel_power_w(best) / (best * fit.bus_efficiency))
+        self.s = s
+        par = np.zeros(_NP + 2 * h)
+        par[_QC] = b.capacity_c
+        par[_IDIS] = b.max_discharge_current_a
+        par[_ICHG] = b.max_charge_current_a
+        par[_SREF] = initial_soc if self.soc_ref is None else self.soc_ref
+        par[_S] = s
+        par[_WIDTH] = self.soc_width
+        par[_SCALE] = fit.scale_w
+        par[_ETA] = fit.bus_efficiency
+        par[_RAMP] = (self.ramp_w_per_s if self.ramp_w_per_s is not None
+                      else 10.0 * fit.max_power_w)
+        par[_C0:_C0 + FIT_DEGREE + 1] = fit.coefficients
+        self.par = par
+        i_lim = lambda v: v if np.isfinite(v) else 1e9  # noqa: E731
+        self.lbx = np.concatenate((np.zeros(h), np.full(h, fit.min_power_w),
+                                   np.full(h, b.soc_min)))
+        self.ubx = np.concatenate((np.ones(h), np.full(h, fit.max_power_w),
+                                   np.full(h, b.soc_max)))
+        self.lbg = np.concatenate((np.zeros(h), np.full(2 * h, -i_lim(b.max_charge_current_a)),
+                                   np.full(2 * h, -np.inf)))
+        self.ubg = np.concatenate((np.zeros(h), np.full(2 * h, i_lim(b.max_discharge_current_a)),
+                                   np.zeros(2 * h)))
+        self.x = np.concatenate((np.zeros(h), np.full(h, best), np.full(h, initial_soc)))
+        self.lam_x = np.zeros(3 * h)
+        self.lam_g = np.zeros(n_g)
+        self.have_plan = False
+        self.last_power_w = best
+        self.predictor.reset(plant)
+        self._bus = np.empty(h)
+        self._dt = np.empty(h)
+        self._sig = np.empty(N_SIGNALS)
+        self._xn = np.empty(N_STATE)
+        self.failures = 0
+        self.solve_times_s = []
+        self.iterations = []
+
+    def _fallback(self, soc):
+        """Move when the solver fails: the previous plan's next move, else a rule."""
+        h = self.h
+        if self.have_plan:
+            return float(self.x[0]), float(self.x[h])
+        on = soc < self.par[_SREF]
+        return (1.0 if on else 0.0), self.best_power_w
+
+    def step(self, obs):
+        h, par, d = self.h, self.par, self.plant.demand
+        k = obs.k
+        n = d.n_steps
+        # Horizon past the end of the cycle: zero-length steps.
+        m = min(h, n - k)
+        self._dt[:m] = d.dt_s[k:k + m]
+        self._dt[m:] = 0.0
+        self.predictor.predict(k, obs.bus_power_w, self._dt if m == h else
+                               np.where(self._dt > 0, self._dt, 1.0), self._bus)
+        ocv, slope, r_dis, r_chg = battery_point(self.battery, obs.soc)
+        par[_SOC0], par[_OCV], par[_DOCV], par[_RDIS], par[_RCHG] = obs.soc, ocv, slope, \
+            r_dis, r_chg
+        par[_PPREV] = self.last_power_w
+        par[_NP:_NP + h] = self._bus
+        par[_NP + h:] = self._dt
+        t0 = time.perf_counter()
+        ok = False
+        try:
+            sol = self.solver(x0=self.x, p=par, lbx=self.lbx, ubx=self.ubx, lbg=self.lbg,
+                              ubg=self.ubg, lam_x0=self.lam_x, lam_g0=self.lam_g)
+            stats = self.solver.stats()
+            ok = bool(stats["success"])
+            self.iterations.append(int(stats.get("iter_count", -1)))
+        except RuntimeError:
+            sol = None
+        self.solve_times_s.append(time.perf_counter() - t0)
+        if ok:
+            xs = np.asarray(sol["x"]).ravel()
+            sigma0, power0 = float(xs[0]), float(xs[h])
+            # Warm start of the next step: the plan shifted by one step
+            # (each block of H values moves up by one, the last is repeated).
+            _shift_blocks(xs, h, self.x)
+            _shift_blocks(np.asarray(sol["lam_x"]).ravel(), h, self.lam_x)
+            _shift_blocks(np.asarray(sol["lam_g"]).ravel(), h, self.lam_g)
+            self.have_plan = True
+        else:
+            self.failures += 1
+            sigma0, power0 = self._fallback(obs.soc)
+            if self.have_plan:
+                # Consume the plan: the next failure takes the move after.
+                _shift_blocks(self.x.copy(), h, self.x)
+        on = sigma0 >= 0.5
+        u = np.array([1.0, power0, 1.0]) if on else np.zeros(3)
+        # The rounded move must be one the plant can take; if not, the other.
+        code = plant_step(obs.state, u, obs.bus_power_w, float(d.dt_s[k]),
+                          *self.plant.arrays, self._sig, self._xn)
+        if code != 0:
+            alt = np.zeros(3) if on else np.array([1.0, power0, 1.0])
+            if plant_step(obs.state, alt, obs.bus_power_w, float(d.dt_s[k]),
+                          *self.plant.arrays, self._sig, self._xn) == 0:
+                u = alt
+        self.last_power_w = power0
+        return u
+
+    def run_kpis(self) -> dict:
+        """Solver figures of the last run (merged into the run's KPIs by ems.simulate)."""
+        t = np.asarray(self.solve_times_s)
+        it = np.asarray(self.iterations)
+        return {"mpc_horizon_steps": self.h, "mpc_solver_failures": int(self.failures),
+                "mpc_solve_time_median_s": float(np.median(t)) if t.size else 0.0,
+                "mpc_solve_time_p95_s": float(np.percentile(t, 95)) if t.size else 0.0,
+                "mpc_iterations_mean": float(it[it >= 0].mean()) if np.any(it >= 0) else 0.0,
+                "mpc_equivalence_factor": float(self.s)}
