@@ -221,9 +221,13 @@ def run(plant: Plant, supervisor, initial_soc: float, *, loop: str = "auto",
                       d.time_s, *plant.arrays, sig, states, codes)
     else:
         _run_python(supervisor, plant, x0, sig, states, codes)
+    # A supervisor may report figures of its own run (the MPC: solver
+    # failures and solve times); they join the KPIs.
+    extra = getattr(supervisor, "run_kpis", None)
+    extra = extra() if callable(extra) else {}
     if summary:
-        return summary_kpis(plant, sig, states, codes)
-    return _result(plant, supervisor.name, sig, states, codes)
+        return {**summary_kpis(plant, sig, states, codes), **extra}
+    return _result(plant, supervisor.name, sig, states, codes, extra)
 
 
 def summary_kpis(plant: Plant, sig, states, codes) -> dict:
@@ -257,11 +261,12 @@ def _demand_signals(d):
     return {name: np.array(getattr(d, name), dtype=float) for name in DEMAND_SIGNALS}
 
 
-def _result(plant, strategy_name, sig, states, codes) -> Result:
+def _result(plant, strategy_name, sig, states, codes, extra_kpis=None) -> Result:
     d = plant.demand
     signals = _demand_signals(d)
     signals.update({name: sig[:, i].copy() for i, name in enumerate(SIGNALS)})
     kpis = compute_kpis(plant, signals, states, codes)
+    kpis.update(extra_kpis or {})
     return Result(plant.vehicle.name, plant.cycle.name, strategy_name, plant.cycle.time_s.copy(),
                   states[:, 0].copy(), states, _freeze(signals), codes, MappingProxyType(kpis))
 

@@ -31,7 +31,8 @@ Speed: the NLP is built once per horizon length (all vehicle data are
 parameters, so one solver serves every plant) as a CasADi ``nlpsol`` with
 IPOPT; every step updates only the parameters and warm-starts from the
 previous solution shifted by one step (primal and dual). A failed solve
-(IPOPT status not successful, or an exception) is never fatal: the step
+(IPOPT status not successful, or an exception) is retried once from a
+cold start; if that fails too it is never fatal: the step
 takes the previous plan's next move (or, without one, a rule: best
 efficiency power below the reference SOC, off above), and the failures are
 counted in the run's KPIs (``mpc_solver_failures``).
@@ -77,6 +78,11 @@ IPOPT_OPTIONS = {
     "hessian_approximation": "exact",
 }
 
+#: Options of the retry after a failed warm-started solve: a cold start (a
+#: warm start close to the bounds of sigma can stall in a poorer local
+#: minimum; from a central start IPOPT converges in about 15 iterations).
+COLD_START_OPTIONS = {"warm_start_init_point": "no", "mu_init": 0.1, "max_iter": 200}
+
 _SOLVERS: dict = {}
 
 
@@ -97,6 +103,9 @@ def build_solver(horizon_steps: int, ipopt_options=None, jit=False):
     solver : casadi.Function
     n_g : int
         Number of constraints (SOC dynamics, on-level current, average current, ramp).
+    constraints : casadi.Function
+        (x, p) -> (g, f): the NLP's constraints and objective, to check the
+        model against the plant.
     """
     import casadi as ca
 
@@ -146,7 +155,8 @@ def build_solver(horizon_steps: int, ipopt_options=None, jit=False):
     if jit:
         opts.update({"jit": True, "compiler": "shell",
                      "jit_options": {"flags": ["-O2"], "verbose": False}})
-    return ca.nlpsol("mpc", "ipopt", nlp, opts), int(g.shape[0])
+    check = ca.Function("mpc_model", [nlp["x"], p], [g, nlp["f"]])
+    return ca.nlpsol("mpc", "ipopt", nlp, opts), int(g.shape[0]), check
 
 
 def cached_solver(horizon_steps, ipopt_options=None, jit=False):
@@ -229,7 +239,9 @@ class MPC:
         d = plant.demand
         dt_typ = float(np.median(d.dt_s)) if d.n_steps else 1.0
         self.h = h = max(1, int(round(self.horizon_s / dt_typ)))
-        self.solver, n_g = cached_solver(h, self.ipopt_options, self.jit)
+        self.solver, n_g, self.model = cached_solver(h, self.ipopt_options, self.jit)
+        self.cold_solver = cached_solver(h, {**COLD_START_OPTIONS, **self.ipopt_options},
+                                         self.jit)[0]
         self.fit = fit = fit_apu_fuel(plant)
         b = plant.vehicle.battery
         self.battery = b
@@ -265,6 +277,9 @@ class MPC:
         self.x = np.concatenate((np.zeros(h), np.full(h, best), np.full(h, initial_soc)))
         self.lam_x = np.zeros(3 * h)
         self.lam_g = np.zeros(n_g)
+        # Cold start point: half on, best power, the present SOC.
+        self._central = np.concatenate((np.full(h, 0.5), np.full(h, best),
+                                        np.full(h, initial_soc)))
         self.have_plan = False
         self.last_power_w = best
         self.predictor.reset(plant)
@@ -273,8 +288,20 @@ class MPC:
         self._sig = np.empty(N_SIGNALS)
         self._xn = np.empty(N_STATE)
         self.failures = 0
+        self.cold_restarts = 0
         self.solve_times_s = []
         self.iterations = []
+
+    def _solve(self, solver, x0, lam_x, lam_g):
+        """One NLP solve: (solution or None, success)."""
+        try:
+            sol = solver(x0=x0, p=self.par, lbx=self.lbx, ubx=self.ubx, lbg=self.lbg,
+                         ubg=self.ubg, lam_x0=lam_x, lam_g0=lam_g)
+            stats = solver.stats()
+        except RuntimeError:
+            return None, False
+        self.iterations.append(int(stats.get("iter_count", -1)))
+        return sol, bool(stats["success"])
 
     def _fallback(self, soc):
         """Move when the solver fails: the previous plan's next move, else a rule."""
@@ -301,15 +328,11 @@ class MPC:
         par[_NP:_NP + h] = self._bus
         par[_NP + h:] = self._dt
         t0 = time.perf_counter()
-        ok = False
-        try:
-            sol = self.solver(x0=self.x, p=par, lbx=self.lbx, ubx=self.ubx, lbg=self.lbg,
-                              ubg=self.ubg, lam_x0=self.lam_x, lam_g0=self.lam_g)
-            stats = self.solver.stats()
-            ok = bool(stats["success"])
-            self.iterations.append(int(stats.get("iter_count", -1)))
-        except RuntimeError:
-            sol = None
+        sol, ok = self._solve(self.solver, self.x, self.lam_x, self.lam_g)
+        if not ok:
+            self.cold_restarts += 1
+            sol, ok = self._solve(self.cold_solver, self._central, self.lam_x * 0,
+                                  self.lam_g * 0)
         self.solve_times_s.append(time.perf_counter() - t0)
         if ok:
             xs = np.asarray(sol["x"]).ravel()
@@ -339,12 +362,44 @@ class MPC:
         self.last_power_w = power0
         return u
 
+    def parameters(self, obs, bus_power_w=None):
+        """The NLP's parameter vector at observation ``obs`` (and horizon demand [W])."""
+        h, d = self.h, self.plant.demand
+        par = self.par.copy()
+        ocv, slope, r_dis, r_chg = battery_point(self.battery, obs.soc)
+        par[_SOC0], par[_OCV], par[_DOCV], par[_RDIS], par[_RCHG] = obs.soc, ocv, slope, \
+            r_dis, r_chg
+        m = min(h, d.n_steps - obs.k)
+        par[_NP + h:_NP + h + m] = d.dt_s[obs.k:obs.k + m]
+        par[_NP + h + m:] = 0.0
+        if bus_power_w is not None:
+            par[_NP:_NP + h] = bus_power_w
+        return par
+
     def run_kpis(self) -> dict:
         """Solver figures of the last run (merged into the run's KPIs by ems.simulate)."""
         t = np.asarray(self.solve_times_s)
         it = np.asarray(self.iterations)
         return {"mpc_horizon_steps": self.h, "mpc_solver_failures": int(self.failures),
+                "mpc_cold_restarts": int(self.cold_restarts),
                 "mpc_solve_time_median_s": float(np.median(t)) if t.size else 0.0,
                 "mpc_solve_time_p95_s": float(np.percentile(t, 95)) if t.size else 0.0,
                 "mpc_iterations_mean": float(it[it >= 0].mean()) if np.any(it >= 0) else 0.0,
                 "mpc_equivalence_factor": float(self.s)}
+
+
+@register
+class CausalMPC(MPC):
+    """The MPC with a causal demand predictor (default: exponentially decaying demand).
+
+    Same parameters as :class:`MPC`; ``predictor`` is ``"exponential"`` or
+    ``"constant"``.
+    """
+
+    name = "mpc_causal"
+
+    def __init__(self, horizon_s=20.0, predictor="exponential", **kwargs):
+        if predictor == "preview":
+            raise EmsInputError("mpc_causal uses only past observations; use strategy 'mpc' "
+                                "for the preview", parameter="predictor")
+        super().__init__(horizon_s=horizon_s, predictor=predictor, **kwargs)
