@@ -86,6 +86,67 @@ COLD_START_OPTIONS = {"warm_start_init_point": "no", "mu_init": 0.1, "max_iter":
 _SOLVERS: dict = {}
 
 
+def horizon_problem(sigma, power, soc_end, p, horizon_steps):
+    """Objective and constraints of the horizon NLP in CasADi symbols (SX or MX).
+
+    Parameters
+    ----------
+    sigma, power, soc_end : casadi symbols (H,)
+        On-fractions [-], on-levels [W], SOC at the end of each step [-].
+    p : casadi symbol (_NP + 2 H,)
+        Parameters (layout ``_SOC0`` .. ``_C0``, then bus demand [W], step lengths [s]).
+
+    Returns
+    -------
+    objective, constraints
+        The scaled objective and g = (SOC dynamics x 1e3, on-level current [A],
+        average current [A], ramp up and down [W]).
+    """
+    import casadi as ca
+
+    h = int(horizon_steps)
+    p_bus = p[_NP:_NP + h]
+    dt = p[_NP + h:_NP + 2 * h]
+    soc0 = p[_SOC0]
+
+    def current(pb, soc):
+        # Battery current at terminal power pb: P = U I - R I^2, the stable root.
+        u = p[_OCV] + p[_DOCV] * (soc - soc0)
+        r = ca.if_else(pb >= 0, p[_RDIS], p[_RCHG])
+        disc = ca.fmax(u * u - 4 * r * pb, 1e-3 * u * u)
+        return 2 * pb / (u + ca.sqrt(disc))
+
+    cost = 0
+    g_dyn, g_ion, g_iavg, g_up, g_down = [], [], [], [], []
+    prev = p[_PPREV]
+    soc = soc0
+    for k in range(h):
+        x = power[k] / p[_SCALE]
+        fuel = sum(p[_C0 + i] * x ** i for i in range(FIT_DEGREE + 1))
+        i_on = current(p_bus[k] - p[_ETA] * power[k], soc)
+        i_off = current(p_bus[k], soc)
+        i_avg = sigma[k] * i_on + (1 - sigma[k]) * i_off
+        # Multiple shooting: the SOC at the end of each step is a variable, so
+        # every constraint touches a few variables and the KKT system is banded.
+        g_dyn.append((soc - dt[k] * i_avg / p[_QC] - soc_end[k]) * 1e3)
+        cost += dt[k] * sigma[k] * fuel
+        cost += SMOOTHING_WEIGHT * OBJECTIVE_SCALE_J * ((power[k] - prev) / p[_SCALE]) ** 2
+        g_ion.append(i_on)
+        g_iavg.append(i_avg)
+        g_up.append(power[k] - prev - p[_RAMP] * dt[k])
+        g_down.append(prev - power[k] - p[_RAMP] * dt[k])
+        prev = power[k]
+        soc = soc_end[k]
+    e = p[_SREF] - soc
+    cost += p[_S] * p[_QC] * p[_OCV] * (e + e * e / (2 * p[_WIDTH]))
+    return cost / OBJECTIVE_SCALE_J, ca.vertcat(*g_dyn, *g_ion, *g_iavg, *g_up, *g_down)
+
+
+def n_parameters(horizon_steps: int) -> int:
+    """Length of the NLP's parameter vector."""
+    return _NP + 2 * int(horizon_steps)
+
+
 def build_solver(horizon_steps: int, ipopt_options=None, jit=False):
     """The horizon NLP as a CasADi ``nlpsol`` (IPOPT), with its constraint layout.
 
@@ -112,44 +173,10 @@ def build_solver(horizon_steps: int, ipopt_options=None, jit=False):
     h = int(horizon_steps)
     sigma = ca.SX.sym("sigma", h)
     power = ca.SX.sym("power", h)
-    # Multiple shooting: the SOC at the end of each step is a variable, so
-    # every constraint touches a few variables and the KKT system is banded.
     soc_end = ca.SX.sym("soc", h)
-    p = ca.SX.sym("p", _NP + 2 * h)
-    p_bus = p[_NP:_NP + h]
-    dt = p[_NP + h:_NP + 2 * h]
-    soc0 = p[_SOC0]
-
-    def current(pb, soc):
-        # Battery current at terminal power pb: P = U I - R I^2, the stable root.
-        u = p[_OCV] + p[_DOCV] * (soc - soc0)
-        r = ca.if_else(pb >= 0, p[_RDIS], p[_RCHG])
-        disc = ca.fmax(u * u - 4 * r * pb, 1e-3 * u * u)
-        return 2 * pb / (u + ca.sqrt(disc))
-
-    x = power / p[_SCALE]
-    fuel = sum(p[_C0 + i] * x ** i for i in range(FIT_DEGREE + 1))
-    cost = 0
-    g_dyn, g_ion, g_iavg, g_up, g_down = [], [], [], [], []
-    prev = p[_PPREV]
-    soc = soc0
-    for k in range(h):
-        i_on = current(p_bus[k] - p[_ETA] * power[k], soc)
-        i_off = current(p_bus[k], soc)
-        i_avg = sigma[k] * i_on + (1 - sigma[k]) * i_off
-        g_dyn.append((soc - dt[k] * i_avg / p[_QC] - soc_end[k]) * 1e3)
-        cost += dt[k] * sigma[k] * fuel[k]
-        cost += SMOOTHING_WEIGHT * OBJECTIVE_SCALE_J * ((power[k] - prev) / p[_SCALE]) ** 2
-        g_ion.append(i_on)
-        g_iavg.append(i_avg)
-        g_up.append(power[k] - prev - p[_RAMP] * dt[k])
-        g_down.append(prev - power[k] - p[_RAMP] * dt[k])
-        prev = power[k]
-        soc = soc_end[k]
-    e = p[_SREF] - soc
-    cost += p[_S] * p[_QC] * p[_OCV] * (e + e * e / (2 * p[_WIDTH]))
-    g = ca.vertcat(*g_dyn, *g_ion, *g_iavg, *g_up, *g_down)
-    nlp = {"x": ca.vertcat(sigma, power, soc_end), "p": p, "f": cost / OBJECTIVE_SCALE_J, "g": g}
+    p = ca.SX.sym("p", n_parameters(h))
+    f, g = horizon_problem(sigma, power, soc_end, p, h)
+    nlp = {"x": ca.vertcat(sigma, power, soc_end), "p": p, "f": f, "g": g}
     opts = {"ipopt": {**IPOPT_OPTIONS, **(ipopt_options or {})}, "print_time": False,
             "error_on_fail": False}
     if jit:
