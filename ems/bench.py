@@ -33,7 +33,7 @@ DEFAULT_MATRIX = {
     "han_agv": ("AGV",),
 }
 DEFAULT_STRATEGIES = ("thermostatic", "soc_band", "power_follower", "ecms", "aecms",
-                      "fixed_power", "microcab", "load_follower")
+                      "fixed_power", "microcab", "load_follower", "mpc", "mpc_causal")
 
 COLUMNS = (
     ("vehicle", "vehicle", "{}"),
