@@ -130,6 +130,23 @@ def test_closed_loop_is_never_below_the_dp_bound_and_preview_beats_causal(phev_p
     assert gaps["mpc"] <= gaps["mpc_causal"]
 
 
+def test_ramp_limit_holds_between_on_steps(phev_plant):
+    """With a 500 W/s ramp, the genset's power changes by at most 500 W per second.
+
+    The ramp acts on the on-level, which the MPC keeps (and ramps) while
+    the genset is off, so it holds across off periods too: between two on
+    steps m seconds apart the power differs by at most 500 m W.
+    """
+    result = run(phev_plant, MPC(ramp_w_per_s=500.0), 0.45)
+    p = result.signals["apu_power_w"]
+    on = np.flatnonzero(p > 0)
+    assert on.size > 10
+    assert result.kpis["mpc_solver_failures"] == 0
+    seconds = np.diff(result.time_s[1:][on])
+    # 1 W/s: the solver's tolerance on the ramp constraint.
+    assert np.max(np.abs(np.diff(p[on])) / seconds) <= 500.0 + 1.0
+
+
 def test_forced_solver_failure_falls_back_and_is_counted(phev_plant):
     """max_iter = 0: IPOPT never succeeds; every step takes the fallback, no crash."""
     result = run(phev_plant, MPC(ipopt_options={"max_iter": 0}), 0.45)
