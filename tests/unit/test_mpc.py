@@ -153,6 +153,9 @@ def test_forced_solver_failure_falls_back_and_is_counted(phev_plant):
     assert result.kpis["mpc_solver_failures"] == phev_plant.demand.n_steps
     assert result.feasible
     assert np.all(np.isfinite(result.soc))
+    # The headline-KPI path of the sweeps carries the count too.
+    summary = run(phev_plant, MPC(ipopt_options={"max_iter": 0}), 0.45, summary=True)
+    assert summary["mpc_solver_failures"] == phev_plant.demand.n_steps
 
 
 class _FlakyMPC(MPC):
