@@ -143,6 +143,8 @@ def run_pair(vehicle_name, cycle_name, strategies, initial_soc=None, nx=1001, nu
                "apu_on_fraction": k["apu_on_fraction"], "apu_starts": k["apu_starts"],
                "wall_time_s": wall, "status": "ok" if result.feasible else
                "infeasible: " + k["first_infeasible"]}
+        if k.get("mpc_solver_failures"):
+            row["status"] += f" ({k['mpc_solver_failures']} MPC solver failures, fallback moves)"
         if dp_ok and result.feasible:
             try:
                 dp = solve(vehicle, cycle, nx=nx, nu=nu, final_soc=k["final_soc"],

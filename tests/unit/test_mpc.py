@@ -248,3 +248,19 @@ def test_causal_predictors_do_not_read_the_future(phev_plant):
     b.reset(other)
     assert not np.array_equal(a.predict(190, 0.0, dt, np.empty(20)),
                               b.predict(190, 0.0, dt, np.empty(20)))
+
+
+class _NeverSolvingMPC(MPC):
+    def __init__(self):
+        super().__init__(ipopt_options={"max_iter": 0})
+
+
+def test_bench_reports_solver_failures(monkeypatch):
+    """ems bench's row says how many steps took the fallback move."""
+    from ems.bench import run_pair
+    from ems.strategies import REGISTRY
+    monkeypatch.setitem(REGISTRY, "mpc", _NeverSolvingMPC)
+    rows = run_pair("series_phev", "ECE15", ("mpc",), nx=201, nu=21)
+    mpc_row = next(r for r in rows if r["strategy"] == "mpc")
+    n_steps = cycles.load("ECE15").time_s.size - 1
+    assert f"({n_steps} MPC solver failures, fallback moves)" in mpc_row["status"]
