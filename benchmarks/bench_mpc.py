@@ -73,13 +73,13 @@ class OptiMPC:
             self.sigma, self.power, self.soc = (opti.variable(h), opti.variable(h),
                                                 opti.variable(h))
             self.p = opti.parameter(n_parameters(h))
-            f, g = horizon_problem(self.sigma, self.power, self.soc, self.p, h)
+            # No ramp limit (the default MPC): no ramp constraints.
+            f, g = horizon_problem(self.sigma, self.power, self.soc, self.p, h, ramp=False)
             opti.minimize(f)
             x = ca.vertcat(self.sigma, self.power, self.soc)
             opti.subject_to(opti.bounded(s.lbx, x, s.ubx))
             opti.subject_to(g[:h] == 0)
             opti.subject_to(opti.bounded(s.lbg[h:3 * h], g[h:3 * h], s.ubg[h:3 * h]))
-            opti.subject_to(g[3 * h:] <= 0)
             opti.solver("ipopt", {"print_time": False, "error_on_fail": False},
                         {"print_level": 0, "sb": "yes"})
             self.opti, self.x = opti, x

@@ -86,7 +86,7 @@ COLD_START_OPTIONS = {"warm_start_init_point": "no", "mu_init": 0.1, "max_iter":
 _SOLVERS: dict = {}
 
 
-def horizon_problem(sigma, power, soc_end, p, horizon_steps):
+def horizon_problem(sigma, power, soc_end, p, horizon_steps, ramp=True):
     """Objective and constraints of the horizon NLP in CasADi symbols (SX or MX).
 
     Parameters
@@ -95,6 +95,9 @@ def horizon_problem(sigma, power, soc_end, p, horizon_steps):
         On-fractions [-], on-levels [W], SOC at the end of each step [-].
     p : casadi symbol (_NP + 2 H,)
         Parameters (layout ``_SOC0`` .. ``_C0``, then bus demand [W], step lengths [s]).
+    ramp : bool
+        Include the ramp constraints (without a ramp limit they are left
+        out: 2 H fewer inequalities for IPOPT).
 
     Returns
     -------
@@ -139,7 +142,8 @@ def horizon_problem(sigma, power, soc_end, p, horizon_steps):
         soc = soc_end[k]
     e = p[_SREF] - soc
     cost += p[_S] * p[_QC] * p[_OCV] * (e + e * e / (2 * p[_WIDTH]))
-    return cost / OBJECTIVE_SCALE_J, ca.vertcat(*g_dyn, *g_ion, *g_iavg, *g_up, *g_down)
+    g = g_dyn + g_ion + g_iavg + (g_up + g_down if ramp else [])
+    return cost / OBJECTIVE_SCALE_J, ca.vertcat(*g)
 
 
 def n_parameters(horizon_steps: int) -> int:
@@ -147,7 +151,7 @@ def n_parameters(horizon_steps: int) -> int:
     return _NP + 2 * int(horizon_steps)
 
 
-def build_solver(horizon_steps: int, ipopt_options=None, jit=False):
+def build_solver(horizon_steps: int, ipopt_options=None, jit=False, ramp=True):
     """The horizon NLP as a CasADi ``nlpsol`` (IPOPT), with its constraint layout.
 
     Parameters
@@ -158,6 +162,8 @@ def build_solver(horizon_steps: int, ipopt_options=None, jit=False):
         Overrides of :data:`IPOPT_OPTIONS`.
     jit : bool
         Compile the NLP's functions with the C compiler (CasADi ``jit``).
+    ramp : bool
+        With the ramp constraints.
 
     Returns
     -------
@@ -175,7 +181,7 @@ def build_solver(horizon_steps: int, ipopt_options=None, jit=False):
     power = ca.SX.sym("power", h)
     soc_end = ca.SX.sym("soc", h)
     p = ca.SX.sym("p", n_parameters(h))
-    f, g = horizon_problem(sigma, power, soc_end, p, h)
+    f, g = horizon_problem(sigma, power, soc_end, p, h, ramp)
     nlp = {"x": ca.vertcat(sigma, power, soc_end), "p": p, "f": f, "g": g}
     opts = {"ipopt": {**IPOPT_OPTIONS, **(ipopt_options or {})}, "print_time": False,
             "error_on_fail": False}
@@ -186,11 +192,12 @@ def build_solver(horizon_steps: int, ipopt_options=None, jit=False):
     return ca.nlpsol("mpc", "ipopt", nlp, opts), int(g.shape[0]), check
 
 
-def cached_solver(horizon_steps, ipopt_options=None, jit=False):
-    """:func:`build_solver`, built once per (horizon, options) in this process."""
-    key = (int(horizon_steps), tuple(sorted((ipopt_options or {}).items())), bool(jit))
+def cached_solver(horizon_steps, ipopt_options=None, jit=False, ramp=True):
+    """:func:`build_solver`, built once per (horizon, options, ramp) in this process."""
+    key = (int(horizon_steps), tuple(sorted((ipopt_options or {}).items())), bool(jit),
+           bool(ramp))
     if key not in _SOLVERS:
-        _SOLVERS[key] = build_solver(horizon_steps, ipopt_options, jit)
+        _SOLVERS[key] = build_solver(horizon_steps, ipopt_options, jit, ramp)
     return _SOLVERS[key]
 
 
@@ -266,9 +273,10 @@ class MPC:
         d = plant.demand
         dt_typ = float(np.median(d.dt_s)) if d.n_steps else 1.0
         self.h = h = max(1, int(round(self.horizon_s / dt_typ)))
-        self.solver, n_g, self.model = cached_solver(h, self.ipopt_options, self.jit)
+        ramp = self.ramp_w_per_s is not None
+        self.solver, n_g, self.model = cached_solver(h, self.ipopt_options, self.jit, ramp)
         self.cold_solver = cached_solver(h, {**COLD_START_OPTIONS, **self.ipopt_options},
-                                         self.jit)[0]
+                                         self.jit, ramp)[0]
         self.fit = fit = fit_apu_fuel(plant)
         b = plant.vehicle.battery
         self.battery = b
@@ -288,8 +296,7 @@ class MPC:
         par[_WIDTH] = self.soc_width
         par[_SCALE] = fit.scale_w
         par[_ETA] = fit.bus_efficiency
-        par[_RAMP] = (self.ramp_w_per_s if self.ramp_w_per_s is not None
-                      else 10.0 * fit.max_power_w)
+        par[_RAMP] = self.ramp_w_per_s if ramp else 0.0
         par[_C0:_C0 + FIT_DEGREE + 1] = fit.coefficients
         self.par = par
         i_lim = lambda v: v if np.isfinite(v) else 1e9  # noqa: E731
@@ -297,10 +304,11 @@ class MPC:
                                    np.full(h, b.soc_min)))
         self.ubx = np.concatenate((np.ones(h), np.full(h, fit.max_power_w),
                                    np.full(h, b.soc_max)))
+        n_ramp = 2 * h if ramp else 0
         self.lbg = np.concatenate((np.zeros(h), np.full(2 * h, -i_lim(b.max_charge_current_a)),
-                                   np.full(2 * h, -np.inf)))
+                                   np.full(n_ramp, -np.inf)))
         self.ubg = np.concatenate((np.zeros(h), np.full(2 * h, i_lim(b.max_discharge_current_a)),
-                                   np.zeros(2 * h)))
+                                   np.zeros(n_ramp)))
         self.x = np.concatenate((np.zeros(h), np.full(h, best), np.full(h, initial_soc)))
         self.lam_x = np.zeros(3 * h)
         self.lam_g = np.zeros(n_g)
