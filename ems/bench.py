@@ -33,7 +33,7 @@ DEFAULT_MATRIX = {
     "han_agv": ("AGV",),
 }
 DEFAULT_STRATEGIES = ("thermostatic", "soc_band", "power_follower", "ecms", "aecms",
-                      "fixed_power", "microcab", "load_follower")
+                      "fixed_power", "microcab", "load_follower", "mpc", "mpc_causal")
 
 COLUMNS = (
     ("vehicle", "vehicle", "{}"),
@@ -152,6 +152,8 @@ def run_pair(vehicle_name, cycle_name, strategies, initial_soc=None, nx=1001, nu
                "apu_on_fraction": k["apu_on_fraction"], "apu_starts": k["apu_starts"],
                "wall_time_s": wall, "status": "ok" if result.feasible else
                "infeasible: " + k["first_infeasible"]}
+        if k.get("mpc_solver_failures"):
+            row["status"] += f" ({k['mpc_solver_failures']} MPC solver failures, fallback moves)"
         # Gaps at equal final SOC need one DP per strategy: done with the SOC-only DP;
         # the two-state DP (several seconds per solve) gives the charge-sustaining row only.
         if dp_ok and result.feasible:
