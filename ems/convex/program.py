@@ -42,6 +42,11 @@ FUEL_MODELS = ("hull", "quadratic")
 BATTERY_MODELS = ("cone", "cuts")
 SOLVERS = ("CLARABEL", "OSQP")
 
+#: OSQP settings for the full-cycle QP (ADMM needs many iterations on this nearly linear,
+#: long-horizon problem; benchmarks/RESULTS.md).
+_OSQP_OPTIONS = {"eps_abs": 1e-4, "eps_rel": 1e-4, "polish": True, "adaptive_rho_interval": 25,
+                 "max_iter": 20000}
+
 _KW = 1e-3  # W -> kW
 _MJ = 1e-6  # J -> MJ
 
@@ -143,7 +148,7 @@ class ConvexProgram:
     """
 
     def __init__(self, model: ConvexModel, *, final: str = "fixed", fuel_model: str = "hull",
-                 battery_model: str = "cone", n_cuts: int = 24):
+                 battery_model: str = "cone", n_cuts: int = 12):
         import cvxpy as cp
 
         if final not in ("fixed", "free"):
@@ -275,7 +280,8 @@ class ConvexProgram:
                                                                  solver_opts={})
             self._compiled[solver] = (chain, inverse)
         chain, inverse = self._compiled[solver]
-        raw = chain.solve_via_data(self.problem, data, warm_start, False, {})
+        raw = chain.solve_via_data(self.problem, data, warm_start, False,
+                                   dict(_OSQP_OPTIONS) if solver == "OSQP" else {})
         self.problem.unpack_results(raw, chain, inverse)
         elapsed = time.perf_counter() - t0
         cert = self._certificate(raw, solver)

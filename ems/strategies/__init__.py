@@ -9,9 +9,10 @@ from ems.strategies.base import REGISTRY, Observation, Supervisor, check_applies
 from ems.strategies.battery_only import BatteryOnly
 from ems.strategies.ecms import ECMS, AdaptiveECMS, tune_equivalence_factor
 from ems.strategies.fixed_power import FixedPower
+from ems.strategies.mpc_qp import MpcQp
 from ems.strategies.rules import LoadFollower, MicrocabRule, PowerFollower, SocBand
 from ems.strategies.thermostatic import Thermostatic
 
 __all__ = ["REGISTRY", "AdaptiveECMS", "BatteryOnly", "ECMS", "FixedPower", "LoadFollower",
-           "MicrocabRule", "Observation", "PowerFollower", "SocBand", "Supervisor",
+           "MicrocabRule", "MpcQp", "Observation", "PowerFollower", "SocBand", "Supervisor",
            "Thermostatic", "check_applies", "get_strategy", "tune_equivalence_factor"]
