@@ -12,6 +12,10 @@ the fuel it would take to restore its final SOC to the initial one, at the
 APU's best efficiency from fuel to the battery's chemical energy
 (integral of U_oc dQ between the two SOCs). The DP gap column does not need
 the correction (the DP is re-solved at the strategy's final SOC).
+
+Beside the DP bound, each (vehicle, cycle) gets the convex full-cycle bound
+(:mod:`ems.convex`, charge sustaining), also for the fuel-cell vehicles the
+SOC-only DP does not cover; ``mpc_qp`` is the OSQP MPC.
 """
 
 from __future__ import annotations
@@ -33,7 +37,7 @@ DEFAULT_MATRIX = {
     "han_agv": ("AGV",),
 }
 DEFAULT_STRATEGIES = ("thermostatic", "soc_band", "power_follower", "ecms", "aecms",
-                      "fixed_power", "microcab", "load_follower")
+                      "fixed_power", "microcab", "load_follower", "mpc_qp")
 
 COLUMNS = (
     ("vehicle", "vehicle", "{}"),
@@ -168,11 +172,41 @@ def run_pair(vehicle_name, cycle_name, strategies, initial_soc=None, nx=1001, nu
                          "status": "ok", "_soc": dp.result.soc.tolist()})
         except EmsInputError as exc:
             rows.append({**base, "strategy": "DP bound", "status": f"error: {exc}"})
-    else:
+    rows.append(_convex_row(base, vehicle, plant, soc0, rows))
+    if not dp_ok:
         rows.append({**base, "strategy": "DP bound", "status": "not computed: the SOC-only DP "
                      "needs an internal-resistance battery and no step-up bypass; this "
                      f"vehicle's battery is '{vehicle.battery.level}' (see ems.dp.solve_general)"})
     return rows
+
+
+def _convex_row(base, vehicle, plant, soc0, rows):
+    """The convex full-cycle bound (ems.convex), charge sustaining, beside the DP bound."""
+    from ems.convex import solve_convex
+    t0 = time.perf_counter()
+    try:
+        sol = solve_convex(vehicle, None, plant=plant, initial_soc=soc0)
+    except EmsInputError as exc:
+        return {**base, "strategy": "convex bound", "status": f"error: {exc}"}
+    km = plant.demand.distance_m / 1000.0
+    if vehicle.fuel == "hydrogen":
+        kpis = {"h2_g_per_km": sol.fuel_kg * 1000.0 / km}
+    else:
+        density = vehicle.genset.engine.fuel_density_kg_per_l
+        kpis = {"fuel_l_per_100km": sol.fuel_kg / density / km * 100}
+    value, unit = _consumption(kpis, vehicle)
+    dp = next((r for r in rows if r["strategy"].startswith("DP bound (")), None)
+    vs_dp = f" {100 * (value / dp['consumption'] - 1):+.1f} % vs DP" if dp else ""
+    on = float(np.dot(sol.apu_power_w > 1.0, plant.demand.dt_s) / np.sum(plant.demand.dt_s))
+    cert = sol.certificate
+    return {**base, "strategy": "convex bound (hull, R fit)", "consumption": value, "unit": unit,
+            "final_soc": float(sol.soc[-1]), "consumption_corrected": value,
+            "apu_on_fraction": on, "apu_starts": "-",
+            "dp_at_final_soc": dp["consumption"] if dp else None,
+            "wall_time_s": time.perf_counter() - t0,
+            # Not a strategy: no gap column (it is below the DP by construction).
+            "status": f"ok: lower bound{vs_dp}, {cert['solver']} {cert['status']}, duality gap "
+                      f"{cert['duality_gap']:.0e}"}
 
 
 def run_benchmark(matrix=None, strategies=DEFAULT_STRATEGIES, *, initial_soc=None, jobs=1,
@@ -239,7 +273,7 @@ def _plots(rows, folder):
     plt = _pyplot()
     paths = []
     gaps = [r for r in rows if r.get("gap_percent") is not None and not
-            r["strategy"].startswith("DP")]
+            r["strategy"].startswith(("DP", "convex"))]
     if gaps:
         labels = sorted({r["strategy"].split(" ")[0] for r in gaps})
         cycles = sorted({(r["vehicle"], r["cycle"]) for r in gaps})
@@ -272,7 +306,8 @@ def _plots(rows, folder):
         ax.plot(cycle.time_s, first["_soc"], "k", lw=1.6, label="DP optimum")
         for r in rows:
             if (r["vehicle"], r["cycle"]) == (first["vehicle"], first["cycle"]) and \
-                    r.get("status", "").startswith("ok") and not r["strategy"].startswith("DP"):
+                    r.get("status", "").startswith("ok") and \
+                    not r["strategy"].startswith(("DP", "convex")):
                 name = r["strategy"].split(" ")[0]
                 params = {}
                 if "(s=" in r["strategy"]:

@@ -44,7 +44,7 @@ SOLVERS = ("CLARABEL", "OSQP")
 
 #: OSQP settings for the full-cycle QP (ADMM needs many iterations on this nearly linear,
 #: long-horizon problem; benchmarks/RESULTS.md).
-_OSQP_OPTIONS = {"eps_abs": 1e-4, "eps_rel": 1e-4, "polish": True, "adaptive_rho_interval": 25,
+_OSQP_OPTIONS = {"eps_abs": 1e-4, "eps_rel": 1e-4, "polishing": True, "adaptive_rho_interval": 25,
                  "max_iter": 20000}
 
 _KW = 1e-3  # W -> kW
