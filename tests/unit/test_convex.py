@@ -170,15 +170,15 @@ def test_convex_optimum_is_a_lower_bound_of_the_real_dp(nedc):
 
 def test_resimulation_on_the_real_plant_is_feasible_and_not_below_the_dp(nedc):
     """The co-state re-simulation is a real trajectory: feasible, near charge sustaining,
-    and its fuel is not below the DP bound re-solved at its own final SOC (0.3 %: the DP's
-    grid error on NEDC, see ems.dp.solver.FINAL_TOLERANCE)."""
+    and its fuel is not below the DP bound re-solved at its own final SOC (1 %: the DP's
+    grid error on NEDC at 1001 x 101, docs/validation.md "DP bound")."""
     plant, _, sol = nedc
     result = resimulate(sol)
     assert result.feasible
     assert abs(result.kpis["final_soc"] - sol.soc[0]) < 0.01
     dp = solve(PHEV, plant.cycle, plant=plant, final_soc=result.kpis["final_soc"],
                final_tolerance=1e-4)
-    assert fuel_kg(result) >= fuel_kg(dp.result) * (1 - 3e-3)
+    assert fuel_kg(result) >= fuel_kg(dp.result) * (1 - 1e-2)
     direct = resimulate(sol, "direct")
     assert direct.feasible
     # Open loop at the planned low powers pays the genset's poor part-load efficiency.

@@ -26,15 +26,15 @@ def nedc_plant():
 def test_closed_loop_is_feasible_charge_sustaining_and_not_below_the_dp(nedc_plant, predictor,
                                                                        tolerance):
     """Feasible; final SOC within 0.5 % (preview) / 1 % (causal) of the start; fuel not
-    below the DP bound re-solved at the MPC's own final SOC (0.3 %: the DP's grid error
-    on NEDC, see ems.dp.solver.FINAL_TOLERANCE)."""
+    below the DP bound re-solved at the MPC's own final SOC (1 %: the DP's grid error
+    on NEDC at 1001 x 101, docs/validation.md "DP bound")."""
     mpc = MpcQp(predictor=predictor)
     result = run(nedc_plant, mpc, 0.45, loop="python")
     assert result.feasible
     assert abs(result.kpis["final_soc"] - 0.45) < tolerance
     dp = solve(PHEV, nedc_plant.cycle, plant=nedc_plant, final_soc=result.kpis["final_soc"],
                final_tolerance=1e-4)
-    assert fuel_kg(result) >= fuel_kg(dp.result) * (1 - 3e-3)
+    assert fuel_kg(result) >= fuel_kg(dp.result) * (1 - 1e-2)
     assert mpc.solve_count == nedc_plant.demand.n_steps
     if predictor == "preview":
         # Knowing the next 20 s, it comes within a few per cent of the optimum.
