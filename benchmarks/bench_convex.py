@@ -44,7 +44,7 @@ def main() -> int:
     import cvxpy as cp
 
     from ems import cycles
-    from ems.convex import ConvexProgram, convexify
+    from ems.convex import ConvexProgram, DirectProgram, convexify
     from ems.convex.sizing import BatterySizing
     from ems.dp import solve
     from ems.dp.gap import fuel_kg
@@ -80,6 +80,9 @@ def main() -> int:
         return p.problem.value
 
     t_oneshot, _ = timed(one_shot, reps)
+    t_direct, direct = timed(lambda: DirectProgram(model).solve(), reps)
+    direct_program = DirectProgram(model)
+    t_direct_resolve, _ = timed(lambda: direct_program.solve(initial_soc=next(socs)), reps)
     dp_t, dp = timed(lambda: solve(vehicle, nedc, plant=plant), 1 if quick else 3)
     print(f"convex NEDC ({plant.demand.n_steps} steps): {sol.fuel_kg * 1000:.2f} g, "
           f"{sol.certificate['iterations']} Clarabel iterations, duality gap "
@@ -90,6 +93,9 @@ def main() -> int:
     print(f"  re-solve, new parameters       : {t_resolve:7.3f} s   "
           f"({t_first / t_resolve:.1f} x faster than the first)")
     print(f"  one-shot without DPP           : {t_oneshot:7.3f} s")
+    print(f"  direct Clarabel assembly       : {t_direct:7.3f} s incl. construction "
+          f"({direct.build_time_s * 1e3:.1f} ms), re-solve {t_direct_resolve:.3f} s; "
+          f"{t_first / t_direct:.1f} x faster than cvxpy's first solve")
     print(f"  DP 1001 x 101 incl. forward    : {dp_t:7.3f} s, bound {dp.bound_kg * 1000:.2f} g "
           f"(convex / DP = {sol.fuel_kg / dp.bound_kg:.3f})")
 
@@ -97,11 +103,13 @@ def main() -> int:
     long = nedc.repeat_until(10800.0, name="NEDC to 3 h")
     long_plant = build_plant(vehicle, long)
     long_model = convexify(long_plant)
-    t_long, long_sol = timed(lambda: ConvexProgram(long_model).solve(), 1 if quick else 3)
-    print(f"3 h cycle ({long_plant.demand.n_steps} steps): {t_long:.3f} s incl. construction "
-          f"(target <= 2 s; build {long_sol.build_time_s:.3f} s, solve "
-          f"{long_sol.solve_time_s:.3f} s), {long_sol.fuel_kg:.3f} kg, "
-          f"{long_sol.certificate['status']}")
+    for label, make in (("cvxpy", lambda: ConvexProgram(long_model).solve()),
+                        ("direct", lambda: DirectProgram(long_model).solve())):
+        t_long, long_sol = timed(make, 1)
+        print(f"3 h cycle ({long_plant.demand.n_steps} steps), {label:6s}: {t_long:.3f} s incl. "
+              f"construction (target <= 2 s; build {long_sol.build_time_s:.3f} s, solve "
+              f"{long_sol.solve_time_s:.3f} s), {long_sol.fuel_kg:.3f} kg, "
+              f"{long_sol.certificate['status']}")
 
     # ------------------------------------------------------------ sizing
     udds_plant = build_plant(vehicle, cycles.load("UDDS"))

@@ -4,8 +4,9 @@
 >>> solve_convex("series_phev", "NEDC").fuel_kg   # doctest: +SKIP
 """
 
+from ems.convex.direct import DirectProgram
 from ems.convex.fits import ConvexBattery, ConvexFuel, fit_battery, fit_fuel
 from ems.convex.program import ConvexModel, ConvexProgram, ConvexSolution, convexify, solve_convex
 
-__all__ = ["ConvexBattery", "ConvexFuel", "ConvexModel", "ConvexProgram", "ConvexSolution",
+__all__ = ["DirectProgram", "ConvexBattery", "ConvexFuel", "ConvexModel", "ConvexProgram", "ConvexSolution",
            "convexify", "fit_battery", "fit_fuel", "solve_convex"]

@@ -328,8 +328,14 @@ class ConvexProgram:
 
 def solve_convex(vehicle, cycle, *, initial_soc=None, final_soc="initial",
                  relaxation="origin_hull", battery_mode="bound", fuel_model="hull",
-                 battery_model="cone", solver="CLARABEL", plant=None) -> ConvexSolution:
+                 battery_model="cone", solver="CLARABEL", backend="auto",
+                 plant=None) -> ConvexSolution:
     """Build and solve the full-cycle convex program once.
+
+    ``backend="auto"`` assembles the hull-and-cone program directly for
+    Clarabel (:mod:`ems.convex.direct`, no cvxpy compilation: the same
+    optimum, a test checks it) and uses cvxpy for the other forms;
+    ``"cvxpy"`` always goes through cvxpy.
 
     Parameters
     ----------
@@ -355,9 +361,17 @@ def solve_convex(vehicle, cycle, *, initial_soc=None, final_soc="initial",
     if isinstance(final_soc, str) and final_soc not in ("initial", "free"):
         raise EmsInputError(f"final_soc must be 'initial', 'free' or a number, got "
                             f"{final_soc!r}", parameter="final_soc")
+    if backend not in ("auto", "cvxpy"):
+        raise EmsInputError(f"backend must be 'auto' or 'cvxpy', got {backend!r}",
+                            parameter="backend")
+    target = None if isinstance(final_soc, str) else float(final_soc)
+    if backend == "auto" and (fuel_model, battery_model, solver) == ("hull", "cone",
+                                                                     "CLARABEL"):
+        from ems.convex.direct import DirectProgram
+        program = DirectProgram(model, final="free" if free else "fixed")
+        return program.solve(initial_soc=initial_soc, final_soc=target)
     program = ConvexProgram(model, final="free" if free else "fixed", fuel_model=fuel_model,
                             battery_model=battery_model)
-    target = None if isinstance(final_soc, str) else float(final_soc)
     return program.solve(initial_soc=initial_soc, final_soc=target, solver=solver)
 
 

@@ -5,7 +5,8 @@ import pytest
 
 from ems import cycles
 from ems.components.battery import terminal_current
-from ems.convex import ConvexProgram, convexify, fit_battery, fit_fuel, solve_convex
+from ems.convex import (ConvexProgram, DirectProgram, convexify, fit_battery, fit_fuel,
+                        solve_convex)
 from ems.convex.fits import lower_convex_hull
 from ems.convex.resimulate import convexified_dp, dp_with_fuel_fit, resimulate
 from ems.convex.sizing import BatterySizing
@@ -123,6 +124,20 @@ def test_resolve_with_new_parameters_does_not_recompile_and_equals_a_fresh_progr
     fresh = ConvexProgram(model).solve(initial_soc=0.5, final_soc=0.48)
     assert again.fuel_kg == pytest.approx(fresh.fuel_kg, rel=1e-7)
     assert again.soc[-1] == pytest.approx(0.48, abs=1e-9)
+
+
+def test_direct_clarabel_assembly_equals_the_cvxpy_program(nedc):
+    """The same program written straight into Clarabel's form: the same optimum,
+    trajectory and co-state, fixed and free final energy."""
+    plant, model, sol = nedc
+    direct = DirectProgram(model).solve()
+    assert direct.fuel_kg == pytest.approx(sol.fuel_kg, rel=1e-7)
+    assert np.allclose(direct.apu_power_w, sol.apu_power_w, atol=1.0)
+    assert np.allclose(direct.costate, sol.costate, rtol=1e-6)
+    assert direct.certificate["duality_gap"] < 1e-6
+    free = DirectProgram(model, final="free").solve(initial_soc=0.6)
+    assert free.fuel_kg == pytest.approx(
+        ConvexProgram(model, final="free").solve(initial_soc=0.6).fuel_kg, rel=1e-6, abs=1e-9)
 
 
 def test_free_final_energy_costs_less_and_ends_lower(nedc):
