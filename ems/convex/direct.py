@@ -21,7 +21,7 @@ import time
 
 import numpy as np
 
-from ems.convex.program import ConvexModel, ConvexSolution, _KW, _MJ
+from ems.convex.program import CLARABEL_OPTIONS, ConvexModel, ConvexSolution, _KW, _MJ
 from ems.errors import EmsInputError
 
 
@@ -164,6 +164,8 @@ class DirectProgram:
             [clarabel.SecondOrderConeT(4)] * self.n
         settings = clarabel.DefaultSettings()
         settings.verbose = False
+        for key, value in CLARABEL_OPTIONS.items():
+            setattr(settings, key, value)
         solver = clarabel.DefaultSolver(self.P, self.q, self.A, b, cones, settings)
         sol = solver.solve()
         elapsed = time.perf_counter() - t0

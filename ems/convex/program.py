@@ -47,6 +47,10 @@ SOLVERS = ("CLARABEL", "OSQP")
 _OSQP_OPTIONS = {"eps_abs": 1e-4, "eps_rel": 1e-4, "polishing": True, "adaptive_rho_interval": 25,
                  "max_iter": 20000}
 
+#: Clarabel settings: iterative refinement off: the same iterations and duality gap
+#: (about 1e-8) on these programs in 0.6 x the time (measured, benchmarks/RESULTS.md).
+CLARABEL_OPTIONS = {"iterative_refinement_enable": False}
+
 _KW = 1e-3  # W -> kW
 _MJ = 1e-6  # J -> MJ
 
@@ -281,7 +285,8 @@ class ConvexProgram:
             self._compiled[solver] = (chain, inverse)
         chain, inverse = self._compiled[solver]
         raw = chain.solve_via_data(self.problem, data, warm_start, False,
-                                   dict(_OSQP_OPTIONS) if solver == "OSQP" else {})
+                                   dict(_OSQP_OPTIONS) if solver == "OSQP" else
+                                   dict(CLARABEL_OPTIONS))
         self.problem.unpack_results(raw, chain, inverse)
         elapsed = time.perf_counter() - t0
         cert = self._certificate(raw, solver)
