@@ -163,8 +163,9 @@ class MpcQp:
                  self.q, self.l, self.u, self.P.data, self.A.data, self._g)
         self.solver = osqp.OSQP()
         self.solver.setup(self.P, self.q, self.A, self.l, self.u, verbose=False,
-                          warm_starting=True, polishing=False, eps_abs=self.tolerance, eps_rel=self.tolerance,
-                          max_iter=self.max_iter, adaptive_rho=True)
+                          warm_starting=True, polishing=False, eps_abs=self.tolerance,
+                          eps_rel=self.tolerance, max_iter=self.max_iter, adaptive_rho=True)
+        self._core = self.solver._solver  # the extension's solver (see step)
         controls = np.linspace(0.0, plant.apu_max_power_w, self.n_candidates)
         head = np.array([self.s, soc_ref, 0.0, 1.0, 0.0, 0.0, 1.0, self.n_candidates])
         self.ecms_params = np.concatenate((head, controls))
@@ -193,20 +194,26 @@ class MpcQp:
             np.full(h, obs.bus_power_w * 1e-3)
         x_off = _qp_data(bus, self.dt[k:k + h], guess, *self._consts, e0, *self._pattern_arrays,
                          self.q, self.l, self.u, self.P.data, self.A.data, self._g)
-        self.solver.update(q=self.q, l=self.l, u=self.u, Px=self.P.data, Ax=self.A.data)
         y0 = self._y0
         y0[:h - 1] = self.y_prev[1:h]
         y0[h - 1] = 0.0
         y0[h:] = self.y_prev[h:]
-        self.solver.warm_start(x=guess, y=y0)
-        res = self.solver.solve()
+        # The compiled solver object directly: the Python wrapper's update and solve
+        # cost more than the solve itself (bookkeeping for derivatives, a warning).
+        core = self._core
+        core.update_data_vec(q=self.q, l=self.l, u=self.u)
+        core.update_data_mat(P_x=self.P.data, P_i=None, A_x=self.A.data, A_i=None)
+        core.warm_start(guess, y0)
+        core.solve()
         self.solve_count += 1
-        ok = res.info.status_val in (1, 2) and res.x is not None and np.all(np.isfinite(res.x))
+        x_sol, y_sol = core.solution.x, core.solution.y
+        ok = core.info.status_val in (1, 2) and x_sol is not None and \
+            bool(np.isfinite(x_sol).all())
         if ok:
-            x = np.clip(res.x, 0.0, self.p_max_kw)
+            x = np.clip(x_sol, 0.0, self.p_max_kw)
             deficit = x_off - float(self._g @ x)
-            lam = self.s + self.w * deficit - float(np.sum(res.y[h:]))
-            self.u_prev, self.y_prev = x, res.y
+            lam = self.s + self.w * deficit - float(y_sol[h:].sum())
+            self.u_prev, self.y_prev = x, np.array(y_sol)
         else:
             self.failures += 1
             lam = self.s + self.w * (self.e_ref_kj - e0)
