@@ -89,7 +89,8 @@ class ConvexFuel:
         c0, c1 [-], c2 [1/W] of a convex quadratic c0 + c1 P + c2 P^2 below
         the hull on [min_power_w, max_power_w] (the QP MPC's fuel model).
     bus_efficiency : float
-        APU power to DC-bus power (DC/DC converter; 1 for a genset) [-].
+        APU power to DC-bus power (DC/DC converter; 1 for a genset, and for a
+        converter that can be bypassed) [-].
     fuel_lhv_j_per_kg : float
         Lower heating value to turn fuel energy into mass [J/kg].
     relaxation : str
@@ -187,12 +188,38 @@ def _quadratic_below(power_w, fuel_w, p_lo, p_hi):
     return np.array([c0, c1, max(c2, 0.0) / scale])
 
 
-def fit_fuel(plant, relaxation: str = "origin_hull") -> ConvexFuel:
-    """Convex fit of the plant's APU fuel table (see the module docstring)."""
+def _fewer_pieces(x, y, max_pieces):
+    """Keep ``max_pieces`` of the hull's pieces (first and last always): the maximum of
+    fewer supporting lines is still below the hull, so the fit stays a lower bound."""
+    n = x.size - 1
+    if n <= max_pieces:
+        return x, y
+    keep = np.unique(np.round(np.linspace(0, n - 1, max_pieces)).astype(int))
+    slope = np.diff(y) / np.diff(x)
+    s, icpt = slope[keep], y[:-1][keep] - slope[keep] * x[:-1][keep]
+    # Consecutive kept lines meet in order (slopes increase).
+    xs = (icpt[:-1] - icpt[1:]) / (s[1:] - s[:-1])
+    vx = np.r_[x[0], xs, x[-1]]
+    vy = np.r_[s[0] * x[0] + icpt[0], s[:-1] * xs + icpt[:-1], s[-1] * x[-1] + icpt[-1]]
+    return vx, vy
+
+
+def fit_fuel(plant, relaxation: str = "origin_hull", max_pieces: int = 16) -> ConvexFuel:
+    """Convex fit of the plant's APU fuel table (see the module docstring).
+
+    ``max_pieces`` bounds the hull's linear pieces (a smooth fuel-cell table
+    makes every point a vertex, and each piece is one constraint per step):
+    the fit is then the maximum of that many of its supporting lines, still
+    below the table.
+    """
     if relaxation not in RELAXATIONS:
         raise EmsInputError(f"relaxation must be one of {', '.join(RELAXATIONS)}, got "
                             f"{relaxation!r}", parameter="relaxation")
     p, f, eta, lhv = apu_table(plant)
+    if plant.vehicle.kind == "fuel_cell" and plant.vehicle.dcdc.mode > 0.5:
+        # A converter that can be bypassed (or none) delivers the stack's power
+        # without the conversion loss: efficiency 1 keeps the fit a lower bound.
+        eta = 1.0
     on = p > 0.0
     if relaxation == "origin_hull":
         x = np.r_[0.0, p[on]]
@@ -200,7 +227,7 @@ def fit_fuel(plant, relaxation: str = "origin_hull") -> ConvexFuel:
     else:
         x, y = p[on], f[on]
     idx = lower_convex_hull(x, y)
-    hx, hy = x[idx], y[idx]
+    hx, hy = _fewer_pieces(x[idx], y[idx], int(max_pieces))
     quad = _quadratic_below(hx, hy, float(hx[0]), float(hx[-1]))
     return ConvexFuel(hx, hy, float(hx[0]), float(hx[-1]), quad, eta, lhv, relaxation, p, f)
 

@@ -31,13 +31,21 @@ def nedc():
 @pytest.mark.parametrize("vehicle, cycle", [(PHEV, "ECE15"), (MICROCAB, "ECE15")])
 def test_fuel_hull_is_convex_and_below_the_plant_table_touching_it(vehicle, cycle):
     """The hull through the origin never exceeds the plant's fuel (0 when off, the table
-    interpolated when on) on a dense grid, touches it at its vertices, and is convex."""
+    interpolated when on) on a dense grid, is convex and close: the genset's hull touches
+    the table at its vertices; the fuel cell's (16 of its about 170 pieces) stays within
+    0.5 % of the table's largest fuel power."""
     plant = build_plant(vehicle, cycles.load(cycle))
     fit = fit_fuel(plant)
     p = np.linspace(0.0, fit.max_power_w, 5001)
-    assert np.all(fit(p) <= fit.plant_fuel_power_w(p) + 1e-9)
-    on = fit.power_w > 0
-    assert np.allclose(fit.fuel_power_w[on], fit.plant_fuel_power_w(fit.power_w[on]))
+    table = fit.plant_fuel_power_w(p)
+    assert np.all(fit(p) <= table + 1e-9)
+    if vehicle.kind == "series":
+        on = fit.power_w > 0
+        assert np.allclose(fit.fuel_power_w[on], fit.plant_fuel_power_w(fit.power_w[on]))
+    else:
+        assert fit.slopes.size == 16
+        full = fit_fuel(plant, max_pieces=10_000)
+        assert np.max(full(p) - fit(p)) < 5e-3 * table.max()
     assert fit(0.0) == 0.0
     assert np.all(np.diff(fit.slopes) > 0)
     # The quadratic of the QP MPC stays below the hull (hence below the plant).
