@@ -463,6 +463,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("name", nargs="?", help="preset name or TOML path")
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.set_defaults(func=cmd_vehicles)
+    from ems.diagnosis.cli import add_commands as add_diagnosis_commands
+    add_diagnosis_commands(sub)
     return parser
 
 

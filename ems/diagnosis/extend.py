@@ -1,0 +1,210 @@
+"""The extended model: the vehicle TOML with the winning effects' fitted parameters.
+
+:func:`extended_vehicle_data` edits the parsed TOML of the model under
+diagnosis (a preset's or a user file's) so that ``ems simulate`` and
+``ems bench`` run the extended model like any preset: battery resistance,
+capacity, OCV, polarisation branch and electro-thermal level; body mass,
+rolling resistance and drag; auxiliaries; regenerative braking; the
+converter bypass; the fuel-cell curve; the motor efficiency. Effects that
+are not vehicle parameters (road grade, APU ramp, cold start, a current
+sensor's offset) are returned as notes: the grade goes into a cycle CSV, the
+others belong to the supervisor or the sensor.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+from pathlib import Path
+
+import numpy as np
+
+from ems.diagnosis.replay import NOMINAL, Knobs
+
+NOT_IN_TOML = {
+    "grade_scale": "road grade is a property of the route: written as grade_rad into "
+                   "cycle_with_grade.csv (from the measured elevation)",
+    "apu_tau_s": "APU ramp: a supervisor/actuator dynamic, not a vehicle parameter (the "
+                 "thermostatic supervisor has a generator ramp parameter)",
+    "current_offset_a": "current-sensor offset: a measurement error; recalibrate the sensor "
+                        "(the vehicle model is unchanged)",
+    "cold_penalty": "engine warm-up fuel penalty: not in the vehicle schema; the fitted "
+                    "values are in the report",
+}
+
+
+def _scale_list(values, factor):
+    return [float(v) * factor for v in values]
+
+
+def extended_vehicle_data(data: dict, vehicle, knobs: Knobs, *, name: str,
+                          evidence: str, ambient_temp_k: float | None = None):
+    """A copy of the vehicle TOML data with ``knobs`` applied; (data, notes)."""
+    out = copy.deepcopy(data)
+    notes = []
+    sources = out.setdefault("sources", {})
+    out["name"] = name
+    out["description"] = (out.get("description", "") + f" (extended by ems diagnose: "
+                          f"{evidence})").strip()
+    bat = out.get("battery")
+    b = vehicle.battery
+    model = bat.get("model") if bat else None
+
+    def note_source(key, text):
+        sources[key] = f"ems diagnose: {text}"
+
+    if bat is not None:
+        if knobs.r0_scale != 1.0:
+            s = knobs.r0_scale
+            if model == "cells":
+                for key in ("cell_r_discharge_ohm", "cell_r_charge_ohm"):
+                    if key in bat:
+                        bat[key] = _scale_list(bat[key], s)
+            elif model == "table":
+                for key in ("r_discharge_ohm", "r_charge_ohm"):
+                    if key in bat:
+                        bat[key] = _scale_list(bat[key], s)
+            else:
+                for key in ("qss_discharge_coefficients", "qss_charge_coefficients"):
+                    c = list(bat[key])
+                    c[1], c[3] = c[1] * s, c[3] * s
+                    bat[key] = c
+            note_source("battery.r_discharge_ohm", f"series resistance x{s:.4g} (fitted)")
+        if knobs.capacity_scale != 1.0:
+            s = knobs.capacity_scale
+            if model == "cells":
+                bat["cell_capacity_ah"] = bat["cell_capacity_ah"] * s
+            else:
+                bat["capacity_ah"] = bat["capacity_ah"] * s
+                if model == "qss":
+                    # R = (c4 q + c2) / I0: keep the resistance when I0 changes.
+                    for key in ("qss_discharge_coefficients", "qss_charge_coefficients"):
+                        c = list(bat[key])
+                        c[1], c[3] = c[1] * s, c[3] * s
+                        bat[key] = c
+            note_source("battery.capacity_ah", f"capacity x{s:.4g} (fitted fade)")
+        if knobs.ocv_offset_v != 0.0:
+            off = knobs.ocv_offset_v
+            if model == "cells":
+                bat["cell_ocv_v"] = [v + off / bat["cells_series"] for v in bat["cell_ocv_v"]]
+            elif model == "table":
+                bat["ocv_v"] = [v + off for v in bat["ocv_v"]]
+            else:
+                for key in ("qss_discharge_coefficients", "qss_charge_coefficients"):
+                    c = list(bat[key])
+                    c[0] += off
+                    bat[key] = c
+            note_source("battery.ocv_v", f"OCV offset {off:+.4g} V (fitted)")
+        if knobs.r1_ohm is not None:
+            r1, c1 = knobs.r1_ohm, (knobs.tau_s or 1.0) / max(knobs.r1_ohm, 1e-12)
+            if bat["level"] == "rint":
+                bat["level"] = "thevenin"
+            if model == "cells":
+                ratio = bat["cells_series"] / bat["cells_parallel"]
+                bat["cell_r1_ohm"] = r1 / ratio
+                bat["cell_c1_f"] = c1 * ratio
+            else:
+                bat["r1_ohm"], bat["c1_f"] = r1, c1
+            note_source("battery.r1_ohm", f"polarisation R1 = {r1:.4g} Ohm, C1 = {c1:.4g} F "
+                        "(fitted)")
+        if knobs.temp_beta_per_k is not None:
+            bat["level"] = "thermal"
+            bat["resistance_temp_coefficient_per_k"] = float(knobs.temp_beta_per_k)
+            if ambient_temp_k is not None:
+                bat["ambient_temp_k"] = float(ambient_temp_k)
+            note_source("battery.resistance_temp_coefficient_per_k",
+                        f"{knobs.temp_beta_per_k:.4g} 1/K (fitted; ambient of the log)")
+    body = out["body"]
+    for knob, key in (("mass_scale", "mass_kg"), ("crr_scale", "rolling_resistance_coefficient"),
+                      ("cd_scale", "drag_coefficient")):
+        s = getattr(knobs, knob)
+        if s != 1.0:
+            body[key] = body[key] * s
+            note_source(f"body.{key}", f"x{s:.4g} of nominal (fitted)")
+    if knobs.aux_constant_w != 0.0 or knobs.aux_duty is not None:
+        aux = out.setdefault("auxiliary", {})
+        a = vehicle.auxiliary
+        aux["constant_power_w"] = max(a.constant_power_w + knobs.aux_constant_w, 0.0)
+        if knobs.aux_duty is not None:
+            high, period, duty, phase = knobs.aux_duty
+            aux.update(low_power_w=a.low_power_w, high_power_w=a.low_power_w + high,
+                       period_s=float(period), duty=float(duty), phase_s=float(phase))
+        note_source("auxiliary.constant_power_w", "auxiliary load (fitted)")
+    if knobs.regen_fraction is not None:
+        out.setdefault("regen", {})["fraction"] = float(knobs.regen_fraction)
+        note_source("regen.fraction", f"{knobs.regen_fraction:.4g} (fitted)")
+    if knobs.dcdc_bypass:
+        out.setdefault("dcdc", {})["step_up_bypass"] = True
+        note_source("dcdc.step_up_bypass", "step-up converter bypassed below the stack "
+                    "voltage (seed 000), found in the measured data")
+    if knobs.fc_voltage_scale != 1.0 and vehicle.fuel_cell is not None:
+        f = vehicle.fuel_cell
+        fc = out["fuel_cell"]
+        keep = {k: fc[k] for k in ("n_cells", "cell_area_m2", "bop_constant_w",
+                                   "bop_per_ampere_w", "idle_power_w", "max_net_power_w")
+                if k in fc}
+        out["fuel_cell"] = {"model": "table", **keep,
+                            "current_density_a_m2": [float(x) for x in f.current_density_a_m2],
+                            "cell_voltage_v": [float(v) * knobs.fc_voltage_scale
+                                               for v in f.cell_voltage_v]}
+        for key in list(sources):
+            if key.startswith("fuel_cell.") and key.split(".", 1)[1] not in out["fuel_cell"]:
+                del sources[key]
+        note_source("fuel_cell.cell_voltage_v", f"polarisation curve x{knobs.fc_voltage_scale:.4g}"
+                    " (fitted degradation)")
+    if knobs.motor_efficiency_scale != 1.0:
+        s = knobs.motor_efficiency_scale
+        motor = out["motor"]
+        if motor["model"] == "constant":
+            motor["efficiency"] = min(motor["efficiency"] * s, 1.0)
+            note_source("motor.efficiency", f"x{s:.4g} of nominal (fitted)")
+        else:
+            tr = out["transmission"]
+            tr["efficiency"] = min(tr.get("efficiency", 1.0) * s, 1.0)
+            note_source("transmission.efficiency", f"x{s:.4g}: motor/inverter efficiency "
+                        "loss folded into the transmission (the motor map is not scaled)")
+            notes.append("motor efficiency folded into transmission.efficiency (equivalent for "
+                         "the electrical power up to the transmission idle loss)")
+    for knob, text in NOT_IN_TOML.items():
+        if getattr(knobs, knob) != getattr(NOMINAL, knob):
+            notes.append(text)
+    return out, notes
+
+
+def _toml_value(v):
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, np.integer)):
+        return str(int(v))
+    if isinstance(v, (float, np.floating)):
+        v = float(v)
+        if v == float("inf"):
+            return "inf"
+        return repr(v)
+    if isinstance(v, str):
+        return json.dumps(v)
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(f"cannot write {type(v).__name__} to TOML")
+
+
+def write_vehicle_toml(data: dict, path, header: str = "") -> Path:
+    """Write vehicle TOML data (scalars first, then sections; ``sources`` last)."""
+    path = Path(path)
+    lines = [f"# {line}" for line in header.splitlines()]
+    for key, value in data.items():
+        if not isinstance(value, dict):
+            lines.append(f"{key} = {_toml_value(value)}")
+    for key, value in data.items():
+        if isinstance(value, dict) and key != "sources":
+            lines.append("")
+            lines.append(f"[{key}]")
+            for k, v in value.items():
+                lines.append(f"{k} = {_toml_value(v)}")
+    if "sources" in data:
+        lines.append("")
+        lines.append("[sources]")
+        for k, v in data["sources"].items():
+            lines.append(f"{json.dumps(k)} = {json.dumps(v)}")
+    path.write_text("\n".join(lines) + "\n")
+    return path

@@ -1,0 +1,385 @@
+"""Fitting the candidates, ranking them on held-out data, greedy selection of a second effect.
+
+Residuals of every compared signal are weighted by that signal's noise
+floor (estimated once, from the second differences of the nominal model's
+residual, which removes the slow model error and keeps the white sensor
+noise), so volts, amperes and SOC share one dimensionless cost.
+
+Blocked cross-validation in time: the run is cut into ``n_blocks``
+contiguous blocks; parameters are fitted on the even blocks (the whole run
+is simulated, only those samples enter the cost) and judged on the odd
+ones, which the fit never saw. The winner is the candidate with the lowest
+held-out cost; it is *significant* when it lowers the held-out cost by at
+least :data:`MIN_HELD_OUT_GAIN` and its BIC (Gaussian likelihood with one
+variance per signal, on the fitting blocks) by at least
+:data:`MIN_DELTA_BIC`. A second effect is added the same way on top of the
+first (greedy forward selection) and kept only when it passes the same test
+against the one-effect model.
+
+The winner is refitted on all samples; parameter standard deviations come
+from the Jacobian of that fit, cov = s^2 (J^T J)^-1. Residuals are
+autocorrelated, so these are lower bounds of the true uncertainty.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from ems.diagnosis.candidates import CANDIDATES, Candidate, Parameter
+from ems.diagnosis.replay import NOMINAL, Knobs, ReplayModel
+
+MIN_HELD_OUT_GAIN = 0.10
+MIN_DELTA_BIC = 10.0
+PARSIMONY = 0.03
+
+
+def power_residual(model: ReplayModel):
+    """Measured minus modelled battery power [W] per step (None without V and I or P), and t [s]."""
+    t = model.data.time_s[1:]
+    out = model.outputs(NOMINAL) if not hasattr(model, "_nominal_cache") else \
+        model._nominal_cache
+    tg, mk = model.targets, model.masks
+    if "battery_power_w" in tg:
+        r = np.where(mk["battery_power_w"], tg["battery_power_w"] - out["battery_power_w"], 0.0)
+        return r, t
+    if "battery_voltage_v" in tg and "battery_current_a" in tg:
+        ok = mk["battery_voltage_v"] & mk["battery_current_a"]
+        p_meas = tg["battery_voltage_v"] * tg["battery_current_a"]
+        p_sim = out["battery_voltage_v"] * out["battery_current_a"]
+        return np.where(ok, p_meas - p_sim, 0.0), t
+    return None, t
+
+
+@dataclass
+class Fit:
+    """A fitted candidate (or set of candidates).
+
+    Attributes
+    ----------
+    names : tuple of str
+    parameters : tuple of Parameter
+    values : ndarray
+        Fitted parameter values (their units in the names).
+    std : ndarray or None
+        Standard deviations from the Jacobian (full-data refit only).
+    train_cost, test_cost : float
+        Weighted mean squared residual on the fitting and the held-out blocks [-].
+    bic, aic : float
+        On the fitting blocks.
+    knobs : Knobs
+    nfev : int
+        Model evaluations.
+    """
+
+    names: tuple
+    parameters: tuple
+    values: np.ndarray
+    train_cost: float
+    test_cost: float
+    bic: float
+    aic: float
+    knobs: Knobs
+    nfev: int = 0
+    std: np.ndarray | None = None
+    seconds: float = 0.0
+
+    def values_dict(self) -> dict:
+        return {p.name: float(v) for p, v in zip(self.parameters, self.values)}
+
+
+class Objective:
+    """Weighted residuals of a replay model against its measurement, by sample set."""
+
+    def __init__(self, model: ReplayModel, n_blocks: int = 6):
+        self.model = model
+        n = model.data.n_samples - 1
+        block = np.minimum((np.arange(n) * n_blocks) // n, n_blocks - 1)
+        self.train = (block % 2) == 0
+        self.test = ~self.train
+        self.everything = np.ones(n, bool)
+        self.nominal = model.outputs(NOMINAL)
+        model._nominal_cache = self.nominal
+        self.scale = {}
+        for name in model.compared:
+            r = (self.nominal[name] - model.targets[name])[model.masks[name]]
+            d2 = np.diff(r, 2) if r.size > 3 else r
+            sigma = 1.4826 * np.median(np.abs(d2 - np.median(d2))) / np.sqrt(6.0)
+            floor = 1e-6 * (np.std(model.targets[name][model.masks[name]]) + 1e-9)
+            self.scale[name] = max(float(sigma), floor, _resolution(name))
+
+    def residuals(self, outputs: dict, samples: np.ndarray) -> np.ndarray:
+        parts = []
+        for name in self.model.compared:
+            m = self.model.masks[name] & samples
+            parts.append((outputs[name][m] - self.model.targets[name][m]) / self.scale[name])
+        return np.concatenate(parts)
+
+    def per_signal_sse(self, outputs: dict, samples: np.ndarray) -> dict:
+        out = {}
+        for name in self.model.compared:
+            m = self.model.masks[name] & samples
+            r = (outputs[name][m] - self.model.targets[name][m]) / self.scale[name]
+            out[name] = (float(r @ r), int(m.sum()))
+        return out
+
+    def cost(self, outputs: dict, samples: np.ndarray) -> float:
+        r = self.residuals(outputs, samples)
+        return float(r @ r) / max(r.size, 1)
+
+    def information(self, outputs: dict, samples: np.ndarray, k: int):
+        """BIC and AIC with one profiled variance per signal."""
+        total_n = 0
+        minus2ll = 0.0
+        for sse, n in self.per_signal_sse(outputs, samples).values():
+            if n:
+                minus2ll += n * np.log(max(sse / n, 1e-300))
+                total_n += n
+        return minus2ll + k * np.log(max(total_n, 1)), minus2ll + 2 * k
+
+
+def _resolution(name):
+    # Below these the residual is quantisation, not information.
+    return {"soc": 2e-4, "battery_voltage_v": 5e-3, "battery_current_a": 2e-2}.get(name, 0.0)
+
+
+def _fit_one(objective: Objective, names, params, knob_fn, base: Knobs, starts, samples,
+             max_nfev=60):
+    lo = np.array([p.lower for p in params])
+    hi = np.array([p.upper for p in params])
+    span = hi - lo
+    model = objective.model
+
+    def knobs_at(z):
+        return knob_fn(lo + z * span, base)
+
+    def fun(z):
+        return objective.residuals(model.outputs(knobs_at(z)), samples)
+
+    best = None
+    nfev = 0
+    for x0 in starts:
+        z0 = np.clip((np.asarray(x0, float) - lo) / span, 1e-6, 1 - 1e-6)
+        sol = least_squares(fun, z0, bounds=(0.0, 1.0), diff_step=2e-3, x_scale=1.0,
+                            max_nfev=max_nfev, method="trf")
+        nfev += sol.nfev * (1 + len(params))
+        if best is None or sol.cost < best.cost:
+            best = sol
+    return lo + best.x * span, best, nfev, lo, span
+
+
+def _make_knob_fn(candidates: list[Candidate], param_lists):
+    def knob_fn(x, base):
+        knobs = base
+        i = 0
+        for cand, params in zip(candidates, param_lists):
+            values = {p.name: float(x[i + j]) for j, p in enumerate(params)}
+            i += len(params)
+            knobs = replace(knobs, **cand.knobs(values))
+        return knobs
+    return knob_fn
+
+
+def fit_candidates(objective: Objective, candidates: list[Candidate], base: Knobs = NOMINAL,
+                   base_values=None, samples=None, max_nfev=60) -> Fit:
+    """Fit ``candidates`` jointly on ``samples`` (default the training blocks) on top of ``base``."""
+    t0 = time.perf_counter()
+    model = objective.model
+    samples = objective.train if samples is None else samples
+    param_lists = [c.parameters(model) for c in candidates]
+    params = tuple(p for ps in param_lists for p in ps)
+    knob_fn = _make_knob_fn(candidates, param_lists)
+    names = tuple(c.name for c in candidates)
+    if not params:
+        knobs = knob_fn(np.array([]), base)
+        values, nfev = np.array([]), 1
+    else:
+        # Start points: every combination of each candidate's own starts
+        # (the earlier candidates of a greedy step start at their fitted values).
+        per = []
+        for c, ps in zip(candidates, param_lists):
+            if base_values is not None and c.name in base_values:
+                per.append([np.asarray(base_values[c.name], float)])
+            else:
+                per.append(c.start_points(model, ps))
+        starts = [np.concatenate(combo) for combo in _product(per)]
+        values, _, nfev, _, _ = _fit_one(objective, names, params, knob_fn, base, starts,
+                                         samples, max_nfev)
+        knobs = knob_fn(values, base)
+    out = model.outputs(knobs)
+    k = len(params)
+    bic, aic = objective.information(out, objective.train, k)
+    return Fit(names, params, values, objective.cost(out, objective.train),
+               objective.cost(out, objective.test), bic, aic, knobs, nfev,
+               seconds=time.perf_counter() - t0)
+
+
+def _product(lists):
+    out = [[]]
+    for options in lists:
+        out = [o + [x] for o in out for x in options]
+    return out
+
+
+def refit_all(objective: Objective, fit: Fit, base: Knobs = NOMINAL, max_nfev=40) -> Fit:
+    """Refit ``fit``'s candidates on all samples from its values; add the Jacobian uncertainty."""
+    model = objective.model
+    cands = [CANDIDATES[n] for n in fit.names]
+    param_lists = [c.parameters(model) for c in cands]
+    if not fit.parameters:
+        fit.std = np.array([])
+        return fit
+    knob_fn = _make_knob_fn(cands, param_lists)
+    values, sol, nfev, lo, span = _fit_one(objective, fit.names, fit.parameters, knob_fn, base,
+                                           [fit.values], objective.everything, max_nfev)
+    m, k = sol.fun.size, len(fit.parameters)
+    s2 = 2 * sol.cost / max(m - k, 1)
+    jac = sol.jac
+    try:
+        cov_z = s2 * np.linalg.pinv(jac.T @ jac)
+        std = np.sqrt(np.clip(np.diag(cov_z), 0, None)) * span
+    except np.linalg.LinAlgError:
+        std = np.full(k, np.nan)
+    # At a bound the Gaussian uncertainty means little: report it anyway, flagged by the caller.
+    new = replace(fit, values=values, knobs=knob_fn(values, base), std=std,
+                  nfev=fit.nfev + nfev)
+    return new
+
+
+@dataclass
+class Diagnosis:
+    """Outcome of :func:`diagnose`.
+
+    Attributes
+    ----------
+    nominal : Fit
+        The model as given (no parameters).
+    ranking : list of Fit
+        One-effect fits, best held-out cost first.
+    not_applicable : dict
+        Candidate -> why it was not tried.
+    selected : list of Fit
+        The significant steps of the greedy selection (0, 1 or 2); the last
+        one holds all selected effects, refitted on all samples.
+    second_ranking : list of Fit
+        Two-effect fits tried on top of the winner.
+    significant : bool
+    verdict : str
+    """
+
+    model: ReplayModel
+    objective: Objective
+    nominal: Fit
+    ranking: list
+    not_applicable: dict
+    selected: list = field(default_factory=list)
+    second_ranking: list = field(default_factory=list)
+    final: Fit | None = None
+    seconds: float = 0.0
+    verdict: str = ""
+
+    @property
+    def significant(self) -> bool:
+        return bool(self.selected)
+
+    @property
+    def named(self) -> tuple:
+        """The effects named (empty: no significant cause)."""
+        return self.selected[-1].names if self.selected else ()
+
+    @property
+    def final_knobs(self) -> Knobs:
+        return self.final.knobs if self.final is not None else NOMINAL
+
+
+def held_out_gain(reference: Fit, candidate: Fit) -> float:
+    """Relative reduction of the held-out cost [-]."""
+    return 1.0 - candidate.test_cost / reference.test_cost if reference.test_cost > 0 else 0.0
+
+
+def is_significant(reference: Fit, candidate: Fit) -> bool:
+    return (held_out_gain(reference, candidate) >= MIN_HELD_OUT_GAIN
+            and reference.bic - candidate.bic >= MIN_DELTA_BIC)
+
+
+def parsimonious_order(fits: list) -> list:
+    """Fits by held-out cost, except that a simpler fit within :data:`PARSIMONY` of the best goes first.
+
+    A flexible candidate can mimic a simpler one (a duty cycle of duty 1 is a
+    constant load) and then wins on held-out cost by a hair; the simpler
+    explanation is preferred unless the flexible one is clearly better.
+    """
+    fits = sorted(fits, key=lambda f: f.test_cost)
+    if len(fits) < 2:
+        return fits
+    best = fits[0]
+    close = [f for f in fits if f.test_cost <= best.test_cost * (1 + PARSIMONY)
+             and len(f.parameters) < len(best.parameters)]
+    if close:
+        first = min(close, key=lambda f: (len(f.parameters), f.test_cost))
+        fits.remove(first)
+        fits.insert(0, first)
+    return fits
+
+
+def diagnose(model: ReplayModel, *, candidates=None, max_effects: int = 2, n_blocks: int = 6,
+             max_nfev: int = 60) -> Diagnosis:
+    """Fit every applicable candidate, rank on held-out blocks, select up to ``max_effects``."""
+    t0 = time.perf_counter()
+    objective = Objective(model, n_blocks)
+    names = list(CANDIDATES) if candidates is None else list(candidates)
+    nominal = fit_candidates(objective, [])
+    nominal.names = ()
+    ranking, skipped = [], {}
+    for name in names:
+        cand = CANDIDATES[name]
+        why = cand.applies(model)
+        if why:
+            skipped[name] = why
+            continue
+        ranking.append(fit_candidates(objective, [cand], max_nfev=max_nfev))
+    ranking = parsimonious_order(ranking)
+    diag = Diagnosis(model, objective, nominal, ranking, skipped)
+    if ranking and is_significant(nominal, ranking[0]):
+        diag.selected.append(ranking[0])
+        current = ranking[0]
+        while len(current.names) < max_effects:
+            base_values = {}
+            i = 0
+            for n in current.names:
+                k = len(CANDIDATES[n].parameters(model))
+                base_values[n] = current.values[i:i + k]
+                i += k
+            trials = []
+            for f in ranking[1:]:
+                if f.names[0] in current.names:
+                    continue
+                # Only the promising ones: the joint fits cost most of the time.
+                if f.test_cost > nominal.test_cost * (1 - 0.5 * MIN_HELD_OUT_GAIN):
+                    continue
+                cands = [CANDIDATES[n] for n in current.names + f.names]
+                bv = dict(base_values)
+                bv[f.names[0]] = f.values
+                trials.append(fit_candidates(objective, cands, base_values=bv,
+                                             max_nfev=max_nfev))
+            trials.sort(key=lambda f: f.test_cost)
+            diag.second_ranking.extend(trials)
+            if trials and is_significant(current, trials[0]):
+                current = trials[0]
+                diag.selected.append(current)
+            else:
+                break
+        diag.final = refit_all(objective, diag.selected[-1])
+        diag.verdict = (f"{' + '.join(diag.named)} explains the discrepancy: held-out cost "
+                        f"{100 * held_out_gain(nominal, diag.selected[-1]):.0f} % lower")
+    else:
+        best = ranking[0] if ranking else None
+        diag.verdict = ("no candidate explains the discrepancy significantly" +
+                        (f" (best: {best.names[0]}, held-out cost "
+                         f"{100 * held_out_gain(nominal, best):.0f} % lower, BIC "
+                         f"{nominal.bic - best.bic:+.1f})" if best else ""))
+    diag.seconds = time.perf_counter() - t0
+    return diag

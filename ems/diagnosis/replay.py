@@ -1,0 +1,529 @@
+"""Replay: the measured speed trace drives the model; measured supervisor outputs can be imposed.
+
+:class:`ReplayModel` holds a vehicle and a measured run. ``outputs(knobs)``
+simulates the run with the model modified by :class:`Knobs` (the candidate
+effects of :mod:`ems.diagnosis.candidates`) and returns, for every compared
+signal, the model's value aligned with the measurement. The physics is the
+plant's own: ``build_plant`` (demand, packed tables) and ``plant_step`` in a
+compiled loop whose control is imposed step by step, so the plant is judged
+apart from the controller. Without an imposed column the run's supervisor
+(header ``strategy``) closes the loop through :func:`ems.simulate.run`.
+
+Alignment: step k of the model is the interval (t[k], t[k+1]]; its power,
+current and voltage are compared with the mean of the two measured samples
+that bound it, state-like signals (SOC, temperature, cumulative fuel) with
+the sample at t[k+1].
+
+Measurement-side effects (the BMS SOC is a coulomb count at the rated
+capacity, a current-sensor offset) are applied to the model's outputs, as a
+real sensor would to the true quantities.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+from numba import njit
+
+from ems.components.auxiliaries import AuxiliaryLoad
+from ems.cycles import DriveCycle
+from ems.errors import EmsInputError
+from ems.powertrains.plant import (N_SIGNALS, N_STATE, S_APU_ON, S_FUEL, S_IBATT, S_ISTACK,
+                                   S_PAPU, S_PBATT, S_UBATT, S_VSTACK, TEMP, build_plant,
+                                   pack_arrays, plant_step)
+
+KELVIN = 273.15
+
+#: How each compared signal is aligned: "step" (interval mean), "state" (sample), "cumulative".
+ALIGNMENT = {
+    "battery_voltage_v": "step", "battery_current_a": "step", "battery_power_w": "step",
+    "fc_power_w": "step", "apu_power_w": "step", "fc_current_a": "step",
+    "fc_voltage_v": "step", "h2_rate_gps": "step", "fuel_rate_gps": "step",
+    "aux_power_w": "step", "soc": "state", "battery_temp_c": "state",
+    "h2_mass_g": "cumulative", "fuel_mass_g": "cumulative",
+}
+
+
+@dataclass(frozen=True)
+class Knobs:
+    """Modifications of the nominal model (defaults: the model as given).
+
+    Attributes
+    ----------
+    r0_scale : float
+        Series resistance R0 times this (ageing) [-].
+    capacity_scale : float
+        Capacity times this (fade) [-].
+    r1_ohm, tau_s : float or None
+        Polarisation branch R1 [Ohm] and its time constant R1 C1 [s]
+        (None: as the model has it).
+    ocv_offset_v : float
+        Added to the open-circuit voltage curve [V].
+    temp_beta_per_k : float or None
+        Resistance temperature coefficient: switches the battery to the
+        electro-thermal level at the measured ambient [1/K].
+    mass_scale, crr_scale, cd_scale : float
+        Vehicle mass, rolling-resistance and drag coefficients times these [-].
+    grade_scale : float
+        Road grade from the measured elevation times this (0: flat, the
+        model as given) [-].
+    aux_constant_w : float
+        Added constant auxiliary load [W].
+    aux_duty : tuple or None
+        (high level above the low one [W], period [s], duty [-], phase [s])
+        of the duty-cycled auxiliary load (None: as the model has it).
+    regen_fraction : float or None
+        Share of braking offered to the motor (None: as the model has it).
+    dcdc_bypass : bool
+        Step-up converter bypassed below the stack voltage (seed 000).
+    fc_voltage_scale : float
+        Fuel-cell polarisation curve times this (degradation) [-].
+    motor_efficiency_scale : float
+        Motor/inverter efficiency times this: P_el / s motoring, P_el s
+        generating [-].
+    apu_tau_s : float
+        First-order lag of the APU power behind its command [s] (0: none).
+    current_offset_a : float
+        Current-sensor offset added to the measured current (and so to the
+        BMS coulomb count) [A].
+    cold_penalty : float
+        Extra fuel fraction of a cold engine [-].
+    warmup_s : float
+        Engine warm-up time constant (running time) [s]; it cools ten times
+        slower while off.
+    """
+
+    r0_scale: float = 1.0
+    capacity_scale: float = 1.0
+    r1_ohm: float | None = None
+    tau_s: float | None = None
+    ocv_offset_v: float = 0.0
+    temp_beta_per_k: float | None = None
+    mass_scale: float = 1.0
+    crr_scale: float = 1.0
+    cd_scale: float = 1.0
+    grade_scale: float = 0.0
+    aux_constant_w: float = 0.0
+    aux_duty: tuple | None = None
+    regen_fraction: float | None = None
+    dcdc_bypass: bool = False
+    fc_voltage_scale: float = 1.0
+    motor_efficiency_scale: float = 1.0
+    apu_tau_s: float = 0.0
+    current_offset_a: float = 0.0
+    cold_penalty: float = 0.0
+    warmup_s: float = 300.0
+
+
+NOMINAL = Knobs()
+
+
+def modified_vehicle(vehicle, knobs: Knobs, ambient_temp_k: float | None = None):
+    """The vehicle with the knobs' component changes (physics unchanged otherwise)."""
+    changes = {}
+    b = vehicle.battery
+    if b is not None:
+        bat = {}
+        if knobs.r0_scale != 1.0:
+            bat["r_discharge_ohm"] = b.r_discharge_ohm * knobs.r0_scale
+            bat["r_charge_ohm"] = b.r_charge_ohm * knobs.r0_scale
+        if knobs.capacity_scale != 1.0:
+            bat["capacity_ah"] = b.capacity_ah * knobs.capacity_scale
+        if knobs.ocv_offset_v != 0.0:
+            bat["ocv_v"] = b.ocv_v + knobs.ocv_offset_v
+        if knobs.r1_ohm is not None:
+            bat["r1_ohm"] = knobs.r1_ohm
+            bat["c1_f"] = (knobs.tau_s or 1.0) / max(knobs.r1_ohm, 1e-12)
+            if b.level == "rint":
+                bat["level"] = "thevenin"
+        if knobs.temp_beta_per_k is not None:
+            bat["level"] = "thermal"
+            bat["resistance_temp_coefficient_per_k"] = knobs.temp_beta_per_k
+            if ambient_temp_k is not None:
+                bat["ambient_temp_k"] = ambient_temp_k
+        if bat:
+            changes["battery"] = replace(b, **bat)
+    body = {}
+    if knobs.mass_scale != 1.0:
+        body["mass_kg"] = vehicle.body.mass_kg * knobs.mass_scale
+    if knobs.crr_scale != 1.0:
+        body["rolling_resistance_coefficient"] = (vehicle.body.rolling_resistance_coefficient
+                                                  * knobs.crr_scale)
+    if knobs.cd_scale != 1.0:
+        body["drag_coefficient"] = vehicle.body.drag_coefficient * knobs.cd_scale
+    if body:
+        changes["body"] = replace(vehicle.body, **body)
+    aux = vehicle.auxiliary
+    if knobs.aux_constant_w != 0.0 or knobs.aux_duty is not None:
+        new = {"constant_power_w": aux.constant_power_w + knobs.aux_constant_w}
+        if knobs.aux_duty is not None:
+            high, period, duty, phase = knobs.aux_duty
+            new.update(low_power_w=aux.low_power_w, high_power_w=aux.low_power_w + high,
+                       period_s=period, duty=duty, phase_s=phase)
+            if aux.low_power_w == 0 and high == 0:
+                new["high_power_w"] = 1e-9  # keep the duty cycle form (0 W)
+        changes["auxiliary"] = AuxiliaryLoad(**{**aux.__dict__, **new})
+    if knobs.regen_fraction is not None:
+        changes["regen"] = replace(vehicle.regen, fraction=knobs.regen_fraction)
+    if knobs.dcdc_bypass and vehicle.dcdc is not None:
+        changes["dcdc"] = replace(vehicle.dcdc, step_up_bypass=True)
+    if knobs.fc_voltage_scale != 1.0 and vehicle.fuel_cell is not None:
+        f = vehicle.fuel_cell
+        changes["fuel_cell"] = replace(f, cell_voltage_v=f.cell_voltage_v * knobs.fc_voltage_scale)
+    return replace(vehicle, **changes) if changes else vehicle
+
+
+@njit(cache=True, error_model="numpy")
+def _replay_loop(x0, mode, a, b, p_bus, dt, pack, offs, shp, dc, sig_out, x_out, codes):
+    """The plant step under an imposed control sequence (mode, a, b) per step."""
+    x = x0.copy()
+    u = np.zeros(3)
+    sig = np.empty(sig_out.shape[1])
+    xn = np.empty(x0.size)
+    work = np.empty((2, 8))
+    x_out[0] = x
+    for k in range(p_bus.size):
+        u[0] = mode[k]
+        u[1] = a[k]
+        u[2] = b[k]
+        codes[k] = plant_step(x, u, p_bus[k], dt[k], pack, offs, shp, dc, sig, xn, work)
+        sig_out[k] = sig
+        x[:] = xn
+        x_out[k + 1] = x
+
+
+@njit(cache=True, error_model="numpy")
+def first_order_lag(command, on, dt, tau_s):
+    """APU power behind its command: dP/dt = (P_cmd - P) / tau while on, 0 when off [W].
+
+    Exact zero-order-hold update per step; the lag restarts from 0 at
+    every start (the start-up ramp of seed 003's generator).
+    """
+    out = np.empty(command.size)
+    p = 0.0
+    for k in range(command.size):
+        if on[k] < 0.5:
+            p = 0.0
+        else:
+            g = 1.0 - np.exp(-dt[k] / tau_s) if tau_s > 0.0 else 1.0
+            p += (command[k] - p) * g
+        out[k] = p
+    return out
+
+
+@njit(cache=True, error_model="numpy")
+def engine_warmth(on, dt, warmup_s):
+    """Engine warmth 0 (cold) .. 1 (warm): rises with running time, cools 10x slower off."""
+    out = np.empty(on.size)
+    w = 0.0
+    for k in range(on.size):
+        if on[k] > 0.5:
+            w += (1.0 - w) * (1.0 - np.exp(-dt[k] / warmup_s))
+        else:
+            w -= w * (1.0 - np.exp(-dt[k] / (10.0 * warmup_s)))
+        out[k] = w
+    return out
+
+
+def grade_from_elevation(time_s, speed_mps, elevation_m, valid, window_m: float = 30.0):
+    """Road grade [rad] per sample from a measured elevation profile.
+
+    The elevation is smoothed over ``window_m`` of distance (a moving mean on
+    a 1 m distance grid) before it is differentiated: at 1 Hz a GPS or
+    barometric altitude is far too noisy to difference sample by sample.
+    """
+    dist = np.concatenate(([0.0], np.cumsum(0.5 * (speed_mps[1:] + speed_mps[:-1])
+                                            * np.diff(time_s))))
+    ok = valid & np.isfinite(elevation_m)
+    if ok.sum() < 3 or dist[-1] < 2 * window_m:
+        return np.zeros(time_s.size)
+    d_ok, z_ok = dist[ok], elevation_m[ok]
+    keep = np.concatenate(([True], np.diff(d_ok) > 1e-6))
+    grid = np.arange(0.0, dist[-1] + 1.0, 1.0)
+    z = np.interp(grid, d_ok[keep], z_ok[keep])
+    w = max(int(window_m), 1)
+    kernel = np.ones(w) / w
+    pad = np.pad(z, (w // 2, w - 1 - w // 2), mode="edge")
+    smooth = np.convolve(pad, kernel, mode="valid")
+    slope = np.gradient(smooth, grid)
+    return np.arctan(np.interp(dist, grid, slope))
+
+
+class ReplayModel:
+    """A vehicle replaying a measured run (see the module docstring).
+
+    Parameters
+    ----------
+    vehicle : Vehicle
+        The model under diagnosis.
+    data : MeasuredData
+    initial_soc : float, optional
+        Default: the header's ``initial_soc``, else the first measured SOC,
+        else the vehicle's.
+    """
+
+    def __init__(self, vehicle, data, initial_soc: float | None = None):
+        if vehicle.kind == "conventional" or vehicle.battery is None:
+            raise EmsInputError("diagnosis needs a vehicle with a battery (bev, series or "
+                                f"fuel_cell); {vehicle.name} is {vehicle.kind}",
+                                parameter="vehicle")
+        self.vehicle = vehicle
+        self.data = data
+        meta = data.meta
+        if initial_soc is None:
+            if "initial_soc" in meta:
+                initial_soc = _meta_float(meta, "initial_soc")
+            elif "soc" in data.signals and data.valid["soc"][0]:
+                initial_soc = float(data.signals["soc"][0])
+            else:
+                initial_soc = vehicle.initial_soc
+        if not 0 <= initial_soc <= 1:
+            raise EmsInputError(f"initial SOC must be in [0, 1], got {initial_soc}",
+                                parameter="initial_soc")
+        self.initial_soc = float(initial_soc)
+        self.soc_reported0 = float(data.signals["soc"][0]) if (
+            "soc" in data.signals and data.valid["soc"][0]) else self.initial_soc
+        amb = data.signals.get("ambient_temp_c")
+        self.ambient_temp_k = (float(np.nanmean(amb)) + KELVIN) if amb is not None and \
+            np.isfinite(amb).any() else vehicle.battery.ambient_temp_k
+        if "initial_temp_c" in meta:
+            self.initial_temp_k = _meta_float(meta, "initial_temp_c") + KELVIN
+        elif "battery_temp_c" in data.signals and data.valid["battery_temp_c"][0]:
+            self.initial_temp_k = float(data.signals["battery_temp_c"][0]) + KELVIN
+        else:
+            self.initial_temp_k = self.ambient_temp_k
+        self.cycle = DriveCycle(name=meta.get("cycle", "measured"), time_s=data.time_s,
+                                speed_mps=data.speed_mps)
+        elev = data.signals.get("elevation_m")
+        self.has_elevation = elev is not None and data.valid["elevation_m"].sum() > 10 and \
+            np.nanstd(elev) > 0.5
+        self.grade_rad = grade_from_elevation(data.time_s, data.speed_mps, elev,
+                                              data.valid["elevation_m"]) \
+            if self.has_elevation else None
+        self.impose = data.impose
+        self._control = self._imposed_control()
+        self.targets, self.masks = self._targets()
+        self.compared = list(self.targets)
+        if not self.compared:
+            raise EmsInputError("the measured file has no signal the model can be compared "
+                                f"with (known: {', '.join(ALIGNMENT)})", source=data.source)
+        self.n_evaluations = 0
+        self._plants: dict = {}
+
+    # ------------------------------------------------------------- inputs
+    def _imposed_control(self):
+        data = self.data
+        n = data.n_samples - 1
+        v = self.vehicle
+        if self.impose is not None:
+            if not v.has_apu:
+                raise EmsInputError(f"cannot impose '{self.impose}': {v.name} has no APU",
+                                    parameter="impose")
+            p = data.signals[self.impose]
+            cmd = 0.5 * (p[1:] + p[:-1])
+        else:
+            strategy = data.meta.get("strategy")
+            if not v.has_apu:
+                return None
+            if strategy != "fixed_power":
+                return "strategy"
+            params = _strategy_params(data.meta)
+            power = params.get("power_w", 3000.0)
+            start = params.get("start_s", 0.0)
+            cmd = np.where(data.time_s[1:] > start, power, 0.0)
+        on = (cmd > 1.0).astype(float)
+        return on, np.where(on > 0, cmd, 0.0)
+
+    def _targets(self):
+        data = self.data
+        targets, masks = {}, {}
+        for name, values in data.signals.items():
+            if name not in ALIGNMENT or name == self.impose or not data.valid[name].any():
+                continue
+            ok = data.valid[name]
+            kind = ALIGNMENT[name]
+            if kind == "step":
+                targets[name] = 0.5 * (values[1:] + values[:-1])
+                masks[name] = ok[1:] & ok[:-1]
+            elif kind == "state":
+                targets[name] = values[1:].copy()
+                masks[name] = ok[1:].copy()
+            else:
+                if not ok[0]:
+                    continue
+                targets[name] = values[1:] - values[0]
+                masks[name] = ok[1:].copy()
+            targets[name] = np.where(masks[name], targets[name], 0.0)
+        return targets, masks
+
+    # ---------------------------------------------------------- simulation
+    def run(self, knobs: Knobs = NOMINAL):
+        """Simulate the run with ``knobs``; returns (signals (n-1, N_SIGNALS), states, demand)."""
+        self.n_evaluations += 1
+        if isinstance(self._control, str):
+            vehicle = modified_vehicle(self.vehicle, knobs, self.ambient_temp_k)
+            plant = build_plant(vehicle, _graded(self.cycle, self.grade_rad, knobs))
+            p_bus = bus_power_w(plant.demand, knobs)
+            sig, states = self._closed_loop(plant, p_bus)
+            return sig, states, plant.demand
+        return simulate_knobs(self.vehicle, self.cycle, knobs, self._control, self.initial_soc,
+                              self.initial_temp_k, self.ambient_temp_k, self.grade_rad,
+                              self._plants)
+
+    def _closed_loop(self, plant, p_bus):
+        from ems.powertrains.plant import SIGNALS
+        from ems.simulate import run
+        from ems.strategies.base import get_strategy
+        if not np.array_equal(p_bus, plant.demand.bus_power_w):
+            plant = replace(plant, demand=replace(plant.demand, bus_power_w=p_bus))
+        sup = get_strategy(self.data.meta["strategy"], **_strategy_params(self.data.meta))
+        result = run(plant, sup, self.initial_soc)
+        sig = np.column_stack([result.signals[name] for name in SIGNALS])
+        return sig, result.state
+
+    def outputs(self, knobs: Knobs = NOMINAL) -> dict:
+        """Model values aligned with :attr:`targets` (same keys and lengths)."""
+        sig, states, d = self.run(knobs)
+        return sensor_outputs(sig, states, d, knobs, self.compared, self.soc_reported0,
+                              self.vehicle.battery.capacity_c)
+
+
+def _graded(cycle, grade_rad, knobs):
+    if knobs.grade_scale == 0.0 or grade_rad is None:
+        return cycle
+    return DriveCycle(cycle.name, cycle.time_s, cycle.speed_mps,
+                      grade_rad=np.clip(grade_rad * knobs.grade_scale, -0.7, 0.7))
+
+
+def bus_power_w(demand, knobs: Knobs):
+    """DC-bus demand [W] with the motor/inverter efficiency knob applied."""
+    if knobs.motor_efficiency_scale == 1.0:
+        return demand.bus_power_w
+    s = knobs.motor_efficiency_scale
+    m = demand.motor_power_w
+    return np.where(m > 0, m / s, m * s) + demand.auxiliary_power_w
+
+
+#: Knobs that change the cycle-only demand or the APU tables (a new plant); the
+#: battery knobs only re-pack the battery tables.
+_PLANT_KNOBS = ("mass_scale", "crr_scale", "cd_scale", "grade_scale", "aux_constant_w",
+                "aux_duty", "regen_fraction", "dcdc_bypass", "fc_voltage_scale")
+
+
+def _cached_plant(vehicle, cycle, grade_rad, knobs, cache):
+    if cache is None:
+        return build_plant(vehicle, _graded(cycle, grade_rad, knobs))
+    key = tuple(getattr(knobs, k) for k in _PLANT_KNOBS)
+    plant = cache.get(key)
+    if plant is None:
+        if len(cache) > 64:
+            cache.clear()
+        plant = build_plant(vehicle, _graded(cycle, grade_rad, knobs))
+        cache[key] = plant
+        return plant
+    if plant.vehicle.battery is vehicle.battery:
+        return plant
+    # Same demand and APU: only the battery tables change.
+    tables = (vehicle.battery.packed(),) + tuple(plant.tables[1:])
+    pack, offs, shp = pack_arrays(*tables)
+    return replace(plant, vehicle=vehicle, arrays=(pack, offs, shp, plant.arrays[3]),
+                   tables=tables)
+
+
+def simulate_knobs(vehicle, cycle, knobs: Knobs, control, initial_soc, initial_temp_k,
+                   ambient_temp_k=None, grade_rad=None, cache=None):
+    """The plant under an imposed control, with the knobs' changes.
+
+    Parameters
+    ----------
+    control : tuple (on, command_w) of ndarray, or None
+        APU on (0/1) and commanded power [W] per step; None: no APU.
+
+    Returns
+    -------
+    sig : ndarray (n-1, N_SIGNALS), states : ndarray (n, N_STATE), demand : Demand
+    """
+    vehicle = modified_vehicle(vehicle, knobs, ambient_temp_k)
+    plant = _cached_plant(vehicle, cycle, grade_rad, knobs, cache)
+    d = plant.demand
+    p_bus = bus_power_w(d, knobs)
+    x0 = plant.initial_state(initial_soc, temp_k=initial_temp_k)
+    n = d.n_steps
+    sig = np.empty((n, N_SIGNALS))
+    states = np.empty((n + 1, N_STATE))
+    codes = np.zeros(n, dtype=np.int64)
+    if control is None:
+        zeros = np.zeros(n)
+        _replay_loop(x0, zeros, zeros, zeros, p_bus, d.dt_s, *plant.arrays, sig, states, codes)
+    else:
+        on, cmd = control
+        power = first_order_lag(cmd, on, d.dt_s, knobs.apu_tau_s) if knobs.apu_tau_s > 0 else cmd
+        _replay_loop(x0, on, power, on, p_bus, d.dt_s, *plant.arrays, sig, states, codes)
+    return sig, states, d
+
+
+def sensor_outputs(sig, states, demand, knobs: Knobs, names, soc_reported0, rated_capacity_c):
+    """What the sensors would report: the named measured signals from a simulated run.
+
+    The BMS SOC is a coulomb count of the (sensed) current at the rated
+    capacity; the current sensor adds its offset; the cold-start penalty
+    multiplies the fuel flow.
+    """
+    out = {}
+    dt = demand.dt_s
+    current = sig[:, S_IBATT] + knobs.current_offset_a
+    fuel_g_s = sig[:, S_FUEL] * 1000.0
+    if knobs.cold_penalty > 0.0:
+        warm = engine_warmth(sig[:, S_APU_ON], dt, knobs.warmup_s)
+        fuel_g_s = fuel_g_s * (1.0 + knobs.cold_penalty * (1.0 - warm))
+    for name in names:
+        if name == "battery_voltage_v":
+            out[name] = sig[:, S_UBATT]
+        elif name == "battery_current_a":
+            out[name] = current
+        elif name == "battery_power_w":
+            out[name] = sig[:, S_PBATT]
+        elif name in ("fc_power_w", "apu_power_w"):
+            out[name] = sig[:, S_PAPU]
+        elif name == "fc_current_a":
+            out[name] = sig[:, S_ISTACK]
+        elif name == "fc_voltage_v":
+            out[name] = sig[:, S_VSTACK]
+        elif name in ("h2_rate_gps", "fuel_rate_gps"):
+            out[name] = fuel_g_s
+        elif name in ("h2_mass_g", "fuel_mass_g"):
+            out[name] = np.cumsum(fuel_g_s * dt)
+        elif name == "engine_on":
+            out[name] = sig[:, S_APU_ON]
+        elif name == "aux_power_w":
+            out[name] = demand.auxiliary_power_w
+        elif name == "soc":
+            out[name] = soc_reported0 - np.cumsum(current * dt) / rated_capacity_c
+        elif name == "battery_temp_c":
+            out[name] = states[1:, TEMP] - KELVIN
+    for name, values in out.items():
+        if not np.all(np.isfinite(values)):
+            out[name] = np.nan_to_num(values, nan=1e9, posinf=1e9, neginf=-1e9)
+    return out
+
+
+def _meta_float(meta, key):
+    try:
+        return float(meta[key])
+    except ValueError:
+        raise EmsInputError(f"header key '{key}' must be a number, got {meta[key]!r}",
+                            parameter=key) from None
+
+
+def _strategy_params(meta) -> dict:
+    text = meta.get("strategy_params", "").strip()
+    params = {}
+    for item in filter(None, (s.strip() for s in text.split(","))):
+        key, sep, value = item.partition("=")
+        try:
+            params[key.strip()] = float(value)
+        except ValueError:
+            raise EmsInputError(f"strategy_params: expected name=value, got {item!r}",
+                                parameter="strategy_params") from None
+    return params
