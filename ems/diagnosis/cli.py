@@ -146,7 +146,7 @@ def add_commands(sub) -> None:
     p.add_argument("--ambient-temp-c", type=float, default=25.0,
                    help="ambient temperature [degC] (default 25)")
     p.add_argument("--apu-power-w", type=float, default=None,
-                   help="APU power command [W] (fuel cell: fixed power, default 4000)")
+                   help="APU power command [W] (fuel cell: fixed power, default 6000)")
     p.add_argument("-o", "--output", required=True, help="CSV to write")
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.set_defaults(func=cmd_synth)

@@ -32,7 +32,7 @@ from scipy.optimize import least_squares
 from ems.diagnosis.candidates import CANDIDATES, Candidate, Parameter
 from ems.diagnosis.replay import NOMINAL, Knobs, ReplayModel
 
-MIN_HELD_OUT_GAIN = 0.10
+MIN_HELD_OUT_GAIN = 0.20
 MIN_DELTA_BIC = 10.0
 PARSIMONY = 0.03
 
@@ -109,7 +109,9 @@ class Objective:
             d2 = np.diff(r, 2) if r.size > 3 else r
             sigma = 1.4826 * np.median(np.abs(d2 - np.median(d2))) / np.sqrt(6.0)
             floor = 1e-6 * (np.std(model.targets[name][model.masks[name]]) + 1e-9)
-            self.scale[name] = max(float(sigma), floor, _resolution(name))
+            # Below the logged resolution a residual is quantisation, not information.
+            quantum = model.data.resolution.get(name, 0.0) / np.sqrt(12.0)
+            self.scale[name] = max(float(sigma), floor, quantum)
 
     def residuals(self, outputs: dict, samples: np.ndarray) -> np.ndarray:
         parts = []
@@ -139,11 +141,6 @@ class Objective:
                 minus2ll += n * np.log(max(sse / n, 1e-300))
                 total_n += n
         return minus2ll + k * np.log(max(total_n, 1)), minus2ll + 2 * k
-
-
-def _resolution(name):
-    # Below these the residual is quantisation, not information.
-    return {"soc": 2e-4, "battery_voltage_v": 5e-3, "battery_current_a": 2e-2}.get(name, 0.0)
 
 
 def _fit_one(objective: Objective, names, params, knob_fn, base: Knobs, starts, samples,
@@ -184,7 +181,7 @@ def _make_knob_fn(candidates: list[Candidate], param_lists):
 
 
 def fit_candidates(objective: Objective, candidates: list[Candidate], base: Knobs = NOMINAL,
-                   base_values=None, samples=None, max_nfev=60) -> Fit:
+                   base_values=None, samples=None, max_nfev=60, single_start=False) -> Fit:
     """Fit ``candidates`` jointly on ``samples`` (default the training blocks) on top of ``base``."""
     t0 = time.perf_counter()
     model = objective.model
@@ -206,6 +203,8 @@ def fit_candidates(objective: Objective, candidates: list[Candidate], base: Knob
             else:
                 per.append(c.start_points(model, ps))
         starts = [np.concatenate(combo) for combo in _product(per)]
+        if single_start:
+            starts = starts[:1]
         values, _, nfev, _, _ = _fit_one(objective, names, params, knob_fn, base, starts,
                                          samples, max_nfev)
         knobs = knob_fn(values, base)
@@ -326,7 +325,7 @@ def parsimonious_order(fits: list) -> list:
 
 
 def diagnose(model: ReplayModel, *, candidates=None, max_effects: int = 2, n_blocks: int = 6,
-             max_nfev: int = 60) -> Diagnosis:
+             max_nfev: int = 60, single_start: bool = False) -> Diagnosis:
     """Fit every applicable candidate, rank on held-out blocks, select up to ``max_effects``."""
     t0 = time.perf_counter()
     objective = Objective(model, n_blocks)
@@ -340,7 +339,8 @@ def diagnose(model: ReplayModel, *, candidates=None, max_effects: int = 2, n_blo
         if why:
             skipped[name] = why
             continue
-        ranking.append(fit_candidates(objective, [cand], max_nfev=max_nfev))
+        ranking.append(fit_candidates(objective, [cand], max_nfev=max_nfev,
+                                      single_start=single_start))
     ranking = parsimonious_order(ranking)
     diag = Diagnosis(model, objective, nominal, ranking, skipped)
     if ranking and is_significant(nominal, ranking[0]):
@@ -364,7 +364,7 @@ def diagnose(model: ReplayModel, *, candidates=None, max_effects: int = 2, n_blo
                 bv = dict(base_values)
                 bv[f.names[0]] = f.values
                 trials.append(fit_candidates(objective, cands, base_values=bv,
-                                             max_nfev=max_nfev))
+                                             max_nfev=max_nfev, single_start=single_start))
             trials.sort(key=lambda f: f.test_cost)
             diag.second_ranking.extend(trials)
             if trials and is_significant(current, trials[0]):

@@ -141,6 +141,8 @@ class MeasuredData:
     issues : list of Issue
     sample_time_s : float
         Grid interval [s].
+    resolution : dict of str -> float
+        Quantisation step of each signal as logged (0 when not on a grid).
     """
 
     source: str
@@ -151,6 +153,7 @@ class MeasuredData:
     valid: dict
     issues: list = field(default_factory=list)
     sample_time_s: float = 1.0
+    resolution: dict = field(default_factory=dict)
 
     @property
     def n_samples(self) -> int:
@@ -177,7 +180,7 @@ class MeasuredData:
         return MeasuredData(self.source, dict(self.meta), t, self.speed_mps[sl].copy(),
                             {k: v[sl].copy() for k, v in self.signals.items()},
                             {k: v[sl].copy() for k, v in self.valid.items()},
-                            list(self.issues), self.sample_time_s)
+                            list(self.issues), self.sample_time_s, dict(self.resolution))
 
 
 def choose_impose(meta: dict, signals: dict) -> str | None:
@@ -341,6 +344,8 @@ def parse_measured_text(text: str, *, source: str = "<text>", meta: dict | None 
     dt_raw = np.diff(t)
     nominal = float(sample_time_s or float(meta.get("sample_time_s", 0) or 0)
                     or np.median(dt_raw))
+    if not sample_time_s and not meta.get("sample_time_s"):
+        nominal = _snap(nominal)
     if not nominal > 0:
         raise EmsInputError(f"sample time must be positive, got {nominal}",
                             parameter="sample_time_s")
@@ -361,7 +366,7 @@ def parse_measured_text(text: str, *, source: str = "<text>", meta: dict | None 
                             f"linearly so the model keeps running; every measured signal masked "
                             f"({int(inside.sum())} samples)"))
     speed = np.interp(grid, t, v)
-    signals, valid = {}, {}
+    signals, valid, resolution = {}, {}, {}
     for name, raw_values in values.items():
         ok_raw = np.isfinite(raw_values)
         lo, hi = SIGNALS[name][1]
@@ -376,6 +381,7 @@ def parse_measured_text(text: str, *, source: str = "<text>", meta: dict | None 
             ok_raw &= ~_spikes(name, t, raw_values, ok_raw, issues)
         if name in _STUCK_CHECKED:
             ok_raw &= ~_stuck(name, t, raw_values, ok_raw, issues)
+        resolution[name] = _resolution(raw_values[ok_raw])
         sig, ok = _resample(t, raw_values, ok_raw, grid, name == "engine_on")
         ok &= ~in_gap
         if ok.mean() < 1 - BROKEN_FRACTION:
@@ -385,7 +391,8 @@ def parse_measured_text(text: str, *, source: str = "<text>", meta: dict | None 
             ok[:] = False
         signals[name] = np.where(ok, sig, np.nan)
         valid[name] = ok
-    data = MeasuredData(source, meta, grid - grid[0], speed, signals, valid, issues, nominal)
+    data = MeasuredData(source, meta, grid - grid[0], speed, signals, valid, issues, nominal,
+                        resolution)
     imp = data.impose
     if imp is not None:
         if imp not in signals:
@@ -399,6 +406,31 @@ def parse_measured_text(text: str, *, source: str = "<text>", meta: dict | None 
                                 "samples; filled by linear interpolation to drive the model"))
             signals[imp] = filled
     return data
+
+
+def _resolution(x) -> float:
+    """The quantisation step of logged values (0 when they are not on a grid)."""
+    u = np.unique(x[np.isfinite(x)])
+    if u.size < 10:
+        return 0.0
+    steps = np.diff(u)
+    q = float(np.min(steps))
+    if q <= 1e-9 * (np.abs(u).max() + 1e-300):
+        return 0.0
+    on_grid = np.abs(steps / q - np.round(steps / q)) < 1e-3
+    return q if on_grid.mean() > 0.95 else 0.0
+
+
+def _snap(interval: float) -> float:
+    """A jittered median interval snapped to the nearest 1, 2 or 5 x 10^k within 2 %."""
+    if not interval > 0:
+        return interval
+    exp = np.floor(np.log10(interval))
+    for base in (1.0, 2.0, 5.0, 10.0):
+        nice = base * 10 ** exp
+        if abs(interval - nice) <= 0.02 * nice:
+            return float(nice)
+    return float(interval)
 
 
 def _required_numeric(cells, rows, source, column):

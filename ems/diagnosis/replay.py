@@ -261,9 +261,12 @@ class ReplayModel:
     initial_soc : float, optional
         Default: the header's ``initial_soc``, else the first measured SOC,
         else the vehicle's.
+    cache_plants : bool
+        Reuse built plants across evaluations (see ``_cached_plant``).
     """
 
-    def __init__(self, vehicle, data, initial_soc: float | None = None):
+    def __init__(self, vehicle, data, initial_soc: float | None = None, *,
+                 cache_plants: bool = True):
         if vehicle.kind == "conventional" or vehicle.battery is None:
             raise EmsInputError("diagnosis needs a vehicle with a battery (bev, series or "
                                 f"fuel_cell); {vehicle.name} is {vehicle.kind}",
@@ -289,8 +292,11 @@ class ReplayModel:
             np.isfinite(amb).any() else vehicle.battery.ambient_temp_k
         if "initial_temp_c" in meta:
             self.initial_temp_k = _meta_float(meta, "initial_temp_c") + KELVIN
-        elif "battery_temp_c" in data.signals and data.valid["battery_temp_c"][0]:
-            self.initial_temp_k = float(data.signals["battery_temp_c"][0]) + KELVIN
+        elif "battery_temp_c" in data.signals and data.valid["battery_temp_c"][:30].any():
+            # The mean of the first half minute: one quantised, noisy sample would
+            # bias every comparison of the temperature.
+            first = data.signals["battery_temp_c"][:30]
+            self.initial_temp_k = float(np.nanmean(first)) + KELVIN
         else:
             self.initial_temp_k = self.ambient_temp_k
         self.cycle = DriveCycle(name=meta.get("cycle", "measured"), time_s=data.time_s,
@@ -309,7 +315,10 @@ class ReplayModel:
             raise EmsInputError("the measured file has no signal the model can be compared "
                                 f"with (known: {', '.join(ALIGNMENT)})", source=data.source)
         self.n_evaluations = 0
-        self._plants: dict = {}
+        # Plants per demand-changing knobs: battery-only changes re-pack the
+        # battery tables instead of rebuilding the demand (the benchmark's
+        # baseline switches this off).
+        self._plants: dict | None = {} if cache_plants else None
 
     # ------------------------------------------------------------- inputs
     def _imposed_control(self):

@@ -155,6 +155,18 @@ def run_case(case: Case, workdir: Path, max_effects: int = 1) -> dict:
            "runner_up": diag.ranking[1].names[0] if len(diag.ranking) > 1 else "none",
            "held_out_gain": held_out_gain(diag.nominal, top) if top else 0.0,
            "true": dict(case.params), "wall_s": wall, "ambient_temp_c": case.ambient_temp_c}
+    if case.hidden:
+        # The cost the true model reaches on the held-out blocks: what is left
+        # when everything explainable is explained (noise, the generator's finer
+        # step). Only a synthetic test knows it.
+        from ems.diagnosis.candidates import knobs_for
+        true_out = model.outputs(knobs_for({case.hidden: case.params}))
+        true_cost = diag.objective.cost(true_out, diag.objective.test)
+        row["true_model_held_out_gain"] = 1.0 - true_cost / diag.nominal.test_cost
+        if top is not None:
+            explainable = diag.nominal.test_cost - true_cost
+            row["explained_fraction"] = ((diag.nominal.test_cost - top.test_cost) / explainable
+                                         if explainable > 0 else float("nan"))
     if case.hidden and top is not None and top.names[0] == case.hidden:
         fitted = diag.final.values_dict() if diag.final is not None and \
             diag.final.names == (case.hidden,) else top.values_dict()
@@ -218,6 +230,8 @@ def summary(rows) -> dict:
             "parameters_within_15_percent_fraction": (float(np.mean(np.array(errs) <= 0.15))
                                                       if errs else float("nan")),
             "min_held_out_gain": float(min(gains)) if gains else float("nan"),
+            "min_explained_fraction": float(min(r.get("explained_fraction", np.nan)
+                                                for r in first)) if first else float("nan"),
             "held_out_gain_at_least_half_fraction": (float(np.mean(np.array(gains) >= 0.5))
                                                      if gains else float("nan")),
             "wall_s": float(sum(r["wall_s"] for r in rows))}

@@ -138,7 +138,7 @@ def default_command(vehicle, time_s, power_w=None):
     n = time_s.size - 1
     t = time_s[1:]
     if vehicle.kind == "fuel_cell":
-        p = 4000.0 if power_w is None else power_w
+        p = 6000.0 if power_w is None else power_w
         return np.ones(n), np.full(n, p)
     if vehicle.kind == "series":
         p = 15000.0 if power_w is None else power_w
@@ -188,7 +188,7 @@ def synthesize(vehicle, cycle, effects: dict | None = None, *, noise: str = "def
     ambient_temp_c : float
         Ambient (and initial battery) temperature [degC].
     apu_power_w : float, optional
-        APU power command (fuel cell: fixed power, default 4 kW; genset:
+        APU power command (fuel cell: fixed power, default 6 kW, at which the han_agv converter converts; genset:
         on/off blocks at this power, default 15 kW).
     signals : list of str, optional
         Columns to write (default :func:`default_signals`).

@@ -1,0 +1,65 @@
+"""Hidden effects: synthetic runs hide one effect, the diagnosis must find it (issue 7).
+
+The generator (``ems.diagnosis.synth``) is a higher-fidelity run than the
+replay under diagnosis: a 0.1 s step with the effect's own dynamics, a
+driver who smooths the trace, sensor noise, quantisation and sample-time
+jitter, a 1 s log. The diagnosis is not told which effect is present (every
+applicable candidate is fitted); the parameters are drawn at random (fixed
+seeds) from each candidate's realistic range, on two vehicle/cycle settings
+per effect where the effect applies (``ems.diagnosis.suite.WHERE``), and 20
+runs hide nothing.
+
+Requirements (issue 7) and why these tolerances: the hidden effect ranked
+first (and named significant) in >= 90 % of the cases; "no significant
+cause" in >= 95 % of the clean runs; the held-out error at least halved; the
+identifiable parameters within 15 % (parameters the signals cannot pin down
+are flagged non-identifiable in the candidate library and explained in
+docs/diagnosis.md, not checked). The measured rates and the confusion matrix
+are recorded in docs/diagnosis.md.
+"""
+
+import numpy as np
+import pytest
+
+from ems.diagnosis.suite import cases, confusion, run_suite, summary
+
+pytestmark = pytest.mark.validation
+
+
+@pytest.fixture(scope="module")
+def rows():
+    return run_suite(cases())
+
+
+def test_hidden_effect_ranked_first_in_90_percent(rows):
+    s = summary(rows)
+    assert s["hidden_cases"] >= 2 * 17
+    assert s["named_first_fraction"] >= 0.9, confusion(rows)
+
+
+def test_clean_runs_give_no_significant_cause_in_95_percent(rows):
+    s = summary(rows)
+    assert s["clean_cases"] >= 20
+    assert s["clean_no_cause_fraction"] >= 0.95
+
+
+def test_identifiable_parameters_within_15_percent(rows):
+    errors = [(r["hidden"], name, e) for r in rows for name, e in
+              r.get("parameter_errors", {}).items()]
+    assert len(errors) >= 25
+    bad = [e for e in errors if e[2] > 0.15]
+    assert not bad
+
+
+def test_held_out_error_at_least_halved(rows):
+    found = [r for r in rows if r["hidden"] != "none" and r["named"] == r["hidden"]]
+    gains = np.array([r["held_out_gain"] for r in found])
+    assert np.all(gains >= 0.5), [(r["hidden"], r["setting"], round(r["held_out_gain"], 2))
+                                  for r in found if r["held_out_gain"] < 0.5]
+
+
+def test_seed000_converter_bypass_is_named(rows):
+    """Seed 000 sec. 4: AGV at fixed fuel-cell power, battery voltage and charge power
+    measured; the step-up converter stops converting in the second half of the run."""
+    story = [r for r in rows if r["hidden"] == "dcdc_bypass"]
+    assert story and all(r["named"] == "dcdc_bypass" for r in story)
