@@ -16,7 +16,7 @@ counting), seed 003 (generator ramp).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
@@ -65,6 +65,8 @@ class Candidate:
         Start points of the optimiser (several where the problem is multimodal).
     separating_signal : str
         The measurement that tells this effect from its look-alikes.
+    group : str
+        Component group (battery, load, road load, ...), for the report.
     """
 
     name: str

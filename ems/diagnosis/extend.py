@@ -47,7 +47,6 @@ def extended_vehicle_data(data: dict, vehicle, knobs: Knobs, *, name: str,
     out["description"] = (out.get("description", "") + f" (extended by ems diagnose: "
                           f"{evidence})").strip()
     bat = out.get("battery")
-    b = vehicle.battery
     model = bat.get("model") if bat else None
 
     def note_source(key, text):

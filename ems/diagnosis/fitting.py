@@ -29,7 +29,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from scipy.optimize import least_squares
 
-from ems.diagnosis.candidates import CANDIDATES, Candidate, Parameter
+from ems.diagnosis.candidates import CANDIDATES, Candidate
 from ems.diagnosis.replay import NOMINAL, Knobs, ReplayModel
 
 MIN_HELD_OUT_GAIN = 0.20

@@ -323,7 +323,6 @@ class ReplayModel:
     # ------------------------------------------------------------- inputs
     def _imposed_control(self):
         data = self.data
-        n = data.n_samples - 1
         v = self.vehicle
         if self.impose is not None:
             if not v.has_apu:

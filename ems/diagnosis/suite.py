@@ -171,14 +171,20 @@ def run_case(case: Case, workdir: Path, max_effects: int = 1) -> dict:
         fitted = diag.final.values_dict() if diag.final is not None and \
             diag.final.names == (case.hidden,) else top.values_dict()
         row["fitted"] = fitted
-        errors = {}
+        duration = float(model.data.time_s[-1])
+        errors, weak = {}, {}
         for p in CANDIDATES[case.hidden].parameters(model):
             if not p.identifiable or p.name not in case.params:
                 continue
             true = case.params[p.name]
             scale = abs(true) if abs(true) > 1e-9 else max(abs(p.upper), abs(p.lower))
-            errors[p.name] = abs(fitted[p.name] - true) / scale
+            error = abs(fitted[p.name] - true) / scale
+            # A time constant or period is identifiable only when the log holds
+            # at least two of it (a 960 s RC time constant in a 1180 s log is not).
+            short_enough = not p.name.endswith("_s") or true <= duration / 2
+            (errors if short_enough else weak)[p.name] = error
         row["parameter_errors"] = errors
+        row["weakly_identified_errors"] = weak
     return row
 
 

@@ -25,7 +25,7 @@ import numpy as np
 from ems.cycles import DriveCycle, load as load_cycle
 from ems.diagnosis.candidates import CANDIDATES, knobs_for
 from ems.diagnosis.measured import write_measured
-from ems.diagnosis.replay import KELVIN, Knobs, sensor_outputs, simulate_knobs
+from ems.diagnosis.replay import KELVIN, sensor_outputs, simulate_knobs
 from ems.errors import EmsInputError
 from ems.powertrains.plant import S_APU_ON
 
@@ -78,9 +78,8 @@ def parse_effects(texts) -> dict:
     return effects
 
 
-def complete_effects(effects: dict, vehicle, model_like=None) -> dict:
+def complete_effects(effects: dict, vehicle) -> dict:
     """Fill missing parameters with the middle of their realistic range; check names."""
-    from ems.diagnosis.replay import ReplayModel  # noqa: F401  (type only)
     out = {}
     for name, values in effects.items():
         params = CANDIDATES[name].parameters(_ParamContext(vehicle))

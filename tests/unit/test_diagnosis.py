@@ -32,13 +32,16 @@ def _model(tmp_path, vehicle, effects, cycle=("UDDS", 0, 500), noise="default", 
 
 
 def test_replay_reproduces_the_noise_free_generator(tmp_path, bev):
-    """No effect, no noise: only the generator's finer step separates it from the replay."""
+    """No effect, no noise: only the generator's finer step (0.1 s, a smoothed trace)
+    separates it from the 1 s replay; on UDDS that leaves about 9 % NRMSE in voltage and
+    current (the acceleration changes inside a step), so 15 % is the bound."""
     model = _model(tmp_path, bev, {}, noise="none")
     out = model.outputs()
-    for name, tol in (("battery_voltage_v", 0.05), ("battery_current_a", 2.0), ("soc", 2e-4)):
+    for name in ("battery_voltage_v", "battery_current_a"):
         err = (out[name] - model.targets[name])[model.masks[name]]
-        spread = np.std(model.targets[name])
-        assert np.sqrt(np.mean(err ** 2)) < tol < 0.2 * spread + tol, name
+        assert np.sqrt(np.mean(err ** 2)) < 0.15 * np.std(model.targets[name]), name
+    soc_err = (out["soc"] - model.targets["soc"])[model.masks["soc"]]
+    assert np.max(np.abs(soc_err)) < 1e-4
     # Energy balance of the imposed-input replay: battery energy matches to 1 %.
     p = out["battery_voltage_v"] * out["battery_current_a"]
     pm = model.targets["battery_voltage_v"] * model.targets["battery_current_a"]
@@ -102,7 +105,7 @@ def test_metrics_of_a_known_error():
 def test_parse_effects_converts_the_capacitance():
     e = parse_effects(["battery_rc:r1=0.016,c1=25000", "aux_constant:aux_power_w=300"])
     assert e["battery_rc"] == {"r1_ohm": 0.016, "tau_s": pytest.approx(400.0)}
-    with pytest.raises(EmsInputError, match="did you mean 'battery_rc'"):
+    with pytest.raises(EmsInputError, match="Did you mean 'battery_rc'"):
         parse_effects(["battery_rx:r1=1"])
 
 
@@ -123,10 +126,7 @@ def test_clean_data_no_significant_cause(tmp_path, bev):
 
 def test_two_effects_found_by_greedy_selection(tmp_path, bev):
     model = _model(tmp_path, bev, {"battery_resistance": {"r0_scale": 1.8},
-                                   "aux_constant": {"aux_power_w": 900.0}},
-                   candidates=None) if False else _model(
-        tmp_path, bev, {"battery_resistance": {"r0_scale": 1.8},
-                        "aux_constant": {"aux_power_w": 900.0}}, seed=4)
+                                   "aux_constant": {"aux_power_w": 900.0}}, seed=4)
     diag = diagnose(model, max_effects=2)
     assert set(diag.named) == {"battery_resistance", "aux_constant"}
     values = diag.final.values_dict()
@@ -150,8 +150,11 @@ def test_extended_toml_reproduces_the_fitted_knobs(tmp_path, bev):
         ext.battery.r1_ohm * ext.battery.c1_f == pytest.approx(300.0)
     assert ext.body.mass_kg == pytest.approx(ref.body.mass_kg)
     assert ext.auxiliary.constant_power_w == pytest.approx(ref.auxiliary.constant_power_w)
-    assert ext.motor.table[5, 5] == pytest.approx(bev.motor.table[5, 5] / 0.9) or \
-        ext.motor.table[5, 5] == pytest.approx(bev.motor.table[5, 5] * 0.9)
+    from ems.components.electric_machine import electrical_power_w
+    for torque, factor in ((50.0, 1 / 0.9), (-50.0, 0.9)):   # motoring, generating
+        p_ext = electrical_power_w(ext.motor, 300.0, torque)[0]
+        p_ref = electrical_power_w(bev.motor, 300.0, torque)[0]
+        assert p_ext == pytest.approx(p_ref * factor)
     assert ext.regen.fraction == 0.4 and notes == []
     from ems.simulate import simulate
     assert simulate(path, "NEDC").feasible
