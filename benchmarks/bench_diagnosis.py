@@ -7,10 +7,14 @@ candidate on the training blocks, ranks them on the held-out blocks, tries a
 second effect on top of the winner (greedy selection) and refits the winner
 on all samples (``diagnose(max_effects=2)``); the report is not written.
 
-Baseline in the same run: the same diagnosis without the ems-side speed-ups,
-i.e. a plant rebuilt (demand and tables) at every model evaluation and one
-optimiser start per candidate (``cache_plants=False, single_start=True``).
-JIT warm-up (a first diagnosis of a short log) is outside both figures.
+Baseline in the same run: the same diagnosis (same candidates, starts and
+iterations) with the plant rebuilt, demand and tables, at every model
+evaluation (``cache_plants=False``), as a straightforward use of
+``build_plant`` would; the diagnosis reuses the demand and re-packs only the
+battery tables when only battery parameters change. A second figure gives the
+single-start variant (``single_start=True``): fewer model runs, but it is the
+multi-start that finds the duty cycle and the RC branch. JIT warm-up (a first
+diagnosis of a short log) is outside all figures.
 
 Run: ``python benchmarks/bench_diagnosis.py [--json]``.
 """
@@ -55,13 +59,15 @@ def main(argv=None) -> dict:
         _diagnose(_log(tmp, 600.0, "warm.csv"))          # JIT warm-up, caches
         path = _log(tmp, 3600.0, "hour.csv")
         wall, diag, evals = _diagnose(path)
-        base_wall, base_diag, base_evals = _diagnose(path, cache_plants=False,
-                                                     single_start=True)
+        base_wall, base_diag, base_evals = _diagnose(path, cache_plants=False)
+        single_wall, single_diag, single_evals = _diagnose(path, single_start=True)
     out = {"machine": f"{platform.machine()}, Python {platform.python_version()}",
            "log_duration_s": 3600.0, "candidates_fitted": len(diag.ranking),
            "named": list(diag.named), "diagnosis_wall_s": wall, "model_evaluations": evals,
            "baseline_wall_s": base_wall, "baseline_model_evaluations": base_evals,
            "baseline_named": list(base_diag.named), "ratio": base_wall / wall,
+           "single_start_wall_s": single_wall, "single_start_model_evaluations": single_evals,
+           "single_start_named": list(single_diag.named),
            "target_s": 60.0, "target_met": wall < 60.0}
     if args.json:
         print(json.dumps(out, indent=2))
@@ -69,8 +75,10 @@ def main(argv=None) -> dict:
         print(f"machine: {out['machine']}")
         print(f"1 h log, {out['candidates_fitted']} candidates + greedy second effect: "
               f"{wall:6.1f} s ({evals} model runs), named {' + '.join(diag.named) or 'none'}")
-        print(f"baseline (plant rebuilt per run, one start)       : {base_wall:6.1f} s "
+        print(f"baseline, plant rebuilt at every model run         : {base_wall:6.1f} s "
               f"({base_evals} model runs), named {' + '.join(base_diag.named) or 'none'}")
+        print(f"single start per candidate (for reference)         : {single_wall:6.1f} s "
+              f"({single_evals} model runs), named {' + '.join(single_diag.named) or 'none'}")
         print(f"ratio {out['ratio']:.2f} x; target < 60 s: "
               f"{'met' if out['target_met'] else 'NOT met'}")
     return out

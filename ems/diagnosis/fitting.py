@@ -5,14 +5,14 @@ floor (estimated once, from the second differences of the nominal model's
 residual, which removes the slow model error and keeps the white sensor
 noise), so volts, amperes and SOC share one dimensionless cost.
 
-Blocked cross-validation in time: the run is cut into ``n_blocks``
-contiguous blocks; parameters are fitted on the even blocks (the whole run
+Blocked cross-validation in time: the run is cut into ``n_blocks`` (10)
+contiguous blocks, short enough that every driving regime of a standard
+cycle falls into both sets; parameters are fitted on the even blocks (the whole run
 is simulated, only those samples enter the cost) and judged on the odd
 ones, which the fit never saw. The winner is the candidate with the lowest
 held-out cost; it is *significant* when it lowers the held-out cost by at
-least :data:`MIN_HELD_OUT_GAIN` and its BIC (Gaussian likelihood with one
-variance per signal, on the fitting blocks) by at least
-:data:`MIN_DELTA_BIC`. A second effect is added the same way on top of the
+least :data:`MIN_HELD_OUT_GAIN` and its BIC (Gaussian likelihood of the
+weighted residuals, on the fitting blocks) by at least :data:`MIN_DELTA_BIC`. A second effect is added the same way on top of the
 first (greedy forward selection) and kept only when it passes the same test
 against the one-effect model.
 
@@ -94,7 +94,7 @@ class Fit:
 class Objective:
     """Weighted residuals of a replay model against its measurement, by sample set."""
 
-    def __init__(self, model: ReplayModel, n_blocks: int = 6):
+    def __init__(self, model: ReplayModel, n_blocks: int = 10):
         self.model = model
         n = model.data.n_samples - 1
         block = np.minimum((np.arange(n) * n_blocks) // n, n_blocks - 1)
@@ -133,14 +133,16 @@ class Objective:
         return float(r @ r) / max(r.size, 1)
 
     def information(self, outputs: dict, samples: np.ndarray, k: int):
-        """BIC and AIC with one profiled variance per signal."""
-        total_n = 0
-        minus2ll = 0.0
-        for sse, n in self.per_signal_sse(outputs, samples).values():
-            if n:
-                minus2ll += n * np.log(max(sse / n, 1e-300))
-                total_n += n
-        return minus2ll + k * np.log(max(total_n, 1)), minus2ll + 2 * k
+        """BIC and AIC of the weighted residuals (one variance in noise-floor units).
+
+        The same weighting as the fit, so that a fit that lowers its cost lowers
+        the likelihood term too (profiling one variance per signal instead can
+        reward shifting error from a noisy signal to a quiet one).
+        """
+        r = self.residuals(outputs, samples)
+        n = max(r.size, 1)
+        minus2ll = n * np.log(max(float(r @ r) / n, 1e-300))
+        return minus2ll + k * np.log(n), minus2ll + 2 * k
 
 
 def _fit_one(objective: Objective, names, params, knob_fn, base: Knobs, starts, samples,
@@ -324,7 +326,7 @@ def parsimonious_order(fits: list) -> list:
     return fits
 
 
-def diagnose(model: ReplayModel, *, candidates=None, max_effects: int = 2, n_blocks: int = 6,
+def diagnose(model: ReplayModel, *, candidates=None, max_effects: int = 2, n_blocks: int = 10,
              max_nfev: int = 60, single_start: bool = False) -> Diagnosis:
     """Fit every applicable candidate, rank on held-out blocks, select up to ``max_effects``."""
     t0 = time.perf_counter()
