@@ -8,13 +8,15 @@ second effect on top of the winner (greedy selection) and refits the winner
 on all samples (``diagnose(max_effects=2)``); the report is not written.
 
 Baseline in the same run: the same diagnosis (same candidates, starts and
-iterations) with the plant rebuilt, demand and tables, at every model
-evaluation (``cache_plants=False``), as a straightforward use of
-``build_plant`` would; the diagnosis reuses the demand and re-packs only the
-battery tables when only battery parameters change. A second figure gives the
-single-start variant (``single_start=True``): fewer model runs, but it is the
-multi-start that finds the duty cycle and the RC branch. JIT warm-up (a first
-diagnosis of a short log) is outside all figures.
+iterations) run the straightforward way: the plant rebuilt, demand and
+tables, at every model evaluation, and the imposed control stepped by a
+Python loop over the compiled plant step, which is what a custom supervisor
+in ``ems.simulate``'s Python loop amounts to (``cache_plants=False,
+loop="python"``). The diagnosis itself runs the replay as one compiled loop
+and re-packs only the battery tables when only battery parameters change.
+For reference, the single-start variant (``single_start=True``): fewer model
+runs, but it is the multi-start that finds the duty cycle and the RC branch.
+JIT warm-up (a first diagnosis of a short log) is outside all figures.
 
 Run: ``python benchmarks/bench_diagnosis.py [--json]``.
 """
@@ -44,8 +46,10 @@ def _diagnose(path, **kwargs):
     from ems.diagnosis import ReplayModel, diagnose, read_measured
     from ems.presets import load_vehicle
     cache = kwargs.pop("cache_plants", True)
+    loop = kwargs.pop("loop", "compiled")
     t0 = time.perf_counter()
-    model = ReplayModel(load_vehicle("han_agv"), read_measured(path), cache_plants=cache)
+    model = ReplayModel(load_vehicle("han_agv"), read_measured(path), cache_plants=cache,
+                        loop=loop)
     diag = diagnose(model, max_effects=2, **kwargs)
     return time.perf_counter() - t0, diag, model.n_evaluations
 
@@ -59,7 +63,7 @@ def main(argv=None) -> dict:
         _diagnose(_log(tmp, 600.0, "warm.csv"))          # JIT warm-up, caches
         path = _log(tmp, 3600.0, "hour.csv")
         wall, diag, evals = _diagnose(path)
-        base_wall, base_diag, base_evals = _diagnose(path, cache_plants=False)
+        base_wall, base_diag, base_evals = _diagnose(path, cache_plants=False, loop="python")
         single_wall, single_diag, single_evals = _diagnose(path, single_start=True)
     out = {"machine": f"{platform.machine()}, Python {platform.python_version()}",
            "log_duration_s": 3600.0, "candidates_fitted": len(diag.ranking),
@@ -75,7 +79,7 @@ def main(argv=None) -> dict:
         print(f"machine: {out['machine']}")
         print(f"1 h log, {out['candidates_fitted']} candidates + greedy second effect: "
               f"{wall:6.1f} s ({evals} model runs), named {' + '.join(diag.named) or 'none'}")
-        print(f"baseline, plant rebuilt at every model run         : {base_wall:6.1f} s "
+        print(f"baseline: plant rebuilt per run, Python step loop  : {base_wall:6.1f} s "
               f"({base_evals} model runs), named {' + '.join(base_diag.named) or 'none'}")
         print(f"single start per candidate (for reference)         : {single_wall:6.1f} s "
               f"({single_evals} model runs), named {' + '.join(single_diag.named) or 'none'}")

@@ -263,10 +263,13 @@ class ReplayModel:
         else the vehicle's.
     cache_plants : bool
         Reuse built plants across evaluations (see ``_cached_plant``).
+    loop : {"compiled", "python"}
+        The compiled replay loop, or a Python loop over the compiled step
+        (the benchmark's baseline).
     """
 
     def __init__(self, vehicle, data, initial_soc: float | None = None, *,
-                 cache_plants: bool = True):
+                 cache_plants: bool = True, loop: str = "compiled"):
         if vehicle.kind == "conventional" or vehicle.battery is None:
             raise EmsInputError("diagnosis needs a vehicle with a battery (bev, series or "
                                 f"fuel_cell); {vehicle.name} is {vehicle.kind}",
@@ -319,6 +322,10 @@ class ReplayModel:
         # battery tables instead of rebuilding the demand (the benchmark's
         # baseline switches this off).
         self._plants: dict | None = {} if cache_plants else None
+        if loop not in ("compiled", "python"):
+            raise EmsInputError(f"loop must be compiled or python, got {loop!r}",
+                                parameter="loop")
+        self.loop = loop
 
     # ------------------------------------------------------------- inputs
     def _imposed_control(self):
@@ -377,7 +384,7 @@ class ReplayModel:
             return sig, states, plant.demand
         return simulate_knobs(self.vehicle, self.cycle, knobs, self._control, self.initial_soc,
                               self.initial_temp_k, self.ambient_temp_k, self.grade_rad,
-                              self._plants)
+                              self._plants, self.loop)
 
     def _closed_loop(self, plant, p_bus):
         from ems.powertrains.plant import SIGNALS
@@ -439,8 +446,24 @@ def _cached_plant(vehicle, cycle, grade_rad, knobs, cache):
                    tables=tables)
 
 
+def _replay_python(x0, mode, a, b, p_bus, dt, pack, offs, shp, dc, sig_out, x_out, codes):
+    """:func:`_replay_loop` as a Python loop over the compiled step (the benchmark's baseline,
+    what a custom supervisor in ``ems.simulate``'s Python loop amounts to)."""
+    x = x0.copy()
+    u = np.zeros(3)
+    sig = np.empty(sig_out.shape[1])
+    xn = np.empty(x0.size)
+    x_out[0] = x
+    for k in range(p_bus.size):
+        u[0], u[1], u[2] = mode[k], a[k], b[k]
+        codes[k] = plant_step(x, u, p_bus[k], dt[k], pack, offs, shp, dc, sig, xn)
+        sig_out[k] = sig
+        x[:] = xn
+        x_out[k + 1] = x
+
+
 def simulate_knobs(vehicle, cycle, knobs: Knobs, control, initial_soc, initial_temp_k,
-                   ambient_temp_k=None, grade_rad=None, cache=None):
+                   ambient_temp_k=None, grade_rad=None, cache=None, loop="compiled"):
     """The plant under an imposed control, with the knobs' changes.
 
     Parameters
@@ -461,13 +484,14 @@ def simulate_knobs(vehicle, cycle, knobs: Knobs, control, initial_soc, initial_t
     sig = np.empty((n, N_SIGNALS))
     states = np.empty((n + 1, N_STATE))
     codes = np.zeros(n, dtype=np.int64)
+    step_loop = _replay_loop if loop == "compiled" else _replay_python
     if control is None:
         zeros = np.zeros(n)
-        _replay_loop(x0, zeros, zeros, zeros, p_bus, d.dt_s, *plant.arrays, sig, states, codes)
+        step_loop(x0, zeros, zeros, zeros, p_bus, d.dt_s, *plant.arrays, sig, states, codes)
     else:
         on, cmd = control
         power = first_order_lag(cmd, on, d.dt_s, knobs.apu_tau_s) if knobs.apu_tau_s > 0 else cmd
-        _replay_loop(x0, on, power, on, p_bus, d.dt_s, *plant.arrays, sig, states, codes)
+        step_loop(x0, on, power, on, p_bus, d.dt_s, *plant.arrays, sig, states, codes)
     return sig, states, d
 
 
