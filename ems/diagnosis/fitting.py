@@ -381,7 +381,7 @@ def diagnose(model: ReplayModel, *, candidates=None, max_effects: int = 2, n_blo
         best = ranking[0] if ranking else None
         diag.verdict = ("no candidate explains the discrepancy significantly" +
                         (f" (best: {best.names[0]}, held-out cost "
-                         f"{100 * held_out_gain(nominal, best):.0f} % lower, BIC "
-                         f"{nominal.bic - best.bic:+.1f})" if best else ""))
+                         f"{100 * held_out_gain(nominal, best):.0f} % lower, BIC change "
+                         f"{best.bic - nominal.bic:+.1f})" if best else ""))
     diag.seconds = time.perf_counter() - t0
     return diag

@@ -196,3 +196,26 @@ def test_cli_user_errors(argv, message, capsys, tmp_path, monkeypatch):
     assert main(argv) == 2
     err = capsys.readouterr().err
     assert message in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+
+
+def test_imposed_output_and_closed_loop_replay(tmp_path):
+    """The measured fuel-cell output can drive the plant instead of the command; without an
+    imposed column the header's supervisor closes the loop."""
+    agv = load_vehicle("han_agv")
+    run = synthesize(agv, load_cycle("AGV").slice(0, 300), {}, seed=5, initial_soc=0.6,
+                     apu_power_w=6000.0)
+    path = run.write(tmp_path / "agv.csv")
+    data = read_measured(path)
+    data.meta["impose"] = "fc_power_w"
+    model = ReplayModel(agv, data)
+    assert model.impose == "fc_power_w" and "fc_power_w" not in model.compared
+    assert CANDIDATES["apu_ramp"].applies(model)          # a measured output hides the ramp
+    err = model.outputs()["battery_current_a"] - model.targets["battery_current_a"]
+    assert np.sqrt(np.mean(err[model.masks["battery_current_a"]] ** 2)) < 3.0
+    phev = load_vehicle("series_phev")
+    run = synthesize(phev, load_cycle("NEDC").slice(0, 400), {}, seed=6, initial_soc=0.45)
+    data = read_measured(run.write(tmp_path / "phev.csv"))
+    data.meta.update(impose="none", strategy="thermostatic")
+    closed = ReplayModel(phev, data)
+    out = closed.outputs()
+    assert closed.impose is None and np.all(np.isfinite(out["battery_voltage_v"]))

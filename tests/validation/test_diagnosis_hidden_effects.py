@@ -23,7 +23,6 @@ import pytest
 
 from ems.diagnosis.suite import cases, confusion, run_suite, summary
 
-pytestmark = pytest.mark.validation
 
 
 @pytest.fixture(scope="module")
