@@ -27,12 +27,14 @@ from ems.diagnosis.replay import ReplayModel
 from ems.diagnosis.synth import _ParamContext, synthesize
 from ems.presets import load_vehicle
 
-#: (vehicle, cycle, start [s], stop [s]) per effect: where it is drawn.
+#: (vehicle, cycle, start [s], stop [s], initial SOC, APU power command [W]) of each setting.
 SETTINGS = {
-    "fc": ("han_agv", "AGV", 0, 900),
-    "bev_city": ("bev", "UDDS", 0, 900),
-    "bev_mixed": ("bev", "WLTC3b", 300, 1200),
-    "phev": ("series_phev", "NEDC", 0, 1180),
+    "fc": ("han_agv", "AGV", 0, 900, 0.6, 6000.0),
+    "fc_microcab": ("microcab_h2ev", "UDDS", 0, 900, 0.7, 2000.0),
+    "bev_city": ("bev", "UDDS", 0, 900, 0.8, None),
+    "bev_mixed": ("bev", "WLTC3b", 300, 1200, 0.8, None),
+    "phev": ("series_phev", "NEDC", 0, 1180, 0.45, None),
+    "phev_city": ("series_phev", "UDDS", 0, 900, 0.45, None),
 }
 WHERE = {
     "battery_rc": ("bev_city", "phev"),
@@ -48,9 +50,9 @@ WHERE = {
     "road_grade": ("bev_city", "phev"),
     "regen_limited": ("bev_city", "bev_mixed"),
     "dcdc_bypass": ("story",),
-    "fc_degradation": ("fc", "fc"),
+    "fc_degradation": ("fc", "fc_microcab"),
     "apu_ramp": ("fc", "phev"),
-    "cold_start": ("phev", "phev"),
+    "cold_start": ("phev", "phev_city"),
     "motor_efficiency": ("bev_mixed", "fc"),
     "current_offset": ("fc", "bev_city"),
 }
@@ -123,11 +125,9 @@ def synth_case(case: Case):
                          signals=_signals(model))
         run.meta["vehicle"] = model.name
         return model, run
-    name, cycle_name, start, stop = SETTINGS[case.setting]
+    name, cycle_name, start, stop, soc0, power = SETTINGS[case.setting]
     vehicle = load_vehicle(name)
     cycle = load_cycle(cycle_name).slice(start, stop)
-    soc0 = {"fuel_cell": 0.6, "series": 0.45, "bev": 0.8}[vehicle.kind]
-    power = 6000.0 if vehicle.kind == "fuel_cell" else None
     run = synthesize(vehicle, cycle, effects, seed=case.seed, initial_soc=soc0,
                      apu_power_w=power, ambient_temp_c=case.ambient_temp_c,
                      signals=_signals(vehicle))
@@ -183,6 +183,13 @@ def run_case(case: Case, workdir: Path, max_effects: int = 1) -> dict:
             # at least two of it (a 960 s RC time constant in a 1180 s log is not).
             short_enough = not p.name.endswith("_s") or true <= duration / 2
             (errors if short_enough else weak)[p.name] = error
+        if case.hidden == "battery_rc" and "tau_s" in weak:
+            # For t << tau the branch voltage is the charge over C1 = tau / R1:
+            # R1 and tau trade off, C1 is what the data determine.
+            c1_true = case.params["tau_s"] / case.params["r1_ohm"]
+            c1_fit = fitted["tau_s"] / fitted["r1_ohm"]
+            weak["r1_ohm"] = errors.pop("r1_ohm", np.nan)
+            errors["c1_f"] = abs(c1_fit - c1_true) / c1_true
         row["parameter_errors"] = errors
         row["weakly_identified_errors"] = weak
     return row

@@ -14,7 +14,9 @@ first (and named significant) in >= 90 % of the cases; "no significant
 cause" in >= 95 % of the clean runs; the held-out error at least halved; the
 identifiable parameters within 15 % (identifiable: not flagged otherwise in
 the candidate library, e.g. a duty cycle's phase, and, for a time constant or
-period, at most half the log; the others are reported, and must stay few). The measured rates and the confusion matrix
+period, at most half the log; the others are reported, and must stay few; an
+RC branch with a longer time constant is checked on C1 = tau / R1, which is
+what such a log determines). The measured rates and the confusion matrix
 are recorded in docs/diagnosis.md.
 """
 
