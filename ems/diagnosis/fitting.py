@@ -13,8 +13,10 @@ ones, which the fit never saw. The winner is the candidate with the lowest
 held-out cost; it is *significant* when it lowers the held-out cost by at
 least :data:`MIN_HELD_OUT_GAIN` and its BIC (Gaussian likelihood of the
 weighted residuals, on the fitting blocks) by at least :data:`MIN_DELTA_BIC`. A second effect is added the same way on top of the
-first (greedy forward selection) and kept only when it passes the same test
-against the one-effect model.
+first (greedy forward selection: every other candidate is fitted on top of
+the selected effects, the best three of that conditional ranking are refitted
+jointly with them) and kept only when it passes the same test against the
+one-effect model.
 
 The winner is refitted on all samples; parameter standard deviations come
 from the Jacobian of that fit, cov = s^2 (J^T J)^-1. Residuals are
@@ -35,6 +37,8 @@ from ems.diagnosis.replay import NOMINAL, Knobs, ReplayModel
 MIN_HELD_OUT_GAIN = 0.20
 MIN_DELTA_BIC = 10.0
 PARSIMONY = 0.03
+#: Joint fits tried per greedy step (the best of the conditional ranking).
+SECOND_EFFECT_TRIALS = 3
 
 
 def power_residual(model: ReplayModel):
@@ -355,16 +359,25 @@ def diagnose(model: ReplayModel, *, candidates=None, max_effects: int = 2, n_blo
                 k = len(CANDIDATES[n].parameters(model))
                 base_values[n] = current.values[i:i + k]
                 i += k
-            trials = []
-            for f in ranking[1:]:
+            # Conditional ranking: every other candidate fitted alone on top of the
+            # selected effects (held at their values). A second effect masked by a
+            # larger first one shows up here, not in the one-effect ranking.
+            conditional = []
+            for f in ranking:
                 if f.names[0] in current.names:
                     continue
-                # Only the promising ones: the joint fits cost most of the time.
-                if f.test_cost > nominal.test_cost * (1 - 0.5 * MIN_HELD_OUT_GAIN):
-                    continue
-                cands = [CANDIDATES[n] for n in current.names + f.names]
+                # One start and few iterations: this only ranks.
+                cond = fit_candidates(objective, [CANDIDATES[f.names[0]]], base=current.knobs,
+                                      max_nfev=15, single_start=True)
+                conditional.append((cond.test_cost, f.names[0], cond.values))
+            conditional.sort(key=lambda c: c[0])
+            trials = []
+            # Joint fits (all parameters free) for the most promising few only:
+            # they cost most of the time.
+            for _, name, values in conditional[:SECOND_EFFECT_TRIALS]:
+                cands = [CANDIDATES[n] for n in current.names + (name,)]
                 bv = dict(base_values)
-                bv[f.names[0]] = f.values
+                bv[name] = values
                 trials.append(fit_candidates(objective, cands, base_values=bv,
                                              max_nfev=max_nfev, single_start=single_start))
             trials.sort(key=lambda f: f.test_cost)
