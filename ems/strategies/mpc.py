@@ -8,8 +8,8 @@ between the APU's smallest and largest power) that minimise
 
 subject to the SOC dynamics (battery P = U_oc I - R I^2 with U_oc and R
 from the battery's tables at the measured SOC), the SOC window, the
-battery current limits at the on-level and on average, and the APU's ramp
-limit on the on-level. f is the APU fuel (or hydrogen) LHV power, a cubic
+battery current limits at the on-level and on average, and (optionally)
+the APU's ramp limit on the on-level. f is the APU fuel (or hydrogen) LHV power, a cubic
 fitted to the plant's table (:mod:`ems.strategies.mpc_model`); the terminal
 term values the charge left in the battery as fuel:
 
@@ -18,7 +18,8 @@ term values the charge left in the battery as fuel:
 an equivalence factor s at the reference SOC that grows linearly below it
 (doubles at SOC_ref - w) and falls above it, which keeps the vehicle charge
 sustaining. The first move is applied: the APU is on at P_0 when
-sigma_0 >= 0.5 and off otherwise.
+sigma_0 >= 0.5 and off otherwise (the other choice if the plant step flags
+the rounded move infeasible and not the other).
 
 Why on-fractions: a genset (and a fuel cell) is either off or burns at
 least its idle fuel; with the electrical power as the only variable the
@@ -40,8 +41,8 @@ counted in the run's KPIs (``mpc_solver_failures``).
 References
 ----------
 H. Borhan et al., "MPC-based energy management of a power-split hybrid
-electric vehicle", IEEE Trans. Control Syst. Technol. 20 (2012) 593-603,
-doi:10.1109/TCST.2011.2134852; L. Serrao, S. Onori, G. Rizzoni, J. Dyn.
+electric vehicle", IEEE Trans. Control Syst. Technol. 20 (2012) 593-603;
+L. Serrao, S. Onori, G. Rizzoni, J. Dyn.
 Sys. Meas. Control 133 (2011) 031012 (ECMS as the horizon-1 limit, the
 equivalence factor as the co-state); J. A. E. Andersson et al., "CasADi",
 Math. Prog. Comp. 11 (2019) 1-36, doi:10.1007/s12532-018-0139-4.
