@@ -56,7 +56,7 @@ def main() -> int:
     quick = "--quick" in sys.argv
     reps = 2 if quick else 5
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Python "
-          f"{platform.python_version()}, cvxpy {cp.__version__} (shared machine)")
+          f"{platform.python_version()}, cvxpy {cp.__version__}, load average {os.getloadavg()[0]:.1f}")
     vehicle = load_vehicle("series_phev")
     nedc = cycles.load("NEDC")
     plant = build_plant(vehicle, nedc)

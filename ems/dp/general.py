@@ -192,7 +192,7 @@ def _exact_penalty_kg_per_soc(vehicle) -> float:
     return 2.0 * energy_j / (0.3 * heating_value)
 
 
-def solve_general(vehicle, cycle, *, nx=41, ny=9, nu=21, second="v_rc", second_range=None,
+def solve_general(vehicle, cycle, *, nx=201, ny=3, nu=21, second="v_rc", second_range=None,
                   soc_range="auto", final_soc="initial", initial_soc=None,
                   final_tolerance=FINAL_TOLERANCE, terminal_cost=None) -> DPSolution:
     """DP bound over SOC x a second continuous state with the full plant step.
@@ -202,7 +202,12 @@ def solve_general(vehicle, cycle, *, nx=41, ny=9, nu=21, second="v_rc", second_r
     vehicle, cycle :
         As :func:`ems.dp.solve`.
     nx, ny, nu : int
-        SOC points, points of the second state, APU power levels.
+        SOC points, points of the second state, APU power levels. The SOC
+        spacing matters most (the interpolation "spread" of the SOC-only
+        DP, ``docs/validation.md``); the cost-to-go is nearly linear in the
+        RC voltage, so three points suffice there: 41 x 9 x 21 was 9 %
+        above a tuned ECMS on the Microcab's Artemis urban run, 201 x 3 x 21
+        is below it in less time.
     second : {"v_rc", "temp"}
         RC voltage [V] (Thevenin levels) or battery temperature [K] (thermal).
     second_range : (float, float), optional

@@ -29,10 +29,11 @@ def test_bench_table_files_and_gaps(tmp_path, capsys):
                  "load_follower", "--out", str(out), "--json"]) == 0
     rows = {r["strategy"].split(" ")[0].rstrip(","): r for r in
             json.loads(capsys.readouterr().out)}
-    assert rows["DP"]["status"] == "ok" and "RC voltage" in next(
-        r for r in rows.values() if r["strategy"].startswith("DP"))["strategy"]
-    # The rule ends below the initial SOC: compare with its SOC-corrected figure.
+    assert rows["DP"]["status"] == "ok" and "RC voltage" in rows["DP"]["strategy"]
+    # The rule ends below the initial SOC: compare with its SOC-corrected figure,
+    # and at its own final SOC (a short cycle: re-solved per strategy).
     assert rows["DP"]["consumption"] < rows["load_follower"]["consumption_corrected"]
+    assert rows["load_follower"]["gap_percent"] > 0.0
 
 
 def test_bench_rejects_unknown_strategy(tmp_path, capsys):
