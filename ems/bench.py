@@ -164,7 +164,12 @@ def run_pair(vehicle_name, cycle_name, strategies, initial_soc=None, nx=1001, nu
                "infeasible: " + k["first_infeasible"]}
         if k.get("mpc_solver_failures"):
             row["status"] += f" ({k['mpc_solver_failures']} MPC solver failures, fallback moves)"
-        if per_strategy_dp and result.feasible:
+        if per_strategy_dp and result.feasible and fuel_kg(result) == 0.0:
+            # Battery only: no fuel is the floor, there is no gap to measure (a DP
+            # re-solve would only show its own absolute grid error as -100 %).
+            row["gap_percent"] = 0.0
+            row["status"] += "; no fuel used: at the zero-fuel floor"
+        elif per_strategy_dp and result.feasible:
             try:
                 dp = bound(k["final_soc"], GAP_TOLERANCE)
                 row["dp_at_final_soc"] = _consumption(dp.kpis, vehicle)[0]
