@@ -169,6 +169,9 @@ def run_pair(vehicle_name, cycle_name, strategies, initial_soc=None, nx=1001, nu
             # re-solve would only show its own absolute grid error as -100 %).
             row["gap_percent"] = 0.0
             row["status"] += "; no fuel used: at the zero-fuel floor"
+        elif two_state and result.feasible and not per_strategy_dp:
+            row["status"] += (f"; no gap: the two-state DP is re-solved per strategy only on "
+                              f"cycles up to {TWO_STATE_GAP_MAX_STEPS} steps (see the DP row)")
         elif per_strategy_dp and result.feasible:
             try:
                 dp = bound(k["final_soc"], GAP_TOLERANCE)
