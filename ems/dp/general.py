@@ -5,17 +5,19 @@ temperature) is a second state, and for a fuel cell behind a step-up
 converter the APU power depends on the battery voltage. This solver makes
 no simplification: every (state, control) pair is advanced by the plant's
 own ``plant_step``, and the cost-to-go is interpolated bilinearly
-(multilinear interpolation in two states). Infeasible pairs and states
-outside the final window cost a large finite penalty (DPM's "myInf"),
-so that a grid cell touching one infeasible corner is not lost as a whole;
-any cost above :data:`INFEASIBLE_KG` is reported as infeasible. That is the
-penalty method whose distortion near constraint edges the SOC-only solver
-removes with boundary lines; here it is the price of the second state. The forward pass re-minimises at the true
-state with the stored cost-to-go, so the reported trajectory is the plant's.
+(multilinear interpolation in two states). Infeasible pairs cost a large
+finite penalty (DPM's "myInf"), so that a grid cell touching one infeasible
+corner is not lost as a whole; any cost above :data:`INFEASIBLE_KG` is
+reported as infeasible. The final SOC window is not such a penalty: it is
+an exact L1 penalty, evaluated at the true next SOC on the last step, so no
+grid node needs to lie in a narrow window. The SOC grid spans a band around
+the optimum of a pilot SOC-only solve. The forward pass re-minimises at
+the true state with the stored cost-to-go, so the reported trajectory is
+the plant's.
 
-It is slower than the SOC-only kernel (one full plant step per pair), meant
-for coarse grids and short cycles, and as the reference for what the
-second state changes.
+It is slower than the SOC-only kernel (one full plant step per pair, about
+0.4 us, 2 us with the step-up bypass), and its backward value is a
+reference rather than a certified bound (``docs/validation.md``).
 """
 
 from __future__ import annotations
@@ -176,9 +178,9 @@ def _exact_penalty_kg_per_soc(vehicle) -> float:
 
     An L1 penalty steeper than the marginal value of charge is *exact*: the
     penalised optimum meets the window whenever a trajectory can (the
-    multiplier theorem of exact penalties), and, being piecewise linear
-    with its kinks on the window's edges, the grid interpolates it without
-    the smearing of a "myInf" value. But a steep penalty makes the
+    multiplier theorem of exact penalties), and it is evaluated at the
+    true SOC on the last step, without the smearing of a "myInf" value on
+    the grid. But a steep penalty makes the
     cost-to-go steep near the edge of the set that can still reach the
     window, and the coarse two-state grid interpolates that edge badly; the
     slope therefore prices a unit of SOC at twice its energy made at 30 %
