@@ -108,13 +108,17 @@ def random_cycle(seed):
     ("power_follower", {}),
     ("ecms", {"equivalence_factor": 4.0}),
     ("aecms", {}),
+    ("mpc", {}),
+    ("mpc_causal", {}),
+    ("mpc_qp", {}),
 ])
 def test_bound_is_never_above_a_strategy_at_the_same_final_soc(seed, strategy, params):
     """Property: on random cycles, no supervisor beats the DP at its own final SOC.
 
+    Every registered strategy for a series hybrid, the MPCs included.
     Tolerance 1 % + 1 g: the grid DP is not an exact lower bound. Its
-    cost-to-go is interpolated between SOC grid points 1.1e-3 apart while
-    the final window is 2e-4 wide, so near the window the interpolation
+    cost-to-go is interpolated between SOC grid points (801 over the
+    automatic band) while the final window is 2e-4 wide, so near the window the interpolation
     overestimates by up to about a gram (measured on these cycles; the
     battery-only supervisor, which ends exactly on the DP's upper boundary
     line, is the worst case) and, away from it, by the grid error of
