@@ -21,7 +21,8 @@ import time
 
 import numpy as np
 
-from ems.convex.program import CLARABEL_OPTIONS, ConvexModel, ConvexSolution, _KW, _MJ
+from ems.convex.program import (CLARABEL_OPTIONS, ConvexModel, ConvexSolution, _KW, _MJ,
+                                solve_inputs)
 from ems.errors import EmsInputError
 
 
@@ -147,16 +148,8 @@ class DirectProgram:
         import clarabel
 
         plant, f, bat = self.model.plant, self.model.fuel, self.model.battery
-        bus = plant.demand.bus_power_w if bus_power_w is None else np.asarray(bus_power_w, float)
-        if bus.shape != self.dt_s.shape or not np.all(np.isfinite(bus)):
-            raise EmsInputError(f"bus_power_w needs {self.n} finite values, got shape "
-                                f"{bus.shape}", parameter="bus_power_w")
-        soc0 = plant.vehicle.initial_soc if initial_soc is None else float(initial_soc)
-        socf = soc0 if final_soc is None else float(final_soc)
-        for name, x in (("initial_soc", soc0), ("final_soc", socf)):
-            if not bat.soc_min <= x <= bat.soc_max:
-                raise EmsInputError(f"{name} {x} is outside the battery's window "
-                                    f"[{bat.soc_min}, {bat.soc_max}]", parameter=name)
+        bus, soc0, socf = solve_inputs(plant, bat, self.dt_s, bus_power_w, initial_soc,
+                                       final_soc)
         t0 = time.perf_counter()
         b = self._b(bus * _KW, float(bat.energy_j(soc0)) * _MJ, float(bat.energy_j(socf)) * _MJ)
         n_zero, n_nonneg = self._dims

@@ -259,16 +259,7 @@ class ConvexProgram:
                                 "fuel_model='quadratic' and battery_model='cuts'",
                                 parameter="solver")
         plant, b = self.model.plant, self.model.battery
-        bus = plant.demand.bus_power_w if bus_power_w is None else np.asarray(bus_power_w, float)
-        if bus.shape != self.dt_s.shape or not np.all(np.isfinite(bus)):
-            raise EmsInputError(f"bus_power_w needs {self.dt_s.size} finite values, got shape "
-                                f"{bus.shape}", parameter="bus_power_w")
-        soc0 = plant.vehicle.initial_soc if initial_soc is None else float(initial_soc)
-        socf = soc0 if final_soc is None else float(final_soc)
-        for name, x in (("initial_soc", soc0), ("final_soc", socf)):
-            if not b.soc_min <= x <= b.soc_max:
-                raise EmsInputError(f"{name} {x} is outside the battery's window "
-                                    f"[{b.soc_min}, {b.soc_max}]", parameter=name)
+        bus, soc0, socf = solve_inputs(plant, b, self.dt_s, bus_power_w, initial_soc, final_soc)
         t0 = time.perf_counter()
         self.bus.value = bus * _KW
         self.e0.value = float(b.energy_j(soc0)) * _MJ
@@ -329,6 +320,21 @@ class ConvexProgram:
         return ConvexSolution(fuel_j / f.fuel_lhv_j_per_kg, fuel_j, p_apu, p_ch,
                               bus - f.bus_efficiency * p_apu, energy, b.soc(energy), costate,
                               cert, build, solve, self.model)
+
+
+def solve_inputs(plant, battery, dt_s, bus_power_w, initial_soc, final_soc):
+    """Checked (bus power [W], initial SOC, final SOC) of a re-solve; defaults from the plant."""
+    bus = plant.demand.bus_power_w if bus_power_w is None else np.asarray(bus_power_w, float)
+    if bus.shape != dt_s.shape or not np.all(np.isfinite(bus)):
+        raise EmsInputError(f"bus_power_w needs {dt_s.size} finite values, got shape "
+                            f"{bus.shape}", parameter="bus_power_w")
+    soc0 = plant.vehicle.initial_soc if initial_soc is None else float(initial_soc)
+    socf = soc0 if final_soc is None else float(final_soc)
+    for name, x in (("initial_soc", soc0), ("final_soc", socf)):
+        if not battery.soc_min <= x <= battery.soc_max:
+            raise EmsInputError(f"{name} {x} is outside the battery's window "
+                                f"[{battery.soc_min}, {battery.soc_max}]", parameter=name)
+    return bus, soc0, socf
 
 
 def solve_convex(vehicle, cycle, *, initial_soc=None, final_soc="initial",

@@ -81,14 +81,13 @@ def read_csv(path, *, name: str | None = None, check_units: bool = True) -> Driv
                           check_units=check_units)
 
 
-def parse_csv_text(text: str, *, source: str = "<text>", name: str = "cycle",
-                   check_units: bool = True) -> DriveCycle:
-    """Parse the CSV text of a drive cycle (see :func:`read_csv`)."""
-    if "\x00" in text:
-        raise CycleFileError("file contains NUL bytes: not a text CSV", source=source)
-    lines = text.splitlines()
-    provenance: dict[str, str] = {}
-    header_index = None
+def parse_comment_header(lines) -> tuple[dict[str, str], int | None]:
+    """``# key: value`` lines before the header row, and the header row's index.
+
+    Blank lines are skipped; ``None`` when no non-comment line follows.
+    Shared by the cycle reader and the measured-data reader.
+    """
+    meta: dict[str, str] = {}
     for i, line in enumerate(lines):
         stripped = line.strip()
         if not stripped:
@@ -96,10 +95,19 @@ def parse_csv_text(text: str, *, source: str = "<text>", name: str = "cycle",
         if stripped.startswith("#"):
             key, sep, value = stripped.lstrip("#").partition(":")
             if sep and key.strip():
-                provenance[key.strip()] = value.strip()
+                meta[key.strip()] = value.strip()
             continue
-        header_index = i
-        break
+        return meta, i
+    return meta, None
+
+
+def parse_csv_text(text: str, *, source: str = "<text>", name: str = "cycle",
+                   check_units: bool = True) -> DriveCycle:
+    """Parse the CSV text of a drive cycle (see :func:`read_csv`)."""
+    if "\x00" in text:
+        raise CycleFileError("file contains NUL bytes: not a text CSV", source=source)
+    lines = text.splitlines()
+    provenance, header_index = parse_comment_header(lines)
     if header_index is None:
         raise CycleFileError("empty file: no header row and no data", source=source)
 

@@ -34,6 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ems.cycles.io import parse_comment_header
 from ems.errors import EmsInputError
 
 #: Known measured columns: name -> (description with unit, physical range).
@@ -197,23 +198,6 @@ def choose_impose(meta: dict, signals: dict) -> str | None:
     return None
 
 
-def _parse_meta_lines(lines) -> tuple[dict, int | None]:
-    meta: dict = {}
-    header_index = None
-    for i, line in enumerate(lines):
-        s = line.strip()
-        if not s:
-            continue
-        if s.startswith("#"):
-            key, sep, value = s.lstrip("#").partition(":")
-            if sep and key.strip():
-                meta[key.strip()] = value.strip()
-            continue
-        header_index = i
-        break
-    return meta, header_index
-
-
 def _read_sidecar(path: Path) -> dict:
     side = path.with_suffix(".toml")
     if not side.exists():
@@ -260,7 +244,7 @@ def parse_measured_text(text: str, *, source: str = "<text>", meta: dict | None 
                         sample_time_s: float | None = None) -> MeasuredData:
     """Parse measured-data CSV text (see :func:`read_measured`)."""
     lines = text.splitlines()
-    header_meta, header_index = _parse_meta_lines(lines)
+    header_meta, header_index = parse_comment_header(lines)
     meta = {**(meta or {}), **header_meta}
     if header_index is None:
         raise EmsInputError("empty file: no header row and no data", source=source)
