@@ -233,7 +233,10 @@ def terminal_current(source_v, r0_ohm, power_w):
     it returns the current at the peak, E / (2 R0) (the caller flags it).
     """
     disc = source_v * source_v - 4.0 * r0_ohm * power_w
-    return (source_v - np.sqrt(max(disc, 0.0))) / (2.0 * r0_ohm)
+    # A product with 0.5 / R0, not a division by 2 R0: in a loop over powers at
+    # one R0 (the DP's inner loop) the reciprocal is hoisted and the loop
+    # vectorises around the square root.
+    return (source_v - np.sqrt(max(disc, 0.0))) * (0.5 / r0_ohm)
 
 
 @njit(cache=True, error_model="numpy", inline="always")

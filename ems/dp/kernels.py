@@ -28,11 +28,15 @@ import numpy as np
 from numba import njit, prange
 
 from ems.components.battery import terminal_current
-from ems.components.interpolation import _segment, interp1_clamped
+from ems.components.interpolation import interp1_clamped
 
 INF = np.inf
 #: SOC tolerance for landing on a boundary line [-].
 BOUNDARY_TOL = 1e-12
+#: Chunks of states per stage for the parallel loop (a few per thread: balanced, and
+#: each chunk walks its states' control ranges from one to the next).
+_CHUNKS = 8
+_MAX_KEY = np.int64(0x7FFFFFFFFFFFFFFF)
 
 
 @njit(cache=True, error_model="numpy")
@@ -92,21 +96,144 @@ def next_soc(x, e, r_dis, r_chg, p, dt, bounds):
 
     NaN-free: every infeasible case returns a negative flag.
     """
-    r = r_dis if p >= 0.0 else r_chg
-    if e * e - 4.0 * r * p < 0.0:
+    xn, low, high = _landing(x, e, r_dis, r_chg, p, dt / bounds[0], bounds, -INF, INF)
+    if low:
         return -1.0
-    current = terminal_current(e, r, p)
-    if current > bounds[3] or -current > bounds[4]:
-        return -1.0
-    voltage = e - r * current
-    if voltage < bounds[5] or voltage > bounds[6]:
-        return -1.0
-    xn = x - current * dt / bounds[0]
-    if xn > bounds[2] + 1e-12:
-        return -2.0
-    if xn < bounds[1] - 1e-12:
-        return -1.0
+    if high:
+        return -2.0 if xn > bounds[2] + 1e-12 else -1.0
     return xn
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _landing(x, e, r_dis, r_chg, p, dt_c, bounds, lo_x, hi_x):
+    """Next SOC of one (state, control) pair, and which kind of limit it violates.
+
+    ``dt_c`` is the step length over the capacity [s/C]. ``low``: a limit
+    that binds at high battery power, i.e. at low APU power (peak power,
+    discharge current, minimum voltage, bottom of the SOC window or of the
+    band ``lo_x``); ``high``: one that binds at low battery power (charge
+    current, maximum voltage, top of the window or ``hi_x``). The current,
+    the voltage and the next SOC are monotone in the battery power, so the
+    pairs failing a ``low`` limit are a prefix of the controls (ordered by
+    rising APU power), those failing a ``high`` one a suffix, and the
+    feasible controls one contiguous range.
+    """
+    r = r_dis if p >= 0.0 else r_chg
+    current = terminal_current(e, r, p)
+    voltage = e - r * current
+    xn = x - current * dt_c
+    low = (e * e - 4.0 * r * p < 0.0 or current > bounds[3] or voltage < bounds[5]
+           or xn < bounds[1] - 1e-12 or xn < lo_x - BOUNDARY_TOL)
+    high = (-current > bounds[4] or voltage > bounds[6] or xn > bounds[2] + 1e-12
+            or xn > hi_x + BOUNDARY_TOL)
+    return xn, low, high
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _first_not_low(j, x, e, r_dis, r_chg, power, dt_c, bounds, lo_x, hi_x):
+    """First control (from a guess ``j``) not failing a low-power limit, and its next SOC."""
+    nu = power.size
+    xn, low, high = _landing(x, e, r_dis, r_chg, power[j], dt_c, bounds, lo_x, hi_x)
+    if low:
+        while j < nu - 1:
+            j += 1
+            xn, low, high = _landing(x, e, r_dis, r_chg, power[j], dt_c, bounds, lo_x, hi_x)
+            if not low:
+                return j, xn
+        return nu, xn
+    while j > 0:
+        xm, low, high = _landing(x, e, r_dis, r_chg, power[j - 1], dt_c, bounds, lo_x, hi_x)
+        if low:
+            break
+        j -= 1
+        xn = xm
+    return j, xn
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _last_not_high(j, x, e, r_dis, r_chg, power, dt_c, bounds, lo_x, hi_x):
+    """Last control (from a guess ``j``) not failing a high-power limit, and its next SOC."""
+    nu = power.size
+    xn, low, high = _landing(x, e, r_dis, r_chg, power[j], dt_c, bounds, lo_x, hi_x)
+    if high:
+        while j > 0:
+            j -= 1
+            xn, low, high = _landing(x, e, r_dis, r_chg, power[j], dt_c, bounds, lo_x, hi_x)
+            if not high:
+                return j, xn
+        return -1, xn
+    while j < nu - 1:
+        xm, low, high = _landing(x, e, r_dis, r_chg, power[j + 1], dt_c, bounds, lo_x, hi_x)
+        if high:
+            break
+        j += 1
+        xn = xm
+    return j, xn
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _cell(xq, edges, ncell):
+    """The grid cell c with edges[c] <= xq < edges[c + 1], clipped to the grid."""
+    c = min(max(int((xq - edges[0]) / (edges[1] - edges[0])), 0), ncell - 1)
+    while c > 0 and edges[c] > xq:
+        c -= 1
+    while c < ncell - 1 and edges[c + 1] <= xq:
+        c += 1
+    return c
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _costs_three_cells(power, fuel, cost, j0, j1, x, e, r, dt_c, lo_x, hi_x, edge1, edge2,
+                       s0, o0, s1, o1, s2, o2):
+    """cost[j] = fuel[j] + V(next SOC) for j0 <= j <= j1, all landing in three cells.
+
+    Branch-free (the cell is a select on two edges), one battery resistance
+    ``r``: the loop vectorises (AVX2: four pairs per square root).
+    """
+    for j in range(j0, j1 + 1):
+        current = terminal_current(e, r, power[j])
+        xq = min(max(x - current * dt_c, lo_x), hi_x)
+        s = s0
+        o = o0
+        if xq >= edge1:
+            s = s1
+            o = o1
+        if xq >= edge2:
+            s = s2
+            o = o2
+        cost[j] = fuel[j] + (s * xq + o)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _next_socs(power, xq_out, j0, j1, x, e, r, dt_c, lo_x, hi_x):
+    """Next SOC (clipped to the band) for j0 <= j <= j1 at one resistance; vectorises."""
+    for j in range(j0, j1 + 1):
+        current = terminal_current(e, r, power[j])
+        xq_out[j] = min(max(x - current * dt_c, lo_x), hi_x)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _first_argmin(cost, j0, j1):
+    """Smallest j0 <= j <= j1 with the least cost[j] (as ``np.argmin``); vectorises.
+
+    Float min reductions do not vectorise without fast-math (which the
+    kernels cannot have: they rely on IEEE infinities); integer ones do,
+    so the costs are compared as integers with the order-preserving map
+    of IEEE doubles (flip the magnitude bits of negative values).
+    """
+    bits = cost.view(np.int64)
+    least = _MAX_KEY
+    for j in range(j0, j1 + 1):
+        b = bits[j]
+        key = b ^ ((b >> 63) & _MAX_KEY)
+        least = key if key < least else least
+    first = j1 + 1
+    for j in range(j0, j1 + 1):
+        b = bits[j]
+        key = b ^ ((b >> 63) & _MAX_KEY)
+        at = j if key == least else j1 + 1
+        first = at if at < first else first
+    return first
 
 
 @njit(cache=True, error_model="numpy", parallel=True)
@@ -114,31 +241,40 @@ def backward_stage(v_next, lo_x, lo_v, hi_x, hi_v, grid0, dx, ocv, r_dis, r_chg,
                    apu_bad, dt, bounds, v_out, policy_out, band_lo=-INF, band_hi=INF):
     """One stage of backward induction, parallel over the SOC grid.
 
-    Exact prunings, which change the work but never the result:
+    Every feasible (state, control) pair is evaluated; what makes it fast
+    is that the evaluations are branch-free and vectorised. Exact, so the
+    NumPy reference (no structure used) gives the identical result:
 
     * states outside this stage's boundary lines (``band_lo``, ``band_hi``)
       cannot reach the final window: V = inf without evaluation, and the
-      parallel loop runs over the band only (balanced between threads);
-    * the next SOC rises with the APU power (less battery discharge), so the
-      controls landing inside the next band are one contiguous range: its
-      start is found by bisection, the scan stops past its end, and the
-      grid cell of the next SOC is tracked upward instead of searched;
-    * controls come in order of non-decreasing fuel: once the remaining
-      fuel plus the smallest cost-to-go cannot beat the best found, stop.
+      parallel loop runs over the band only, in contiguous chunks;
+    * the feasible controls of a state are one contiguous range
+      (:func:`_landing`); its ends are walked from the previous state's,
+      which are almost always the same, so the limits cost two scalar
+      evaluations per state instead of one test per pair;
+    * the controls are ordered by falling battery power, so they split into
+      a discharging and a charging run with one resistance each, and within
+      a run the reciprocal of the resistance is loop-invariant;
+    * the next SOCs of one state span a cell or two of the grid (the SOC
+      moves 1e-5..1e-4 per step): the cost-to-go's linear piece is then a
+      select, and the loop over the controls vectorises; a state whose
+      landing points span more cells takes a second, scalar pass over them;
+    * the minimum and its first index are two integer reductions.
     """
     nx = ocv.size
     nu = power.size
     ncell = nx - 1
     slope = np.empty(ncell)
     offset = np.empty(ncell)
-    vmin = cost_to_go_cells(v_next, lo_x, lo_v, hi_x, hi_v, grid0, dx, slope, offset)
+    cost_to_go_cells(v_next, lo_x, lo_v, hi_x, hi_v, grid0, dx, slope, offset)
     edges = grid0 + dx * np.arange(nx)
-    fuel_rest = np.empty(nu)
-    running = INF
+    fuel_ok = np.empty(nu)
+    split = nu              # first charging control (battery power < 0)
     for j in range(nu - 1, -1, -1):
-        if not apu_bad[j]:
-            running = min(running, fuel[j])
-        fuel_rest[j] = running
+        fuel_ok[j] = INF if apu_bad[j] else fuel[j]
+        if power[j] < 0.0:
+            split = j
+    dt_c = dt / bounds[0]
     margin = 1e-9
     i_lo = 0
     while i_lo < nx and grid0 + i_lo * dx < band_lo - margin:
@@ -150,51 +286,56 @@ def backward_stage(v_next, lo_x, lo_v, hi_x, hi_v, grid0, dx, ocv, r_dis, r_chg,
         v_out[i_hi] = INF
         policy_out[i_hi] = 0
         i_hi -= 1
-    for i in prange(i_lo, i_hi + 1):
-        x = grid0 + i * dx
-        best = INF
-        best_j = 0
-        e = ocv[i]
-        # First control whose next SOC reaches the band (bisection).
-        a = 0
-        b = nu - 1
-        xb = next_soc_unbounded(x, e, r_dis[i], r_chg[i], power[b], dt, bounds)
-        if not (xb < lo_x - BOUNDARY_TOL):
-            while b - a > 1:
-                m = (a + b) >> 1
-                xm = next_soc_unbounded(x, e, r_dis[i], r_chg[i], power[m], dt, bounds)
-                if xm < lo_x - BOUNDARY_TOL:
-                    a = m
-                else:
-                    b = m
-            xa = next_soc_unbounded(x, e, r_dis[i], r_chg[i], power[a], dt, bounds)
-            start = a if xa >= lo_x - BOUNDARY_TOL else b
-            c = -1
-            for j in range(start, nu):
-                if fuel_rest[j] + vmin >= best:
-                    break
-                if apu_bad[j]:
-                    continue
-                xn = next_soc(x, e, r_dis[i], r_chg[i], power[j], dt, bounds)
-                if xn < 0.0:
-                    if xn == -2.0:
-                        break
-                    continue
-                if xn > hi_x + BOUNDARY_TOL:
-                    break
-                if xn < lo_x - BOUNDARY_TOL:
-                    continue
-                xq = min(max(xn, lo_x), hi_x)
-                if c < 0:
-                    c = _segment(xq, edges)
-                while c < ncell - 1 and edges[c + 1] <= xq:
-                    c += 1
-                cost = fuel[j] + (slope[c] * xq + offset[c])
-                if cost < best:
-                    best = cost
-                    best_j = j
-        v_out[i] = best
-        policy_out[i] = best_j
+    count = i_hi + 1 - i_lo
+    n_chunks = min(_CHUNKS, max(count, 1))
+    for chunk in prange(n_chunks):
+        cost = np.empty(nu)
+        xq = np.empty(nu)
+        ja = 0
+        jb = nu - 1
+        for i in range(i_lo + count * chunk // n_chunks, i_lo + count * (chunk + 1) // n_chunks):
+            x = grid0 + i * dx
+            e = ocv[i]
+            rd = r_dis[i]
+            rc = r_chg[i]
+            ja, xa = _first_not_low(min(ja, nu - 1), x, e, rd, rc, power, dt_c, bounds, lo_x,
+                                    hi_x)
+            jb, xb = _last_not_high(max(jb, 0), x, e, rd, rc, power, dt_c, bounds, lo_x, hi_x)
+            if ja > jb:
+                v_out[i] = INF
+                policy_out[i] = 0
+                ja = min(ja, nu - 1)
+                jb = max(jb, 0)
+                continue
+            ca = _cell(min(max(xa, lo_x), hi_x), edges, ncell)
+            cb = _cell(min(max(xb, lo_x), hi_x), edges, ncell)
+            d_end = min(jb, split - 1)
+            c_start = max(ja, split)
+            if cb - ca <= 2:
+                c1 = min(ca + 1, ncell - 1)
+                c2 = min(ca + 2, ncell - 1)
+                # Thresholds past the last cell never switch (xq at the top edge stays in it).
+                edge1 = edges[ca + 1] if ca + 1 <= ncell - 1 else INF
+                edge2 = edges[ca + 2] if ca + 2 <= ncell - 1 else INF
+                _costs_three_cells(power, fuel_ok, cost, ja, d_end, x, e, rd, dt_c, lo_x, hi_x,
+                                   edge1, edge2, slope[ca], offset[ca], slope[c1], offset[c1],
+                                   slope[c2], offset[c2])
+                _costs_three_cells(power, fuel_ok, cost, c_start, jb, x, e, rc, dt_c, lo_x,
+                                   hi_x, edge1, edge2, slope[ca], offset[ca], slope[c1],
+                                   offset[c1], slope[c2], offset[c2])
+            else:
+                _next_socs(power, xq, ja, d_end, x, e, rd, dt_c, lo_x, hi_x)
+                _next_socs(power, xq, c_start, jb, x, e, rc, dt_c, lo_x, hi_x)
+                c = ca
+                for j in range(ja, jb + 1):
+                    q = xq[j]
+                    while c < ncell - 1 and edges[c + 1] <= q:
+                        c += 1
+                    cost[j] = fuel_ok[j] + (slope[c] * q + offset[c])
+            best_j = _first_argmin(cost, ja, jb)
+            best = cost[best_j]
+            v_out[i] = best
+            policy_out[i] = best_j if best < INF else 0
 
 
 @njit(cache=True, error_model="numpy")
@@ -218,7 +359,7 @@ def _extreme_step(x, k, side, power, dt, bounds, soc_grid_b, ocv_b, rdis_b, rchg
         current = terminal_current(e, r, p)
         if current > bounds[3] or -current > bounds[4]:
             continue
-        return x - current * dt[k] / bounds[0], j
+        return x - current * (dt[k] / bounds[0]), j
     return np.nan, -1
 
 
@@ -300,16 +441,6 @@ def boundary_lines(final_lo, final_hi, power, fuel, dt, bounds, soc_grid_b, ocv_
     return -1
 
 
-@njit(cache=True, error_model="numpy", inline="always")
-def next_soc_unbounded(x, e, r_dis, r_chg, p, dt, bounds):
-    """SOC after one step ignoring the SOC window (nan if the battery cannot deliver)."""
-    r = r_dis if p >= 0.0 else r_chg
-    if e * e - 4.0 * r * p < 0.0:
-        return np.nan
-    current = terminal_current(e, r, p)
-    return x - current * dt / bounds[0]
-
-
 # ------------------------------------------------------------- reference
 def backward_stage_numpy(v_next, lo_x, lo_v, hi_x, hi_v, grid0, dx, ocv, r_dis, r_chg, power,
                          fuel, apu_bad, dt, bounds):
@@ -324,9 +455,10 @@ def backward_stage_numpy(v_next, lo_x, lo_v, hi_x, hi_v, grid0, dx, ocv, r_dis, 
     e = ocv[:, None]
     disc = e * e - 4.0 * r * p
     with np.errstate(invalid="ignore", divide="ignore"):
-        current = (e - np.sqrt(np.maximum(disc, 0.0))) / (2.0 * r)
+        # terminal_current, vectorised (the same operations in the same order)
+        current = (e - np.sqrt(np.maximum(disc, 0.0))) * (0.5 / r)
         voltage = e - r * current
-        xn = x[:, None] - current * dt / bounds[0]
+        xn = x[:, None] - current * (dt / bounds[0])
     ok = ((disc >= 0.0) & (current <= bounds[3]) & (-current <= bounds[4])
           & (voltage >= bounds[5]) & (voltage <= bounds[6])
           & (xn >= bounds[1] - 1e-12) & (xn <= bounds[2] + 1e-12) & ~apu_bad[None, :])
