@@ -72,21 +72,25 @@ def cost_to_go_cells(v_next, lo_x, lo_v, hi_x, hi_v, grid0, dx, slope, offset):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def cell_index(f, ncell):
+    """Grid cell of a point at ``f`` = (x - grid[0]) / spacing cells from the first node.
+
+    floor(f), clipped to the grid. The cell is a function of f, not a
+    search of the nodes: at a node the cell to its left or right may be
+    chosen by round-off, and the linear pieces meet there, so this only
+    matters for the last bit; every DP kernel (and the NumPy reference)
+    uses this one rule, so they agree to that bit.
+    """
+    return min(max(int(f), 0), ncell - 1)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def cost_to_go(x, grid0, dx, ncell, slope, offset, lo_x, hi_x):
     """V_{k+1}(x) from the cells of :func:`cost_to_go_cells`; inf outside the band."""
     if x < lo_x - BOUNDARY_TOL or x > hi_x + BOUNDARY_TOL:
         return INF
     xq = min(max(x, lo_x), hi_x)
-    c = int((xq - grid0) / dx)
-    if c < 0:
-        c = 0
-    elif c > ncell - 1:
-        c = ncell - 1
-    # The same cell as the backward pass: edges[c] <= xq < edges[c + 1].
-    while c > 0 and grid0 + dx * c > xq:
-        c -= 1
-    while c < ncell - 1 and grid0 + dx * (c + 1) <= xq:
-        c += 1
+    c = cell_index((xq - grid0) * (1.0 / dx), ncell)
     return slope[c] * xq + offset[c]
 
 
@@ -172,33 +176,28 @@ def _last_not_high(j, x, e, r_dis, r_chg, power, dt_c, bounds, lo_x, hi_x):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _cell(xq, edges, ncell):
-    """The grid cell c with edges[c] <= xq < edges[c + 1], clipped to the grid."""
-    c = min(max(int((xq - edges[0]) / (edges[1] - edges[0])), 0), ncell - 1)
-    while c > 0 and edges[c] > xq:
-        c -= 1
-    while c < ncell - 1 and edges[c + 1] <= xq:
-        c += 1
-    return c
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def _costs_three_cells(power, fuel, cost, j0, j1, x, e, r, dt_c, lo_x, hi_x, edge1, edge2,
-                       s0, o0, s1, o1, s2, o2):
+def _costs_three_cells(power, fuel, cost, j0, j1, x, e, r, dt_c, lo_x, hi_x, grid0, inv_dx,
+                       f1, f2, s0, o0, s1, o1, s2, o2):
     """cost[j] = fuel[j] + V(next SOC) for j0 <= j <= j1, all landing in three cells.
 
-    Branch-free (the cell is a select on two edges), one battery resistance
+    Branch-free (the cell is a select: f >= f1 or f2, the next cells'
+    first nodes, as :func:`cell_index` decides), one battery resistance
     ``r``: the loop vectorises (AVX2: four pairs per square root).
     """
-    for j in range(j0, j1 + 1):
+    if j1 < j0:
+        return
+    # Unsigned indices: numba's wrap-around of negative indices would
+    # otherwise turn every load and store into a scalar one.
+    for j in range(np.uint64(j0), np.uint64(j1 + 1)):
         current = terminal_current(e, r, power[j])
         xq = min(max(x - current * dt_c, lo_x), hi_x)
+        f = (xq - grid0) * inv_dx
         s = s0
         o = o0
-        if xq >= edge1:
+        if f >= f1:
             s = s1
             o = o1
-        if xq >= edge2:
+        if f >= f2:
             s = s2
             o = o2
         cost[j] = fuel[j] + (s * xq + o)
@@ -207,9 +206,22 @@ def _costs_three_cells(power, fuel, cost, j0, j1, x, e, r, dt_c, lo_x, hi_x, edg
 @njit(cache=True, error_model="numpy", inline="always")
 def _next_socs(power, xq_out, j0, j1, x, e, r, dt_c, lo_x, hi_x):
     """Next SOC (clipped to the band) for j0 <= j <= j1 at one resistance; vectorises."""
-    for j in range(j0, j1 + 1):
+    if j1 < j0:
+        return
+    for j in range(np.uint64(j0), np.uint64(j1 + 1)):
         current = terminal_current(e, r, power[j])
         xq_out[j] = min(max(x - current * dt_c, lo_x), hi_x)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _costs_any_cell(xq, fuel, cost, j0, j1, grid0, inv_dx, ncell, slope, offset):
+    """cost[j] = fuel[j] + V(xq[j]) for j0 <= j <= j1, any cells (scalar loads of the pieces)."""
+    if j1 < j0:
+        return
+    for j in range(np.uint64(j0), np.uint64(j1 + 1)):
+        q = xq[j]
+        c = cell_index((q - grid0) * inv_dx, ncell)
+        cost[j] = fuel[j] + (slope[c] * q + offset[c])
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -221,17 +233,19 @@ def _first_argmin(cost, j0, j1):
     so the costs are compared as integers with the order-preserving map
     of IEEE doubles (flip the magnitude bits of negative values).
     """
+    if j1 < j0:
+        return j0
     bits = cost.view(np.int64)
     least = _MAX_KEY
-    for j in range(j0, j1 + 1):
+    for j in range(np.uint64(j0), np.uint64(j1 + 1)):
         b = bits[j]
         key = b ^ ((b >> 63) & _MAX_KEY)
         least = key if key < least else least
     first = j1 + 1
-    for j in range(j0, j1 + 1):
+    for j in range(np.uint64(j0), np.uint64(j1 + 1)):
         b = bits[j]
         key = b ^ ((b >> 63) & _MAX_KEY)
-        at = j if key == least else j1 + 1
+        at = np.int64(j) if key == least else j1 + 1
         first = at if at < first else first
     return first
 
@@ -267,7 +281,7 @@ def backward_stage(v_next, lo_x, lo_v, hi_x, hi_v, grid0, dx, ocv, r_dis, r_chg,
     slope = np.empty(ncell)
     offset = np.empty(ncell)
     cost_to_go_cells(v_next, lo_x, lo_v, hi_x, hi_v, grid0, dx, slope, offset)
-    edges = grid0 + dx * np.arange(nx)
+    inv_dx = 1.0 / dx
     fuel_ok = np.empty(nu)
     split = nu              # first charging control (battery power < 0)
     for j in range(nu - 1, -1, -1):
@@ -307,31 +321,26 @@ def backward_stage(v_next, lo_x, lo_v, hi_x, hi_v, grid0, dx, ocv, r_dis, r_chg,
                 ja = min(ja, nu - 1)
                 jb = max(jb, 0)
                 continue
-            ca = _cell(min(max(xa, lo_x), hi_x), edges, ncell)
-            cb = _cell(min(max(xb, lo_x), hi_x), edges, ncell)
+            ca = cell_index((min(max(xa, lo_x), hi_x) - grid0) * inv_dx, ncell)
+            cb = cell_index((min(max(xb, lo_x), hi_x) - grid0) * inv_dx, ncell)
             d_end = min(jb, split - 1)
             c_start = max(ja, split)
             if cb - ca <= 2:
                 c1 = min(ca + 1, ncell - 1)
                 c2 = min(ca + 2, ncell - 1)
-                # Thresholds past the last cell never switch (xq at the top edge stays in it).
-                edge1 = edges[ca + 1] if ca + 1 <= ncell - 1 else INF
-                edge2 = edges[ca + 2] if ca + 2 <= ncell - 1 else INF
+                # Thresholds past the last cell never switch (cell_index clips there).
+                f1 = ca + 1.0 if ca + 1 <= ncell - 1 else INF
+                f2 = ca + 2.0 if ca + 2 <= ncell - 1 else INF
                 _costs_three_cells(power, fuel_ok, cost, ja, d_end, x, e, rd, dt_c, lo_x, hi_x,
-                                   edge1, edge2, slope[ca], offset[ca], slope[c1], offset[c1],
-                                   slope[c2], offset[c2])
+                                   grid0, inv_dx, f1, f2, slope[ca], offset[ca], slope[c1],
+                                   offset[c1], slope[c2], offset[c2])
                 _costs_three_cells(power, fuel_ok, cost, c_start, jb, x, e, rc, dt_c, lo_x,
-                                   hi_x, edge1, edge2, slope[ca], offset[ca], slope[c1],
+                                   hi_x, grid0, inv_dx, f1, f2, slope[ca], offset[ca], slope[c1],
                                    offset[c1], slope[c2], offset[c2])
             else:
                 _next_socs(power, xq, ja, d_end, x, e, rd, dt_c, lo_x, hi_x)
                 _next_socs(power, xq, c_start, jb, x, e, rc, dt_c, lo_x, hi_x)
-                c = ca
-                for j in range(ja, jb + 1):
-                    q = xq[j]
-                    while c < ncell - 1 and edges[c + 1] <= q:
-                        c += 1
-                    cost[j] = fuel_ok[j] + (slope[c] * q + offset[c])
+                _costs_any_cell(xq, fuel_ok, cost, ja, jb, grid0, inv_dx, ncell, slope, offset)
             best_j = _first_argmin(cost, ja, jb)
             best = cost[best_j]
             v_out[i] = best
@@ -464,8 +473,8 @@ def backward_stage_numpy(v_next, lo_x, lo_v, hi_x, hi_v, grid0, dx, ocv, r_dis, 
           & (xn >= bounds[1] - 1e-12) & (xn <= bounds[2] + 1e-12) & ~apu_bad[None, :])
     inside = ok & (xn >= lo_x - BOUNDARY_TOL) & (xn <= hi_x + BOUNDARY_TOL)
     xq = np.clip(np.where(np.isfinite(xn), xn, lo_x), lo_x, hi_x)
-    edges = grid0 + dx * np.arange(nx)
-    c = np.clip(np.searchsorted(edges, xq, side="right") - 1, 0, nx - 2)
+    # cell_index, vectorised
+    c = np.clip(((xq - grid0) * (1.0 / dx)).astype(np.int64), 0, nx - 2)
     ctg = np.where(inside, slope[c] * xq + offset[c], np.inf)
     cost = np.where(ok, fuel[None, :] + ctg, np.inf)
     policy = np.argmin(cost, axis=1)
