@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from ems.errors import EmsInputError
+from ems.workers import one_numba_thread
 
 DEFAULT_MATRIX = {
     "series_phev": ("NEDC", "WLTC3b", "FTP75", "HWFET"),
@@ -257,7 +258,7 @@ def run_benchmark(matrix=None, strategies=DEFAULT_STRATEGIES, *, initial_soc=Non
             print(f"[{done}/{len(pairs)}] {v} on {c}", file=sys.stderr, flush=True)
 
     if jobs > 1:
-        with ProcessPoolExecutor(max_workers=jobs) as pool:
+        with ProcessPoolExecutor(max_workers=jobs, initializer=one_numba_thread) as pool:
             futures = [pool.submit(run_pair, v, c, strategies, initial_soc, nx, nu)
                        for v, c in pairs]
             for i, f in enumerate(futures):

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from ems.errors import EmsInputError
+from ems.workers import one_numba_thread
 
 COMPONENT_SECTIONS = ("body", "battery", "transmission", "auxiliary", "regen", "tank")
 #: Runs per batch sent to a worker.
@@ -168,7 +169,7 @@ def run_sweep(vehicle, strategy, params: dict, cycles, *, initial_soc=None, jobs
             if cluster is not None:
                 cluster.close()
     elif jobs > 1:
-        with ProcessPoolExecutor(max_workers=jobs) as pool:
+        with ProcessPoolExecutor(max_workers=jobs, initializer=one_numba_thread) as pool:
             futures = [pool.submit(run_batch, *b) for b in batches]
             for i, f in enumerate(futures):
                 results[i] = f.result()

@@ -302,9 +302,13 @@ def backward_stage(v_next, lo_x, lo_v, hi_x, hi_v, grid0, dx, ocv, r_dis, r_chg,
         i_hi -= 1
     count = i_hi + 1 - i_lo
     n_chunks = min(_CHUNKS, max(count, 1))
+    # One scratch row per chunk, allocated here: numba hoists an np.empty in
+    # the loop body out of the parallel loop, and the threads would share it.
+    costs = np.empty((n_chunks, nu))
+    socs = np.empty((n_chunks, nu))
     for chunk in prange(n_chunks):
-        cost = np.empty(nu)
-        xq = np.empty(nu)
+        cost = costs[chunk]
+        xq = socs[chunk]
         ja = 0
         jb = nu - 1
         for i in range(i_lo + count * chunk // n_chunks, i_lo + count * (chunk + 1) // n_chunks):

@@ -105,11 +105,16 @@ def _final_window(final_soc, soc0, battery, tol=FINAL_TOLERANCE) -> tuple[float,
     return window
 
 
-@njit(cache=True)
 def _backward_all(prob_power, prob_fuel, apu_bad, dt, bounds, grid0, dx, ocv, r_dis, r_chg,
                   v_final, lo_x, lo_step, hi_x, hi_step, lo_clamped, hi_clamped, policy,
                   keep_all, v_all, lo_v, hi_v):
-    """All stages; ``lo_v``/``hi_v`` hold the lines' final costs at [n] and receive the rest."""
+    """All stages; ``lo_v``/``hi_v`` hold the lines' final costs at [n] and receive the rest.
+
+    A Python loop over the stages on purpose: numba's cache mislinks a
+    parallel kernel called from another compiled function (numba issues
+    #8578 and #10128, segfaults when run from the cache), and one call per
+    stage costs a few microseconds against about 100 of work.
+    """
     n = dt.size
     v_next = v_final.copy()
     v_out = np.empty_like(v_next)
@@ -120,8 +125,7 @@ def _backward_all(prob_power, prob_fuel, apu_bad, dt, bounds, grid0, dx, ocv, r_
         backward_stage(v_next, lo_x[k + 1], lo_v[k + 1], hi_x[k + 1], hi_v[k + 1], grid0, dx,
                        ocv, r_dis, r_chg, prob_power[k], prob_fuel[k], apu_bad[k], dt[k], bounds,
                        v_out, pol, lo_x[k], hi_x[k])
-        for i in range(pol.size):
-            policy[k, i] = pol[i]
+        policy[k] = pol
         _line_costs(k, v_out, lo_step, hi_step, lo_clamped, hi_clamped, lo_v, hi_v)
         if keep_all:
             v_all[k] = v_out
@@ -140,7 +144,6 @@ def _line_costs(k, v_out, lo_step, hi_step, lo_clamped, hi_clamped, lo_v, hi_v):
     hi_v[k] = v_out[v_out.size - 1] if hi_clamped[k] else hi_step[k] + hi_v[k + 1]
 
 
-@njit(cache=True)
 def _backward_all_onoff(prob_power, prob_fuel, apu_bad, dt, bounds, grid0, dx, ocv, r_dis,
                         r_chg, v_final, lo_x, lo_step, hi_x, hi_step, lo_clamped, hi_clamped,
                         lo_final, hi_final, start_cost, stop_cost, policy_off, policy_on):
@@ -149,7 +152,8 @@ def _backward_all_onoff(prob_power, prob_fuel, apu_bad, dt, bounds, grid0, dx, o
     From either layer, control 0 leads to the off layer and any other to
     the on layer: V_off = min(B, A + start), V_on = min(B + stop, A), with B
     the best of control 0 against V_off(k+1) and A the best of the others
-    against V_on(k+1), each one call of the single-layer stage.
+    against V_on(k+1), each one call of the single-layer stage (a Python
+    loop, as in :func:`_backward_all`).
     """
     n = dt.size
     nx = v_final.size
@@ -180,22 +184,29 @@ def _backward_all_onoff(prob_power, prob_fuel, apu_bad, dt, bounds, grid0, dx, o
         backward_stage(v_off, lo_x[k + 1], lo_off_next, hi_x[k + 1], hi_off[k + 1], grid0, dx,
                        ocv, r_dis, r_chg, prob_power[k], prob_fuel[k], bad_off, dt[k], bounds,
                        b, pb, lo_x[k], hi_x[k])
-        for i in range(nx):
-            if b[i] <= a[i] + start_cost:
-                v_off[i] = b[i]
-                policy_off[k, i] = 0
-            else:
-                v_off[i] = a[i] + start_cost
-                policy_off[k, i] = pa[i]
-            if b[i] + stop_cost < a[i]:
-                v_on[i] = b[i] + stop_cost
-                policy_on[k, i] = 0
-            else:
-                v_on[i] = a[i]
-                policy_on[k, i] = pa[i]
+        _combine_layers(a, b, pa, start_cost, stop_cost, v_off, v_on, policy_off[k],
+                        policy_on[k])
         lo_on[k] = v_on[0] if lo_clamped[k] else lo_step[k] + lo_on[k + 1]
         hi_off[k] = v_off[nx - 1] if hi_clamped[k] else hi_step[k] + hi_off[k + 1]
     return v_off, v_on
+
+
+@njit(cache=True)
+def _combine_layers(a, b, pa, start_cost, stop_cost, v_off, v_on, policy_off, policy_on):
+    """The two layers' values and policies from the best "off" (b) and "on" (a, pa) moves."""
+    for i in range(a.size):
+        if b[i] <= a[i] + start_cost:
+            v_off[i] = b[i]
+            policy_off[i] = 0
+        else:
+            v_off[i] = a[i] + start_cost
+            policy_off[i] = pa[i]
+        if b[i] + stop_cost < a[i]:
+            v_on[i] = b[i] + stop_cost
+            policy_on[i] = 0
+        else:
+            v_on[i] = a[i]
+            policy_on[i] = pa[i]
 
 
 def backward(problem: DPProblem, window, *, terminal_cost=None, method="boundary",
