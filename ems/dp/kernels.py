@@ -302,8 +302,9 @@ def backward_stage(v_next, lo_x, lo_v, hi_x, hi_v, grid0, dx, ocv, r_dis, r_chg,
         i_hi -= 1
     count = i_hi + 1 - i_lo
     n_chunks = min(_CHUNKS, max(count, 1))
-    # One scratch row per chunk, allocated here: numba hoists an np.empty in
-    # the loop body out of the parallel loop, and the threads would share it.
+    # One scratch row per chunk, allocated here: numba's parallel diagnostics
+    # report an np.empty in the loop body as hoisted out of the parallel loop;
+    # explicit rows make each chunk's scratch its own.
     costs = np.empty((n_chunks, nu))
     socs = np.empty((n_chunks, nu))
     for chunk in prange(n_chunks):
