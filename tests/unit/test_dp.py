@@ -131,6 +131,47 @@ def test_bound_is_never_above_a_strategy_at_the_same_final_soc(seed, strategy, p
     assert abs(gap["dp_final_soc"] - gap["strategy_final_soc"]) < 5e-4
 
 
+@pytest.mark.parametrize("seed", range(2))
+@pytest.mark.parametrize("vehicle_name, speed_scale", [("microcab_h2ev", 1.0),
+                                                       ("han_agv", 0.5)])
+def test_certified_bound_is_never_above_a_fuel_cell_strategy(seed, vehicle_name, speed_scale):
+    """Property for the fuel-cell presets: every registered strategy that runs on them.
+
+    Their Thevenin batteries (and the AGV's step-up bypass) are outside the
+    SOC-only DP, and the two-state DP is a reference, not a certified bound
+    (docs/validation.md); the certified one is the convex program
+    (ems.convex), solved here at each strategy's own final SOC. Tolerance:
+    Clarabel's (duality gap below 1e-8) as 1e-6 relative plus 1e-9 kg, so a
+    strategy that beat it by anything physical would fail. The AGV's top
+    speed is below the random cycles' (up to 65 km/h): its cycles run at
+    half speed. A strategy that does not fit the vehicle must say so.
+    """
+    from ems.convex import solve_convex
+    from ems.simulate import run
+    from ems.strategies import REGISTRY, get_strategy
+
+    vehicle = load_vehicle(vehicle_name)
+    base = random_cycle(seed)
+    cycle = DriveCycle(base.name, base.time_s, base.speed_mps * speed_scale)
+    plant = build_plant(vehicle, cycle)
+    compared = 0
+    for name, cls in REGISTRY.items():
+        if vehicle.kind not in getattr(cls, "applies_to", ()):
+            continue
+        try:
+            result = run(plant, get_strategy(name), vehicle.initial_soc)
+        except EmsInputError as exc:
+            assert "does not support" in str(exc)
+            continue
+        if not result.feasible:
+            continue
+        bound = solve_convex(vehicle, cycle, plant=plant, initial_soc=vehicle.initial_soc,
+                             final_soc=result.kpis["final_soc"]).fuel_kg
+        assert bound <= fuel_kg(result) * (1 + 1e-6) + 1e-9, name
+        compared += 1
+    assert compared >= 8
+
+
 def test_two_state_solver_agrees_with_the_soc_only_solver():
     """On an internal-resistance battery the RC state is inert: both solvers agree.
 
