@@ -34,7 +34,7 @@ def backward_time(problem, window, implementation, repeats, **kw):
 
 def main() -> int:
     from ems import cycles
-    from ems.dp import build_problem, solve_general
+    from ems.dp import build_problem, solve, solve_general
     from ems.dp.solver import _final_window
     from ems.powertrains import build_plant
     from ems.presets import load_vehicle
@@ -60,7 +60,14 @@ def main() -> int:
 
     t_on, _ = backward_time(problem, window, "numba", 3, start_cost_kg=0.002)
     print(f"SOC x APU on/off (start cost 2 g): {t_on:.3f} s")
+    # The default solve: grid over the automatic SOC band (every point inside
+    # the boundary lines, landing points spread over many cells).
+    solve(vehicle, nedc)
+    sol = solve(vehicle, nedc)
+    print(f"default solve (band {sol.soc_band[0]:.3f}-{sol.soc_band[1]:.3f}, 1001 x 101): "
+          f"backward {sol.runtime_s:.3f} s")
     short = nedc.slice(0, 195)
+    solve_general(vehicle, short.slice(0, 20), nx=11, ny=3, nu=5, final_soc="free")  # JIT
     t0 = time.perf_counter()
     solve_general(vehicle, short, nx=101, ny=5, nu=21, final_soc="free")
     print(f"SOC x RC voltage (ECE-15, 101 x 5 x 21, full plant step): "
