@@ -17,6 +17,7 @@ import platform
 import statistics
 import sys
 import time
+from dataclasses import replace
 
 import numpy as np
 
@@ -72,6 +73,14 @@ def main() -> int:
     solve_general(vehicle, short, nx=101, ny=5, nu=21, final_soc="free")
     print(f"SOC x RC voltage (ECE-15, 101 x 5 x 21, full plant step): "
           f"{time.perf_counter() - t0:.2f} s incl. forward pass")
+    cab = load_vehicle("microcab_h2ev")
+    thermal = replace(cab, battery=replace(cab.battery, level="thermal"))
+    udc = cycles.load("UDC")
+    solve_general(thermal, udc.slice(0, 20), second="temp", nx=11, ny=3, nu=5)  # JIT
+    t0 = time.perf_counter()
+    solve_general(thermal, udc, second="temp", nx=101, ny=5, nu=21)
+    print(f"SOC x battery temperature (microcab_h2ev electro-thermal, UDC, 101 x 5 x 21): "
+          f"{time.perf_counter() - t0:.2f} s incl. pilot and forward pass")
 
     if quick:
         return 0
