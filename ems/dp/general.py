@@ -26,7 +26,7 @@ import time
 from dataclasses import replace
 
 import numpy as np
-from numba import njit, prange
+from numba import get_num_threads, njit, prange
 
 from ems.components.fuel_cell import H2_LHV_J_PER_KG
 from ems.cycles import DriveCycle, load as load_cycle
@@ -36,6 +36,7 @@ from ems.powertrains.plant import N_SIGNALS, N_STATE, S_FUEL, build_plant, plant
 from ems.simulate import resolve_vehicle, run
 
 SECOND_STATES = {"v_rc": 1, "temp": 2}
+KERNELS = ("fast", "reference")
 #: Cost of an infeasible step or final state [kg]; totals above INFEASIBLE_KG are infeasible.
 PENALTY_KG = 1.0e4
 INFEASIBLE_KG = 1.0e3
@@ -112,6 +113,103 @@ def _stage(v_next, soc_grid, y_grid, second, base_state, controls, p_bus, dt, pa
                 arg = c
         v_out[i, j] = best
         policy_out[i, j] = arg
+
+
+@njit(cache=True, error_model="numpy", parallel=True)
+def _stage_fast(v_next, soc_grid, y_grid, second, base_state, controls, p_bus, dt, pack, offs,
+                shp, dc, final, v_out, policy_out, n_blocks):
+    """:func:`_stage` with the same arithmetic per pair, fewer repeats of it.
+
+    The states are split into ``n_blocks`` contiguous blocks, each with its
+    scratch arrays allocated once (not per state), and the plant step gets
+    a four-row ``work``: the tied fuel-cell point of a bypassed step-up
+    converter depends on the state and the demand, not on the control, so
+    it is found once per state instead of once per (state, control) pair.
+    Every pair still runs the whole ``plant_step``; the values and the
+    policy are those of :func:`_stage`, bit for bit.
+    """
+    nx = soc_grid.size
+    ny = y_grid.size
+    total = nx * ny
+    x0, dx = soc_grid[0], soc_grid[1] - soc_grid[0]
+    y0, dy = y_grid[0], y_grid[1] - y_grid[0]
+    for b in prange(n_blocks):
+        sig = np.empty(N_SIGNALS)
+        xn = np.empty(N_STATE)
+        work = np.empty((4, 8))
+        work[2, :] = np.nan
+        x = base_state.copy()
+        u = np.zeros(3)
+        for flat in range(b * total // n_blocks, (b + 1) * total // n_blocks):
+            i = flat // ny
+            j = flat % ny
+            x[0] = soc_grid[i]
+            x[second] = y_grid[j]
+            best = np.inf
+            arg = 0
+            for c in range(controls.size):
+                u[0] = 1.0 if controls[c] > 0.0 else 0.0
+                u[1] = controls[c]
+                cost = _evaluate(x, u, p_bus, dt, pack, offs, shp, dc, v_next, second, x0, dx,
+                                 y0, dy, sig, xn, work, final)
+                if cost < best:
+                    best = cost
+                    arg = c
+            v_out[i, j] = best
+            policy_out[i, j] = arg
+
+
+@njit(cache=True, error_model="numpy")
+def _forward_controls(x0_state, v_all, soc_grid, y_grid, second, controls, p_bus, dt, pack, offs,
+                      shp, dc, finals):
+    """The forward pass of :class:`_Reminimiser`, compiled: the APU power of every step [W].
+
+    From ``x0_state``, at every step the control minimising stage cost +
+    V_{k+1} at the true state (first minimum in control order, as the
+    Python pass), then the plant step to the next state.
+    """
+    n = p_bus.size
+    out = np.empty(n)
+    sig = np.empty(N_SIGNALS)
+    xn = np.empty(N_STATE)
+    work = np.empty((4, 8))
+    work[2, :] = np.nan
+    x = x0_state.copy()
+    u = np.zeros(3)
+    g, y = soc_grid, y_grid
+    for k in range(n):
+        best = np.inf
+        arg = 0.0
+        for c in range(controls.size):
+            u[0] = 1.0 if controls[c] > 0.0 else 0.0
+            u[1] = controls[c]
+            cost = _evaluate(x, u, p_bus[k], dt[k], pack, offs, shp, dc, v_all[k + 1], second,
+                             g[0], g[1] - g[0], y[0], y[1] - y[0], sig, xn, work, finals[k])
+            if cost < best:
+                best = cost
+                arg = controls[c]
+        out[k] = arg
+        u[0] = 1.0 if arg > 0.0 else 0.0
+        u[1] = arg
+        plant_step(x, u, p_bus[k], dt[k], pack, offs, shp, dc, sig, xn, work)
+        x[:] = xn
+    return out
+
+
+class _Replay:
+    """Replays the APU powers of :func:`_forward_controls` through the simulator."""
+
+    name = "dp_general"
+
+    def __init__(self, power_w):
+        self.power_w = power_w
+
+    def reset(self, plant, initial_soc):
+        pass
+
+    def step(self, obs):
+        p = float(self.power_w[obs.k])
+        return np.array([1.0 if p > 0 else 0.0, p, 0.0])
 
 
 class _Reminimiser:
@@ -196,7 +294,8 @@ def _exact_penalty_kg_per_soc(vehicle) -> float:
 
 def solve_general(vehicle, cycle, *, nx=201, ny=3, nu=21, second="v_rc", second_range=None,
                   soc_range="auto", final_soc="initial", initial_soc=None,
-                  final_tolerance=FINAL_TOLERANCE, terminal_cost=None) -> DPSolution:
+                  final_tolerance=FINAL_TOLERANCE, terminal_cost=None,
+                  kernel="fast") -> DPSolution:
     """DP bound over SOC x a second continuous state with the full plant step.
 
     Parameters
@@ -223,9 +322,18 @@ def solve_general(vehicle, cycle, *, nx=201, ny=3, nu=21, second="v_rc", second_
         window.
     final_soc, initial_soc, final_tolerance, terminal_cost :
         As :func:`ems.dp.solve`.
+    kernel : {"fast", "reference"}
+        ``"fast"`` (default): the bypassed fuel-cell point found once per
+        state and step, scratch arrays per block of states, a compiled
+        forward pass; ``"reference"``: one independent plant step per pair
+        and the forward pass in Python. Both compute the same values,
+        policy and trajectory (tested); the reference is kept to check it.
     """
     vehicle = resolve_vehicle(vehicle)
     cycle = cycle if isinstance(cycle, DriveCycle) else load_cycle(cycle)
+    if kernel not in KERNELS:
+        raise EmsInputError(f"kernel must be one of {', '.join(KERNELS)}, got {kernel!r}",
+                            parameter="kernel")
     if second not in SECOND_STATES:
         raise EmsInputError(f"second state must be one of {', '.join(SECOND_STATES)}, got "
                             f"{second!r}", parameter="second")
@@ -279,10 +387,18 @@ def solve_general(vehicle, cycle, *, nx=201, ny=3, nu=21, second="v_rc", second_
     final = np.array([0.0 if terminal_cost is not None else 1.0, window[0], window[1],
                       _exact_penalty_kg_per_soc(vehicle)])
     finals = [final if k == n - 1 else _NOT_FINAL for k in range(n)]
+    # A few blocks per thread balance the load; their count does not change the result.
+    n_blocks = min(4 * get_num_threads(), nx * ny)
     t0 = time.perf_counter()
     for k in range(n - 1, -1, -1):
-        _stage(v_all[k + 1], soc_grid, y_grid, axis, base, controls, float(d.bus_power_w[k]),
-               float(d.dt_s[k]), *plant.arrays, finals[k], v_all[k], policy[k])
+        if kernel == "fast":
+            _stage_fast(v_all[k + 1], soc_grid, y_grid, axis, base, controls,
+                        float(d.bus_power_w[k]), float(d.dt_s[k]), *plant.arrays, finals[k],
+                        v_all[k], policy[k], n_blocks)
+        else:
+            _stage(v_all[k + 1], soc_grid, y_grid, axis, base, controls,
+                   float(d.bus_power_w[k]), float(d.dt_s[k]), *plant.arrays, finals[k],
+                   v_all[k], policy[k])
         if not (v_all[k] < INFEASIBLE_KG).any():
             raise EmsInputError(f"no trajectory meets the final SOC window {window}: the set of "
                                 f"states that reach it is empty from step {k + 1} "
@@ -295,7 +411,14 @@ def solve_general(vehicle, cycle, *, nx=201, ny=3, nu=21, second="v_rc", second_
     if not bound < INFEASIBLE_KG:
         raise EmsInputError(f"the initial state (SOC {soc0}) cannot reach the final window "
                             f"{window} on this grid", parameter="initial_soc")
-    result = run(plant, _Reminimiser(plant, v_all, soc_grid, y_grid, axis, controls, finals),
-                 soc0, loop="python")
+    if kernel == "fast":
+        power_w = _forward_controls(base, v_all, soc_grid, y_grid, axis, controls,
+                                    np.ascontiguousarray(d.bus_power_w, dtype=float),
+                                    np.ascontiguousarray(d.dt_s, dtype=float), *plant.arrays,
+                                    np.array(finals))
+        supervisor = _Replay(power_w)
+    else:
+        supervisor = _Reminimiser(plant, v_all, soc_grid, y_grid, axis, controls, finals)
+    result = run(plant, supervisor, soc0, loop="python")
     return DPSolution(bound, result, window, runtime, (nx, ny, nu), "exact-penalty", policy,
                       v_all, (float(soc_grid[0]), float(soc_grid[-1])))

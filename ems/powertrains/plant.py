@@ -164,9 +164,13 @@ def plant_step(x, u, p_bus, dt, pack, offs, shp, dc, sig, x_next, work=None):
         Receives the signals of the step.
     x_next : ndarray (4,)
         Receives the state at the end of the step.
-    work : ndarray (2, 8), optional
+    work : ndarray (2, 8) or (4, 8), optional
         Scratch space reused across steps by the compiled loops (allocating
-        it on every step cost more than the physics).
+        it on every step cost more than the physics). With four rows, rows
+        2-3 memoise the tied (bypassed) fuel-cell point of the last state
+        and demand it was found for, so that calls that differ only in the
+        control (a DP stage) solve it once; fill row 2 with NaN before the
+        first call, and use such a ``work`` with one plant only.
     """
     kind = int(dc[0])
     mode = int(u[0])
@@ -215,9 +219,21 @@ def plant_step(x, u, p_bus, dt, pack, offs, shp, dc, sig, x_next, work=None):
         # No converter, or a step-up converter bypassed: the stack is tied
         # to the battery.
         fs = _v(pack, offs, _FC + 7)
-        i_dens, net, bcode = bypass_operating_point(
-            p_bus, x[0], x[1], x[2], dt, b0, b1, b2, b3, b4, _v(pack, offs, _FC + 5),
-            _v(pack, offs, _FC + 6), fs[0], fs[1], fs[2], fs[3], bout)
+        if work.shape[0] >= 4 and work[2, 0] == p_bus and work[2, 1] == x[0] and \
+                work[2, 2] == x[1] and work[2, 3] == x[2] and work[2, 4] == dt:
+            # The tied point depends on the state and the demand only, not on
+            # the control: a DP stage finds it once per state.
+            i_dens, net, bcode = work[2, 5], work[2, 6], int(work[2, 7])
+            bout[:] = work[3]
+        else:
+            i_dens, net, bcode = bypass_operating_point(
+                p_bus, x[0], x[1], x[2], dt, b0, b1, b2, b3, b4, _v(pack, offs, _FC + 5),
+                _v(pack, offs, _FC + 6), fs[0], fs[1], fs[2], fs[3], bout)
+            if work.shape[0] >= 4:
+                work[2, 0], work[2, 1], work[2, 2], work[2, 3], work[2, 4] = p_bus, x[0], x[1], \
+                    x[2], dt
+                work[2, 5], work[2, 6], work[2, 7] = i_dens, net, bcode
+                work[3] = bout
         bypass = 1.0
         p_apu = net
         bus_in = net
