@@ -1,0 +1,83 @@
+"""The two-state DP (SOC x RC voltage): the fast kernel against its reference."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from ems import cycles
+from ems.components.converter import DcDcConverter
+from ems.dp import solve_general
+from ems.dp.gap import fuel_kg
+from ems.errors import EmsInputError
+from ems.powertrains import build_plant
+from ems.powertrains.plant import N_SIGNALS, N_STATE, S_BYPASS, plant_step
+from ems.presets import load_vehicle
+
+AGV = load_vehicle("han_agv")
+
+
+@pytest.mark.parametrize("dcdc", [None, DcDcConverter(present=False)],
+                         ids=["step-up with bypass", "no converter"])
+def test_memo_of_the_tied_point_changes_no_bit_of_the_step(dcdc):
+    """A four-row ``work`` (the DP's) gives the plant step of a fresh ``work``, bit for bit.
+
+    All controls of a state in a row, as a DP stage visits them, so that the
+    memo is hit and missed; both tied and converted steps must occur for
+    the check to mean anything.
+    """
+    vehicle = AGV if dcdc is None else replace(AGV, dcdc=dcdc)
+    plant = build_plant(vehicle, cycles.load("AGV"))
+    memo = np.empty((4, 8))
+    memo[2] = np.nan
+    seen = set()
+    # Consecutive visits differ in one coordinate of the state (SOC, RC voltage)
+    # at the same demand, or in the demand alone: a memo keyed too loosely fails.
+    states = ((0.72, 0.0), (0.8, 0.0), (0.8, 0.5), (0.8, -0.5), (0.86, -0.5))
+    steps = (40, 400, 1500)
+    visits = [(k, s) for k in steps for s in states] + [(k, s) for s in states for k in steps]
+    for k, (soc, v_rc) in visits:
+        x = plant.initial_state(soc, v_rc_v=v_rc)
+        p_bus, dt = float(plant.demand.bus_power_w[k]), float(plant.demand.dt_s[k])
+        for power in np.linspace(0.0, plant.apu_max_power_w, 11):
+            u = np.array([1.0 if power > 0 else 0.0, power, 0.0])
+            sig, xn = np.empty(N_SIGNALS), np.empty(N_STATE)
+            sig_m, xn_m = np.empty(N_SIGNALS), np.empty(N_STATE)
+            code = plant_step(x, u, p_bus, dt, *plant.arrays, sig, xn)
+            code_m = plant_step(x, u, p_bus, dt, *plant.arrays, sig_m, xn_m, memo)
+            assert code_m == code
+            assert np.array_equal(sig_m, sig) and np.array_equal(xn_m, xn)
+            seen.add(sig[S_BYPASS])
+    assert seen == {0.0, 1.0}
+
+
+@pytest.mark.parametrize("vehicle, cycle, span_s", [
+    ("han_agv", "AGV", 150.0),            # step-up converter, bypassed on part of the steps
+    ("microcab_h2ev", "ECE15", 120.0),    # ideal converter, Thevenin battery
+])
+def test_fast_kernel_computes_what_the_reference_computes(vehicle, cycle, span_s):
+    """Same value function, policy, bound and re-simulated trajectory (to 1e-12).
+
+    The fast kernel only reorganises the work (the tied point once per
+    state, scratch per block of states, a compiled forward pass); every
+    pair still runs the plant step, so the numbers agree to round-off
+    (in practice bit for bit). A coarse grid keeps the reference quick.
+    """
+    short = cycles.load(cycle).slice(0, span_s)
+    options = dict(nx=41, ny=3, nu=11, final_soc="initial")
+    fast = solve_general(vehicle, short, kernel="fast", **options)
+    ref = solve_general(vehicle, short, kernel="reference", **options)
+    np.testing.assert_allclose(fast.cost_to_go, ref.cost_to_go, rtol=1e-12, atol=0.0)
+    assert np.array_equal(fast.policy, ref.policy)
+    assert fast.bound_kg == pytest.approx(ref.bound_kg, rel=1e-12)
+    assert fuel_kg(fast.result) == pytest.approx(fuel_kg(ref.result), rel=1e-12)
+    np.testing.assert_allclose(fast.result.state, ref.result.state, rtol=1e-12, atol=0.0)
+    assert np.array_equal(fast.result.codes, ref.result.codes)
+    if vehicle == "han_agv":
+        tied = fast.result.signals["dcdc_bypass"][fast.result.signals["apu_on"] > 0]
+        assert 0 < tied.sum() < tied.size
+
+
+def test_unknown_kernel_is_an_input_error():
+    with pytest.raises(EmsInputError, match="kernel must be one of fast, reference"):
+        solve_general("han_agv", cycles.load("AGV").slice(0, 20), kernel="quick")
