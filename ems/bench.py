@@ -36,8 +36,9 @@ DEFAULT_MATRIX = {
     "microcab_h2ev": ("8xUDC", "ARTEMIS_URBAN"),
     "han_agv": ("AGV",),
 }
-#: Longest cycle [steps] on which the two-state DP is re-solved at each strategy's final SOC.
-TWO_STATE_GAP_MAX_STEPS = 2000
+#: Longest cycle [steps] on which the two-state DP is re-solved at each strategy's final SOC
+#: (all default cycles; the AGV's 2269 steps take about 10 s per solve).
+TWO_STATE_GAP_MAX_STEPS = 4000
 DEFAULT_STRATEGIES = ("thermostatic", "soc_band", "power_follower", "ecms", "aecms",
                       "fixed_power", "microcab", "load_follower", "mpc", "mpc_causal", "mpc_qp")
 
@@ -120,7 +121,7 @@ def run_pair(vehicle_name, cycle_name, strategies, initial_soc=None, nx=1001, nu
     # Otherwise (Thevenin battery, step-up bypass): the two-state DP, SOC x RC voltage.
     two_state = not dp_ok and vehicle.has_apu and vehicle.battery.level == "thevenin"
     # One two-state solve per strategy (its gap at equal final SOC) only on cycles up to
-    # TWO_STATE_GAP_MAX_STEPS steps (a few seconds each); longer ones get the
+    # TWO_STATE_GAP_MAX_STEPS steps (at most about 20 s each); longer ones get the
     # charge-sustaining row alone. A size rule, not a time one: the table stays reproducible.
     per_strategy_dp = dp_ok or (two_state and plant.demand.n_steps <= TWO_STATE_GAP_MAX_STEPS)
 
@@ -236,6 +237,20 @@ def _convex_row(base, vehicle, plant, soc0, rows):
                       f"{cert['duality_gap']:.0e}"}
 
 
+def _share_cores(jobs):
+    """In a worker: numba threads for its share of the cores (no oversubscription).
+
+    The parallel DP stages are launched once per step; with more threads than
+    cores their barriers wait for descheduled threads. The results do not
+    depend on the thread count (every grid state is computed on its own).
+    """
+    import os
+
+    import numba
+    numba.set_num_threads(max(1, min(numba.config.NUMBA_NUM_THREADS,
+                                     (os.cpu_count() or 1) // jobs)))
+
+
 def run_benchmark(matrix=None, strategies=DEFAULT_STRATEGIES, *, initial_soc=None, jobs=1,
                   nx=1001, nu=101, progress=True):
     """Rows of the benchmark, in a fixed order (reproducible whatever ``jobs`` is)."""
@@ -257,7 +272,8 @@ def run_benchmark(matrix=None, strategies=DEFAULT_STRATEGIES, *, initial_soc=Non
             print(f"[{done}/{len(pairs)}] {v} on {c}", file=sys.stderr, flush=True)
 
     if jobs > 1:
-        with ProcessPoolExecutor(max_workers=jobs) as pool:
+        with ProcessPoolExecutor(max_workers=jobs, initializer=_share_cores,
+                                 initargs=(jobs,)) as pool:
             futures = [pool.submit(run_pair, v, c, strategies, initial_soc, nx, nu)
                        for v, c in pairs]
             for i, f in enumerate(futures):

@@ -39,3 +39,26 @@ def test_bench_table_files_and_gaps(tmp_path, capsys):
 def test_bench_rejects_unknown_strategy(tmp_path, capsys):
     assert main(["bench", "--strategies", "ecmss", "--out", str(tmp_path)]) == 2
     assert "unknown strategies ecmss" in capsys.readouterr().err
+
+
+def test_every_default_two_state_cycle_gets_per_strategy_gaps():
+    """The size rule covers the default matrix: han_agv on AGV gets gaps at equal final SOC."""
+    from ems import cycles
+    from ems.bench import DEFAULT_MATRIX, TWO_STATE_GAP_MAX_STEPS
+    from ems.presets import load_vehicle
+    two_state = [(v, c) for v, cs in DEFAULT_MATRIX.items() for c in cs
+                 if load_vehicle(v).battery.level == "thevenin" and load_vehicle(v).has_apu]
+    assert ("han_agv", "AGV") in two_state
+    for _, c in two_state:
+        assert cycles.load(c).time_s.size - 1 <= TWO_STATE_GAP_MAX_STEPS
+
+
+def test_cycles_beyond_the_size_rule_get_the_charge_sustaining_row_only(monkeypatch):
+    import ems.bench
+    monkeypatch.setattr(ems.bench, "TWO_STATE_GAP_MAX_STEPS", 100)
+    rows = {r["strategy"].split(" ")[0].rstrip(","): r
+            for r in ems.bench.run_pair("microcab_h2ev", "ECE15", ("load_follower",))}
+    assert rows["load_follower"].get("gap_percent") is None
+    assert "no gap" in rows["load_follower"]["status"] and "100 steps" in \
+        rows["load_follower"]["status"]
+    assert rows["DP"]["status"] == "ok"
