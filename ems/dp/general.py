@@ -16,8 +16,13 @@ the true state with the stored cost-to-go, so the reported trajectory is
 the plant's.
 
 It is slower than the SOC-only kernel (one full plant step per pair, about
-0.4 us, 2 us with the step-up bypass), and its backward value is a
-reference rather than a certified bound (``docs/validation.md``).
+0.4 us), and its backward value is a reference rather than a certified bound
+(``docs/validation.md``). With a bypassed step-up converter the tied stack
+point (a bisection, 60 battery steps) depends on the state and not on the
+control, so the default ``kernel="fast"`` finds it once per state and step
+instead of once per pair, through a memo in the plant step's scratch array
+(the AGV: about 10 times faster than one independent plant step per pair,
+``kernel="reference"``, with the same numbers; ``benchmarks/bench_general_dp.py``).
 """
 
 from __future__ import annotations
