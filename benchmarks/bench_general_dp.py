@@ -63,8 +63,9 @@ def main() -> int:
         n = fast.policy.shape[0]
         nx, ny, nu = fast.grid
         pairs = n * nx * ny * nu
-        print(f"\n{vehicle} on {cycle.name}: {n} steps x {nx} x {ny} x {nu} = "
-              f"{pairs / 1e6:.1f} M (state, control) pairs")
+        label = f"{vehicle} on {name}" + (" (first 600 s)" if quick else "")
+        print(f"\n{label}: {n} steps x {nx} x {ny} x {nu} = {pairs / 1e6:.1f} M "
+              "(state, control) pairs")
         print(f"  fast kernel     : solve {t_fast:7.2f} s, backward {b_fast:7.2f} s "
               f"({b_fast / pairs * 1e9:5.0f} ns per pair)")
         print(f"  reference kernel: solve {t_ref:7.2f} s, backward {b_ref:7.2f} s "

@@ -31,7 +31,7 @@ import time
 from dataclasses import replace
 
 import numpy as np
-from numba import get_num_threads, njit, prange
+from numba import get_num_threads, njit, prange, set_num_threads
 
 from ems.components.fuel_cell import H2_LHV_J_PER_KG
 from ems.cycles import DriveCycle, load as load_cycle
@@ -265,6 +265,12 @@ def _rint_surrogate(vehicle):
 def _pilot_band(vehicle, cycle, window, soc0):
     """SOC band around the optimum of the R0 + R1 surrogate, with a margin."""
     b = vehicle.battery
+    # One thread: a stage of 201 x 51 pairs is shorter than the barrier of a
+    # parallel launch, and on a loaded machine that barrier waits for a
+    # descheduled thread at every step (AGV, shared machine: 16-22 s on two
+    # threads, 0.2 s on one). The thread count does not change the result.
+    threads = get_num_threads()
+    set_num_threads(1)
     try:
         pilot = solve(_rint_surrogate(vehicle), cycle, nx=201, nu=51, final_soc=window,
                       initial_soc=soc0, soc_band="battery")
@@ -272,6 +278,8 @@ def _pilot_band(vehicle, cycle, window, soc0):
         lo, hi = min(float(soc.min()), window[0], soc0), max(float(soc.max()), window[1], soc0)
     except EmsInputError:
         return b.soc_min, b.soc_max
+    finally:
+        set_num_threads(threads)
     margin = max(0.5 * (hi - lo), BAND_MIN_MARGIN)
     return max(lo - margin, b.soc_min), min(hi + margin, b.soc_max)
 
