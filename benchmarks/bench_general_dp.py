@@ -10,7 +10,10 @@ re-simulation) and the backward pass alone, after JIT warm-up (compilation
 excluded; ``cache=True``); the fast kernel is the median of repeats, the
 reference (one independent plant step per pair, Python forward pass) runs
 once in the same process. Both must return the same policy, bound and
-re-simulated fuel.
+re-simulated fuel. Then both kernels on one thread on the first 300 s: a
+ratio of the work saved that a loaded machine distorts less (the parallel
+stages are launched once per step and wait at their barrier for a
+descheduled thread).
 
 Run: ``python benchmarks/bench_general_dp.py [--quick]`` (``--quick``: the
 first 600 s of each cycle).
@@ -40,6 +43,8 @@ def timed(vehicle, cycle, kernel, repeats):
 
 
 def main() -> int:
+    from numba import get_num_threads, set_num_threads
+
     from ems import cycles
     from ems.dp import solve_general
     from ems.dp.gap import fuel_kg
@@ -75,6 +80,18 @@ def main() -> int:
         print(f"  agreement       : bound {fast.bound_kg * 1e3:.6f} g (rel. diff {d_bound:.0e}), "
               f"re-simulated {fuel_kg(fast.result) * 1e3:.6f} g (rel. diff {d_fuel:.0e}), "
               "same policy")
+        # On one thread the ratio is the work saved, whatever the other cores do
+        # (a loaded machine stalls the parallel stages at their barriers).
+        piece = cycle.slice(0, 300.0)
+        threads = get_num_threads()
+        set_num_threads(1)
+        try:
+            _, b1_fast, _ = timed(vehicle, piece, "fast", 1)
+            _, b1_ref, _ = timed(vehicle, piece, "reference", 1)
+        finally:
+            set_num_threads(threads)
+        print(f"  one thread, first 300 s: backward fast {b1_fast:6.2f} s, reference "
+              f"{b1_ref:6.2f} s, speed-up {b1_ref / b1_fast:5.1f} x")
     return 0
 
 
