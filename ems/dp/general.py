@@ -21,8 +21,8 @@ It is slower than the SOC-only kernel (one full plant step per pair, about
 point (a bisection, 60 battery steps) depends on the state and not on the
 control, so the default ``kernel="fast"`` finds it once per state and step
 instead of once per pair, through a memo in the plant step's scratch array
-(the AGV: about 10 times faster than one independent plant step per pair,
-``kernel="reference"``, with the same numbers; ``benchmarks/bench_general_dp.py``).
+(the AGV: about 5 times less work than one independent plant step per pair,
+``kernel="reference"``, for the same numbers; ``benchmarks/bench_general_dp.py``).
 """
 
 from __future__ import annotations
