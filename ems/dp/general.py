@@ -80,12 +80,18 @@ def _evaluate(x, u, p_bus, dt, pack, offs, shp, dc, v_next, second, x0, dx, y0, 
     interpolated one (a window narrower than a cell is not smeared).
     """
     code = plant_step(x, u, p_bus, dt, pack, offs, shp, dc, sig, xn, work)
+    return _pair_cost(code, sig[S_FUEL], xn[0], xn[second], dt, v_next, x0, dx, y0, dy, final)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _pair_cost(code, fuel_kg_s, soc_next, y_next, dt, v_next, x0, dx, y0, dy, final):
+    """The cost of :func:`_evaluate` from what its plant step returned."""
     if code != 0:
         return PENALTY_KG
     if final[0] > 0.5:
-        outside = max(final[1] - xn[0], xn[0] - final[2], 0.0)
-        return min(sig[S_FUEL] * dt + final[3] * outside, PENALTY_KG)
-    return min(sig[S_FUEL] * dt + _bilinear(v_next, xn[0], xn[second], x0, dx, y0, dy),
+        outside = max(final[1] - soc_next, soc_next - final[2], 0.0)
+        return min(fuel_kg_s * dt + final[3] * outside, PENALTY_KG)
+    return min(fuel_kg_s * dt + _bilinear(v_next, soc_next, y_next, x0, dx, y0, dy),
                PENALTY_KG)
 
 
@@ -122,7 +128,7 @@ def _stage(v_next, soc_grid, y_grid, second, base_state, controls, p_bus, dt, pa
 
 @njit(cache=True, error_model="numpy", parallel=True)
 def _stage_fast(v_next, soc_grid, y_grid, second, base_state, controls, p_bus, dt, pack, offs,
-                shp, dc, final, v_out, policy_out, n_blocks):
+                shp, dc, final, v_out, policy_out, n_blocks, steps, codes, reuse):
     """:func:`_stage` with the same arithmetic per pair, fewer repeats of it.
 
     The states are split into ``n_blocks`` contiguous blocks, each with its
@@ -130,7 +136,11 @@ def _stage_fast(v_next, soc_grid, y_grid, second, base_state, controls, p_bus, d
     a four-row ``work``: the tied fuel-cell point of a bypassed step-up
     converter depends on the state and the demand, not on the control, so
     it is found once per state instead of once per (state, control) pair.
-    Every pair still runs the whole ``plant_step``; the values and the
+    The plant step of a pair depends on the step only through the demand:
+    ``steps[flat, c]`` (fuel rate, next SOC, next second state) and
+    ``codes[flat, c]`` keep what it returned, and with ``reuse`` (the same
+    bus power and step length as the stage that filled them) they stand in
+    for it; only the cost-to-go is interpolated anew. The values and the
     policy are those of :func:`_stage`, bit for bit.
     """
     nx = soc_grid.size
@@ -153,10 +163,16 @@ def _stage_fast(v_next, soc_grid, y_grid, second, base_state, controls, p_bus, d
             best = np.inf
             arg = 0
             for c in range(controls.size):
-                u[0] = 1.0 if controls[c] > 0.0 else 0.0
-                u[1] = controls[c]
-                cost = _evaluate(x, u, p_bus, dt, pack, offs, shp, dc, v_next, second, x0, dx,
-                                 y0, dy, sig, xn, work, final)
+                if not reuse:
+                    u[0] = 1.0 if controls[c] > 0.0 else 0.0
+                    u[1] = controls[c]
+                    codes[flat, c] = plant_step(x, u, p_bus, dt, pack, offs, shp, dc, sig, xn,
+                                                work)
+                    steps[flat, c, 0] = sig[S_FUEL]
+                    steps[flat, c, 1] = xn[0]
+                    steps[flat, c, 2] = xn[second]
+                cost = _pair_cost(codes[flat, c], steps[flat, c, 0], steps[flat, c, 1],
+                                  steps[flat, c, 2], dt, v_next, x0, dx, y0, dy, final)
                 if cost < best:
                     best = cost
                     arg = c
@@ -402,12 +418,19 @@ def solve_general(vehicle, cycle, *, nx=201, ny=3, nu=21, second="v_rc", second_
     finals = [final if k == n - 1 else _NOT_FINAL for k in range(n)]
     # A few blocks per thread balance the load; their count does not change the result.
     n_blocks = min(4 * get_num_threads(), nx * ny)
+    steps = np.empty((nx * ny, controls.size, 3))
+    codes = np.empty((nx * ny, controls.size), dtype=np.int64)
+    filled_for = None
     t0 = time.perf_counter()
     for k in range(n - 1, -1, -1):
         if kernel == "fast":
-            _stage_fast(v_all[k + 1], soc_grid, y_grid, axis, base, controls,
-                        float(d.bus_power_w[k]), float(d.dt_s[k]), *plant.arrays, finals[k],
-                        v_all[k], policy[k], n_blocks)
+            # Cycles hold their demand for many steps (the AGV's for 90 % of them):
+            # the same bus power and step length give the same plant steps.
+            demand = (float(d.bus_power_w[k]), float(d.dt_s[k]))
+            _stage_fast(v_all[k + 1], soc_grid, y_grid, axis, base, controls, demand[0],
+                        demand[1], *plant.arrays, finals[k], v_all[k], policy[k], n_blocks,
+                        steps, codes, demand == filled_for)
+            filled_for = demand
         else:
             _stage(v_all[k + 1], soc_grid, y_grid, axis, base, controls,
                    float(d.bus_power_w[k]), float(d.dt_s[k]), *plant.arrays, finals[k],

@@ -59,11 +59,15 @@ def test_fast_kernel_computes_what_the_reference_computes(vehicle, cycle, span_s
     """Same value function, policy, bound and re-simulated trajectory (to 1e-12).
 
     The fast kernel only reorganises the work (the tied point once per
-    state, scratch per block of states, a compiled forward pass); every
-    pair still runs the plant step, so the numbers agree to round-off
-    (in practice bit for bit). A coarse grid keeps the reference quick.
+    state, the plant steps of a stage reused while the demand holds,
+    scratch per block of states, a compiled forward pass), so the numbers
+    agree to round-off (in practice bit for bit). A coarse grid keeps the
+    reference quick.
     """
     short = cycles.load(cycle).slice(0, span_s)
+    demand = build_plant(load_vehicle(vehicle), short).demand.bus_power_w
+    # Both paths of the fast stage run: new demands, and demands held from the step before.
+    assert 0 < np.count_nonzero(demand[1:] == demand[:-1]) < demand.size - 1
     options = dict(nx=41, ny=3, nu=11, final_soc="initial")
     fast = solve_general(vehicle, short, kernel="fast", **options)
     ref = solve_general(vehicle, short, kernel="reference", **options)
