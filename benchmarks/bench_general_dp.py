@@ -4,7 +4,10 @@ Problems: ``han_agv`` on its AGV cycle (2269 steps; fuel cell behind a
 step-up converter that is bypassed on part of the pairs, where the stack
 is tied to the battery and its operating point is found by bisection) and
 ``microcab_h2ev`` on 8 x UDC (1560 steps; ideal converter), both at the
-default 201 x 3 x 21 grid, charge sustaining. Figures: whole
+default 201 x 3 x 21 grid, charge sustaining. The fast kernel finds the
+tied point once per state and step and reuses a stage's plant steps while
+the demand holds (the AGV cycle holds it on 90 % of its steps, 8 x UDC on
+58 %). Figures: whole
 ``solve_general`` calls (pilot SOC-only solve, backward pass, forward
 re-simulation) and the backward pass alone, after JIT warm-up (compilation
 excluded; ``cache=True``); the fast kernel is the median of repeats, the

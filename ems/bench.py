@@ -37,7 +37,8 @@ DEFAULT_MATRIX = {
     "han_agv": ("AGV",),
 }
 #: Longest cycle [steps] on which the two-state DP is re-solved at each strategy's final SOC
-#: (all default cycles; the AGV's 2269 steps take about 10 s per solve).
+#: (all default cycles; the AGV's 2269 steps take 1-2 s per solve, a cycle without held
+#: demands and with the step-up bypass about 4 ms a step on two cores).
 TWO_STATE_GAP_MAX_STEPS = 4000
 DEFAULT_STRATEGIES = ("thermostatic", "soc_band", "power_follower", "ecms", "aecms",
                       "fixed_power", "microcab", "load_follower", "mpc", "mpc_causal", "mpc_qp")
@@ -121,7 +122,7 @@ def run_pair(vehicle_name, cycle_name, strategies, initial_soc=None, nx=1001, nu
     # Otherwise (Thevenin battery, step-up bypass): the two-state DP, SOC x RC voltage.
     two_state = not dp_ok and vehicle.has_apu and vehicle.battery.level == "thevenin"
     # One two-state solve per strategy (its gap at equal final SOC) only on cycles up to
-    # TWO_STATE_GAP_MAX_STEPS steps (at most about 20 s each); longer ones get the
+    # TWO_STATE_GAP_MAX_STEPS steps (at most about 16 s each); longer ones get the
     # charge-sustaining row alone. A size rule, not a time one: the table stays reproducible.
     per_strategy_dp = dp_ok or (two_state and plant.demand.n_steps <= TWO_STATE_GAP_MAX_STEPS)
 

@@ -17,12 +17,16 @@ the plant's.
 
 It is slower than the SOC-only kernel (one full plant step per pair, about
 0.4 us), and its backward value is a reference rather than a certified bound
-(``docs/validation.md``). With a bypassed step-up converter the tied stack
+(``docs/validation.md``). The default ``kernel="fast"`` computes the same
+numbers with less work: with a bypassed step-up converter the tied stack
 point (a bisection, 60 battery steps) depends on the state and not on the
-control, so the default ``kernel="fast"`` finds it once per state and step
-instead of once per pair, through a memo in the plant step's scratch array
-(the AGV: about 5 times less work than one independent plant step per pair,
-``kernel="reference"``, for the same numbers; ``benchmarks/bench_general_dp.py``).
+control, so it is found once per state and step instead of once per pair
+(a memo in the plant step's scratch array); and a pair's plant step depends
+on the step only through the demand, so a stage whose bus power and step
+length equal the previous stage's reuses its plant steps and only
+interpolates the new cost-to-go (the AGV cycle holds its demand on 90 % of
+its steps). ``kernel="reference"`` runs one independent plant step per pair
+(``benchmarks/bench_general_dp.py`` compares them).
 """
 
 from __future__ import annotations
@@ -353,10 +357,11 @@ def solve_general(vehicle, cycle, *, nx=201, ny=3, nu=21, second="v_rc", second_
         As :func:`ems.dp.solve`.
     kernel : {"fast", "reference"}
         ``"fast"`` (default): the bypassed fuel-cell point found once per
-        state and step, scratch arrays per block of states, a compiled
-        forward pass; ``"reference"``: one independent plant step per pair
-        and the forward pass in Python. Both compute the same values,
-        policy and trajectory (tested); the reference is kept to check it.
+        state and step, a stage's plant steps reused while the demand
+        holds, scratch arrays per block of states, a compiled forward pass;
+        ``"reference"``: one independent plant step per pair and the
+        forward pass in Python. Both compute the same values, policy and
+        trajectory (tested); the reference is kept to check it.
     """
     vehicle = resolve_vehicle(vehicle)
     cycle = cycle if isinstance(cycle, DriveCycle) else load_cycle(cycle)
