@@ -30,15 +30,17 @@ from pathlib import Path
 import numpy as np
 
 from ems.errors import EmsInputError
-from ems.workers import one_numba_thread
+from ems.workers import share_cores
 
 DEFAULT_MATRIX = {
     "series_phev": ("NEDC", "WLTC3b", "FTP75", "HWFET"),
     "microcab_h2ev": ("8xUDC", "ARTEMIS_URBAN"),
     "han_agv": ("AGV",),
 }
-#: Longest cycle [steps] on which the two-state DP is re-solved at each strategy's final SOC.
-TWO_STATE_GAP_MAX_STEPS = 2000
+#: Longest cycle [steps] on which the two-state DP is re-solved at each strategy's final SOC
+#: (all default cycles; the AGV's 2269 steps take 1-2 s per solve, a cycle without held
+#: demands and with the step-up bypass about 4 ms a step on two cores).
+TWO_STATE_GAP_MAX_STEPS = 4000
 DEFAULT_STRATEGIES = ("thermostatic", "soc_band", "power_follower", "ecms", "aecms",
                       "fixed_power", "microcab", "load_follower", "mpc", "mpc_causal", "mpc_qp")
 
@@ -121,7 +123,7 @@ def run_pair(vehicle_name, cycle_name, strategies, initial_soc=None, nx=1001, nu
     # Otherwise (Thevenin battery, step-up bypass): the two-state DP, SOC x RC voltage.
     two_state = not dp_ok and vehicle.has_apu and vehicle.battery.level == "thevenin"
     # One two-state solve per strategy (its gap at equal final SOC) only on cycles up to
-    # TWO_STATE_GAP_MAX_STEPS steps (a few seconds each); longer ones get the
+    # TWO_STATE_GAP_MAX_STEPS steps (at most about 16 s each); longer ones get the
     # charge-sustaining row alone. A size rule, not a time one: the table stays reproducible.
     per_strategy_dp = dp_ok or (two_state and plant.demand.n_steps <= TWO_STATE_GAP_MAX_STEPS)
 
@@ -258,7 +260,8 @@ def run_benchmark(matrix=None, strategies=DEFAULT_STRATEGIES, *, initial_soc=Non
             print(f"[{done}/{len(pairs)}] {v} on {c}", file=sys.stderr, flush=True)
 
     if jobs > 1:
-        with ProcessPoolExecutor(max_workers=jobs, initializer=one_numba_thread) as pool:
+        with ProcessPoolExecutor(max_workers=jobs, initializer=share_cores,
+                                 initargs=(jobs,)) as pool:
             futures = [pool.submit(run_pair, v, c, strategies, initial_soc, nx, nu)
                        for v, c in pairs]
             for i, f in enumerate(futures):

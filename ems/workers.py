@@ -1,16 +1,20 @@
 """Worker processes of the benchmark and the sweeps.
 
-Each worker runs its compiled kernels on one thread: the processes already
-use the cores, and numba's parallel DP kernel starts one short parallel
-region per stage, which under oversubscription (two processes x two
-threads on two cores) waits for descheduled threads and ran 30 times
-slower on this kind of machine.
+Each worker gets its share of the cores for numba's parallel kernels (one
+thread each when there are as many workers as cores). The parallel DP
+kernel starts one short parallel region per stage; with more threads than
+cores its barrier waits for descheduled threads, which on this kind of
+machine made a solve 30 times slower. Results do not depend on the thread
+count (every grid state is computed on its own).
 """
 
 from __future__ import annotations
 
 
-def one_numba_thread() -> None:
-    """ProcessPoolExecutor initializer: numba's parallel kernels use one thread here."""
+def share_cores(jobs: int) -> None:
+    """ProcessPoolExecutor initializer: numba threads for this worker's share of the cores."""
+    import os
+
     import numba
-    numba.set_num_threads(1)
+    numba.set_num_threads(max(1, min(numba.config.NUMBA_NUM_THREADS,
+                                     (os.cpu_count() or 1) // max(int(jobs), 1))))

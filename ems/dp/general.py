@@ -16,8 +16,17 @@ the true state with the stored cost-to-go, so the reported trajectory is
 the plant's.
 
 It is slower than the SOC-only kernel (one full plant step per pair, about
-0.4 us, 2 us with the step-up bypass), and its backward value is a
-reference rather than a certified bound (``docs/validation.md``).
+0.4 us), and its backward value is a reference rather than a certified bound
+(``docs/validation.md``). The default ``kernel="fast"`` computes the same
+numbers with less work: with a bypassed step-up converter the tied stack
+point (a bisection, 60 battery steps) depends on the state and not on the
+control, so it is found once per state and step instead of once per pair
+(a memo in the plant step's scratch array); and a pair's plant step depends
+on the step only through the demand, so a stage whose bus power and step
+length equal the previous stage's reuses its plant steps and only
+interpolates the new cost-to-go (the AGV cycle holds its demand on 90 % of
+its steps). ``kernel="reference"`` runs one independent plant step per pair
+(``benchmarks/bench_general_dp.py`` compares them).
 """
 
 from __future__ import annotations
@@ -26,7 +35,7 @@ import time
 from dataclasses import replace
 
 import numpy as np
-from numba import njit, prange
+from numba import get_num_threads, njit, prange, set_num_threads
 
 from ems.components.fuel_cell import H2_LHV_J_PER_KG
 from ems.cycles import DriveCycle, load as load_cycle
@@ -36,6 +45,7 @@ from ems.powertrains.plant import N_SIGNALS, N_STATE, S_FUEL, build_plant, plant
 from ems.simulate import resolve_vehicle, run
 
 SECOND_STATES = {"v_rc": 1, "temp": 2}
+KERNELS = ("fast", "reference")
 #: Cost of an infeasible step or final state [kg]; totals above INFEASIBLE_KG are infeasible.
 PENALTY_KG = 1.0e4
 INFEASIBLE_KG = 1.0e3
@@ -74,12 +84,18 @@ def _evaluate(x, u, p_bus, dt, pack, offs, shp, dc, v_next, second, x0, dx, y0, 
     interpolated one (a window narrower than a cell is not smeared).
     """
     code = plant_step(x, u, p_bus, dt, pack, offs, shp, dc, sig, xn, work)
+    return _pair_cost(code, sig[S_FUEL], xn[0], xn[second], dt, v_next, x0, dx, y0, dy, final)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _pair_cost(code, fuel_kg_s, soc_next, y_next, dt, v_next, x0, dx, y0, dy, final):
+    """The cost of :func:`_evaluate` from what its plant step returned."""
     if code != 0:
         return PENALTY_KG
     if final[0] > 0.5:
-        outside = max(final[1] - xn[0], xn[0] - final[2], 0.0)
-        return min(sig[S_FUEL] * dt + final[3] * outside, PENALTY_KG)
-    return min(sig[S_FUEL] * dt + _bilinear(v_next, xn[0], xn[second], x0, dx, y0, dy),
+        outside = max(final[1] - soc_next, soc_next - final[2], 0.0)
+        return min(fuel_kg_s * dt + final[3] * outside, PENALTY_KG)
+    return min(fuel_kg_s * dt + _bilinear(v_next, soc_next, y_next, x0, dx, y0, dy),
                PENALTY_KG)
 
 
@@ -112,6 +128,113 @@ def _stage(v_next, soc_grid, y_grid, second, base_state, controls, p_bus, dt, pa
                 arg = c
         v_out[i, j] = best
         policy_out[i, j] = arg
+
+
+@njit(cache=True, error_model="numpy", parallel=True)
+def _stage_fast(v_next, soc_grid, y_grid, second, base_state, controls, p_bus, dt, pack, offs,
+                shp, dc, final, v_out, policy_out, n_blocks, steps, codes, reuse):
+    """:func:`_stage` with the same arithmetic per pair, fewer repeats of it.
+
+    The states are split into ``n_blocks`` contiguous blocks, each with its
+    scratch arrays allocated once (not per state), and the plant step gets
+    a four-row ``work``: the tied fuel-cell point of a bypassed step-up
+    converter depends on the state and the demand, not on the control, so
+    it is found once per state instead of once per (state, control) pair.
+    The plant step of a pair depends on the step only through the demand:
+    ``steps[flat, c]`` (fuel rate, next SOC, next second state) and
+    ``codes[flat, c]`` keep what it returned, and with ``reuse`` (the same
+    bus power and step length as the stage that filled them) they stand in
+    for it; only the cost-to-go is interpolated anew. The values and the
+    policy are those of :func:`_stage`, bit for bit.
+    """
+    nx = soc_grid.size
+    ny = y_grid.size
+    total = nx * ny
+    x0, dx = soc_grid[0], soc_grid[1] - soc_grid[0]
+    y0, dy = y_grid[0], y_grid[1] - y_grid[0]
+    for b in prange(n_blocks):
+        sig = np.empty(N_SIGNALS)
+        xn = np.empty(N_STATE)
+        work = np.empty((4, 8))
+        work[2, :] = np.nan
+        x = base_state.copy()
+        u = np.zeros(3)
+        for flat in range(b * total // n_blocks, (b + 1) * total // n_blocks):
+            i = flat // ny
+            j = flat % ny
+            x[0] = soc_grid[i]
+            x[second] = y_grid[j]
+            best = np.inf
+            arg = 0
+            for c in range(controls.size):
+                if not reuse:
+                    u[0] = 1.0 if controls[c] > 0.0 else 0.0
+                    u[1] = controls[c]
+                    codes[flat, c] = plant_step(x, u, p_bus, dt, pack, offs, shp, dc, sig, xn,
+                                                work)
+                    steps[flat, c, 0] = sig[S_FUEL]
+                    steps[flat, c, 1] = xn[0]
+                    steps[flat, c, 2] = xn[second]
+                cost = _pair_cost(codes[flat, c], steps[flat, c, 0], steps[flat, c, 1],
+                                  steps[flat, c, 2], dt, v_next, x0, dx, y0, dy, final)
+                if cost < best:
+                    best = cost
+                    arg = c
+            v_out[i, j] = best
+            policy_out[i, j] = arg
+
+
+@njit(cache=True, error_model="numpy")
+def _forward_controls(x0_state, v_all, soc_grid, y_grid, second, controls, p_bus, dt, pack, offs,
+                      shp, dc, finals):
+    """The forward pass of :class:`_Reminimiser`, compiled: the APU power of every step [W].
+
+    From ``x0_state``, at every step the control minimising stage cost +
+    V_{k+1} at the true state (first minimum in control order, as the
+    Python pass), then the plant step to the next state.
+    """
+    n = p_bus.size
+    out = np.empty(n)
+    sig = np.empty(N_SIGNALS)
+    xn = np.empty(N_STATE)
+    work = np.empty((4, 8))
+    work[2, :] = np.nan
+    x = x0_state.copy()
+    u = np.zeros(3)
+    g, y = soc_grid, y_grid
+    for k in range(n):
+        best = np.inf
+        arg = 0.0
+        for c in range(controls.size):
+            u[0] = 1.0 if controls[c] > 0.0 else 0.0
+            u[1] = controls[c]
+            cost = _evaluate(x, u, p_bus[k], dt[k], pack, offs, shp, dc, v_all[k + 1], second,
+                             g[0], g[1] - g[0], y[0], y[1] - y[0], sig, xn, work, finals[k])
+            if cost < best:
+                best = cost
+                arg = controls[c]
+        out[k] = arg
+        u[0] = 1.0 if arg > 0.0 else 0.0
+        u[1] = arg
+        plant_step(x, u, p_bus[k], dt[k], pack, offs, shp, dc, sig, xn, work)
+        x[:] = xn
+    return out
+
+
+class _Replay:
+    """Replays the APU powers of :func:`_forward_controls` through the simulator."""
+
+    name = "dp_general"
+
+    def __init__(self, power_w):
+        self.power_w = power_w
+
+    def reset(self, plant, initial_soc):
+        pass
+
+    def step(self, obs):
+        p = float(self.power_w[obs.k])
+        return np.array([1.0 if p > 0 else 0.0, p, 0.0])
 
 
 class _Reminimiser:
@@ -162,6 +285,12 @@ def _rint_surrogate(vehicle):
 def _pilot_band(vehicle, cycle, window, soc0):
     """SOC band around the optimum of the R0 + R1 surrogate, with a margin."""
     b = vehicle.battery
+    # One thread: a stage of 201 x 51 pairs is shorter than the barrier of a
+    # parallel launch, and on a loaded machine that barrier waits for a
+    # descheduled thread at every step (AGV, shared machine: 16-22 s on two
+    # threads, 0.2 s on one). The thread count does not change the result.
+    threads = get_num_threads()
+    set_num_threads(1)
     try:
         pilot = solve(_rint_surrogate(vehicle), cycle, nx=201, nu=51, final_soc=window,
                       initial_soc=soc0, soc_band="battery")
@@ -169,6 +298,8 @@ def _pilot_band(vehicle, cycle, window, soc0):
         lo, hi = min(float(soc.min()), window[0], soc0), max(float(soc.max()), window[1], soc0)
     except EmsInputError:
         return b.soc_min, b.soc_max
+    finally:
+        set_num_threads(threads)
     margin = max(0.5 * (hi - lo), BAND_MIN_MARGIN)
     return max(lo - margin, b.soc_min), min(hi + margin, b.soc_max)
 
@@ -196,7 +327,8 @@ def _exact_penalty_kg_per_soc(vehicle) -> float:
 
 def solve_general(vehicle, cycle, *, nx=201, ny=3, nu=21, second="v_rc", second_range=None,
                   soc_range="auto", final_soc="initial", initial_soc=None,
-                  final_tolerance=FINAL_TOLERANCE, terminal_cost=None) -> DPSolution:
+                  final_tolerance=FINAL_TOLERANCE, terminal_cost=None,
+                  kernel="fast") -> DPSolution:
     """DP bound over SOC x a second continuous state with the full plant step.
 
     Parameters
@@ -223,9 +355,19 @@ def solve_general(vehicle, cycle, *, nx=201, ny=3, nu=21, second="v_rc", second_
         window.
     final_soc, initial_soc, final_tolerance, terminal_cost :
         As :func:`ems.dp.solve`.
+    kernel : {"fast", "reference"}
+        ``"fast"`` (default): the bypassed fuel-cell point found once per
+        state and step, a stage's plant steps reused while the demand
+        holds, scratch arrays per block of states, a compiled forward pass;
+        ``"reference"``: one independent plant step per pair and the
+        forward pass in Python. Both compute the same values, policy and
+        trajectory (tested); the reference is kept to check it.
     """
     vehicle = resolve_vehicle(vehicle)
     cycle = cycle if isinstance(cycle, DriveCycle) else load_cycle(cycle)
+    if kernel not in KERNELS:
+        raise EmsInputError(f"kernel must be one of {', '.join(KERNELS)}, got {kernel!r}",
+                            parameter="kernel")
     if second not in SECOND_STATES:
         raise EmsInputError(f"second state must be one of {', '.join(SECOND_STATES)}, got "
                             f"{second!r}", parameter="second")
@@ -279,10 +421,25 @@ def solve_general(vehicle, cycle, *, nx=201, ny=3, nu=21, second="v_rc", second_
     final = np.array([0.0 if terminal_cost is not None else 1.0, window[0], window[1],
                       _exact_penalty_kg_per_soc(vehicle)])
     finals = [final if k == n - 1 else _NOT_FINAL for k in range(n)]
+    # A few blocks per thread balance the load; their count does not change the result.
+    n_blocks = min(4 * get_num_threads(), nx * ny)
+    steps = np.empty((nx * ny, controls.size, 3))
+    codes = np.empty((nx * ny, controls.size), dtype=np.int64)
+    filled_for = None
     t0 = time.perf_counter()
     for k in range(n - 1, -1, -1):
-        _stage(v_all[k + 1], soc_grid, y_grid, axis, base, controls, float(d.bus_power_w[k]),
-               float(d.dt_s[k]), *plant.arrays, finals[k], v_all[k], policy[k])
+        if kernel == "fast":
+            # Cycles hold their demand for many steps (the AGV's for 90 % of them):
+            # the same bus power and step length give the same plant steps.
+            demand = (float(d.bus_power_w[k]), float(d.dt_s[k]))
+            _stage_fast(v_all[k + 1], soc_grid, y_grid, axis, base, controls, demand[0],
+                        demand[1], *plant.arrays, finals[k], v_all[k], policy[k], n_blocks,
+                        steps, codes, demand == filled_for)
+            filled_for = demand
+        else:
+            _stage(v_all[k + 1], soc_grid, y_grid, axis, base, controls,
+                   float(d.bus_power_w[k]), float(d.dt_s[k]), *plant.arrays, finals[k],
+                   v_all[k], policy[k])
         if not (v_all[k] < INFEASIBLE_KG).any():
             raise EmsInputError(f"no trajectory meets the final SOC window {window}: the set of "
                                 f"states that reach it is empty from step {k + 1} "
@@ -295,7 +452,14 @@ def solve_general(vehicle, cycle, *, nx=201, ny=3, nu=21, second="v_rc", second_
     if not bound < INFEASIBLE_KG:
         raise EmsInputError(f"the initial state (SOC {soc0}) cannot reach the final window "
                             f"{window} on this grid", parameter="initial_soc")
-    result = run(plant, _Reminimiser(plant, v_all, soc_grid, y_grid, axis, controls, finals),
-                 soc0, loop="python")
+    if kernel == "fast":
+        power_w = _forward_controls(base, v_all, soc_grid, y_grid, axis, controls,
+                                    np.ascontiguousarray(d.bus_power_w, dtype=float),
+                                    np.ascontiguousarray(d.dt_s, dtype=float), *plant.arrays,
+                                    np.array(finals))
+        supervisor = _Replay(power_w)
+    else:
+        supervisor = _Reminimiser(plant, v_all, soc_grid, y_grid, axis, controls, finals)
+    result = run(plant, supervisor, soc0, loop="python")
     return DPSolution(bound, result, window, runtime, (nx, ny, nu), "exact-penalty", policy,
                       v_all, (float(soc_grid[0]), float(soc_grid[-1])))
