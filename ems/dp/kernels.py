@@ -225,29 +225,35 @@ def _costs_any_cell(xq, fuel, cost, j0, j1, grid0, inv_dx, ncell, slope, offset)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _first_argmin(cost, j0, j1):
-    """Smallest j0 <= j <= j1 with the least cost[j] (as ``np.argmin``); vectorises.
+def control_bits(nu):
+    """Bits that hold a control index 0 .. nu - 1 (the low bits of :func:`_least_cost_control`'s keys)."""
+    bits = 1
+    while (1 << bits) < nu:
+        bits += 1
+    return bits
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _least_cost_control(cost, j0, j1, bits):
+    """The control j0 <= j <= j1 of least cost[j]: one integer reduction that vectorises.
 
     Float min reductions do not vectorise without fast-math (which the
-    kernels cannot have: they rely on IEEE infinities); integer ones do,
-    so the costs are compared as integers with the order-preserving map
-    of IEEE doubles (flip the magnitude bits of negative values).
+    kernels cannot have: they rely on IEEE infinities); integer ones do.
+    Each cost becomes an integer key with the order-preserving map of IEEE
+    doubles (flip the magnitude bits of negative values) whose low ``bits``
+    bits are replaced by its index, so the least key names the control.
+    Costs that agree in all but those bits (relative 2^-36 for 65535
+    controls, 2^-45 for 101) count as equal and the lower control wins;
+    the NumPy reference uses the same keys.
     """
-    if j1 < j0:
-        return j0
-    bits = cost.view(np.int64)
+    mask = (np.int64(1) << bits) - 1
+    keys = cost.view(np.int64)
     least = _MAX_KEY
     for j in range(np.uint64(j0), np.uint64(j1 + 1)):
-        b = bits[j]
-        key = b ^ ((b >> 63) & _MAX_KEY)
+        b = keys[j]
+        key = ((b ^ ((b >> 63) & _MAX_KEY)) & ~mask) | np.int64(j)
         least = key if key < least else least
-    first = j1 + 1
-    for j in range(np.uint64(j0), np.uint64(j1 + 1)):
-        b = bits[j]
-        key = b ^ ((b >> 63) & _MAX_KEY)
-        at = np.int64(j) if key == least else j1 + 1
-        first = at if at < first else first
-    return first
+    return least & mask
 
 
 @njit(cache=True, error_model="numpy", parallel=True)
@@ -289,6 +295,7 @@ def backward_stage(v_next, lo_x, lo_v, hi_x, hi_v, grid0, dx, ocv, r_dis, r_chg,
         if power[j] < 0.0:
             split = j
     dt_c = dt / bounds[0]
+    bits = control_bits(nu)
     margin = 1e-9
     i_lo = 0
     while i_lo < nx and grid0 + i_lo * dx < band_lo - margin:
@@ -346,7 +353,7 @@ def backward_stage(v_next, lo_x, lo_v, hi_x, hi_v, grid0, dx, ocv, r_dis, r_chg,
                 _next_socs(power, xq, ja, d_end, x, e, rd, dt_c, lo_x, hi_x)
                 _next_socs(power, xq, c_start, jb, x, e, rc, dt_c, lo_x, hi_x)
                 _costs_any_cell(xq, fuel_ok, cost, ja, jb, grid0, inv_dx, ncell, slope, offset)
-            best_j = _first_argmin(cost, ja, jb)
+            best_j = _least_cost_control(cost, ja, jb, bits)
             best = cost[best_j]
             v_out[i] = best
             policy_out[i] = best_j if best < INF else 0
@@ -460,6 +467,7 @@ def backward_stage_numpy(v_next, lo_x, lo_v, hi_x, hi_v, grid0, dx, ocv, r_dis, 
                          fuel, apu_bad, dt, bounds):
     """The same stage as :func:`backward_stage`, vectorised over states x controls (no pruning)."""
     nx = ocv.size
+    nu = power.size
     slope = np.empty(nx - 1)
     offset = np.empty(nx - 1)
     cost_to_go_cells(v_next, lo_x, lo_v, hi_x, hi_v, grid0, dx, slope, offset)
@@ -482,5 +490,10 @@ def backward_stage_numpy(v_next, lo_x, lo_v, hi_x, hi_v, grid0, dx, ocv, r_dis, 
     c = np.clip(((xq - grid0) * (1.0 / dx)).astype(np.int64), 0, nx - 2)
     ctg = np.where(inside, slope[c] * xq + offset[c], np.inf)
     cost = np.where(ok, fuel[None, :] + ctg, np.inf)
-    policy = np.argmin(cost, axis=1)
+    # _least_cost_control's keys, vectorised
+    bits = int(control_bits(nu))
+    mask = (1 << bits) - 1
+    b = cost.view(np.int64)
+    keys = ((b ^ ((b >> 63) & int(_MAX_KEY))) & ~mask) | np.arange(nu, dtype=np.int64)[None, :]
+    policy = keys.min(axis=1) & mask
     return cost[np.arange(nx), policy], policy
