@@ -239,6 +239,18 @@ def _convex_row(base, vehicle, plant, soc0, rows):
                       f"{cert['duality_gap']:.0e}"}
 
 
+def _compile_dp_kernels():
+    """Compile (or load) the DP kernels on a tiny problem of each kind."""
+    from ems.cycles import DriveCycle
+    from ems.dp import solve, solve_general
+    tiny = DriveCycle("warm-up", np.arange(4.0), np.array([0.0, 1.0, 2.0, 0.0]))
+    try:
+        solve("series_phev", tiny, nx=11, nu=3, final_soc="free")
+        solve_general("microcab_h2ev", tiny, nx=5, ny=3, nu=3, final_soc="free")
+    except EmsInputError:  # the warm-up must never stop the benchmark
+        pass
+
+
 def run_benchmark(matrix=None, strategies=DEFAULT_STRATEGIES, *, initial_soc=None, jobs=1,
                   nx=1001, nu=101, progress=True):
     """Rows of the benchmark, in a fixed order (reproducible whatever ``jobs`` is)."""
@@ -260,6 +272,10 @@ def run_benchmark(matrix=None, strategies=DEFAULT_STRATEGIES, *, initial_soc=Non
             print(f"[{done}/{len(pairs)}] {v} on {c}", file=sys.stderr, flush=True)
 
     if jobs > 1:
+        # Compile the parallel DP kernels here first: workers compiling the same
+        # parallel function at once can write mismatched cache files (numba
+        # issue #10128, a segfault); afterwards they only load them.
+        _compile_dp_kernels()
         with ProcessPoolExecutor(max_workers=jobs, initializer=share_cores,
                                  initargs=(jobs,)) as pool:
             futures = [pool.submit(run_pair, v, c, strategies, initial_soc, nx, nu)

@@ -256,7 +256,7 @@ def _least_cost_control(cost, j0, j1, bits):
     return least & mask
 
 
-@njit(cache=True, error_model="numpy", parallel=True)
+@njit(cache=True, error_model="numpy", parallel=True, inline="always")
 def backward_stage(v_next, lo_x, lo_v, hi_x, hi_v, grid0, dx, ocv, r_dis, r_chg, power, fuel,
                    apu_bad, dt, bounds, v_out, policy_out, band_lo=-INF, band_hi=INF):
     """One stage of backward induction, parallel over the SOC grid.
@@ -460,6 +460,41 @@ def boundary_lines(final_lo, final_hi, power, fuel, dt, bounds, soc_grid_b, ocv_
         if lo_x[k] > hi_x[k] + BOUNDARY_TOL:
             return k
     return -1
+
+
+@njit(cache=True, error_model="numpy", parallel=True)
+def backward_stages(power, fuel, apu_bad, dt, bounds, grid0, dx, ocv, r_dis, r_chg, v_final,
+                    lo_x, lo_step, hi_x, hi_step, lo_clamped, hi_clamped, policy, keep_all,
+                    v_all, lo_v, hi_v):
+    """All stages of the backward induction; returns V_0 on the grid.
+
+    ``lo_v``/``hi_v`` hold the boundary lines' final costs at [n] and
+    receive the rest: a clamped line sits on the grid edge and takes the
+    grid's cost, otherwise its step's fuel plus its cost one step later.
+    :func:`backward_stage` is inlined (numba IR) into this loop, so its
+    parallel loop is this function's own: a parallel kernel *called* from
+    another compiled function is mislinked by numba's cache (numba issue
+    #8578, a segfault when run from the cache).
+    """
+    n = dt.size
+    v_next = v_final.copy()
+    v_out = np.empty_like(v_next)
+    pol = np.empty(v_next.size, dtype=np.int64)
+    if keep_all:
+        v_all[n] = v_next
+    for k in range(n - 1, -1, -1):
+        backward_stage(v_next, lo_x[k + 1], lo_v[k + 1], hi_x[k + 1], hi_v[k + 1], grid0, dx,
+                       ocv, r_dis, r_chg, power[k], fuel[k], apu_bad[k], dt[k], bounds, v_out,
+                       pol, lo_x[k], hi_x[k])
+        for i in range(pol.size):
+            policy[k, i] = pol[i]
+        lo_v[k] = v_out[0] if lo_clamped[k] else lo_step[k] + lo_v[k + 1]
+        hi_v[k] = v_out[v_out.size - 1] if hi_clamped[k] else hi_step[k] + hi_v[k + 1]
+        if keep_all:
+            for i in range(pol.size):
+                v_all[k, i] = v_out[i]
+        v_next, v_out = v_out, v_next
+    return v_next
 
 
 # ------------------------------------------------------------- reference

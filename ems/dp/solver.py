@@ -17,8 +17,8 @@ from numba import njit
 
 from ems.cycles import DriveCycle, load as load_cycle
 from ems.components.interpolation import interp1_clamped
-from ems.dp.kernels import (backward_stage, backward_stage_numpy, boundary_lines, cost_to_go,
-                            cost_to_go_cells, next_soc)
+from ems.dp.kernels import (backward_stage, backward_stage_numpy, backward_stages, boundary_lines,
+                            cost_to_go, cost_to_go_cells, next_soc)
 from ems.dp.problem import DPProblem, build_problem
 from ems.errors import EmsInputError
 from ems.powertrains.plant import Plant, build_plant
@@ -105,34 +105,6 @@ def _final_window(final_soc, soc0, battery, tol=FINAL_TOLERANCE) -> tuple[float,
     return window
 
 
-def _backward_all(prob_power, prob_fuel, apu_bad, dt, bounds, grid0, dx, ocv, r_dis, r_chg,
-                  v_final, lo_x, lo_step, hi_x, hi_step, lo_clamped, hi_clamped, policy,
-                  keep_all, v_all, lo_v, hi_v):
-    """All stages; ``lo_v``/``hi_v`` hold the lines' final costs at [n] and receive the rest.
-
-    A Python loop over the stages on purpose: numba's cache mislinks a
-    parallel kernel called from another compiled function (numba issues
-    #8578 and #10128, segfaults when run from the cache), and one call per
-    stage costs a few microseconds against about 100 of work.
-    """
-    n = dt.size
-    v_next = v_final.copy()
-    v_out = np.empty_like(v_next)
-    pol = np.empty(v_next.size, dtype=np.int64)
-    if keep_all:
-        v_all[n] = v_next
-    for k in range(n - 1, -1, -1):
-        backward_stage(v_next, lo_x[k + 1], lo_v[k + 1], hi_x[k + 1], hi_v[k + 1], grid0, dx,
-                       ocv, r_dis, r_chg, prob_power[k], prob_fuel[k], apu_bad[k], dt[k], bounds,
-                       v_out, pol, lo_x[k], hi_x[k])
-        policy[k] = pol
-        _line_costs(k, v_out, lo_step, hi_step, lo_clamped, hi_clamped, lo_v, hi_v)
-        if keep_all:
-            v_all[k] = v_out
-        v_next, v_out = v_out, v_next
-    return v_next
-
-
 @njit(cache=True)
 def _line_costs(k, v_out, lo_step, hi_step, lo_clamped, hi_clamped, lo_v, hi_v):
     """Costs of the boundary lines at step k from those at k + 1.
@@ -152,8 +124,9 @@ def _backward_all_onoff(prob_power, prob_fuel, apu_bad, dt, bounds, grid0, dx, o
     From either layer, control 0 leads to the off layer and any other to
     the on layer: V_off = min(B, A + start), V_on = min(B + stop, A), with B
     the best of control 0 against V_off(k+1) and A the best of the others
-    against V_on(k+1), each one call of the single-layer stage (a Python
-    loop, as in :func:`_backward_all`).
+    against V_on(k+1), each one call of the single-layer stage. A Python
+    loop over the stages: a parallel kernel called from compiled code is
+    mislinked by numba's cache (see :func:`~ems.dp.kernels.backward_stages`).
     """
     n = dt.size
     nx = v_final.size
@@ -293,7 +266,7 @@ def backward(problem: DPProblem, window, *, terminal_cost=None, method="boundary
         lines = dict(lo_x=lo_x, hi_x=hi_x)
         return v_off, (policy, policy_on), lines, v_on
     if implementation == "numba":
-        v0 = _backward_all(problem.battery_power_w, problem.fuel_kg, problem.apu_infeasible,
+        v0 = backward_stages(problem.battery_power_w, problem.fuel_kg, problem.apu_infeasible,
                            problem.dt_s, problem.bounds, grid0, dx, problem.ocv_v,
                            problem.r_discharge_ohm, problem.r_charge_ohm, v_final, lo_x, lo_step,
                            hi_x, hi_step, lo_clamped, hi_clamped, policy, keep_cost_to_go, v_all,
