@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from ems.errors import EmsInputError
-from ems.workers import share_cores
+from ems.workers import pool_context, share_cores
 
 DEFAULT_MATRIX = {
     "series_phev": ("NEDC", "WLTC3b", "FTP75", "HWFET"),
@@ -272,12 +272,13 @@ def run_benchmark(matrix=None, strategies=DEFAULT_STRATEGIES, *, initial_soc=Non
             print(f"[{done}/{len(pairs)}] {v} on {c}", file=sys.stderr, flush=True)
 
     if jobs > 1:
-        # Compile the parallel DP kernels here first: workers compiling the same
-        # parallel function at once can write mismatched cache files (numba
-        # issue #10128, a segfault); afterwards they only load them.
-        _compile_dp_kernels()
-        with ProcessPoolExecutor(max_workers=jobs, initializer=share_cores,
-                                 initargs=(jobs,)) as pool:
+        # Compile the parallel DP kernels first, in one worker: workers compiling
+        # the same parallel function at once can write mismatched cache files
+        # (numba issue #10128, a segfault); afterwards they only load them.
+        with ProcessPoolExecutor(max_workers=1, mp_context=pool_context()) as pool:
+            pool.submit(_compile_dp_kernels).result()
+        with ProcessPoolExecutor(max_workers=jobs, initializer=share_cores, initargs=(jobs,),
+                                 mp_context=pool_context()) as pool:
             futures = [pool.submit(run_pair, v, c, strategies, initial_soc, nx, nu)
                        for v, c in pairs]
             for i, f in enumerate(futures):

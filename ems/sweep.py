@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from ems.errors import EmsInputError
-from ems.workers import share_cores
+from ems.workers import pool_context, share_cores
 
 COMPONENT_SECTIONS = ("body", "battery", "transmission", "auxiliary", "regen", "tank")
 #: Runs per batch sent to a worker.
@@ -169,8 +169,8 @@ def run_sweep(vehicle, strategy, params: dict, cycles, *, initial_soc=None, jobs
             if cluster is not None:
                 cluster.close()
     elif jobs > 1:
-        with ProcessPoolExecutor(max_workers=jobs, initializer=share_cores,
-                                 initargs=(jobs,)) as pool:
+        with ProcessPoolExecutor(max_workers=jobs, initializer=share_cores, initargs=(jobs,),
+                                 mp_context=pool_context()) as pool:
             futures = [pool.submit(run_batch, *b) for b in batches]
             for i, f in enumerate(futures):
                 results[i] = f.result()

@@ -45,11 +45,9 @@ def cost_to_go_cells(v_next, lo_x, lo_v, hi_x, hi_v, grid0, dx, slope, offset):
 
     Linear between grid values, and between a boundary line and the first
     grid point inside it (to the line's exact cost); cells outside the band
-    or touching an infeasible value give inf. Returns the smallest finite
-    value (a lower bound used to prune controls).
+    or touching an infeasible value give inf.
     """
     nx = v_next.size
-    vmin = min(lo_v, hi_v)
     for c in range(nx - 1):
         xl = grid0 + c * dx
         xr = xl + dx
@@ -67,8 +65,6 @@ def cost_to_go_cells(v_next, lo_x, lo_v, hi_x, hi_v, grid0, dx, slope, offset):
         else:
             slope[c] = (vr - vl) / (xr - xl)
             offset[c] = vl - slope[c] * xl
-            vmin = min(vmin, vl, vr)
-    return vmin
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -246,6 +242,8 @@ def _least_cost_control(cost, j0, j1, bits):
     controls, 2^-45 for 101) count as equal and the lower control wins;
     the NumPy reference uses the same keys.
     """
+    if j1 < j0:
+        return j0
     mask = (np.int64(1) << bits) - 1
     keys = cost.view(np.int64)
     least = _MAX_KEY
@@ -279,7 +277,8 @@ def backward_stage(v_next, lo_x, lo_v, hi_x, hi_v, grid0, dx, ocv, r_dis, r_chg,
       moves 1e-5..1e-4 per step): the cost-to-go's linear piece is then a
       select, and the loop over the controls vectorises; a state whose
       landing points span more cells takes a second, scalar pass over them;
-    * the minimum and its first index are two integer reductions.
+    * the least-cost control is one integer reduction
+      (:func:`_least_cost_control`).
     """
     nx = ocv.size
     nu = power.size

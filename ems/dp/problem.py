@@ -135,6 +135,14 @@ def build_problem(plant: Plant, *, nx: int = 1001, nu: int = 101, soc_min=None,
         j = int(np.clip(np.rint(best / control[1]), 1, nu - 1))
         control[j] = best
     bus_in, fuel_rate, infeasible_u = _apu_levels(plant, x_ref, control)
+    if np.any(np.diff(bus_in) < 0.0):
+        # The kernels rely on it: every battery limit is then monotone in the
+        # control, and the feasible controls of a state are one range.
+        j = int(np.argmax(np.diff(bus_in) < 0.0))
+        raise EmsInputError(
+            f"the APU's bus power must not fall as its command rises: {bus_in[j]:.1f} W at "
+            f"{control[j]:.1f} W, {bus_in[j + 1]:.1f} W at {control[j + 1]:.1f} W (check the "
+            "APU's tables)", parameter="apu")
     d = plant.demand
     n = d.n_steps
     battery_power = d.bus_power_w[:, None] - bus_in[None, :]

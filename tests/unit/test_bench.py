@@ -62,3 +62,22 @@ def test_cycles_beyond_the_size_rule_get_the_charge_sustaining_row_only(monkeypa
     assert "no gap" in rows["load_follower"]["status"] and "100 steps" in \
         rows["load_follower"]["status"]
     assert rows["DP"]["status"] == "ok"
+
+
+def test_workers_start_after_a_parallel_kernel_ran_in_this_process():
+    """GNU OpenMP aborts a child forked after its threads started.
+
+    A session that solved a DP (numba's parallel kernel: OpenMP threads)
+    and then runs the benchmark with workers must still get its rows: the
+    pool then spawns its workers (ems.workers.pool_context).
+    """
+    from ems.bench import run_benchmark
+    from ems.dp import solve
+    from ems.workers import pool_context
+
+    solve("series_phev", "ECE15", nx=101, nu=11)
+    assert pool_context().get_start_method() == "spawn"
+    rows = run_benchmark({"series_phev": ("ECE15",)}, ("thermostatic",), jobs=2, nx=101, nu=11,
+                         progress=False)
+    assert [r["strategy"] for r in rows][:2] == ["thermostatic", "DP bound (101x11)"]
+    assert all(r["status"].startswith("ok") for r in rows[:2])
