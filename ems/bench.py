@@ -61,6 +61,33 @@ COLUMNS = (
 )
 
 
+#: Columns of the CSV file: the consumption figures named with their unit.
+FILE_COLUMNS = ("vehicle", "cycle", "strategy", "fuel_l_per_100km", "h2_g_per_km", "final_soc",
+                "fuel_corrected_l_per_100km", "h2_corrected_g_per_km", "apu_on_fraction",
+                "apu_starts", "dp_at_final_soc_l_per_100km", "dp_at_final_soc_h2_g_per_km",
+                "gap_percent", "wall_time_s", "status")
+_UNIT_NAMES = {"L/100km": ("fuel_l_per_100km", "fuel_corrected_l_per_100km",
+                           "dp_at_final_soc_l_per_100km"),
+               "g H2/km": ("h2_g_per_km", "h2_corrected_g_per_km", "dp_at_final_soc_h2_g_per_km")}
+
+
+def unit_named(row) -> dict:
+    """A row for the files and ``--json``: consumption fields carry their unit in the name.
+
+    The table shows one consumption column and a unit column (the benchmark
+    mixes liquid fuel and hydrogen); scripts get ``fuel_l_per_100km`` or
+    ``h2_g_per_km`` (and their SOC-corrected and DP-at-final-SOC fields)
+    instead, without the unit column.
+    """
+    out = {k: v for k, v in row.items() if not k.startswith("_")}
+    names = _UNIT_NAMES.get(out.pop("unit", None), (None, None, None))
+    for key, name in zip(("consumption", "consumption_corrected", "dp_at_final_soc"), names):
+        value = out.pop(key, None)
+        if name is not None and value is not None:
+            out[name] = value
+    return out
+
+
 def _consumption(kpis, vehicle):
     if vehicle.fuel == "hydrogen":
         return kpis.get("h2_g_per_km", 0.0), "g H2/km"
@@ -297,14 +324,14 @@ def write_outputs(rows, folder) -> list[Path]:
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     public = [{k: v for k, v in r.items() if not k.startswith("_")} for r in rows]
-    keys = [c[0] for c in COLUMNS]
+    named = [unit_named(r) for r in rows]
     out = []
     with (folder / "results.csv").open("w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=keys, extrasaction="ignore")
+        writer = csv.DictWriter(fh, fieldnames=FILE_COLUMNS, extrasaction="ignore")
         writer.writeheader()
-        writer.writerows(public)
+        writer.writerows(named)
     out.append(folder / "results.csv")
-    (folder / "results.json").write_text(json.dumps(public, indent=2, default=float))
+    (folder / "results.json").write_text(json.dumps(named, indent=2, default=float))
     out.append(folder / "results.json")
     md = ["# ems benchmark", "", "Consumption in the unit column; SOC-corrected: the fuel that "
           "restores the initial SOC at the APU's best efficiency is added; gap: against the DP "

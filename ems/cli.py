@@ -275,10 +275,10 @@ def cmd_bench(args) -> int:
     rows = bench.run_benchmark(matrix, strategies, initial_soc=args.initial_soc, jobs=args.jobs,
                                nx=args.nx, nu=args.nu, progress=not args.json)
     files = bench.write_outputs(rows, args.out)
-    public = [{k: v for k, v in r.items() if not k.startswith("_")} for r in rows]
     if args.json:
-        print(json.dumps(public, indent=2, default=float))
+        print(json.dumps([bench.unit_named(r) for r in rows], indent=2, default=float))
     else:
+        public = [{k: v for k, v in r.items() if not k.startswith("_")} for r in rows]
         print(format_table(public, bench.COLUMNS))
         print(f"\n{len(rows)} rows in {time.perf_counter() - t0:.1f} s; written: "
               + ", ".join(str(f) for f in files))
@@ -299,8 +299,8 @@ def cmd_sweep(args) -> int:
     files = sweep.write_sweep(rows, args.out, params, args.objective)
     best = sweep.best_row(rows, params, args.objective)
     if args.json:
-        print(json.dumps({"rows": rows, "best": best, "wall_time_s": wall}, indent=2,
-                         default=float))
+        print(json.dumps({"rows": [sweep.unit_named(r) for r in rows], "best": best,
+                          "wall_time_s": wall}, indent=2, default=float))
     else:
         cols = [(n, n, "{:g}") for n in params] + [
             ("cycle", "cycle", "{}"), ("consumption", "fuel", "{:.3f}"), ("unit", "unit", "{}"),

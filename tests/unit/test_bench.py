@@ -32,7 +32,11 @@ def test_bench_table_files_and_gaps(tmp_path, capsys):
     assert rows["DP"]["status"] == "ok" and "RC voltage" in rows["DP"]["strategy"]
     # The rule ends below the initial SOC: compare with its SOC-corrected figure,
     # and at its own final SOC (a short cycle: re-solved per strategy).
-    assert rows["DP"]["consumption"] < rows["load_follower"]["consumption_corrected"]
+    assert rows["DP"]["h2_g_per_km"] < rows["load_follower"]["h2_corrected_g_per_km"]
+    # JSON and CSV name each consumption figure with its unit, never a bare number.
+    assert "consumption" not in rows["DP"] and "unit" not in rows["DP"]
+    header = (out / "results.csv").read_text().splitlines()[0].split(",")
+    assert "fuel_l_per_100km" in header and "h2_g_per_km" in header and "unit" not in header
     assert rows["load_follower"]["gap_percent"] > 0.0
 
 

@@ -46,6 +46,7 @@ def test_sweep_cli_writes_table_and_heatmap(tmp_path, capsys):
                  "--json"]) == 0
     data = json.loads(capsys.readouterr().out)
     assert len(data["rows"]) == 4 and set(data["best"]) >= {"soc_on", "soc_off"}
+    assert {"fuel_l_per_100km", "fuel_corrected_l_per_100km"} <= set(data["rows"][0])
     assert (out / "sweep.csv").exists() and (out / "heatmap.png").stat().st_size > 5000
 
 
@@ -59,4 +60,6 @@ def test_parquet_table_equals_the_csv_rows(tmp_path):
     assert tmp_path / "sweep.parquet" in written
     table = pq.read_table(tmp_path / "sweep.parquet").to_pylist()
     assert [r["soc_on"] for r in table] == [0.40, 0.44]
-    assert [r["consumption"] for r in table] == [r["consumption"] for r in rows]
+    # Unit-named consumption fields, as in the CSV and --json.
+    assert [r["fuel_l_per_100km"] for r in table] == [r["consumption"] for r in rows]
+    assert "unit" not in table[0] and "consumption" not in table[0]
