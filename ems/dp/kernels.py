@@ -461,6 +461,17 @@ def boundary_lines(final_lo, final_hi, power, fuel, dt, bounds, soc_grid_b, ocv_
     return -1
 
 
+@njit(cache=True)
+def line_costs(k, v_out, lo_step, hi_step, lo_clamped, hi_clamped, lo_v, hi_v):
+    """Costs of the boundary lines at step k from those at k + 1.
+
+    A clamped line sits on the grid edge and its cost is the grid's;
+    otherwise it is its step's fuel plus its cost one step later.
+    """
+    lo_v[k] = v_out[0] if lo_clamped[k] else lo_step[k] + lo_v[k + 1]
+    hi_v[k] = v_out[v_out.size - 1] if hi_clamped[k] else hi_step[k] + hi_v[k + 1]
+
+
 @njit(cache=True, error_model="numpy", parallel=True)
 def backward_stages(power, fuel, apu_bad, dt, bounds, grid0, dx, ocv, r_dis, r_chg, v_final,
                     lo_x, lo_step, hi_x, hi_step, lo_clamped, hi_clamped, policy, keep_all,
@@ -468,8 +479,7 @@ def backward_stages(power, fuel, apu_bad, dt, bounds, grid0, dx, ocv, r_dis, r_c
     """All stages of the backward induction; returns V_0 on the grid.
 
     ``lo_v``/``hi_v`` hold the boundary lines' final costs at [n] and
-    receive the rest: a clamped line sits on the grid edge and takes the
-    grid's cost, otherwise its step's fuel plus its cost one step later.
+    receive the rest (:func:`line_costs`).
     :func:`backward_stage` is inlined (numba IR) into this loop, so its
     parallel loop is this function's own: a parallel kernel *called* from
     another compiled function is mislinked by numba's cache (numba issue
@@ -487,8 +497,7 @@ def backward_stages(power, fuel, apu_bad, dt, bounds, grid0, dx, ocv, r_dis, r_c
                        pol, lo_x[k], hi_x[k])
         for i in range(pol.size):
             policy[k, i] = pol[i]
-        lo_v[k] = v_out[0] if lo_clamped[k] else lo_step[k] + lo_v[k + 1]
-        hi_v[k] = v_out[v_out.size - 1] if hi_clamped[k] else hi_step[k] + hi_v[k + 1]
+        line_costs(k, v_out, lo_step, hi_step, lo_clamped, hi_clamped, lo_v, hi_v)
         if keep_all:
             for i in range(pol.size):
                 v_all[k, i] = v_out[i]

@@ -18,7 +18,7 @@ from numba import njit
 from ems.cycles import DriveCycle, load as load_cycle
 from ems.components.interpolation import interp1_clamped
 from ems.dp.kernels import (backward_stage, backward_stage_numpy, backward_stages, boundary_lines,
-                            cost_to_go, cost_to_go_cells, next_soc)
+                            cost_to_go, cost_to_go_cells, line_costs, next_soc)
 from ems.dp.problem import DPProblem, build_problem
 from ems.errors import EmsInputError
 from ems.powertrains.plant import Plant, build_plant
@@ -103,17 +103,6 @@ def _final_window(final_soc, soc0, battery, tol=FINAL_TOLERANCE) -> tuple[float,
         raise EmsInputError(f"final SOC window {window} leaves the battery's window "
                             f"[{battery.soc_min}, {battery.soc_max}]", parameter="final_soc")
     return window
-
-
-@njit(cache=True)
-def _line_costs(k, v_out, lo_step, hi_step, lo_clamped, hi_clamped, lo_v, hi_v):
-    """Costs of the boundary lines at step k from those at k + 1.
-
-    A clamped line sits on the grid edge and its cost is the grid's;
-    otherwise it is its step's fuel plus its cost one step later.
-    """
-    lo_v[k] = v_out[0] if lo_clamped[k] else lo_step[k] + lo_v[k + 1]
-    hi_v[k] = v_out[v_out.size - 1] if hi_clamped[k] else hi_step[k] + hi_v[k + 1]
 
 
 def _backward_all_onoff(prob_power, prob_fuel, apu_bad, dt, bounds, grid0, dx, ocv, r_dis,
@@ -267,10 +256,10 @@ def backward(problem: DPProblem, window, *, terminal_cost=None, method="boundary
         return v_off, (policy, policy_on), lines, v_on
     if implementation == "numba":
         v0 = backward_stages(problem.battery_power_w, problem.fuel_kg, problem.apu_infeasible,
-                           problem.dt_s, problem.bounds, grid0, dx, problem.ocv_v,
-                           problem.r_discharge_ohm, problem.r_charge_ohm, v_final, lo_x, lo_step,
-                           hi_x, hi_step, lo_clamped, hi_clamped, policy, keep_cost_to_go, v_all,
-                           lo_v, hi_v)
+                             problem.dt_s, problem.bounds, grid0, dx, problem.ocv_v,
+                             problem.r_discharge_ohm, problem.r_charge_ohm, v_final, lo_x,
+                             lo_step, hi_x, hi_step, lo_clamped, hi_clamped, policy,
+                             keep_cost_to_go, v_all, lo_v, hi_v)
     else:
         v_next = v_final.copy()
         if keep_cost_to_go:
@@ -282,7 +271,7 @@ def backward(problem: DPProblem, window, *, terminal_cost=None, method="boundary
                 problem.battery_power_w[k], problem.fuel_kg[k], problem.apu_infeasible[k],
                 problem.dt_s[k], problem.bounds)
             policy[k] = pol
-            _line_costs(k, v_out, lo_step, hi_step, lo_clamped, hi_clamped, lo_v, hi_v)
+            line_costs(k, v_out, lo_step, hi_step, lo_clamped, hi_clamped, lo_v, hi_v)
             if keep_cost_to_go:
                 v_all[k] = v_out
             v_next = v_out
