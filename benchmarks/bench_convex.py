@@ -24,20 +24,12 @@ from __future__ import annotations
 
 import os
 import platform
-import statistics
 import sys
 import time
 
 import numpy as np
 
-
-def timed(fn, repeats):
-    times, out = [], None
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times), out
+from timing import median_time  # benchmarks/timing.py, beside this script
 
 
 def main() -> int:
@@ -66,11 +58,11 @@ def main() -> int:
     def first():
         return ConvexProgram(model).solve()
 
-    t_first, sol = timed(first, reps)
+    t_first, sol = median_time(first, reps)
     program = ConvexProgram(model)
     program.solve()
     socs = iter(np.linspace(0.40, 0.50, 100))
-    t_resolve, _ = timed(lambda: program.solve(initial_soc=next(socs)), reps)
+    t_resolve, _ = median_time(lambda: program.solve(initial_soc=next(socs)), reps)
 
     def one_shot():
         p = ConvexProgram(model)
@@ -79,11 +71,11 @@ def main() -> int:
         p.problem.solve(solver=cp.CLARABEL, ignore_dpp=True)
         return p.problem.value
 
-    t_oneshot, _ = timed(one_shot, reps)
-    t_direct, direct = timed(lambda: DirectProgram(model).solve(), reps)
+    t_oneshot, _ = median_time(one_shot, reps)
+    t_direct, direct = median_time(lambda: DirectProgram(model).solve(), reps)
     direct_program = DirectProgram(model)
-    t_direct_resolve, _ = timed(lambda: direct_program.solve(initial_soc=next(socs)), reps)
-    dp_t, dp = timed(lambda: solve(vehicle, nedc, plant=plant), 1 if quick else 3)
+    t_direct_resolve, _ = median_time(lambda: direct_program.solve(initial_soc=next(socs)), reps)
+    dp_t, dp = median_time(lambda: solve(vehicle, nedc, plant=plant), 1 if quick else 3)
     print(f"convex NEDC ({plant.demand.n_steps} steps): {sol.fuel_kg * 1000:.2f} g, "
           f"{sol.certificate['iterations']} Clarabel iterations, duality gap "
           f"{sol.certificate['duality_gap']:.1e}")
@@ -105,7 +97,7 @@ def main() -> int:
     long_model = convexify(long_plant)
     for label, make in (("cvxpy", lambda: ConvexProgram(long_model).solve()),
                         ("direct", lambda: DirectProgram(long_model).solve())):
-        t_long, long_sol = timed(make, 1)
+        t_long, long_sol = median_time(make, 1)
         print(f"3 h cycle ({long_plant.demand.n_steps} steps), {label:6s}: {t_long:.3f} s incl. "
               f"construction (target <= 2 s; build {long_sol.build_time_s:.3f} s, solve "
               f"{long_sol.solve_time_s:.3f} s), {long_sol.fuel_kg:.3f} kg, "
@@ -119,7 +111,7 @@ def main() -> int:
     t0 = time.perf_counter()
     sweep = [sizing.fuel_at(s) for s in scales]
     t_sweep = time.perf_counter() - t0
-    t_joint, best = timed(lambda: sizing.optimise(0.02), 1 if quick else 3)
+    t_joint, best = median_time(lambda: sizing.optimise(0.02), 1 if quick else 3)
     print(f"sizing (UDDS, charge depleting from 90 %): {len(scales)} fixed sizes {t_sweep:.3f} s; "
           f"joint program {t_joint:.3f} s -> {best.capacity_kwh:.2f} kWh at 0.02 kg/kWh, "
           f"fuel {best.fuel_kg * 1000:.1f} g")
@@ -144,7 +136,7 @@ def main() -> int:
                                                         MpcQp(predictor="causal")),
                        ("baseline: set up every step", Rebuilt())):
         run(plant, sup, 0.45, loop="python")
-        wall, res = timed(lambda: run(plant, sup, 0.45, loop="python"), reps)
+        wall, res = median_time(lambda: run(plant, sup, 0.45, loop="python"), reps)
         rows.append((label, wall, res, sup.failures))
     try:
         import ems.strategies.mpc  # noqa: F401  the IPOPT MPC (another module), if present

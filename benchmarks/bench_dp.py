@@ -14,23 +14,20 @@ from __future__ import annotations
 
 import os
 import platform
-import statistics
 import sys
 import time
 from dataclasses import replace
 
 import numpy as np
 
+from timing import median_time  # benchmarks/timing.py, beside this script
+
 
 def backward_time(problem, window, implementation, repeats, **kw):
     from ems.dp import backward
     backward(problem, window, implementation=implementation, **kw)   # warm-up
-    times, out = [], None
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        out = backward(problem, window, implementation=implementation, **kw)
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times), out
+    return median_time(lambda: backward(problem, window, implementation=implementation, **kw),
+                       repeats)
 
 
 def main() -> int:

@@ -25,14 +25,7 @@ import statistics
 import sys
 import time
 
-
-def _median_time(fn, repeats):
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times), out
+from timing import median_time  # benchmarks/timing.py, beside this script
 
 
 def main() -> int:
@@ -49,10 +42,10 @@ def main() -> int:
     latch = get_strategy("thermostatic")
     run(plant, latch, 0.45)                                    # warm-up
     simulate_forward(vehicle, nedc, "thermostatic", dt_s=0.01)  # warm-up
-    qss_s, _ = _median_time(lambda: run(plant, latch, 0.45), 200)
-    full_s, res = _median_time(lambda: simulate_forward(vehicle, nedc, "thermostatic",
+    qss_s, _ = median_time(lambda: run(plant, latch, 0.45), 200)
+    full_s, res = median_time(lambda: simulate_forward(vehicle, nedc, "thermostatic",
                                                         dt_s=0.01), 7)
-    lean_s, _ = _median_time(lambda: simulate_forward(vehicle, nedc, "thermostatic",
+    lean_s, _ = median_time(lambda: simulate_forward(vehicle, nedc, "thermostatic",
                                                          dt_s=0.01, store_fine=False), 7)
     steps = res.kpis["fine_steps"]
     loop_s = statistics.median(

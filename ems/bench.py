@@ -66,25 +66,32 @@ FILE_COLUMNS = ("vehicle", "cycle", "strategy", "fuel_l_per_100km", "h2_g_per_km
                 "fuel_corrected_l_per_100km", "h2_corrected_g_per_km", "apu_on_fraction",
                 "apu_starts", "dp_at_final_soc_l_per_100km", "dp_at_final_soc_h2_g_per_km",
                 "gap_percent", "wall_time_s", "status")
-_UNIT_NAMES = {"L/100km": ("fuel_l_per_100km", "fuel_corrected_l_per_100km",
-                           "dp_at_final_soc_l_per_100km"),
-               "g H2/km": ("h2_g_per_km", "h2_corrected_g_per_km", "dp_at_final_soc_h2_g_per_km")}
+#: Unit-named field of each consumption figure, by the row's unit (benchmark and sweep rows).
+_UNIT_NAMES = {
+    "consumption": {"L/100km": "fuel_l_per_100km", "g H2/km": "h2_g_per_km"},
+    "consumption_corrected": {"L/100km": "fuel_corrected_l_per_100km",
+                              "g H2/km": "h2_corrected_g_per_km"},
+    "fuel_corrected": {"L/100km": "fuel_corrected_l_per_100km",
+                       "g H2/km": "h2_corrected_g_per_km"},
+    "dp_at_final_soc": {"L/100km": "dp_at_final_soc_l_per_100km",
+                        "g H2/km": "dp_at_final_soc_h2_g_per_km"},
+}
 
 
 def unit_named(row) -> dict:
     """A row for the files and ``--json``: consumption fields carry their unit in the name.
 
-    The table shows one consumption column and a unit column (the benchmark
+    The tables show one consumption column and a unit column (the benchmark
     mixes liquid fuel and hydrogen); scripts get ``fuel_l_per_100km`` or
     ``h2_g_per_km`` (and their SOC-corrected and DP-at-final-SOC fields)
-    instead, without the unit column.
+    instead, without the unit column. Used for the sweep's rows too.
     """
     out = {k: v for k, v in row.items() if not k.startswith("_")}
-    names = _UNIT_NAMES.get(out.pop("unit", None), (None, None, None))
-    for key, name in zip(("consumption", "consumption_corrected", "dp_at_final_soc"), names):
+    unit = out.pop("unit", None)
+    for key, names in _UNIT_NAMES.items():
         value = out.pop(key, None)
-        if name is not None and value is not None:
-            out[name] = value
+        if unit in names and value is not None:
+            out[names[unit]] = value
     return out
 
 

@@ -286,7 +286,7 @@ def cmd_bench(args) -> int:
 
 
 def cmd_sweep(args) -> int:
-    from ems import sweep
+    from ems import bench, sweep
 
     params = sweep.parse_params(args.param)
     cycles = args.cycles.split(",")
@@ -299,7 +299,7 @@ def cmd_sweep(args) -> int:
     files = sweep.write_sweep(rows, args.out, params, args.objective)
     best = sweep.best_row(rows, params, args.objective)
     if args.json:
-        print(json.dumps({"rows": [sweep.unit_named(r) for r in rows], "best": best,
+        print(json.dumps({"rows": [bench.unit_named(r) for r in rows], "best": best,
                           "wall_time_s": wall}, indent=2, default=float))
     else:
         cols = [(n, n, "{:g}") for n in params] + [

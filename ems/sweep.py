@@ -184,29 +184,10 @@ def run_sweep(vehicle, strategy, params: dict, cycles, *, initial_soc=None, jobs
     return [row for rows in results for row in rows]
 
 
-_UNIT_NAMES = {"L/100km": ("fuel_l_per_100km", "fuel_corrected_l_per_100km"),
-               "g H2/km": ("h2_g_per_km", "h2_corrected_g_per_km")}
-
-
-def unit_named(row) -> dict:
-    """A row for the files and ``--json``: consumption fields carry their unit in the name.
-
-    ``consumption`` and ``fuel_corrected`` (with the row's ``unit``) become
-    ``fuel_l_per_100km`` and ``fuel_corrected_l_per_100km``, or
-    ``h2_g_per_km`` and ``h2_corrected_g_per_km``.
-    """
-    out = dict(row)
-    names = _UNIT_NAMES.get(out.pop("unit", None), (None, None))
-    for key, name in zip(("consumption", "fuel_corrected"), names):
-        value = out.pop(key, None)
-        if name is not None and value is not None:
-            out[name] = value
-    return out
-
-
 def write_sweep(rows, folder, params, objective="fuel_corrected") -> list[Path]:
     """Tidy CSV (and Parquet when pyarrow is installed), heat map or Pareto plot."""
     import csv
+    from ems.bench import unit_named
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     named = [unit_named(r) for r in rows]

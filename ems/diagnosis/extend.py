@@ -37,6 +37,14 @@ def _scale_list(values, factor):
     return [float(v) * factor for v in values]
 
 
+def _scale_qss_resistance(bat, factor):
+    """Scale the resistance terms (c2, c4) of the QSS battery's coefficients by ``factor``."""
+    for key in ("qss_discharge_coefficients", "qss_charge_coefficients"):
+        c = list(bat[key])
+        c[1], c[3] = c[1] * factor, c[3] * factor
+        bat[key] = c
+
+
 def extended_vehicle_data(data: dict, vehicle, knobs: Knobs, *, name: str,
                           evidence: str, ambient_temp_k: float | None = None):
     """A copy of the vehicle TOML data with ``knobs`` applied; (data, notes)."""
@@ -64,10 +72,7 @@ def extended_vehicle_data(data: dict, vehicle, knobs: Knobs, *, name: str,
                     if key in bat:
                         bat[key] = _scale_list(bat[key], s)
             else:
-                for key in ("qss_discharge_coefficients", "qss_charge_coefficients"):
-                    c = list(bat[key])
-                    c[1], c[3] = c[1] * s, c[3] * s
-                    bat[key] = c
+                _scale_qss_resistance(bat, s)
             note_source("battery.r_discharge_ohm", f"series resistance x{s:.4g} (fitted)")
         if knobs.capacity_scale != 1.0:
             s = knobs.capacity_scale
@@ -77,10 +82,7 @@ def extended_vehicle_data(data: dict, vehicle, knobs: Knobs, *, name: str,
                 bat["capacity_ah"] = bat["capacity_ah"] * s
                 if model == "qss":
                     # R = (c4 q + c2) / I0: keep the resistance when I0 changes.
-                    for key in ("qss_discharge_coefficients", "qss_charge_coefficients"):
-                        c = list(bat[key])
-                        c[1], c[3] = c[1] * s, c[3] * s
-                        bat[key] = c
+                    _scale_qss_resistance(bat, s)
             note_source("battery.capacity_ah", f"capacity x{s:.4g} (fitted fade)")
         if knobs.ocv_offset_v != 0.0:
             off = knobs.ocv_offset_v

@@ -140,50 +140,43 @@ def drivetrain_point(v_mean, a, grade, gear, s, ratios, mw, mt, mtab, mlw, mlt, 
     if s[V_ENGINE] > 0.5:
         es = s[V_ES:V_ES + 6]
         t = max(t_req, 0.0)
-        out[O_FUEL] = engine_fuel_power_w(w, t, es, mw, mt, mtab)
-        out[O_PWHEEL] = p_wheel
-        out[O_SPEED] = w
-        out[O_TORQUE] = t
-        out[O_TLOSS] = loss
-        out[O_ROTOR] = s[V_J] * dw * w
-        out[O_FRICTION] = (t - t_req) * w
-        out[O_MLOSS] = 0.0
-        out[O_NEUTRAL] = p_wheel if gear == 0 else 0.0
-        out[O_PEL] = 0.0
-        out[O_TREQ] = t_req
-        out[O_FEASIBLE] = 1.0 if engine_feasible(w, t, es, mlw, mlt) else 0.0
-        out[O_LIMIT] = interp1(w, mlw, mlt)
-        out[O_FORCE] = force
-        return
-    limit = np.interp(w, mlw, mlt)
-    t = t_req
-    if t_req < 0:
-        t = t_req * s[V_REGEN_FRAC]
-        t = max(t, -limit)
-        if np.isfinite(s[V_REGEN_PMAX]):
-            t = max(t, -(s[V_REGEN_PMAX] / max(w, 1e-9)))
-        if v_mean < s[V_REGEN_VMIN]:
-            t = 0.0
-    value = interp2(w, t, mw, mt, mtab)
-    if s[V_FACTOR] > 0.5:
-        p_el = 0.0 if (w == 0 or t == 0) else w * t * value
+        fuel = engine_fuel_power_w(w, t, es, mw, mt, mtab)
+        p_el = 0.0
+        m_loss = 0.0
+        feasible = engine_feasible(w, t, es, mlw, mlt)
+        limit = interp1(w, mlw, mlt)
     else:
-        p_el = value
-    feasible = abs(t) <= limit * (1 + 1e-9) + 1e-9 and w <= s[V_WMAX] * (1 + 1e-9)
+        fuel = 0.0
+        limit = np.interp(w, mlw, mlt)
+        t = t_req
+        if t_req < 0:
+            t = t_req * s[V_REGEN_FRAC]
+            t = max(t, -limit)
+            if np.isfinite(s[V_REGEN_PMAX]):
+                t = max(t, -(s[V_REGEN_PMAX] / max(w, 1e-9)))
+            if v_mean < s[V_REGEN_VMIN]:
+                t = 0.0
+        value = interp2(w, t, mw, mt, mtab)
+        if s[V_FACTOR] > 0.5:
+            p_el = 0.0 if (w == 0 or t == 0) else w * t * value
+        else:
+            p_el = value
+        m_loss = p_el - w * t
+        feasible = abs(t) <= limit * (1 + 1e-9) + 1e-9 and w <= s[V_WMAX] * (1 + 1e-9)
     out[O_PWHEEL] = p_wheel
     out[O_SPEED] = w
     out[O_TORQUE] = t
     out[O_TLOSS] = loss
     out[O_ROTOR] = s[V_J] * dw * w
     out[O_FRICTION] = (t - t_req) * w
-    out[O_MLOSS] = p_el - w * t
+    out[O_MLOSS] = m_loss
     out[O_NEUTRAL] = p_wheel if gear == 0 else 0.0
     out[O_PEL] = p_el
     out[O_TREQ] = t_req
     out[O_FEASIBLE] = 1.0 if feasible else 0.0
     out[O_LIMIT] = limit
     out[O_FORCE] = force
-    out[O_FUEL] = 0.0
+    out[O_FUEL] = fuel
 
 
 @njit(cache=True, error_model="numpy")

@@ -36,8 +36,10 @@ from ems.forward.params import (D_ACC_GEN, D_AMB_COMP, D_COMP, D_FC_LAG, D_FC_RA
                                 D_J_GEN, D_MAX_COMP, D_MIN_GEN, D_PREVIEW, D_RAMP,
                                 D_RESTART_COMP, D_RISE_COMP, D_START, D_START_S, D_TAU_COMP,
                                 D_TAU_FC, D_TAU_GEN)
-from ems.powertrains.plant import (APU_FUEL_CELL, APU_GENSET, N_SIGNALS, S_APU_ON, S_APULOSS,
-                                   S_FUEL, S_PAPU, S_PFUEL, S_UBATT, plant_step)
+# The plant's packed tables: their indices and views (one definition, in the plant).
+from ems.powertrains.plant import (_FC, _GEN, _OOL, APU_FUEL_CELL, APU_GENSET, N_SIGNALS,
+                                   S_APU_ON, S_APULOSS, S_FUEL, S_PAPU, S_PFUEL, S_UBATT, _m, _v,
+                                   plant_step)
 from ems.strategies.ecms import ecms_decide
 from ems.strategies.fixed_power import fixed_power_decide
 from ems.strategies.rules import follower_decide, microcab_decide, soc_band_decide
@@ -67,19 +69,6 @@ N_RECORD = len(RECORD)
 MOTOR_LIMIT = 20
 #: Band of the speed-tracking tolerance [m/s] (2 km/h).
 TRACE_BAND_MPS = 2.0 / 3.6
-
-# Indices of packed tables in the plant's array (ems.powertrains.plant).
-_GEN, _OOL, _FC = 5, 17, 21
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def _v(pack, offs, i):
-    return pack[offs[i]:offs[i + 1]]
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def _m(pack, offs, shp, i):
-    return pack[offs[i]:offs[i + 1]].reshape(shp[i, 0], shp[i, 1])
 
 
 @njit(cache=True, error_model="numpy")
