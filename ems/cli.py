@@ -315,7 +315,8 @@ def cmd_sweep(args) -> int:
 
 
 VEHICLE_COLUMNS = (("name", "vehicle", "{}"), ("kind", "kind", "{}"),
-                   ("mass_kg", "mass [kg]", "{:.0f}"), ("description", "description", "{}"))
+                   ("mass_kg", "mass [kg]", "{:.0f}"), ("variants", "variants", "{}"),
+                   ("description", "description", "{}"))
 
 
 def cmd_vehicles(args) -> int:
@@ -326,13 +327,12 @@ def cmd_vehicles(args) -> int:
             raise EmsInputError("'ems vehicles show' needs a preset name or TOML path",
                                 parameter="name")
         vehicle = presets.load_vehicle(args.name)
-        data = (presets.preset_data(args.name) if args.name in presets.available()
-                else presets.read_vehicle_toml(args.name))
+        data = presets.vehicle_data(args.name)
         sources = data.get("sources", {})
         rows = []
         for key, value in data.items():
             if isinstance(value, dict):
-                if key == "sources":
+                if key in ("sources", "variants"):
                     continue
                 for sub, v in value.items():
                     rows.append({"parameter": f"{key}.{sub}", "value": v,
@@ -340,10 +340,13 @@ def cmd_vehicles(args) -> int:
             else:
                 rows.append({"parameter": key, "value": value, "source": sources.get(key, "")})
         if args.json:
-            print(json.dumps({"name": vehicle.name, "kind": vehicle.kind, "parameters": rows},
-                             indent=2))
+            print(json.dumps({"name": vehicle.name, "kind": vehicle.kind, "parameters": rows,
+                              "variants": {k: v.get("description", "") for k, v in
+                                           data.get("variants", {}).items()}}, indent=2))
         else:
             print(f"{vehicle.name} ({vehicle.kind}): {vehicle.description}")
+            for variant, text in data.get("variants", {}).items():
+                print(f"  variant {args.name}@{variant}: {text.get('description', '')}")
             print(format_table([{**r, "value": json.dumps(r["value"])} for r in rows],
                                (("parameter", "parameter", "{}"), ("value", "value", "{}"),
                                 ("source", "source", "{}"))))
@@ -352,6 +355,7 @@ def cmd_vehicles(args) -> int:
     for name in presets.available():
         v = presets.load_vehicle(name)
         rows.append({"name": name, "kind": v.kind, "mass_kg": v.body.mass_kg,
+                     "variants": ", ".join(f"@{k}" for k in presets.variants(name)),
                      "description": v.description})
     _emit(args, rows, VEHICLE_COLUMNS)
     return 0

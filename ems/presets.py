@@ -11,6 +11,17 @@ missing keys, wrong types and impossible values with the key named. Paths
 
 The battery level is one key: ``battery.level = "rint" | "thevenin" |
 "thermal"`` (the multi-level idea of seed 001).
+
+Map files: ``map_file = "ems:qss/em_eta_map_qss_original.csv"`` names a
+map shipped inside the package (``ems/data/qss``, the QSS-Toolbox maps
+under their MPL-2.0 notice); any other path is relative to the TOML file.
+
+Variants: a ``[variants.NAME]`` table holds a ``description`` and partial
+sections that override the base file's (``[variants.fit.motor]``); a
+section whose ``model`` differs from the base's replaces it wholesale,
+otherwise its keys update the base's. ``NAME@VARIANT`` (``series_phev@fit``)
+loads a variant wherever a vehicle name or TOML path is accepted. Its
+sources are keyed ``"variants.NAME.section.key"``.
 """
 
 from __future__ import annotations
@@ -144,12 +155,12 @@ SCHEMA = {
 
 
 def _check(data: dict, source: str) -> None:
-    sections = set(SCHEMA) - {""} | {"sources"}
+    sections = set(SCHEMA) - {""} | {"sources", "variants"}
     for key, value in data.items():
         if isinstance(value, dict):
             if key not in sections:
                 _unknown(key, sorted(sections), source, "section")
-            if key != "sources":
+            if key not in ("sources", "variants"):
                 _check_section(key, value, source)
         elif key not in SCHEMA[""]:
             # A section key written at the top level ("mass_kg" outside [body])
@@ -206,7 +217,24 @@ def _need(section: dict, key: str, source: str, name: str):
     return section[key]
 
 
+#: Prefix of a map file shipped inside the package (``ems/data``).
+BUNDLED_PREFIX = "ems:"
+
+
+def bundled_data_path(relative: str) -> Path:
+    """Path of a data file shipped inside the package (``"qss/<file>.csv"``)."""
+    path = Path(str(resources.files("ems.data").joinpath(*relative.split("/"))))
+    if not path.is_file():
+        shipped = sorted(f"{BUNDLED_PREFIX}qss/{p.name}" for p in Path(str(
+            resources.files("ems.data") / "qss")).glob("*.csv"))
+        raise EmsInputError(f"no shipped data file '{BUNDLED_PREFIX}{relative}'; shipped maps: "
+                            f"{', '.join(shipped)}", parameter="map_file")
+    return path
+
+
 def _path(base: Path, value: str) -> Path:
+    if value.startswith(BUNDLED_PREFIX):
+        return bundled_data_path(value[len(BUNDLED_PREFIX):])
     p = Path(value)
     return p if p.is_absolute() else (base / p)
 
@@ -298,8 +326,15 @@ def _fuel_cell(sec) -> FuelCellSystem:
 
 
 def vehicle_from_dict(data: dict, *, source: str = "<dict>", base_dir: Path | None = None) -> Vehicle:
-    """Build and validate a :class:`Vehicle` from parsed TOML data."""
+    """Build and validate a :class:`Vehicle` from parsed TOML data.
+
+    A ``[variants]`` table is checked (each variant must give a valid file)
+    but not applied; :func:`apply_variant` applies one.
+    """
     _check(data, source)
+    for variant in data.get("variants", {}):
+        _check(apply_variant(data, variant, source=source), f"{source}, variant '{variant}'")
+    data = {k: v for k, v in data.items() if k != "variants"}
     base = base_dir or Path.cwd()
     kind = data["kind"]
     if "body" not in data or "transmission" not in data:
@@ -363,31 +398,110 @@ def read_vehicle_toml(path) -> dict:
         raise EmsInputError(f"cannot read the file ({exc.strerror})", source=str(path)) from None
 
 
-@lru_cache(maxsize=32)
-def _load_preset(name: str) -> Vehicle:
-    with resources.as_file(_presets_dir() / f"{name}.toml") as path:
-        return vehicle_from_dict(read_vehicle_toml(path), source=f"preset {name}",
-                                 base_dir=path.parent)
+def apply_variant(data: dict, variant: str, *, source: str = "<dict>") -> dict:
+    """The vehicle data with one of its ``[variants]`` applied (a new dict).
+
+    A variant section whose ``model`` differs from the base section's
+    replaces it; otherwise its keys update the base section's. The
+    variant's sources (``"variants.NAME.section.key"``) replace the base's
+    (a replaced section keeps the base's sources of the values it repeats),
+    its description is appended, and the name becomes ``name@variant``.
+    """
+    table = data.get("variants", {})
+    if not isinstance(table, dict) or variant not in table:
+        names = ", ".join(sorted(table)) if isinstance(table, dict) and table else "none"
+        raise EmsInputError(f"unknown variant '{variant}'; this vehicle's variants: {names}",
+                            source=source, parameter="variant")
+    spec = table[variant]
+    if not isinstance(spec, dict):
+        raise EmsInputError("a variant must be a table of sections", source=source,
+                            parameter=f"variants.{variant}")
+    out = {k: (dict(v) if isinstance(v, dict) else v) for k, v in data.items() if k != "variants"}
+    for section, values in spec.items():
+        if section == "description":
+            continue
+        if not isinstance(values, dict):
+            raise EmsInputError("expected a table of keys", source=source,
+                                parameter=f"variants.{variant}.{section}")
+        base = out.get(section, {})
+        replaces = "model" in values and values["model"] != base.get("model")
+        out[section] = dict(values) if replaces else {**base, **values}
+        if replaces:  # sources of the replaced section stay only for values it keeps
+            out["sources"] = {k: v for k, v in out.get("sources", {}).items()
+                              if not k.startswith(f"{section}.") or
+                              base.get(k[len(section) + 1:], None) == values.get(
+                                  k[len(section) + 1:], ...)}
+    prefix = f"variants.{variant}."
+    sources = {k: v for k, v in out.get("sources", {}).items() if not k.startswith("variants.")}
+    sources.update({k[len(prefix):]: v for k, v in data.get("sources", {}).items()
+                    if k.startswith(prefix)})
+    out["sources"] = sources
+    out["name"] = f"{data.get('name', '?')}@{variant}"
+    if "description" in spec:
+        out["description"] = f"{data.get('description', '')} ({spec['description']})".strip()
+    return out
 
 
-def load_vehicle(name_or_path) -> Vehicle:
-    """A vehicle from a preset name or a TOML path."""
-    text = str(name_or_path)
+def variants(name_or_path) -> dict[str, str]:
+    """The variants of a preset or TOML file: name -> description."""
+    data = _raw_data(str(name_or_path))[0]
+    return {k: v.get("description", "") for k, v in data.get("variants", {}).items()}
+
+
+def _split_variant(text: str) -> tuple[str, str | None]:
+    base, at, variant = text.rpartition("@")
+    return (base, variant) if at and base and variant else (text, None)
+
+
+def _raw_data(text: str) -> tuple[dict, str, Path]:
+    """(parsed TOML, source label, base folder) of a preset name or TOML path, no variant."""
     path = Path(text)
     if path.suffix.lower() == ".toml" or path.exists():
-        return vehicle_from_dict(read_vehicle_toml(path), source=str(path),
-                                 base_dir=path.resolve().parent)
+        return read_vehicle_toml(path), str(path), path.resolve().parent
     if text not in available():
         hint = difflib.get_close_matches(text, available(), n=1)
         tip = f" Did you mean '{hint[0]}'?" if hint else ""
         raise EmsInputError(f"unknown vehicle '{text}'.{tip} Presets: "
-                            f"{', '.join(available())}; or give a .toml path",
-                            parameter="vehicle")
-    return _load_preset(text)
+                            f"{', '.join(available())}; or give a .toml path; "
+                            "NAME@VARIANT for a variant", parameter="vehicle")
+    with resources.as_file(_presets_dir() / f"{text}.toml") as p:
+        return read_vehicle_toml(p), f"preset {text}", p.parent
+
+
+def vehicle_data(name_or_path) -> dict:
+    """The vehicle data of a preset, TOML path or ``NAME@VARIANT``, variant applied."""
+    base, variant = _split_variant(str(name_or_path))
+    data, source, _ = _raw_data(base)
+    return apply_variant(data, variant, source=source) if variant else data
+
+
+@lru_cache(maxsize=32)
+def _load_preset(text: str) -> Vehicle:
+    base, variant = _split_variant(text)
+    data, source, folder = _raw_data(base)
+    if variant:
+        data = apply_variant(data, variant, source=source)
+        source = f"{source}@{variant}"
+    return vehicle_from_dict(data, source=source, base_dir=folder)
+
+
+def load_vehicle(name_or_path) -> Vehicle:
+    """A vehicle from a preset name, a TOML path, or either with ``@VARIANT``.
+
+    Presets are cached (they are immutable); files are read on every call.
+    """
+    text = str(name_or_path)
+    base, variant = _split_variant(text)
+    if base in available() and not Path(base).suffix:
+        return _load_preset(text)
+    data, source, folder = _raw_data(base)
+    if variant:
+        data = apply_variant(data, variant, source=source)
+    return vehicle_from_dict(data, source=source, base_dir=folder)
 
 
 def preset_data(name: str) -> dict:
-    """The parsed TOML of a preset (for display with sources)."""
+    """The parsed TOML of a preset (for display with sources), variants not applied."""
     with resources.as_file(_presets_dir() / f"{name}.toml") as path:
         return read_vehicle_toml(path)
 
@@ -397,58 +511,34 @@ def with_changes(vehicle: Vehicle, **changes) -> Vehicle:
     return replace(vehicle, **changes)
 
 
-#: QSS-Toolbox map files (as exported in the workplace's ``shared/qss``) that
-#: replace the shipped parametric fits in :func:`with_qss_maps`.
-QSS_FILES = {
-    "motor": ("em_eta_map_qss_original.csv", "em_limits_qss_original.csv"),
-    "generator": ("eg_eta_map_qss_original.csv", "eg_limits_qss_original.csv"),
-    "engine": ("ce_fuel_map_qss_original_otto_pme.csv", "ce_limits_qss_original_otto_pme.csv"),
-}
-_QSS_SCALES = {"motor": 5.0, "generator": 6.0}
+def with_qss_maps(name: str, qss_dir=None, *, fuel_scales_with_displacement: bool = False) -> Vehicle:
+    """A seed 003 preset on the QSS-Toolbox maps (kept for old scripts).
 
-
-def with_qss_maps(name: str, qss_dir, *, fuel_scales_with_displacement: bool = False,
-                  motor_scaling_factor: float | None = None,
-                  generator_scaling_factor: float | None = None) -> Vehicle:
-    """A seed 003 preset (``series_phev``, ``ice_baseline``) on the original QSS-Toolbox maps.
+    The presets ship on those maps now, so this is :func:`load_vehicle`:
+    ``name`` with the map's efficiency kept, ``name@toolbox`` with the
+    toolbox's literal displacement rule (``fuel_scales_with_displacement=False``).
 
     Parameters
     ----------
     name : str
-        Preset whose motor, generator and engine are replaced.
-    qss_dir : path-like
-        Folder with the QSS map CSVs (``shared/qss`` of the workplace, or
-        your own export in the same format).
+        ``series_phev`` or ``ice_baseline``.
+    qss_dir : path-like, optional
+        A folder with your own export of the QSS map CSVs (same file names);
+        default the maps shipped in ``ems/data/qss``.
     fuel_scales_with_displacement : bool
-        False reproduces the toolbox: the Otto map's fuel flow is kept when
-        the displacement grows from the map's 0.7 L to 1.6 L, which raises
-        its efficiency by the ratio. True keeps the map's efficiency.
-    motor_scaling_factor, generator_scaling_factor : float, optional
-        QSS scaling factors; default seed 003's 5 and 6.
+        True (as the shipped presets): the Otto map's fuel flow is
+        scaled from its 0.708 L to the preset's 1.6 L, keeping its
+        efficiency. False (default, as this function always read): the
+        toolbox's rule, fuel flow kept.
     """
-    import copy
-
-    data = copy.deepcopy(preset_data(name))
-    qss_dir = Path(qss_dir)
-    for section, (map_file, limits_file) in QSS_FILES.items():
-        if section not in data:
-            continue
-        old = data[section]
-        if section == "engine":
-            keep = {k: old[k] for k in ("displacement_l", "idle_speed_rad_s", "idle_power_w",
-                                         "cutoff_torque_nm", "auxiliary_power_w",
-                                         "fuel_lhv_j_per_kg", "fuel_density_kg_per_l",
-                                         "inertia_kg_m2") if k in old}
-            data[section] = {"model": "qss_map", "map_file": map_file, "limits_file": limits_file,
-                             "fuel_scales_with_displacement": fuel_scales_with_displacement,
-                             **keep}
-        else:
-            factor = {"motor": motor_scaling_factor,
-                      "generator": generator_scaling_factor}[section] or _QSS_SCALES[section]
-            data[section] = {"model": "qss_map", "map_file": map_file, "limits_file": limits_file,
-                             "scaling_factor": factor,
-                             **({"inertia_kg_m2": old["inertia_kg_m2"]}
-                                if "inertia_kg_m2" in old else {})}
-    data["name"] = f"{name}@qss"
-    return vehicle_from_dict(data, source=f"{name} with QSS maps from {qss_dir}",
-                             base_dir=qss_dir)
+    text = name if fuel_scales_with_displacement else f"{name}@toolbox"
+    if qss_dir is None:
+        return load_vehicle(text)
+    data = vehicle_data(text)
+    for section in data.values():
+        if isinstance(section, dict):
+            for key in ("map_file", "limits_file"):
+                if str(section.get(key, "")).startswith(f"{BUNDLED_PREFIX}qss/"):
+                    section[key] = str(Path(qss_dir) / section[key].split("/", 1)[1])
+    return vehicle_from_dict(data, source=f"{text} with QSS maps from {qss_dir}",
+                             base_dir=Path(qss_dir))

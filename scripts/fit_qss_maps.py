@@ -3,7 +3,7 @@
 The presets may not carry the QSS maps themselves; they carry these fits,
 with the fit error stated. Run with the QSS CSVs present:
 
-    python scripts/fit_qss_maps.py ../shared/qss
+    python scripts/fit_qss_maps.py ems/data/qss
 
 Motor and generator: P_loss = c0 + c1 w + c2 w^2 + c3 T^2 + c4 w T^2
 (non-negative least squares over the map's valid cells, after QSS scaling).
@@ -58,7 +58,7 @@ def fit_engine(qss, lhv=42.7e6):
 
 
 if __name__ == "__main__":
-    qss = Path(sys.argv[1] if len(sys.argv) > 1 else "../shared/qss")
+    qss = Path(sys.argv[1] if len(sys.argv) > 1 else "ems/data/qss")
     for label, stem, scale, gen in (("motor x5", "em", 5, False), ("generator x6", "eg", 6, True)):
         c, rmse, emax, erms, pmax = fit_machine(qss, stem, scale, gen)
         print(f"{label}: loss_coefficients = {np.array2string(c, separator=', ', precision=6)}"

@@ -5,10 +5,13 @@ from pathlib import Path
 
 import pytest
 
-#: The QSS-Toolbox reference data of the workplace (not part of ems);
-#: EMS_QSS_DIR points elsewhere.
-QSS_DIR = Path(os.environ.get("EMS_QSS_DIR",
-                              Path(__file__).resolve().parents[2] / "shared" / "qss"))
+#: The QSS-Toolbox export of the workplace (origin of the shipped maps);
+#: EMS_QSS_DIR points elsewhere. Only the test that the shipped copies equal
+#: it needs it.
+WORKPLACE_QSS_DIR = Path(os.environ.get("EMS_QSS_DIR",
+                                        Path(__file__).resolve().parents[2] / "shared" / "qss"))
+#: QSS-Toolbox cycles the validation tests compare against (MPL-2.0 data files).
+QSS_TEST_CYCLES = Path(__file__).resolve().parent / "data" / "qss_cycles"
 
 
 def pytest_collection_modifyitems(config, items):
@@ -20,8 +23,21 @@ def pytest_collection_modifyitems(config, items):
 
 
 @pytest.fixture(scope="session")
-def qss_dir():
-    """Folder of QSS-Toolbox CSVs; tests using it skip where it is absent."""
-    if not QSS_DIR.is_dir():
-        pytest.skip(f"QSS-Toolbox reference data not found at {QSS_DIR}")
-    return QSS_DIR
+def qss_dir(tmp_path_factory):
+    """A folder laid out as the QSS export: the maps shipped in ``ems/data/qss``, ``cycles/``."""
+    from ems.presets import bundled_data_path
+
+    folder = tmp_path_factory.mktemp("qss")
+    for path in bundled_data_path("qss/README.md").parent.glob("*.csv"):
+        (folder / path.name).symlink_to(path)
+    (folder / "cycles").symlink_to(QSS_TEST_CYCLES, target_is_directory=True)
+    return folder
+
+
+@pytest.fixture(scope="session")
+def workplace_qss_dir():
+    """The workplace's QSS export, where it exists (it is not part of ems)."""
+    if not WORKPLACE_QSS_DIR.is_dir():
+        pytest.skip(f"the QSS-Toolbox export the shipped maps came from is not at "
+                    f"{WORKPLACE_QSS_DIR} (set EMS_QSS_DIR)")
+    return WORKPLACE_QSS_DIR

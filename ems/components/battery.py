@@ -17,7 +17,7 @@ limits and SOC outside its window; nothing is clipped.
 
 References
 ----------
-QSS-Toolbox battery block (``shared/qss/README.md``); Plett, *Battery
+QSS-Toolbox battery block (``ems/data/qss/README.md``); Plett, *Battery
 Management Systems*, Vol. 1, Artech House 2015, ch. 2 (Thevenin model, exact
 zero-order-hold update of the RC voltage); seed 002 Table 2 (cell to pack
 scaling); seed 000 sec. 2.3.1.
@@ -199,7 +199,7 @@ def qss_battery(capacity_ah, c_e, c_l, **kwargs) -> BatteryParams:
 
     U_oc = c3 q + c1 and R = (c4 q + c2) / I_0 with q the relative charge
     (SOC) and I_0 the capacity in A h; E coefficients when discharging, L
-    when charging (``shared/qss/README.md``). The toolbox requires
+    when charging (``ems/data/qss/README.md``). The toolbox requires
     c1, c3 to be equal in both sets (one OCV).
 
     Parameters

@@ -10,7 +10,7 @@ References
 ----------
 QSS-Toolbox "Electric Motor" / "Electric Generator" blocks and their scaling
 factor (torque axis and limit scaled, efficiencies unchanged):
-``shared/qss/README.md``; L. Guzzella, A. Sciarretta, *Vehicle Propulsion
+``ems/data/qss/README.md``; L. Guzzella, A. Sciarretta, *Vehicle Propulsion
 Systems*, 3rd ed., sec. 4.3 (loss models).
 """
 

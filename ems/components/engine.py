@@ -18,7 +18,7 @@ electrical power.
 
 References
 ----------
-QSS-Toolbox (``shared/qss/README.md``, engine and generator conventions);
+QSS-Toolbox (``ems/data/qss/README.md``, engine and generator conventions);
 seed 003 Table 1 and sec. 3.7-3.9 (1.6 L Otto engine, idle 105 rad/s /
 2600 W, auxiliary 300 W, cut-off below 5 N m, CE-EG transmission 1 / 0.98 /
 200 W, generator scaling factor 6).

@@ -4,7 +4,7 @@ References
 ----------
 L. Guzzella, A. Sciarretta, *Vehicle Propulsion Systems*, 3rd ed., Springer
 2013, ch. 2 (eq. 2.1-2.10); QSS-Toolbox "Vehicle" block (backward difference,
-mean speed per interval, rolling only while moving; see ``shared/qss``);
+mean speed per interval, rolling only while moving; see ``ems/data/qss/README.md``);
 seed 003 eq. (1)-(4) (equivalent mass with wheel inertias); seed 002 eq.
 (16)-(20) (grade terms).
 """

@@ -3,7 +3,7 @@
 References
 ----------
 QSS-Toolbox "Manual Gearbox" and "Simple Transmission" blocks (Guzzella &
-Amstutz, ETH Zurich; conventions in ``shared/qss/README.md``): traction
+Amstutz, ETH Zurich; conventions in ``ems/data/qss/README.md``): traction
 T_in = (T_out + P0 / w_out) / (e * gamma), braking T_in = (e * T_out +
 P0 / w_out) / gamma, w_in = gamma * w_out; idling losses P0 only above a
 minimum output speed. Seed 003 sec. 3.3 (gear ratios 9, 7, 5, 4, 3,
