@@ -4,7 +4,9 @@ Problem: 1180 steps, 1001 SOC points x 101 APU levels, charge-sustaining
 final window (boundary lines). Figures: backward pass only, median of
 repeats, after JIT warm-up (compilation excluded; ``cache=True``). The NumPy
 reference runs the same recursion vectorised over states x controls in the
-same process, and both must return the same policy. Also: runtime against
+same process, and both must return the same policy. The same grid on
+``series_phev@fit`` (the parametric fits) gives what the QSS tables cost
+as a ratio of the same run. Also: runtime against
 N, Nx and Nu (plot in docs/dp_scaling.png) and the two-state cases.
 
 Run: ``python benchmarks/bench_dp.py [--quick]``.
@@ -56,6 +58,11 @@ def main() -> int:
     print(f"NumPy reference  : {t_np:7.3f} s")
     print(f"speed-up         : {t_np / t_nb:7.1f} x  (target >= 20 x)")
 
+    fit_problem = build_problem(build_plant(load_vehicle("series_phev@fit"), nedc), nx=1001,
+                                nu=101, align_to=0.45)
+    t_fit, _ = backward_time(fit_problem, window, "numba", 3 if quick else 7)
+    print(f"series_phev@fit (parametric fits), same grid: {t_fit:.3f} s; maps/fits "
+          f"{t_nb / t_fit:.2f} x")
     t_on, _ = backward_time(problem, window, "numba", 3, start_cost_kg=0.002)
     print(f"SOC x APU on/off (start cost 2 g): {t_on:.3f} s")
     # The default solve: grid over the automatic SOC band (every point inside

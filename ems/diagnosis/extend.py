@@ -196,12 +196,17 @@ def write_vehicle_toml(data: dict, path, header: str = "") -> Path:
     for key, value in data.items():
         if not isinstance(value, dict):
             lines.append(f"{key} = {_toml_value(value)}")
+    def table(name, values):
+        lines.extend(["", f"[{name}]"])
+        lines.extend(f"{k} = {_toml_value(v)}" for k, v in values.items()
+                     if not isinstance(v, dict))
+        for k, v in values.items():  # nested tables ([variants.fit.motor])
+            if isinstance(v, dict):
+                table(f"{name}.{k}", v)
+
     for key, value in data.items():
         if isinstance(value, dict) and key != "sources":
-            lines.append("")
-            lines.append(f"[{key}]")
-            for k, v in value.items():
-                lines.append(f"{k} = {_toml_value(v)}")
+            table(key, value)
     if "sources" in data:
         lines.append("")
         lines.append("[sources]")

@@ -252,8 +252,9 @@ def write_report(diag: Diagnosis, out_dir, *, vehicle_source=None) -> dict:
     files = {}
     if diag.final is not None and vehicle_source is not None:
         from ems import presets
-        data = (presets.preset_data(vehicle_source) if vehicle_source in presets.available()
-                else presets.read_vehicle_toml(vehicle_source))
+        # the diagnosed vehicle (a variant applied); its own variants do not describe the
+        # extended vehicle, so they are not carried over
+        data = {k: v for k, v in presets.vehicle_data(vehicle_source).items() if k != "variants"}
         name = f"{data['name']}_extended"
         evidence = (f"{' + '.join(diag.named)} fitted to {Path(diag.model.data.source).name}, "
                     f"held-out gain {100 * s['winner']['held_out_gain']:.0f} %")

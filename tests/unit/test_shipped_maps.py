@@ -170,3 +170,18 @@ def test_an_installed_wheel_carries_the_maps(tmp_path):
     assert out.returncode == 0, out.stderr
     count, path = out.stdout.split()
     assert int(count) == len(presets.available()) and path.startswith(str(target))
+
+
+def test_diagnosis_writes_an_extended_tabulated_preset_that_loads(tmp_path):
+    """The diagnosis writes the extended vehicle from the preset's data: the shipped-map
+    references (ems:qss/...) and nested tables must survive, and the file must load."""
+    from ems.diagnosis.extend import write_vehicle_toml
+
+    for name in ("series_phev", "series_phev@fit"):
+        data = presets.vehicle_data(name)
+        path = write_vehicle_toml(data, tmp_path / f"{name.replace('@', '_')}.toml")
+        again = presets.read_vehicle_toml(path)
+        assert again == data
+        a = simulate(presets.load_vehicle(path), "ECE-15", "thermostatic").kpis["fuel_kg"]
+        b = simulate(name, "ECE-15", "thermostatic").kpis["fuel_kg"]
+        assert a == b
