@@ -43,9 +43,11 @@ BATTERY_MODELS = ("cone", "cuts")
 SOLVERS = ("CLARABEL", "OSQP")
 
 #: OSQP settings for the full-cycle QP (ADMM needs many iterations on this nearly linear,
-#: long-horizon problem; benchmarks/RESULTS.md).
+#: long-horizon problem; benchmarks/RESULTS.md). On the shipped QSS maps the genset's
+#: quadratic fuel fit is 11 times flatter than on the old parametric fits (c2 1.2e-7
+#: against 1.3e-6 1/W), closer to an LP: ECE-15 takes 41 000 iterations (11 000 on the fits).
 _OSQP_OPTIONS = {"eps_abs": 1e-4, "eps_rel": 1e-4, "polishing": True, "adaptive_rho_interval": 25,
-                 "max_iter": 20000}
+                 "max_iter": 80000}
 
 #: Clarabel settings: iterative refinement off: the same iterations and duality gap
 #: (about 1e-8) on these programs in 0.6 x the time (measured, benchmarks/RESULTS.md).

@@ -80,7 +80,10 @@ def test_vehicles_list_and_show_with_sources(capsys):
 
 
 def test_a_user_toml_works_wherever_a_preset_name_does(tmp_path, capsys):
-    """A lighter copy of series_phev from a TOML file uses less fuel under the same latch."""
+    """A lighter copy of series_phev from a TOML file draws less from the battery in EV mode.
+
+    (Under the latch the battery figure is not monotone in mass: a lighter car
+    starts its genset later, so the battery supplies a larger share.)"""
     import sys
     sys.path.insert(0, str(__import__("pathlib").Path(__file__).parent))
     from test_presets import _dump_toml, _modified
@@ -88,9 +91,11 @@ def test_a_user_toml_works_wherever_a_preset_name_does(tmp_path, capsys):
     data["body"]["mass_kg"] = 1200.0
     path = tmp_path / "light.toml"
     path.write_text(_dump_toml(data))
-    assert main(["simulate", "--vehicle", str(path), "--json"]) == 0
+    assert main(["simulate", "--vehicle", str(path), "--strategy", "battery_only",
+                 "--json"]) == 0
     light = json.loads(capsys.readouterr().out)
-    assert main(["simulate", "--vehicle", "series_phev", "--json"]) == 0
+    assert main(["simulate", "--vehicle", "series_phev", "--strategy", "battery_only",
+                 "--json"]) == 0
     base = json.loads(capsys.readouterr().out)
     assert light["battery_wh_per_km"] < base["battery_wh_per_km"]
     assert main(["vehicles", "show", str(path), "--json"]) == 0

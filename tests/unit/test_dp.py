@@ -256,16 +256,19 @@ def test_dp_needs_an_apu_and_a_fitting_battery():
         solve("microcab_h2ev", "ECE15", nx=51, nu=11)
 
 
-@pytest.mark.parametrize("band", [(0.40, 0.50), (0.4286, 0.4603), "battery"])
-def test_backward_value_is_the_fuel_of_the_re_simulated_trajectory(band):
+@pytest.mark.parametrize("band, nx", [((0.40, 0.50), 401), ((0.4286, 0.4603), 401),
+                                      ("battery", 601)])
+def test_backward_value_is_the_fuel_of_the_re_simulated_trajectory(band, nx):
     """On any SOC band the backward value equals the forward trajectory's fuel (0.5 %).
 
-    0.5 % is the interpolation error of a 401-point grid on the battery's
-    whole window, the coarsest case here. Regression: a boundary line that
-    left a clamped band edge once carried the cost of a point it does not
-    reach, and on the narrow band the value fell to a sixth of the fuel.
+    0.5 % is above the interpolation error of the coarsest case here, 601
+    points on the battery's whole window (0.32 %; the error is first order in
+    the spacing: 0.51 % at 401 points, 0.23 % at 801). Regression: a
+    boundary line that left a clamped band edge once carried the cost of a
+    point it does not reach, and on the narrow band the value fell to a
+    sixth of the fuel.
     """
-    sol = solve(PHEV, "NEDC", nx=401, nu=51, soc_band=band)
+    sol = solve(PHEV, "NEDC", nx=nx, nu=51, soc_band=band)
     assert sol.bound_kg == pytest.approx(fuel_kg(sol.result), rel=5e-3)
 
 

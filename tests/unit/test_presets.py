@@ -23,13 +23,13 @@ def _toml_value(v):
     raise TypeError(type(v))
 
 
-def _dump_toml(data):
-    """Tiny TOML writer for preset dicts (top-level scalars, one level of tables)."""
+def _dump_toml(data, prefix=""):
+    """Tiny TOML writer for preset dicts (scalars, then tables, nested as [variants.fit.motor])."""
     lines = [f'"{k}" = {_toml_value(v)}' for k, v in data.items() if not isinstance(v, dict)]
     for name, table in data.items():
         if isinstance(table, dict):
-            lines.append(f"\n[{name}]")
-            lines += [f'"{k}" = {_toml_value(v)}' for k, v in table.items()]
+            lines.append(f"\n[{prefix}{name}]")
+            lines.append(_dump_toml(table, f"{prefix}{name}."))
     return "\n".join(lines) + "\n"
 
 
@@ -59,14 +59,18 @@ def test_every_preset_loads(name):
     assert vehicle.body.mass_kg == data["body"]["mass_kg"]
 
 
-@pytest.mark.parametrize("name", PRESETS)
+VARIANTS = [f"{name}@{v}" for name in PRESETS for v in presets.variants(name)]
+
+
+@pytest.mark.parametrize("name", PRESETS + VARIANTS)
 def test_every_given_parameter_has_a_source(name):
-    """Every key of the TOML (top level and section.key) has an entry in [sources]."""
-    data = presets.preset_data(name)
+    """Every key of the TOML (top level and section.key) has an entry in [sources];
+    for a variant, every key of the file it resolves to."""
+    data = presets.vehicle_data(name)
     sources = data.get("sources", {})
     given = []
     for key, value in data.items():
-        if key == "sources":
+        if key in ("sources", "variants"):
             continue
         if isinstance(value, dict):
             given += [f"{key}.{sub}" for sub in value]
