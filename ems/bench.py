@@ -351,28 +351,12 @@ def write_outputs(rows, folder) -> list[Path]:
 
 
 def _plots(rows, folder):
-    from ems.plotting import _pyplot
-    plt = _pyplot()
+    from ems.plotting import plot_gap_to_dp, plot_soc_traces, save_figure
     paths = []
     gaps = [r for r in rows if r.get("gap_percent") is not None and not
             r["strategy"].startswith(("DP", "convex"))]
     if gaps:
-        labels = sorted({r["strategy"].split(" ")[0] for r in gaps})
-        cycles = sorted({(r["vehicle"], r["cycle"]) for r in gaps})
-        fig, ax = plt.subplots(figsize=(9, 3.8))
-        width = 0.8 / max(len(labels), 1)
-        for i, lab in enumerate(labels):
-            vals = [next((r["gap_percent"] for r in gaps if r["strategy"].split(" ")[0] == lab
-                          and (r["vehicle"], r["cycle"]) == vc), np.nan) for vc in cycles]
-            ax.bar(np.arange(len(cycles)) + i * width, vals, width, label=lab)
-        ax.set_xticks(np.arange(len(cycles)) + 0.4 - width / 2)
-        ax.set_xticklabels([f"{v}\n{c}" for v, c in cycles], fontsize=8)
-        ax.set_ylabel("gap to DP at equal final SOC [%]")
-        ax.legend(fontsize=8)
-        fig.tight_layout()
-        fig.savefig(folder / "gap_to_dp.png", dpi=100)
-        plt.close(fig)
-        paths.append(folder / "gap_to_dp.png")
+        paths.append(save_figure(plot_gap_to_dp(rows), folder / "gap_to_dp.png"))
     dp_rows = [r for r in rows if "_soc" in r]
     if dp_rows:
         first = dp_rows[0]
@@ -384,8 +368,7 @@ def _plots(rows, folder):
         vehicle = load_vehicle(first["vehicle"])
         cycle = cyc_lib.load(first["cycle"])
         plant = build_plant(vehicle, cycle)
-        fig, ax = plt.subplots(figsize=(9, 3.5))
-        ax.plot(cycle.time_s, first["_soc"], "k", lw=1.6, label="DP optimum")
+        traces = [("DP optimum", cycle.time_s, first["_soc"])]
         for r in rows:
             if (r["vehicle"], r["cycle"]) == (first["vehicle"], first["cycle"]) and \
                     r.get("status", "").startswith("ok") and \
@@ -397,14 +380,7 @@ def _plots(rows, folder):
                     if name == "ecms":
                         params["penalty_gain"] = 0.0
                 res = run(plant, get_strategy(name, **params), vehicle.initial_soc)
-                ax.plot(res.time_s, res.soc, lw=0.9, label=name)
-        ax.set_xlabel("time [s]")
-        ax.set_ylabel("SOC [-]")
-        ax.set_title(f"{first['vehicle']} on {first['cycle']}")
-        ax.legend(fontsize=7, ncol=3)
-        fig.tight_layout()
-        name = f"soc_{first['vehicle']}_{first['cycle']}.png"
-        fig.savefig(folder / name, dpi=100)
-        plt.close(fig)
-        paths.append(folder / name)
+                traces.append((name, res.time_s, res.soc))
+        fig = plot_soc_traces(traces, title=f"{first['vehicle']} on {first['cycle']}")
+        paths.append(save_figure(fig, folder / f"soc_{first['vehicle']}_{first['cycle']}.png"))
     return paths

@@ -71,8 +71,8 @@ def cmd_cycles(args) -> int:
         info["provenance"] = dict(cycle.provenance)
         info["phases"] = [{"phase": p, "start_s": a, "end_s": b} for p, a, b in cycle.phases()]
         if args.plot:
-            from ems.plotting import plot_cycle
-            plot_cycle(cycle, args.plot)
+            from ems.plotting import plot_cycle, save_figure
+            save_figure(plot_cycle(cycle), args.plot)
             info["plot"] = str(args.plot)
         if args.json:
             print(json.dumps(info, indent=2))
@@ -128,8 +128,8 @@ def cmd_simulate(args) -> int:
         from ems.report import write_timeseries_csv
         write_timeseries_csv(result, args.csv)
     if args.plot:
-        from ems.plotting import plot_result
-        plot_result(result, args.plot)
+        from ems.plotting import plot_result, save_figure
+        save_figure(plot_result(result), args.plot)
     if args.json:
         print(json.dumps(row, indent=2))
     else:
@@ -225,8 +225,9 @@ def cmd_dp(args) -> int:
             payload["gap_unavailable"] = (f"{args.compare} cannot follow the cycle: "
                                           f"{run.kpis['first_infeasible']}")
         else:
-            fair = gap_to_optimum(args.vehicle, args.cycle, args.compare, nx=args.nx,
-                                  nu=args.nu, initial_soc=args.initial_soc)
+            fair, fair_dp = gap_to_optimum(args.vehicle, args.cycle, args.compare, nx=args.nx,
+                                           nu=args.nu, initial_soc=args.initial_soc,
+                                           return_solution=True)
             rows_gap.append({"comparison": f"{args.compare} vs DP at its final SOC",
                              "strategy_fuel": fair[f"strategy_{unit}"],
                              "strategy_final_soc": fair["strategy_final_soc"],
@@ -234,11 +235,14 @@ def cmd_dp(args) -> int:
                              "gap_percent": 100 * fair["gap"]})
         payload["gap"] = [{**r, "unit": unit} for r in rows_gap]
         if args.plot:
-            from ems.plotting import plot_dp_comparison
-            plot_dp_comparison(sol.result, run, args.plot)
+            # Against the DP at the strategy's final SOC (the headline gap) when there is one.
+            from ems.plotting import plot_dp_comparison, save_figure
+            optimum = fair_dp.result if run.feasible else sol.result
+            label = "DP at equal final SOC" if run.feasible else "DP (final SOC differs)"
+            save_figure(plot_dp_comparison(optimum, run, optimal_label=label), args.plot)
     elif args.plot:
-        from ems.plotting import plot_result
-        plot_result(sol.result, args.plot)
+        from ems.plotting import plot_result, save_figure
+        save_figure(plot_result(sol.result), args.plot)
     if args.json:
         print(json.dumps(payload, indent=2, default=float))
     else:

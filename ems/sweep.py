@@ -204,37 +204,11 @@ def write_sweep(rows, folder, params, objective="fuel_corrected") -> list[Path]:
         out.append(folder / "sweep.parquet")
     except ImportError:
         pass
-    from ems.plotting import _pyplot
-    plt = _pyplot()
-    names = list(params)
-    ok = [r for r in rows if r.get("feasible")]
-    if len(names) == 2 and ok:
-        a, b = names
-        grid = np.full((len(params[b]), len(params[a])), np.nan)
-        for i, vb in enumerate(params[b]):
-            for j, va in enumerate(params[a]):
-                vals = [r[objective] for r in ok if r[a] == va and r[b] == vb]
-                if vals:
-                    grid[i, j] = np.mean(vals)
-        fig, ax = plt.subplots(figsize=(6.5, 4.5))
-        im = ax.imshow(grid, origin="lower", aspect="auto", cmap="viridis",
-                       extent=[min(params[a]), max(params[a]), min(params[b]), max(params[b])])
-        ax.set_xlabel(a)
-        ax.set_ylabel(b)
-        fig.colorbar(im, ax=ax, label=f"{objective} (mean over cycles; blank = infeasible)")
-        fig.tight_layout()
-        fig.savefig(folder / "heatmap.png", dpi=100)
-        plt.close(fig)
-        out.append(folder / "heatmap.png")
-    elif ok:
-        fig, ax = plt.subplots(figsize=(6, 4))
-        ax.scatter([r["apu_starts"] for r in ok], [r[objective] for r in ok], s=12)
-        ax.set_xlabel("APU starts")
-        ax.set_ylabel(objective)
-        fig.tight_layout()
-        fig.savefig(folder / "pareto.png", dpi=100)
-        plt.close(fig)
-        out.append(folder / "pareto.png")
+    from ems.plotting import plot_sweep, save_figure
+    # 2 parameters: heat map; 1: objective against the parameter per cycle; more: vs APU starts.
+    name = {2: "heatmap.png", 1: "objective.png"}.get(len(params), "pareto.png")
+    if rows:
+        out.append(save_figure(plot_sweep(rows, params, objective), folder / name))
     return out
 
 

@@ -89,17 +89,19 @@ def _fitting():
     return fitting
 
 
-def plot_signals(diag: Diagnosis, path, names=None) -> Path:
-    """Measured vs simulated (nominal and extended), residuals underneath, per signal."""
-    from ems.plotting import _pyplot
-    plt = _pyplot()
+def plot_signals(diag: Diagnosis, names=None):
+    """Measured vs simulated (nominal and extended), residuals underneath, per signal.
+
+    Returns the :class:`matplotlib.figure.Figure` (save it with
+    :func:`ems.plotting.save_figure`).
+    """
+    from ems.plotting import new_figure
     model, obj = diag.model, diag.objective
     names = list(names or model.compared)[:PLOT_SIGNALS]
     final_out = model.outputs(diag.final_knobs) if diag.final is not None else None
     t = model.data.time_s[1:]
-    fig, axes = plt.subplots(2 * len(names), 1, sharex=True,
-                             figsize=(10, 2.3 * len(names) + 0.8),
-                             gridspec_kw={"height_ratios": [2, 1] * len(names)}, squeeze=False)
+    fig, axes = new_figure((10, 2.3 * len(names) + 0.8), 2 * len(names), 1, sharex=True,
+                           gridspec_kw={"height_ratios": [2, 1] * len(names)})
     held = obj.test
     for i, name in enumerate(names):
         ax, axr = axes[2 * i, 0], axes[2 * i + 1, 0]
@@ -114,8 +116,9 @@ def plot_signals(diag: Diagnosis, path, names=None) -> Path:
                     label="extended: " + " + ".join(diag.named))
             axr.plot(t, np.where(mask, final_out[name] - model.targets[name], np.nan), lw=0.6,
                      color="tab:blue")
-        ax.set_ylabel(name, fontsize=8)
-        axr.set_ylabel("residual", fontsize=8)
+        unit = _signal_unit(name)
+        ax.set_ylabel(f"{name} [{unit}]", fontsize=8)
+        axr.set_ylabel(f"residual [{unit}]", fontsize=8)
         axr.axhline(0, color="0.5", lw=0.5)
         # Shade the held-out blocks.
         edges = np.flatnonzero(np.diff(np.concatenate(([0], held.astype(int), [0]))))
@@ -127,30 +130,32 @@ def plot_signals(diag: Diagnosis, path, names=None) -> Path:
             ax.set_title(f"{model.vehicle.name}: {diag.verdict} (grey: held-out blocks)",
                          fontsize=9)
     axes[-1, 0].set_xlabel("time [s]")
-    fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    return fig
 
 
-def plot_ranking(diag: Diagnosis, path) -> Path:
-    from ems.plotting import _pyplot
-    plt = _pyplot()
+def _signal_unit(name: str) -> str:
+    # Compared signals carry their unit as a suffix (battery_voltage_v, fc_power_w, soc).
+    for suffix, unit in (("_v", "V"), ("_w", "W"), ("_a", "A"), ("_gps", "g/s"), ("_g", "g"),
+                         ("_c", "°C")):
+        if name.endswith(suffix):
+            return unit
+    return "-"
+
+
+def plot_ranking(diag: Diagnosis):
+    """Held-out cost reduction of every candidate effect (named ones in blue); a Figure."""
+    from ems.plotting import new_figure
     names = [f.names[0] for f in diag.ranking]
     gains = [100 * held_out_gain(diag.nominal, f) for f in diag.ranking]
-    fig, ax = plt.subplots(figsize=(7, 0.3 * len(names) + 1.2))
+    fig, axes = new_figure((7, 0.3 * len(names) + 1.2))
+    ax = axes[0, 0]
     ax.barh(names[::-1], gains[::-1], color=["tab:blue" if n in diag.named else "0.6"
                                              for n in names[::-1]])
     ax.axvline(100 * _fitting().MIN_HELD_OUT_GAIN, color="tab:red", lw=0.8, ls="--",
                label="significance threshold")
     ax.set_xlabel("held-out cost reduction [%]")
     ax.legend(fontsize=7)
-    fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    return fig
 
 
 def _fmt(v, spec=".4g"):
@@ -275,9 +280,10 @@ def write_report(diag: Diagnosis, out_dir, *, vehicle_source=None) -> dict:
                                                    "from the measured elevation"})
             write_csv(cyc, out_dir / "cycle_with_grade.csv")
             files["cycle_with_grade_csv"] = str(out_dir / "cycle_with_grade.csv")
-    files["signals_png"] = str(plot_signals(diag, out_dir / "signals.png"))
+    from ems.plotting import save_figure
+    files["signals_png"] = str(save_figure(plot_signals(diag), out_dir / "signals.png"))
     if diag.ranking:
-        files["ranking_png"] = str(plot_ranking(diag, out_dir / "ranking.png"))
+        files["ranking_png"] = str(save_figure(plot_ranking(diag), out_dir / "ranking.png"))
     s["files"] = files
     (out_dir / "report.md").write_text(markdown(s))
     files["report_md"] = str(out_dir / "report.md")

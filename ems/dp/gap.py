@@ -48,8 +48,11 @@ def solve_bound(vehicle, cycle, *, nx=1001, nu=101, **options):
 
 
 def gap_to_optimum(vehicle, cycle, strategy, *, nx=1001, nu=101, initial_soc=None,
-                   tolerance=GAP_TOLERANCE, **strategy_params) -> dict:
+                   tolerance=GAP_TOLERANCE, return_solution=False, **strategy_params):
     """A strategy's fuel against the DP bound re-solved at the strategy's final SOC.
+
+    With ``return_solution=True`` the DP solution at that final SOC comes
+    back too, as ``(gap_dict, solution)`` (``ems dp --plot`` draws it).
 
     Returns
     -------
@@ -74,7 +77,7 @@ def gap_to_optimum(vehicle, cycle, strategy, *, nx=1001, nu=101, initial_soc=Non
     unit = "fuel_l_per_100km" if "fuel_l_per_100km" in run.kpis else "h2_g_per_km"
     out[f"strategy_{unit}"] = run.kpis[unit]
     out[f"dp_{unit}"] = dp.kpis[unit]
-    return out
+    return (out, dp) if return_solution else out
 
 
 def grid_convergence(vehicle, cycle, *, grids=((251, 26), (501, 51), (1001, 101),
