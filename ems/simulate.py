@@ -142,6 +142,57 @@ class Result:
         """KPIs as (name, value) rows."""
         return list(self.kpis.items())
 
+    def to_dataframe(self, time_base: str = "interval_end"):
+        """The time series as a :class:`pandas.DataFrame` (pandas imported only here).
+
+        Parameters
+        ----------
+        time_base : {"interval_end", "samples"}
+            ``interval_end`` (default): n - 1 rows at ``time_s[1:]``, each
+            step's interval values against the end time of its interval and
+            the states after the step; ``samples``: n rows at ``time_s``,
+            interval values at their end time and NaN in the first row.
+            Every column has the same length (:mod:`ems.dataframes`).
+
+        Returns
+        -------
+        pandas.DataFrame
+            Index ``time_s`` [s]; signal columns with units in the names,
+            ``soc`` [-], ``rc_voltage_v`` [V], ``battery_temp_k`` [K],
+            ``apu_on_state`` [-], ``code`` and ``feasible``; ``attrs`` hold
+            names, initial state and KPIs.
+        """
+        from ems.dataframes import result_to_dataframe
+        return result_to_dataframe(self, time_base)
+
+    def to_parquet(self, path, time_base: str = "interval_end"):
+        """Write :meth:`to_dataframe` to a Parquet file (pyarrow), KPIs in its metadata.
+
+        Returns
+        -------
+        pathlib.Path
+        """
+        from ems.dataframes import result_to_parquet
+        return result_to_parquet(self, path, time_base)
+
+    def __repr__(self) -> str:
+        k = self.kpis
+        if "fuel_l_per_100km" in k:
+            fuel = f"{k['fuel_l_per_100km']:.3f} L/100km"
+        elif "h2_g_per_km" in k:
+            fuel = f"{k['h2_g_per_km']:.2f} g H2/km"
+        elif "battery_wh_per_km" in k:
+            fuel = f"{k['battery_wh_per_km']:.1f} Wh/km"
+        else:
+            fuel = ""
+        parts = [f"{self.vehicle} on {self.cycle}", f"strategy={self.strategy!r}",
+                 f"{self.time_s.size - 1} steps", fuel]
+        if "final_soc" in k:
+            parts.append(f"final SOC {k['final_soc']:.3f}")
+        parts.append("feasible" if k.get("feasible", True) else
+                     f"INFEASIBLE ({int((self.codes != 0).sum())} steps)")
+        return "Result(" + ", ".join(p for p in parts if p) + ")"
+
 
 def _freeze(arrays: dict) -> Mapping:
     for a in arrays.values():

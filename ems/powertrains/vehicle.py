@@ -116,6 +116,26 @@ class Vehicle:
             raise EmsInputError(f"initial_soc must be in [0, 1], got {self.initial_soc}",
                                 parameter="vehicle.initial_soc")
 
+    def __repr__(self) -> str:
+        # The dataclass repr prints every map table (15 000 characters); this names the parts.
+        parts = [repr(self.name), f"kind={self.kind!r}", f"mass {self.body.mass_kg:.0f} kg"]
+        if self.motor is not None:
+            parts.append(f"motor {self.motor.max_power_w / 1e3:.0f} kW")
+        if self.battery is not None:
+            b = self.battery
+            parts.append(f"battery {b.capacity_ah:.1f} Ah / {b.nominal_energy_j / 3.6e6:.1f} kWh "
+                         f"({b.level})")
+        if self.genset is not None:
+            parts.append(f"genset {self.genset.engine.name or 'engine'}")
+        if self.engine is not None:
+            parts.append(f"engine {self.engine.name or 'map'}")
+        if self.fuel_cell is not None:
+            fc = self.fuel_cell
+            rated = f" {fc.max_net_power_w / 1e3:.1f} kW" if fc.max_net_power_w < float("inf") \
+                else ""
+            parts.append(f"fuel cell {fc.n_cells} cells{rated}")
+        return "Vehicle(" + ", ".join(parts) + ")"
+
     @property
     def fuel(self) -> str:
         """``"gasoline"``, ``"hydrogen"`` or ``"electricity"``."""

@@ -66,6 +66,10 @@ REGISTRY: dict[str, type] = {}
 def register(cls):
     """Class decorator: make a supervisor available by its ``name``."""
     REGISTRY[cls.name] = cls
+    from ems.strategies._repr import remember_arguments, strategy_repr
+    remember_arguments(cls)
+    if "__repr__" not in cls.__dict__:
+        cls.__repr__ = strategy_repr
     return cls
 
 
