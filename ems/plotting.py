@@ -45,9 +45,33 @@ def new_figure(figsize=(9.0, 4.0), nrows=1, ncols=1, **subplot_kw):
     axes : ndarray of Axes, shape (nrows, ncols)
     """
     from matplotlib.figure import Figure
+    _notebook_display(Figure)
     fig = Figure(figsize=figsize, layout="constrained")
     axes = fig.subplots(nrows, ncols, squeeze=False, **subplot_kw)
     return fig, axes
+
+
+def _notebook_display(figure_type):
+    """In a Jupyter kernel, let a returned Figure show inline (as PNG) without pyplot.
+
+    IPython registers its Figure formatter only once pyplot has activated the
+    inline backend; a notebook that only calls ``ems.plotting`` would print
+    ``<Figure size ...>``. Registering the formatter touches IPython's display,
+    not matplotlib's backend.
+    """
+    import sys
+    ipython = sys.modules.get("IPython")
+    shell = ipython.get_ipython() if ipython is not None else None
+    if shell is None or not hasattr(shell, "kernel"):
+        return
+    png = shell.display_formatter.formatters["image/png"]
+    try:
+        png.lookup_by_type(figure_type)
+        return
+    except KeyError:
+        pass
+    from IPython.core.pylabtools import print_figure
+    png.for_type(figure_type, lambda fig: print_figure(fig, "png", bbox_inches="tight"))
 
 
 def _single_axes(ax, figsize):
