@@ -233,6 +233,7 @@ def plot_result(result, axes=None):
     axes[2].set_ylabel("power [kW]")
     axes[3].step(t, s["apu_on"], where="pre", lw=0.9, color="C2")
     axes[3].set_ylabel(f"{apu} on [-]")
+    axes[3].set_ylim(-0.1, 1.1)
     axes[3].set_xlabel("time [s]")
     marked = [mark_infeasible(a, result.time_s, result.codes) for a in axes]
     axes[2].legend(loc="upper left", fontsize=8)
@@ -346,8 +347,9 @@ def plot_gap_to_dp(rows, ax=None):
     for vehicle, cycle in groups:
         block = sorted((r for r in gaps if (r["vehicle"], r["cycle"]) == (vehicle, cycle)),
                        key=lambda r: r["gap_percent"])
-        ax.text(0.0, y - 0.1, f"{vehicle} on {cycle}", transform=ax.get_yaxis_transform(),
-                ha="right", va="bottom", fontsize=8, fontweight="bold")
+        # Group header on its own row, inside the axes (x in axes fraction, y in rows).
+        ax.text(0.005, y, f"{vehicle} on {cycle}", transform=ax.get_yaxis_transform(),
+                ha="left", va="center", fontsize=8, fontweight="bold")
         y += 1
         for r in block:
             name = _strategy_name(r)
