@@ -424,11 +424,16 @@ def _motor(em, wheel_radius_m, report):
     w_mesh, t_mesh = np.meshgrid(w_grid, t_grid, indexing="ij")
     fraction = np.clip(np.abs(w_mesh * t_mesh) / p_max, frac[0], frac[-1])
     e = np.interp(fraction, frac, eff)
-    table = np.where(t_mesh > 0, 1.0 / e, e)
+    # FASTSim clamps a negative output fraction to 0 when its grid starts at 0, so it
+    # regenerates at one constant efficiency: the curve's first value.
+    e_regen = np.interp(np.clip(-np.abs(w_mesh * t_mesh) / p_max, frac[0], frac[-1]), frac, eff)
+    table = np.where(t_mesh > 0, 1.0 / e, e_regen)
     limit = np.minimum(t_max, p_max / np.maximum(w_grid, 1e-9))
     report.mapped["motor.max_power_w"] = "pt_type.BEV.em.pwr_out_max_watts"
-    report.mapped["motor efficiency"] = ("pt_type.BEV.em.eff_interp_achieved (against the "
-                                         "fraction of rated output power, both quadrants)")
+    report.mapped["motor efficiency"] = (
+        "pt_type.BEV.em.eff_interp_achieved against the fraction of rated output power; "
+        "regenerating at the curve's value at the most negative fraction it has (FASTSim "
+        f"clamps below the grid: {float(eff[0]):.3f} for a grid from 0)")
     report.assumed["motor.max_speed_rad_s, max_torque_nm"] = (
         f"{w_max:.0f} rad/s (250 km/h) and {t_max:.0f} N m (rated power at 5 km/h): FASTSim "
         "limits the motor's power only")

@@ -106,6 +106,10 @@ def test_fastsim_bev_becomes_an_ems_vehicle_with_a_report(tmp_path):
         t = frac * 1e5 / w
         p_el, ok = electrical_power_w(v.motor, w, t)
         assert ok[0] and w[0] * t[0] / p_el[0] == pytest.approx(eff, rel=2e-3)
+    # Regenerating, FASTSim clamps the negative power fraction to its grid's first point.
+    t = -0.4 * 1e5 / w
+    p_el, ok = electrical_power_w(v.motor, w, t)
+    assert ok[0] and p_el[0] / (w[0] * t[0]) == pytest.approx(0.84, rel=1e-9)
     assert "chassis.drive_axle_weight_frac" in report.not_mapped
     assert "battery.ocv_v" in report.assumed and "body.mass_kg" in report.mapped
     assert "not mapped" in str(report)
