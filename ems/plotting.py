@@ -374,7 +374,9 @@ def plot_gap_to_dp(rows, ax=None):
         ax.set_xlim(min(-0.5, 1.5 * min(r["gap_percent"] for r in gaps)), max(2.0, 3.0 * top))
         # Legend in the strategies' table order, not the sorted bar order.
         handles = {h.get_label(): h for h in ax.get_legend_handles_labels()[0]}
-        ax.legend([handles[n] for n in names], names, fontsize=7, loc="lower right")
+        # Outside the axes: inside it would hide the longest bars and their labels.
+        ax.legend([handles[n] for n in names], names, fontsize=7, loc="upper left",
+                  bbox_to_anchor=(1.01, 1.0), title="strategy", title_fontsize=7)
     else:
         ax.text(0.5, 0.5, "no gap to plot", transform=ax.transAxes, ha="center")
     return fig
@@ -477,7 +479,6 @@ def plot_sweep(rows, params, objective="fuel_corrected", ax=None):
 
 
 def _sweep_heatmap(rows, params, objective, label, ax):
-    from matplotlib.colors import ListedColormap
     a, b = list(params)
     xs = np.array(sorted(set(float(v) for v in params[a])))
     ys = np.array(sorted(set(float(v) for v in params[b])))
@@ -491,15 +492,15 @@ def _sweep_heatmap(rows, params, objective, label, ax):
     fig, ax = _single_axes(ax, (6.5, 4.5))
     ex, ey = _edges(xs), _edges(ys)
     mesh = ax.pcolormesh(ex, ey, np.ma.masked_invalid(grid), cmap="viridis", shading="flat")
+    handles = []
     if bad.any():
-        ax.pcolormesh(ex, ey, np.ma.masked_where(~bad, np.ones_like(grid)),
-                      cmap=ListedColormap(["0.85"]), hatch="xx", shading="flat",
-                      edgecolor="0.6", lw=0)
-        from matplotlib.patches import Patch
-        handles = [Patch(facecolor="0.85", hatch="xx", edgecolor="0.6",
-                         label="infeasible on a cycle")]
-    else:
-        handles = []
+        from matplotlib.patches import Patch, Rectangle
+        # One hatched rectangle per infeasible cell (a QuadMesh does not draw hatches).
+        for i, j in zip(*np.nonzero(bad)):
+            ax.add_patch(Rectangle((ex[j], ey[i]), ex[j + 1] - ex[j], ey[i + 1] - ey[i],
+                                   facecolor="0.85", edgecolor="0.55", hatch="xx", lw=0))
+        handles.append(Patch(facecolor="0.85", hatch="xx", edgecolor="0.55",
+                             label="infeasible on a cycle"))
     if np.isfinite(grid).any():
         i, j = np.unravel_index(np.nanargmin(grid), grid.shape)
         handles.append(ax.scatter([xs[j]], [ys[i]], marker="*", s=160, color="w",
@@ -524,7 +525,7 @@ def _sweep_lines(rows, name, objective, label, ax):
         sel = sorted((r for r in rows if r["cycle"] == cycle), key=lambda r: r[name])
         x = np.array([r[name] for r in sel], dtype=float)
         y = np.array([r[objective] if r.get("feasible") else np.nan for r in sel], dtype=float)
-        ax.plot(x, y, "o-", ms=3, lw=1, color=color, label=cycle)
+        ax.plot(x, y, "o-", ms=4, lw=1, color=color, label=cycle)
         bad = [r[name] for r in sel if not r.get("feasible")]
         if bad:
             # Crosses along the bottom edge: an infeasible run has no objective to plot.
@@ -534,7 +535,7 @@ def _sweep_lines(rows, name, objective, label, ax):
             marked = True
     if len(cycles) > 1:
         keys, values, _ = sweep_grid(rows, {name: None}, objective)
-        ax.plot([k[0] for k in keys], [values[k] for k in keys], "k--", lw=1.4,
+        ax.plot([k[0] for k in keys], [values[k] for k in keys], "ks--", ms=4, lw=1.4,
                 label="mean over cycles (feasible on all)")
     ax.set_xlabel(_param_label(name))
     ax.set_ylabel(label)
