@@ -197,3 +197,21 @@ def test_one_parameter_sweep_draws_objective_against_the_parameter_per_cycle():
     assert np.isnan(hwfet[1]) and np.isfinite(hwfet[[0, 2]]).all()
     assert "infeasible (on the axis)" in labels
     _units_everywhere(fig)
+
+
+def test_dp_plot_compares_with_the_dp_at_the_strategys_final_soc(tmp_path, monkeypatch):
+    from ems.cli import main
+    saved = {}
+
+    def capture(fig, path, dpi=plotting.DEFAULT_DPI, **kw):
+        saved["fig"], saved["path"] = fig, Path(path)
+        return Path(path)
+
+    monkeypatch.setattr(plotting, "save_figure", capture)
+    assert main(["dp", "--vehicle", "series_phev", "--cycle", "ECE15", "--nx", "201", "--nu",
+                 "21", "--compare", "thermostatic", "--plot", str(tmp_path / "dp.svg"),
+                 "--json"]) == 0
+    ax = saved["fig"].axes[0]
+    assert [l.get_label() for l in ax.lines] == ["DP at equal final SOC", "thermostatic"]
+    dp_soc, run_soc = (l.get_ydata()[-1] for l in ax.lines)
+    assert dp_soc == pytest.approx(run_soc, abs=2e-3)   # equal final SOC
