@@ -328,7 +328,7 @@ def _exact_penalty_kg_per_soc(vehicle) -> float:
 def solve_general(vehicle, cycle, *, nx=201, ny=3, nu=21, second="v_rc", second_range=None,
                   soc_range="auto", final_soc="initial", initial_soc=None,
                   final_tolerance=FINAL_TOLERANCE, terminal_cost=None,
-                  kernel="fast") -> DPSolution:
+                  kernel="fast", threads=None) -> DPSolution:
     """DP bound over SOC x a second continuous state with the full plant step.
 
     Parameters
@@ -362,7 +362,22 @@ def solve_general(vehicle, cycle, *, nx=201, ny=3, nu=21, second="v_rc", second_
         ``"reference"``: one independent plant step per pair and the
         forward pass in Python. Both compute the same values, policy and
         trajectory (tested); the reference is kept to check it.
+    threads : int, optional
+        As :func:`ems.dp.solve`: default the cores free when the solve starts.
     """
+    from ems.workers import numba_threads
+
+    with numba_threads(threads):
+        return _solve_general(vehicle, cycle, nx=nx, ny=ny, nu=nu, second=second,
+                              second_range=second_range, soc_range=soc_range,
+                              final_soc=final_soc, initial_soc=initial_soc,
+                              final_tolerance=final_tolerance, terminal_cost=terminal_cost,
+                              kernel=kernel)
+
+
+def _solve_general(vehicle, cycle, *, nx, ny, nu, second, second_range, soc_range, final_soc,
+                   initial_soc, final_tolerance, terminal_cost, kernel) -> DPSolution:
+    """:func:`solve_general` on the thread count already set."""
     vehicle = resolve_vehicle(vehicle)
     cycle = cycle if isinstance(cycle, DriveCycle) else load_cycle(cycle)
     if kernel not in KERNELS:

@@ -387,7 +387,7 @@ def solve(vehicle, cycle, *, nx: int = 1001, nu: int = 101, final_soc="initial",
           initial_soc=None, terminal_cost=None, method="boundary", implementation="numba",
           keep_cost_to_go=None, start_cost_kg=None, stop_cost_kg=None,
           final_tolerance=FINAL_TOLERANCE, forward="reminimise", soc_band="auto",
-          plant: Plant | None = None) -> DPSolution:
+          plant: Plant | None = None, threads=None) -> DPSolution:
     """The cycle-optimal fuel of a series or fuel-cell hybrid (DP lower bound).
 
     Parameters
@@ -431,7 +431,27 @@ def solve(vehicle, cycle, *, nx: int = 1001, nu: int = 101, final_soc="initial",
         every step; on NEDC a band 17 times narrower than the window takes
         the default grid from 1.1 % to within 0.05 % of the converged bound
         (``docs/validation.md``). ``"battery"``: the whole window.
+    threads : int, optional
+        numba threads of the backward pass. Default: the cores free when the
+        solve starts (:class:`ems.workers.numba_threads`), so a busy machine
+        does not stall every stage on a descheduled thread. Results do not
+        depend on it.
     """
+    from ems.workers import numba_threads
+
+    with numba_threads(threads):
+        return _solve(vehicle, cycle, nx=nx, nu=nu, final_soc=final_soc,
+                      initial_soc=initial_soc, terminal_cost=terminal_cost, method=method,
+                      implementation=implementation, keep_cost_to_go=keep_cost_to_go,
+                      start_cost_kg=start_cost_kg, stop_cost_kg=stop_cost_kg,
+                      final_tolerance=final_tolerance, forward=forward, soc_band=soc_band,
+                      plant=plant)
+
+
+def _solve(vehicle, cycle, *, nx, nu, final_soc, initial_soc, terminal_cost, method,
+           implementation, keep_cost_to_go, start_cost_kg, stop_cost_kg, final_tolerance,
+           forward, soc_band, plant) -> DPSolution:
+    """:func:`solve` on the thread count already set."""
     vehicle = resolve_vehicle(vehicle)
     if plant is None:
         cycle = cycle if isinstance(cycle, DriveCycle) else load_cycle(cycle)
