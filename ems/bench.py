@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from ems.errors import EmsInputError
-from ems.workers import pool_context, share_cores
+from ems.workers import pool_context
 
 DEFAULT_MATRIX = {
     "series_phev": ("NEDC", "WLTC3b", "FTP75", "HWFET"),
@@ -55,7 +55,7 @@ COLUMNS = (
     ("apu_on_fraction", "APU on [-]", "{:.3f}"),
     ("apu_starts", "starts", "{}"),
     ("dp_at_final_soc", "DP same SOC", "{:.3f}"),
-    ("gap_percent", "gap to DP [%]", "{:+.1f}"),
+    ("gap_text", "gap to DP [%]", "{}"),
     ("wall_time_s", "wall [s]", "{:.3f}"),
     ("status", "status", "{}"),
 )
@@ -65,7 +65,7 @@ COLUMNS = (
 FILE_COLUMNS = ("vehicle", "cycle", "strategy", "fuel_l_per_100km", "h2_g_per_km", "final_soc",
                 "fuel_corrected_l_per_100km", "h2_corrected_g_per_km", "apu_on_fraction",
                 "apu_starts", "dp_at_final_soc_l_per_100km", "dp_at_final_soc_h2_g_per_km",
-                "gap_percent", "wall_time_s", "status")
+                "gap_percent", "grid_error_percent", "wall_time_s", "status")
 #: Unit-named field of each consumption figure, by the row's unit (benchmark and sweep rows).
 _UNIT_NAMES = {
     "consumption": {"L/100km": "fuel_l_per_100km", "g H2/km": "h2_g_per_km"},
@@ -135,16 +135,33 @@ def _warm_up(strategies):
                     pass
 
 
-def run_pair(vehicle_name, cycle_name, strategies, initial_soc=None, nx=1001, nu=101):
+def table_rows(rows) -> list[dict]:
+    """Rows for the table: the gap as text with its grid-error band (see
+    :func:`ems.dp.gap.gap_text`), so no gap inside the band reads as a plain number."""
+    from ems.dp.gap import gap_text
+    out = []
+    for r in rows:
+        r = dict(r)
+        if r.get("gap_percent") is not None:
+            band = r.get("grid_error_percent")
+            r["gap_text"] = (f"{r['gap_percent']:+.1f}" if band is None or r["strategy"]
+                             .startswith("DP bound") else gap_text(r["gap_percent"], band))
+        out.append(r)
+    return out
+
+
+def run_pair(vehicle_name, cycle_name, strategies, initial_soc=None, nx=None, nu=None):
     """All rows of one (vehicle, cycle): strategies, then the DP bound."""
     from ems import cycles
     from ems.dp import solve, solve_general
-    from ems.dp.gap import GAP_TOLERANCE, fuel_kg
+    from ems.dp.gap import DEFAULT_NU, DEFAULT_NX, GAP_TOLERANCE, fuel_kg, grid_error_percent
     from ems.powertrains import build_plant
     from ems.presets import load_vehicle
     from ems.simulate import run
     from ems.strategies import REGISTRY, get_strategy, tune_equivalence_factor
 
+    nx = DEFAULT_NX if nx is None else nx
+    nu = DEFAULT_NU if nu is None else nu
     vehicle = load_vehicle(vehicle_name)
     cycle = cycles.load(cycle_name)
     base = {"vehicle": vehicle.name, "cycle": cycle.name}
@@ -160,6 +177,7 @@ def run_pair(vehicle_name, cycle_name, strategies, initial_soc=None, nx=1001, nu
     # TWO_STATE_GAP_MAX_STEPS steps (at most about 16 s each); longer ones get the
     # charge-sustaining row alone. A size rule, not a time one: the table stays reproducible.
     per_strategy_dp = dp_ok or (two_state and plant.demand.n_steps <= TWO_STATE_GAP_MAX_STEPS)
+    band = grid_error_percent(not dp_ok, nx, nu)
 
     def bound(final_soc, tolerance):
         if dp_ok:
@@ -215,6 +233,7 @@ def run_pair(vehicle_name, cycle_name, strategies, initial_soc=None, nx=1001, nu
                 row["dp_at_final_soc"] = _consumption(dp.kpis, vehicle)[0]
                 d_kg = fuel_kg(dp.result)
                 row["gap_percent"] = 100 * (fuel_kg(result) / d_kg - 1) if d_kg > 0 else None
+                row["grid_error_percent"] = band
             except EmsInputError as exc:
                 row["status"] += f"; no DP at this final SOC: {exc}"
         rows.append(row)
@@ -285,69 +304,159 @@ def _compile_dp_kernels():
         pass
 
 
+def _check_matrix(pairs, strategies, nx, nu, max_memory_bytes):
+    """Every vehicle, cycle and grid checked before the first pair runs."""
+    from ems import cycles
+    from ems.dp.gap import DEFAULT_NU, DEFAULT_NX, needs_two_states
+    from ems.dp.solver import check_grid
+    from ems.presets import load_vehicle
+    soc_only = 0
+    for v, c in pairs:
+        vehicle = load_vehicle(v)
+        cycle = cycles.load(c)
+        if vehicle.kind == "series" and vehicle.battery.level == "rint":
+            soc_only += 1
+            check_grid(cycle.n_samples - 1, DEFAULT_NX if nx is None else nx,
+                       DEFAULT_NU if nu is None else nu, max_memory_bytes)
+        elif (nx is not None or nu is not None) and needs_two_states(vehicle):
+            print(f"note: --nx/--nu set the SOC-only DP; {vehicle.name} gets the two-state DP "
+                  "with its own grid", file=sys.stderr)
+    if (nx is not None or nu is not None) and not soc_only:
+        raise EmsInputError("--nx/--nu set the SOC-only DP's grid, and no vehicle here uses it "
+                            "(the two-state DP keeps its own grid): drop them", parameter="--nx")
+
+
 def run_benchmark(matrix=None, strategies=DEFAULT_STRATEGIES, *, initial_soc=None, jobs=1,
-                  nx=1001, nu=101, progress=True):
-    """Rows of the benchmark, in a fixed order (reproducible whatever ``jobs`` is)."""
+                  nx=None, nu=None, progress=True, out=None, resume=False,
+                  max_memory_bytes=None):
+    """Rows of the benchmark, in a fixed order (reproducible whatever ``jobs`` is).
+
+    Parameters
+    ----------
+    out : path-like, optional
+        Output folder: each finished (vehicle, cycle) pair's rows are
+        appended to ``out/rows.jsonl`` as soon as they are done
+        (:class:`ems.runlog.RowLog`), so an interrupted run keeps them.
+    resume : bool
+        Skip the pairs already in ``out/rows.jsonl`` (same inputs only).
+    max_memory_bytes : float, optional
+        DP grid memory limit (default :data:`ems.limits.DP_MEMORY_BYTES`).
+    """
+    from ems.runlog import RowLog, stop_pool, worker_init
     from ems.strategies import REGISTRY
     matrix = DEFAULT_MATRIX if matrix is None else matrix
     unknown = [s for s in strategies if s not in REGISTRY]
     if unknown:
         raise EmsInputError(f"unknown strategies {', '.join(unknown)}; available: "
                             f"{', '.join(sorted(REGISTRY))}", parameter="--strategies")
+    if int(jobs) < 1:
+        raise EmsInputError(f"jobs must be >= 1, got {jobs}", parameter="--jobs")
     pairs = [(v, c) for v, cs in matrix.items() for c in cs]
+    _check_matrix(pairs, strategies, nx, nu, max_memory_bytes)
+    log = None
+    if out is not None:
+        log = RowLog(out, "bench", {"pairs": pairs, "strategies": list(strategies),
+                                    "initial_soc": initial_soc, "nx": nx, "nu": nu},
+                     resume=resume)
+    key = (lambda i: f"{pairs[i][0]}|{pairs[i][1]}")
     results = [None] * len(pairs)
-    done = 0
+    if log is not None:
+        for i in range(len(pairs)):
+            if key(i) in log.done:
+                results[i] = log.done[key(i)]
+        if progress and any(r is not None for r in results):
+            print(f"resuming: {sum(r is not None for r in results)} of {len(pairs)} pairs "
+                  f"kept from {log.path}", file=sys.stderr)
+    todo = [i for i in range(len(pairs)) if results[i] is None]
+    done = len(pairs) - len(todo)
 
-    def report(i):
+    def finish(i, rows):
         nonlocal done
+        results[i] = rows
+        if log is not None:
+            log.add(key(i), rows)
         done += 1
         if progress:
             v, c = pairs[i]
             print(f"[{done}/{len(pairs)}] {v} on {c}", file=sys.stderr, flush=True)
 
-    if jobs > 1:
-        # Compile the parallel DP kernels first, in one worker: workers compiling
-        # the same parallel function at once can write mismatched cache files
-        # (numba issue #10128, a segfault); afterwards they only load them.
-        with ProcessPoolExecutor(max_workers=1, mp_context=pool_context()) as pool:
-            pool.submit(_compile_dp_kernels).result()
-        with ProcessPoolExecutor(max_workers=jobs, initializer=share_cores, initargs=(jobs,),
-                                 mp_context=pool_context()) as pool:
-            futures = [pool.submit(run_pair, v, c, strategies, initial_soc, nx, nu)
-                       for v, c in pairs]
-            for i, f in enumerate(futures):
-                results[i] = f.result()
-                report(i)
-    else:
-        for i, (v, c) in enumerate(pairs):
-            results[i] = run_pair(v, c, strategies, initial_soc, nx, nu)
-            report(i)
+    try:
+        if jobs > 1 and len(todo) > 1:
+            from concurrent.futures import as_completed
+            # Compile the parallel DP kernels first, in one worker: workers compiling
+            # the same parallel function at once can write mismatched cache files
+            # (numba issue #10128, a segfault); afterwards they only load them.
+            with ProcessPoolExecutor(max_workers=1, mp_context=pool_context()) as pool:
+                pool.submit(_compile_dp_kernels).result()
+            pool = ProcessPoolExecutor(max_workers=jobs, initializer=worker_init,
+                                       initargs=(jobs,), mp_context=pool_context())
+            try:
+                futures = {pool.submit(run_pair, *pairs[i], strategies, initial_soc, nx, nu): i
+                           for i in todo}
+                for f in as_completed(futures):
+                    finish(futures[f], f.result())
+            except BaseException:
+                stop_pool(pool)
+                raise
+            pool.shutdown()
+        else:
+            for i in todo:
+                finish(i, run_pair(*pairs[i], strategies, initial_soc, nx, nu))
+    except KeyboardInterrupt:
+        if log is not None:
+            log.interrupted(len(pairs), "(vehicle, cycle) pairs")
+        raise
+    except Exception:
+        if log is not None:
+            log.interrupted(len(pairs), "(vehicle, cycle) pairs")
+        raise
+    if log is not None:
+        log.close("rows complete; tables and plots not written yet")
     return [row for rows in results for row in rows]
 
 
 def write_outputs(rows, folder) -> list[Path]:
-    """CSV, JSON, Markdown and plots of the benchmark into ``folder``."""
+    """CSV, JSON, Markdown and plots of the benchmark into ``folder``, each written atomically.
+
+    Existing files are announced before they are replaced; the folder's
+    ``manifest.json`` lists this run's files (and ``rows.jsonl``, the rows
+    as they finished), so a file from an earlier run can never pass for one
+    of this run's.
+    """
+    from ems import io_safety
     from ems.cli import format_table
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     public = [{k: v for k, v in r.items() if not k.startswith("_")} for r in rows]
     named = [unit_named(r) for r in rows]
+    io_safety.announce_overwrite([folder / n for n in ("results.csv", "results.json",
+                                                        "results.md")])
     out = []
-    with (folder / "results.csv").open("w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=FILE_COLUMNS, extrasaction="ignore")
-        writer.writeheader()
-        writer.writerows(named)
+    with io_safety.atomic_path(folder / "results.csv") as tmp:
+        with tmp.open("w", newline="") as fh:
+            writer = csv.DictWriter(fh, fieldnames=FILE_COLUMNS, extrasaction="ignore")
+            writer.writeheader()
+            writer.writerows(io_safety.json_safe(named))
     out.append(folder / "results.csv")
-    (folder / "results.json").write_text(json.dumps(named, indent=2, default=float))
+    io_safety.atomic_write_text(folder / "results.json", io_safety.dumps(named))
     out.append(folder / "results.json")
     md = ["# ems benchmark", "", "Consumption in the unit column; SOC-corrected: the fuel that "
           "restores the initial SOC at the APU's best efficiency is added; gap: against the DP "
-          "bound re-solved at the strategy's own final SOC.", "", "```",
-          format_table(public, COLUMNS), "```", ""]
-    (folder / "results.md").write_text("\n".join(md))
+          "bound re-solved at the strategy's own final SOC, with the DP's grid-error band "
+          "(a gap inside it cannot be told from zero).", "", "```",
+          format_table(table_rows(public), COLUMNS), "```", ""]
+    io_safety.atomic_write_text(folder / "results.md", "\n".join(md))
     out.append(folder / "results.md")
     out += _plots(rows, folder)
+    io_safety.complete_manifest(folder, out, command="bench")
     return out
+
+
+def _save(fig, path):
+    from ems import io_safety
+    io_safety.announce_overwrite([path])
+    with io_safety.atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=100)
 
 
 def _plots(rows, folder):
@@ -370,7 +479,7 @@ def _plots(rows, folder):
         ax.set_ylabel("gap to DP at equal final SOC [%]")
         ax.legend(fontsize=8)
         fig.tight_layout()
-        fig.savefig(folder / "gap_to_dp.png", dpi=100)
+        _save(fig, folder / "gap_to_dp.png")
         plt.close(fig)
         paths.append(folder / "gap_to_dp.png")
     dp_rows = [r for r in rows if "_soc" in r]
@@ -404,7 +513,7 @@ def _plots(rows, folder):
         ax.legend(fontsize=7, ncol=3)
         fig.tight_layout()
         name = f"soc_{first['vehicle']}_{first['cycle']}.png"
-        fig.savefig(folder / name, dpi=100)
+        _save(fig, folder / name)
         plt.close(fig)
         paths.append(folder / name)
     return paths

@@ -48,3 +48,21 @@ class EmsInputError(ValueError):
 
 class CycleFileError(EmsInputError):
     """A drive-cycle file cannot be read or fails validation."""
+
+
+class EmsResourceError(EmsInputError):
+    """A request whose estimated memory, run count or step count is past a documented limit.
+
+    An input error (exit status 2): the message gives the estimate, the
+    limit and the command-line flag that lifts it.
+    """
+
+
+#: Exit statuses of the ``ems`` command (README, "Exit statuses").
+EXIT_OK = 0
+#: The environment failed: a file system, memory or network error.
+EXIT_ENVIRONMENT = 1
+#: Bad input: a file, a parameter, a command-line value, or a limit refused.
+EXIT_INPUT = 2
+#: Interrupted by Ctrl-C (128 + SIGINT).
+EXIT_INTERRUPTED = 130

@@ -143,6 +143,26 @@ SCHEMA = {
 }
 
 
+def _positive_list(v):
+    if not v:
+        return "must list at least one gear ratio"
+    bad = [x for x in v if not x > 0]
+    return f"ratios must be > 0, got {bad[0]!r}" if bad else None
+
+
+def _speed_range(v):
+    if len(v) != 2:
+        return f"must be [low, high] (two speeds), got {len(v)} value(s)"
+    if not 0 < v[0] < v[1]:
+        return f"must be 0 < low < high, got {v!r}"
+    return None
+
+
+#: Checks of list values (key "section.key"), beyond "a list of finite numbers".
+LIST_CHECKS = {"transmission.gear_ratios": _positive_list,
+               "engine.speed_range_rad_s": _speed_range}
+
+
 def _check(data: dict, source: str) -> None:
     sections = set(SCHEMA) - {""} | {"sources"}
     for key, value in data.items():
@@ -169,7 +189,23 @@ def _unknown(key, valid, source, what):
     raise EmsInputError(f"unknown {what} '{key}'{tip}", source=source, parameter=key)
 
 
-def _check_section(section, values, source):
+def check_field(section: str, key: str, value, source: str = "<value>") -> None:
+    """Check one vehicle value as a TOML file's would be (type, finiteness, range).
+
+    The entry point for values that do not come from a file (``ems sweep``'s
+    ``section.field`` values), so they pass the same checks.
+
+    Raises
+    ------
+    EmsInputError
+        For an unknown section or key, or a value the schema refuses.
+    """
+    if section not in SCHEMA or not section:
+        _unknown(section, sorted(k for k in SCHEMA if k), source, "section")
+    _check_section(section, {key: value}, source, required=False)
+
+
+def _check_section(section, values, source, required=True):
     schema = SCHEMA[section]
     prefix = f"{section}." if section else ""
     for key, value in values.items():
@@ -187,14 +223,21 @@ def _check_section(section, values, source):
                                                for x in value):
             raise EmsInputError("expected a list of numbers", source=source,
                                 parameter=prefix + key)
+        if isinstance(value, list) and not all(np.isfinite(x) for x in value):
+            raise EmsInputError("list values must be finite", source=source,
+                                parameter=prefix + key)
+        if isinstance(value, list) and prefix + key in LIST_CHECKS:
+            problem = LIST_CHECKS[prefix + key](value)
+            if problem:
+                raise EmsInputError(problem, source=source, parameter=prefix + key)
         if isinstance(value, NUM) and not isinstance(value, bool):
             if not np.isfinite(value):
                 raise EmsInputError("must be finite", source=source, parameter=prefix + key)
             problem = check(value)
             if problem:
                 raise EmsInputError(f"{value!r} {problem}", source=source, parameter=prefix + key)
-    for key, (_, required, _) in schema.items():
-        if required and key not in values:
+    for key, (_, needed, _) in schema.items():
+        if required and needed and key not in values:
             raise EmsInputError(f"missing required key '{prefix + key}'", source=source,
                                 parameter=prefix + key)
 
@@ -206,17 +249,61 @@ def _need(section: dict, key: str, source: str, name: str):
     return section[key]
 
 
-def _path(base: Path, value: str) -> Path:
+#: Environment variable that lets ``map_file``/``limits_file`` point outside the TOML's folder
+#: (set by ``ems --allow-map-paths``).
+ALLOW_MAP_PATHS_ENV = "EMS_ALLOW_MAP_PATHS"
+
+
+def _package_data_dir() -> Path:
+    return Path(str(resources.files("ems.data"))).resolve()
+
+
+def _path(base: Path, value: str, key: str = "map_file", source: str = "<vehicle>") -> Path:
+    """A map file named in a TOML: inside the TOML's folder or the package's bundled data.
+
+    Absolute paths and ``..`` paths that leave both are refused unless
+    :data:`ALLOW_MAP_PATHS_ENV` is set (``ems --allow-map-paths``): a vehicle
+    file from elsewhere must not make ems read arbitrary files.
+    """
+    import os
     p = Path(value)
-    return p if p.is_absolute() else (base / p)
+    full = (p if p.is_absolute() else (base / p)).resolve()
+    if os.environ.get(ALLOW_MAP_PATHS_ENV, "") not in ("", "0"):
+        return full
+    for root in (Path(base).resolve(), _package_data_dir()):
+        if full == root or root in full.parents:
+            return full
+    raise EmsInputError(f"{value!r} is outside the vehicle file's folder ({Path(base)}); map "
+                        "files must lie in it or below it (run with --allow-map-paths to allow "
+                        "any path)", source=source, parameter=key)
+
+
+def _qss_build(builder, section, source, *args, **kwargs):
+    """Build a component from QSS map files; a file that is not a map is named, its content
+    never shown (it may be any file the TOML points at)."""
+    try:
+        return builder(*args, **kwargs)
+    except EmsInputError as exc:
+        if "not a QSS matrix CSV" in exc.reason:
+            raise EmsInputError("not a QSS map CSV (a header or cell is not a number; content "
+                                "not shown)", source=exc.source or source,
+                                parameter=f"{section}.map_file") from None
+        raise
+    except (ValueError, IndexError, UnicodeDecodeError, OSError):
+        raise EmsInputError("map_file/limits_file are not a QSS map and limit-curve CSV "
+                            "pair (content not shown)", source=source,
+                            parameter=f"{section}.map_file") from None
 
 
 def _machine(sec, source, base, name, generator=False):
     model = sec["model"]
     if model == "qss_map":
-        return machine_from_qss_csv(_path(base, _need(sec, "map_file", source, name)),
-                                    _path(base, _need(sec, "limits_file", source, name)),
-                                    sec.get("scaling_factor", 1.0), sec.get("inertia_kg_m2", 0.0))
+        return _qss_build(machine_from_qss_csv, name, source,
+                          _path(base, _need(sec, "map_file", source, name),
+                                f"{name}.map_file", source),
+                          _path(base, _need(sec, "limits_file", source, name),
+                                f"{name}.limits_file", source),
+                          sec.get("scaling_factor", 1.0), sec.get("inertia_kg_m2", 0.0))
     limits = [_need(sec, k, source, name) for k in ("max_power_w", "max_torque_nm",
                                                      "max_speed_rad_s")]
     if model == "constant":
@@ -264,8 +351,11 @@ def _engine(sec, source, base):
     common = dict(idle_speed_rad_s=sec["idle_speed_rad_s"], idle_power_w=sec["idle_power_w"],
                   cutoff_torque_nm=sec["cutoff_torque_nm"], **kwargs)
     if sec["model"] == "qss_map":
-        return engine_from_qss_csv(_path(base, _need(sec, "map_file", source, "engine")),
-                                   _path(base, _need(sec, "limits_file", source, "engine")),
+        return _qss_build(engine_from_qss_csv, "engine", source,
+                                   _path(base, _need(sec, "map_file", source, "engine"),
+                                         "engine.map_file", source),
+                                   _path(base, _need(sec, "limits_file", source, "engine"),
+                                         "engine.limits_file", source),
                                    displacement_l=sec["displacement_l"],
                                    scaling_factor=sec.get("scaling_factor", 1.0),
                                    fuel_scales_with_displacement=sec.get(
@@ -359,6 +449,11 @@ def read_vehicle_toml(path) -> dict:
         raise EmsInputError("file not found", source=str(path)) from None
     except tomllib.TOMLDecodeError as exc:
         raise EmsInputError(f"not valid TOML: {exc}", source=str(path)) from None
+    except UnicodeDecodeError as exc:
+        raise EmsInputError(f"not a UTF-8 text file (byte {exc.start}): not a TOML file",
+                            source=str(path)) from None
+    except IsADirectoryError:
+        raise EmsInputError("is a folder, not a TOML file", source=str(path)) from None
     except OSError as exc:
         raise EmsInputError(f"cannot read the file ({exc.strerror})", source=str(path)) from None
 
@@ -370,10 +465,28 @@ def _load_preset(name: str) -> Vehicle:
                                  base_dir=path.parent)
 
 
+def looks_like_path(text: str) -> bool:
+    """Whether a name given for a preset or a cycle is meant as a file path.
+
+    A path has a folder part (``./NEDC``, ``data/x``) or a file suffix
+    (``x.toml``, ``x.csv``); a bare word is a bundled name even when a file
+    or folder of that name is in the working directory.
+    """
+    text = str(text)
+    return ("/" in text or "\\" in text or text.startswith((".", "~"))
+            or Path(text).suffix != "")
+
+
 def load_vehicle(name_or_path) -> Vehicle:
-    """A vehicle from a preset name or a TOML path."""
+    """A vehicle from a preset name or a TOML path.
+
+    A preset name wins over a same-named file in the working directory
+    unless the argument looks like a path (:func:`looks_like_path`).
+    """
     text = str(name_or_path)
     path = Path(text)
+    if text in available() and not looks_like_path(text):
+        return _load_preset(text)
     if path.suffix.lower() == ".toml" or path.exists():
         return vehicle_from_dict(read_vehicle_toml(path), source=str(path),
                                  base_dir=path.resolve().parent)

@@ -21,39 +21,106 @@ from pathlib import Path
 import numpy as np
 
 from ems.errors import EmsInputError
-from ems.workers import pool_context, share_cores
+from ems.workers import pool_context
 
 COMPONENT_SECTIONS = ("body", "battery", "transmission", "auxiliary", "regen", "tank")
 #: Runs per batch sent to a worker.
 BATCH = 100
 
 
-def parse_values(spec: str, name: str) -> list[float]:
-    """``"0.3:0.6:4"`` -> [0.3, 0.4, 0.5, 0.6]; ``"1,2,5"`` -> [1, 2, 5]."""
+def parse_values(spec: str, name: str, max_values: int | None = None) -> list[float]:
+    """``"0.3:0.6:4"`` -> [0.3, 0.4, 0.5, 0.6]; ``"1,2,5"`` -> [1, 2, 5].
+
+    Ranges run from low to high (a reversed range would mirror the heat
+    map), values are finite and distinct, and a range has at most
+    ``max_values`` points (checked before the values are made).
+    """
+    from ems import limits
+    max_values = limits.SWEEP_RUNS if max_values is None else max_values
+    bad = EmsInputError(f"expected lo:hi:n or a comma list of numbers, got {spec!r}",
+                        parameter=name)
     try:
         if ":" in spec:
             lo, hi, n = spec.split(":")
-            count = int(n)
-            if count < 1:
-                raise ValueError
-            return [float(v) for v in np.linspace(float(lo), float(hi), count)]
-        return [float(v) for v in spec.split(",")]
-    except ValueError:
-        raise EmsInputError(f"parameter {name}: expected lo:hi:n or a comma list of numbers, "
-                            f"got {spec!r}", parameter=name) from None
+            lo, hi = float(lo), float(hi)
+            count = float(n)
+            if count != int(count) or count < 1:
+                raise EmsInputError(f"n in lo:hi:n must be a whole number >= 1, got {n!r}",
+                                    parameter=name)
+            count = int(count)
+            limits.check(count, max_values, what=f"the range {spec!r}", unit="runs",
+                         flag="--max-runs", hint="use fewer points")
+            if not (np.isfinite(lo) and np.isfinite(hi)):
+                raise EmsInputError(f"range ends must be finite, got {spec!r}", parameter=name)
+            if count > 1 and not lo < hi:
+                raise EmsInputError(f"range {spec!r} runs from {lo:g} down to {hi:g}; write it "
+                                    "from low to high", parameter=name)
+            values = [float(v) for v in np.linspace(lo, hi, count)]
+        else:
+            values = [float(v) for v in spec.split(",")]
+    except ValueError as exc:
+        if isinstance(exc, EmsInputError):
+            raise
+        raise bad from None
+    if not all(np.isfinite(values)):
+        raise EmsInputError(f"values must be finite, got {spec!r}", parameter=name)
+    if len(set(values)) != len(values):
+        raise EmsInputError(f"a value is repeated in {spec!r}", parameter=name)
+    return values
 
 
-def parse_params(items) -> dict[str, list[float]]:
-    """``["soc_on=0.3:0.5:3", ...]`` -> {name: values}."""
+def parse_params(items, max_values: int | None = None) -> dict[str, list[float]]:
+    """``["soc_on=0.3:0.5:3", ...]`` -> {name: values}; each name once."""
     out = {}
     for item in items or []:
         name, sep, spec = item.partition("=")
+        name = name.strip()
         if not sep or not name:
             raise EmsInputError(f"expected NAME=lo:hi:n, got {item!r}", parameter="--param")
-        out[name.strip()] = parse_values(spec.strip(), name.strip())
+        if name in out:
+            raise EmsInputError(f"'{name}' is given twice; give each parameter once",
+                                parameter="--param")
+        out[name] = parse_values(spec.strip(), name, max_values)
     if not out:
         raise EmsInputError("give at least one --param NAME=lo:hi:n", parameter="--param")
     return out
+
+
+def check_scheduler_address(address: str) -> tuple[str, int]:
+    """``tcp://HOST:PORT`` -> (host, port); warns on stderr when the host is not loopback.
+
+    Raises
+    ------
+    EmsInputError
+        For an empty or malformed address.
+    """
+    import ipaddress
+    text = (address or "").strip()
+    if not text:
+        raise EmsInputError("empty scheduler address; give tcp://HOST:PORT, or leave "
+                            "--scheduler out to run locally", parameter="--scheduler")
+    scheme, sep, rest = text.partition("://")
+    if not sep:
+        scheme, rest = "tcp", text
+    host, colon, port = rest.rpartition(":")
+    host = host.strip("[]")
+    if scheme not in ("tcp", "tls") or not colon or not host or not port.isdigit() \
+            or not 0 < int(port) < 65536 or "/" in host:
+        raise EmsInputError(f"malformed scheduler address {address!r}; expected "
+                            "tcp://HOST:PORT (port 1-65535)", parameter="--scheduler")
+    try:
+        loopback = ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        loopback = host == "localhost"
+    if not loopback:
+        print(f"warning: scheduler {host} is not this machine; Dask exchanges pickled data "
+              "with it, and unpickling runs code: use only a scheduler you trust, on a "
+              "network you trust", file=sys.stderr)
+    return host, int(port)
+
+
+#: Seconds to wait for a Dask scheduler before giving up.
+DASK_CONNECT_TIMEOUT_S = 10
 
 
 def _vehicle_variant(vehicle, changes: dict):
@@ -70,7 +137,13 @@ def _vehicle_variant(vehicle, changes: dict):
             hint = difflib.get_close_matches(field, names, n=1)
             tip = f"; did you mean '{section}.{hint[0]}'?" if hint else ""
             raise EmsInputError(f"'{key}' is not a field of {section}{tip}", parameter=key)
-        vehicle = replace(vehicle, **{section: replace(part, **{field: value})})
+        from ems.presets import SCHEMA, check_field
+        if field in SCHEMA.get(section, {}):
+            check_field(section, field, value, source=f"sweep value {key}={value:g}")
+        try:
+            vehicle = replace(vehicle, **{section: replace(part, **{field: value})})
+        except (ValueError, TypeError) as exc:
+            raise EmsInputError(f"{value:g} is refused: {exc}", parameter=key) from None
     return vehicle
 
 
@@ -106,7 +179,8 @@ def run_batch(vehicle_name, cycle_name, strategy, component_changes, strategy_gr
 
 
 def run_sweep(vehicle, strategy, params: dict, cycles, *, initial_soc=None, jobs=1,
-              scheduler=None, dask_workers=None, progress=True):
+              scheduler=None, dask_workers=None, progress=True, out=None, resume=False,
+              max_runs=None):
     """All rows of the sweep, in grid order.
 
     Parameters
@@ -122,21 +196,59 @@ def run_sweep(vehicle, strategy, params: dict, cycles, *, initial_soc=None, jobs
         Address of a Dask scheduler (``tcp://host:port``).
     dask_workers : int, optional
         Start a local Dask cluster with this many workers.
+    out : path-like, optional
+        Output folder: every finished batch's rows are appended to
+        ``out/rows.jsonl`` as they come back (:class:`ems.runlog.RowLog`).
+    resume : bool
+        Skip the batches already in ``out/rows.jsonl`` (same inputs only).
+    max_runs : int, optional
+        Refuse more runs than this (default :data:`ems.limits.SWEEP_RUNS`).
     """
+    from ems import cycles as cycle_lib
+    from ems import limits
+    from ems.runlog import RowLog, stop_pool, worker_init
     from ems.strategies import REGISTRY
+    from ems.strategies.parameters import declared
     if strategy not in REGISTRY:
-        raise EmsInputError(f"unknown strategy '{strategy}'", parameter="--strategy")
+        from ems.strategies import get_strategy
+        get_strategy(strategy)  # the unknown-strategy message with the closest name
+    if int(jobs) < 1:
+        raise EmsInputError(f"jobs must be >= 1, got {jobs}", parameter="--jobs")
+    if dask_workers is not None and int(dask_workers) < 1:
+        raise EmsInputError(f"must be >= 1, got {dask_workers}", parameter="--dask-workers")
+    if scheduler is not None:
+        check_scheduler_address(scheduler)
     comp_names = [n for n in params if "." in n]
     strat_names = [n for n in params if "." not in n]
+    # The run count before any grid is built: a 10^8-point grid must not be made to be refused.
+    n_runs = len(cycles)
+    for n in params:
+        n_runs *= len(params[n])
+    limits.check(n_runs, limits.SWEEP_RUNS if max_runs is None else max_runs,
+                 what=f"the sweep ({' x '.join(str(len(v)) for v in params.values())} values x "
+                      f"{len(cycles)} cycles)", unit="runs", flag="--max-runs",
+                 hint="use fewer values")
+    # Every value checked before any work is sent out: a typo or an impossible value must
+    # not come back as a table of failed runs (or as "the best").
+    decl = {p.name: p for p in declared(REGISTRY[strategy])}
+    from ems.presets import load_vehicle
+    from ems.strategies import get_strategy
+    base_vehicle = load_vehicle(vehicle)
+    for name in strat_names:
+        if decl and name not in decl:
+            get_strategy(strategy, **{name: params[name][0]})  # the unknown-name message
+        for value in params[name]:
+            if name in decl:
+                decl[name].check(value, strategy)
+    for name in comp_names:
+        for value in params[name]:
+            _vehicle_variant(base_vehicle, {name: value})
+    for c in cycles:
+        cycle_lib.load(c)
     comp_grid = [dict(zip(comp_names, combo))
                  for combo in itertools.product(*(params[n] for n in comp_names))]
     strat_grid = [dict(zip(strat_names, combo))
                   for combo in itertools.product(*(params[n] for n in strat_names))]
-    # Check every name once, before any work is sent out: a typo must not
-    # come back as a table of failed runs.
-    from ems.presets import load_vehicle
-    from ems.strategies import get_strategy
-    _vehicle_variant(load_vehicle(vehicle), comp_grid[0])
     get_strategy(strategy, **strat_grid[0])
     # Batches of at most BATCH runs on one plant: big enough that scheduling
     # costs little against sub-millisecond runs, small enough to spread.
@@ -144,63 +256,117 @@ def run_sweep(vehicle, strategy, params: dict, cycles, *, initial_soc=None, jobs
     batches = [(vehicle, c, strategy, comp, chunk, initial_soc)
                for comp in comp_grid for c in cycles for chunk in chunks]
     results = [None] * len(batches)
+    log = None
+    if out is not None:
+        log = RowLog(out, "sweep", {"vehicle": vehicle, "strategy": strategy,
+                                    "params": params, "cycles": list(cycles),
+                                    "initial_soc": initial_soc}, resume=resume)
+        for i in range(len(batches)):
+            if str(i) in log.done:
+                results[i] = log.done[str(i)]
+        kept = sum(r is not None for r in results)
+        if progress and kept:
+            print(f"resuming: {kept} of {len(batches)} batches kept from {log.path}",
+                  file=sys.stderr)
+    todo = [i for i in range(len(batches)) if results[i] is None]
+    count = len(batches) - len(todo)
 
-    def note(i):
+    def finish(i, rows):
+        nonlocal count
+        results[i] = rows
+        if log is not None:
+            log.add(str(i), rows)
+        count += 1
         if progress:
-            print(f"\r[{i + 1}/{len(batches)} batches of up to {BATCH} runs]",
+            print(f"\r[{count}/{len(batches)} batches of up to {BATCH} runs]",
                   end="", file=sys.stderr, flush=True)
 
-    if scheduler or dask_workers:
-        from dask.distributed import Client, LocalCluster
-        cluster = None
-        if scheduler:
-            client = Client(scheduler)
+    try:
+        if scheduler or dask_workers:
+            _run_dask(batches, todo, finish, scheduler, dask_workers)
+        elif jobs > 1 and len(todo) > 1:
+            from concurrent.futures import as_completed
+            pool = ProcessPoolExecutor(max_workers=jobs, initializer=worker_init,
+                                       initargs=(jobs,), mp_context=pool_context())
+            try:
+                futures = {pool.submit(run_batch, *batches[i]): i for i in todo}
+                for f in as_completed(futures):
+                    finish(futures[f], f.result())
+            except BaseException:
+                stop_pool(pool)
+                raise
+            pool.shutdown()
         else:
-            cluster = LocalCluster(n_workers=int(dask_workers), threads_per_worker=1,
-                                   processes=True, host="127.0.0.1", dashboard_address=None)
-            client = Client(cluster)
-        try:
-            futures = [client.submit(run_batch, *b, pure=False) for b in batches]
-            for i, f in enumerate(futures):
-                results[i] = f.result()
-                note(i)
-        finally:
-            client.close()
-            if cluster is not None:
-                cluster.close()
-    elif jobs > 1:
-        with ProcessPoolExecutor(max_workers=jobs, initializer=share_cores, initargs=(jobs,),
-                                 mp_context=pool_context()) as pool:
-            futures = [pool.submit(run_batch, *b) for b in batches]
-            for i, f in enumerate(futures):
-                results[i] = f.result()
-                note(i)
-    else:
-        for i, b in enumerate(batches):
-            results[i] = run_batch(*b)
-            note(i)
+            for i in todo:
+                finish(i, run_batch(*batches[i]))
+    except BaseException:
+        if log is not None:
+            log.interrupted(len(batches), "batches")
+        raise
     if progress:
         print(file=sys.stderr)
+    if log is not None:
+        log.close("rows complete; tables and plots not written yet")
     return [row for rows in results for row in rows]
 
 
+def _run_dask(batches, todo, finish, scheduler, dask_workers):
+    """Batches on a Dask cluster (a scheduler's, or a local one started here)."""
+    try:
+        from dask.distributed import Client, LocalCluster, as_completed
+    except ImportError:
+        raise EmsInputError("the Dask options need dask[distributed]: pip install "
+                            "'ems[sweep]'", parameter="--scheduler" if scheduler else
+                            "--dask-workers") from None
+    cluster = None
+    if scheduler:
+        try:
+            client = Client(scheduler, timeout=DASK_CONNECT_TIMEOUT_S)
+        except (OSError, TimeoutError) as exc:
+            raise EmsInputError(f"cannot reach the Dask scheduler at {scheduler} within "
+                                f"{DASK_CONNECT_TIMEOUT_S} s ({type(exc).__name__}); is it "
+                                "running, and is the address right?",
+                                parameter="--scheduler") from None
+    else:
+        cluster = LocalCluster(n_workers=int(dask_workers), threads_per_worker=1,
+                               processes=True, host="127.0.0.1", dashboard_address=None)
+        client = Client(cluster)
+    try:
+        futures = {client.submit(run_batch, *batches[i], pure=False): i for i in todo}
+        for f in as_completed(futures):
+            finish(futures[f], f.result())
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
 def write_sweep(rows, folder, params, objective="fuel_corrected") -> list[Path]:
-    """Tidy CSV (and Parquet when pyarrow is installed), heat map or Pareto plot."""
+    """Tidy CSV (and Parquet when pyarrow is installed), heat map or Pareto plot.
+
+    Each file is written atomically, replacing an existing one is announced,
+    and the folder's ``manifest.json`` lists this run's files.
+    """
     import csv
+    from ems import io_safety
     from ems.bench import unit_named
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    named = [unit_named(r) for r in rows]
+    named = io_safety.json_safe([unit_named(r) for r in rows])
     keys = list(dict.fromkeys(k for r in named for k in r))
+    io_safety.announce_overwrite([folder / n for n in ("sweep.csv", "sweep.parquet",
+                                                        "heatmap.png", "pareto.png")])
     out = [folder / "sweep.csv"]
-    with out[0].open("w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=keys)
-        writer.writeheader()
-        writer.writerows(named)
+    with io_safety.atomic_path(out[0]) as tmp:
+        with tmp.open("w", newline="") as fh:
+            writer = csv.DictWriter(fh, fieldnames=keys)
+            writer.writeheader()
+            writer.writerows(named)
     try:
         import pyarrow as pa
         import pyarrow.parquet as pq
-        pq.write_table(pa.Table.from_pylist(named), folder / "sweep.parquet")
+        with io_safety.atomic_path(folder / "sweep.parquet") as tmp:
+            pq.write_table(pa.Table.from_pylist(named), tmp)
         out.append(folder / "sweep.parquet")
     except ImportError:
         pass
@@ -223,7 +389,8 @@ def write_sweep(rows, folder, params, objective="fuel_corrected") -> list[Path]:
         ax.set_ylabel(b)
         fig.colorbar(im, ax=ax, label=f"{objective} (mean over cycles; blank = infeasible)")
         fig.tight_layout()
-        fig.savefig(folder / "heatmap.png", dpi=100)
+        with io_safety.atomic_path(folder / "heatmap.png") as tmp:
+            fig.savefig(tmp, dpi=100)
         plt.close(fig)
         out.append(folder / "heatmap.png")
     elif ok:
@@ -232,9 +399,11 @@ def write_sweep(rows, folder, params, objective="fuel_corrected") -> list[Path]:
         ax.set_xlabel("APU starts")
         ax.set_ylabel(objective)
         fig.tight_layout()
-        fig.savefig(folder / "pareto.png", dpi=100)
+        with io_safety.atomic_path(folder / "pareto.png") as tmp:
+            fig.savefig(tmp, dpi=100)
         plt.close(fig)
         out.append(folder / "pareto.png")
+    io_safety.complete_manifest(folder, out, command="sweep")
     return out
 
 

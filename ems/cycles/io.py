@@ -63,7 +63,8 @@ def read_csv(path, *, name: str | None = None, check_units: bool = True) -> Driv
     CycleFileError
         For a missing or unreadable file, missing or unknown columns,
         non-numeric, NaN or infinite cells, time not strictly increasing,
-        negative speeds, implausible units or fewer than two samples.
+        negative speeds, implausible units or speeds, fewer than two samples,
+        a trace that never moves, or neutral (gear 0) while speeding up.
     """
     path = Path(path)
     try:
@@ -147,6 +148,7 @@ def parse_csv_text(text: str, *, source: str = "<text>", name: str = "cycle",
     speed_mps = speed_raw * SPEED_UNITS[speed_key]
     if check_units:
         check_speed_units(time_s, speed_mps, declared=speed_key, source=source)
+    check_moves(speed_mps, source=source, column=columns_name(header, columns, speed_key))
 
     grade = None
     for key in GRADE_COLUMNS:
@@ -166,6 +168,7 @@ def parse_csv_text(text: str, *, source: str = "<text>", name: str = "cycle",
             raise CycleFileError(f"gear {g[bad[0]]:g} is not a non-negative integer",
                                  source=source, row=int(rows[bad[0]]), column="gear")
         gear = g.astype(np.int64)
+        check_neutral(speed_mps, gear, source=source, rows=rows)
     phase = np.array(values["phase"], dtype=object) if "phase" in columns else None
 
     name = provenance.get("name", name)
@@ -233,6 +236,45 @@ def _check_time(time_s, rows, source, column):
                              row=int(rows[k]), column=column)
 
 
+def check_moves(speed_mps, *, source: str = "<cycle>", column: str = "speed") -> None:
+    """Refuse a trace that never moves: every per-km figure of it would be 0/0.
+
+    Raises
+    ------
+    CycleFileError
+        When every speed is zero.
+    """
+    if not np.any(np.asarray(speed_mps) > 0):
+        raise CycleFileError("the speed is zero throughout: the vehicle never moves, so "
+                             "consumption per km is undefined; a drive cycle must move",
+                             source=source, column=column)
+
+
+def check_neutral(speed_mps, gear, *, source: str = "<cycle>", rows=None) -> None:
+    """Refuse a gear signal in neutral (0) while the vehicle speeds up.
+
+    Neutral while moving at constant speed or slowing down is a gear change
+    or coasting (the regulation cycles have it); speeding up in neutral has
+    nothing driving the wheels, and the plant would report it as driven on
+    0 J.
+
+    Raises
+    ------
+    CycleFileError
+        Naming the first such sample.
+    """
+    v = np.asarray(speed_mps, float)
+    g = np.asarray(gear)
+    bad = np.flatnonzero((g[1:] == 0) & (v[1:] > v[:-1] + 1e-9)) + 1
+    if bad.size:
+        k = int(bad[0])
+        raise CycleFileError(
+            f"gear 0 (neutral) while the speed rises from {v[k - 1]:g} to {v[k]:g} m/s "
+            f"({bad.size} such samples): nothing drives the wheels in neutral; give the gear "
+            "engaged, or leave the gear column out to let the vehicle choose",
+            source=source, row=None if rows is None else int(rows[k]), column="gear")
+
+
 def check_speed_units(time_s, speed_mps, *, declared: str = "speed_mps",
                       source: str = "<cycle>") -> None:
     """Reject a speed trace whose values look like another unit.
@@ -254,6 +296,11 @@ def check_speed_units(time_s, speed_mps, *, declared: str = "speed_mps",
     v_max = float(np.max(speed_mps))
     power = np.diff(speed_mps) / np.diff(time_s) * 0.5 * (speed_mps[1:] + speed_mps[:-1])
     p_max = float(np.max(power)) if power.size else 0.0
+    if declared == "speed_kmh" and v_max > MAX_PLAUSIBLE_SPEED_MPS:
+        raise CycleFileError(
+            f"speed declared as km/h peaks at {v_max * 3.6:.0f} km/h, above the "
+            f"{MAX_PLAUSIBLE_SPEED_MPS * 3.6:.0f} km/h a road vehicle reaches; check the "
+            "unit and the values (or pass check_units=False)", source=source, column=declared)
     if declared != "speed_kmh" and (v_max > MAX_PLAUSIBLE_SPEED_MPS
                                     or p_max > MAX_PLAUSIBLE_SPECIFIC_POWER_W_PER_KG):
         raise CycleFileError(
@@ -310,37 +357,85 @@ def read_qss_mat(path, *, name: str | None = None, speed_unit: str = "mps") -> D
     -----
     ``D_z`` (the toolbox's forward-difference acceleration) is not read:
     ems derives acceleration from the speed. A duplicated first time sample
-    (``T_z`` = 0, 0, 1, ... in ``WLTC_CLASS_3.mat``) is dropped.
+    (``T_z`` = 0, 0, 1, ... in ``WLTC_CLASS_3.mat``) is dropped; every other
+    problem (empty, text or mismatched variables, a NaN, time not increasing,
+    a gear that is not a non-negative integer) is refused with the variable
+    and the sample named.
     """
     from scipy.io import loadmat
 
     path = Path(path)
+    source = str(path)
     if speed_unit not in ("mps", "kmh"):
         raise CycleFileError(f"speed_unit must be 'mps' or 'kmh', got {speed_unit!r}",
-                             source=str(path))
+                             source=source)
     try:
         data = loadmat(path)
     except FileNotFoundError:
-        raise CycleFileError("file not found", source=str(path)) from None
+        raise CycleFileError("file not found", source=source) from None
     except Exception as exc:  # scipy raises several types for a broken file
-        raise CycleFileError(f"not a readable MATLAB file ({exc})", source=str(path)) from None
+        raise CycleFileError(f"not a readable MATLAB file ({' '.join(str(exc).split())})",
+                             source=source) from None
     for key in ("T_z", "V_z"):
         if key not in data:
             raise CycleFileError(f"variable {key} missing (found: "
                                  f"{', '.join(k for k in data if not k.startswith('__'))})",
-                                 source=str(path), column=key)
-    t = np.asarray(data["T_z"], float).ravel()
-    v = np.asarray(data["V_z"], float).ravel() * (1 / 3.6 if speed_unit == "kmh" else 1.0)
-    gear = np.asarray(data["G_z"], float).ravel() if "G_z" in data else None
-    keep = np.concatenate(([True], np.diff(t) > 0)) if t.size else np.zeros(0, bool)
-    if keep.sum() < t.size - 1:
-        raise CycleFileError("T_z is not increasing", source=str(path), column="T_z")
-    t, v = t[keep], v[keep]
-    gear = gear[keep].astype(np.int64) if gear is not None and gear.size == keep.size else None
-    if not np.all(np.isfinite(v)) or np.any(v < 0):
-        raise CycleFileError("V_z holds negative or non-finite speeds", source=str(path),
-                             column="V_z")
+                                 source=source, column=key)
+    t = _mat_vector(data, "T_z", source)
+    v = _mat_vector(data, "V_z", source) * (1 / 3.6 if speed_unit == "kmh" else 1.0)
+    gear = _mat_vector(data, "G_z", source) if "G_z" in data else None
+    for key, values in (("V_z", v), ("G_z", gear)):
+        if values is not None and values.size != t.size:
+            raise CycleFileError(f"{key} has {values.size} samples, T_z has {t.size}; they "
+                                 "must be the same length", source=source, column=key)
+    if t.size < 2:
+        raise CycleFileError(f"T_z has {t.size} samples; a drive cycle needs at least two",
+                             source=source, column="T_z")
+    for key, values in (("T_z", t), ("V_z", v), ("G_z", gear)):
+        if values is not None and not np.all(np.isfinite(values)):
+            k = int(np.flatnonzero(~np.isfinite(values))[0])
+            raise CycleFileError(f"sample {k + 1} is {values[k]}, not a finite number",
+                                 source=source, column=key)
+    # The toolbox's WLTC_CLASS_3.mat starts T_z = 0, 0, 1, ...: that one duplicated first
+    # sample is dropped; any other time that does not increase is refused.
+    if t[1] == t[0]:
+        t, v = t[1:], v[1:]
+        gear = gear[1:] if gear is not None else None
+    steps = np.diff(t)
+    if np.any(steps <= 0):
+        k = int(np.flatnonzero(steps <= 0)[0]) + 1
+        raise CycleFileError(f"T_z sample {k + 1} ({t[k]:g} s) does not increase on the one "
+                             f"before ({t[k - 1]:g} s); time must be strictly increasing",
+                             source=source, column="T_z")
+    if np.any(v < 0):
+        k = int(np.flatnonzero(v < 0)[0])
+        raise CycleFileError(f"sample {k + 1} is a negative speed ({v[k]:g}); speeds must be "
+                             ">= 0", source=source, column="V_z")
+    if gear is not None:
+        bad = np.flatnonzero((gear != np.round(gear)) | (gear < 0))
+        if bad.size:
+            raise CycleFileError(f"sample {bad[0] + 1}: gear {gear[bad[0]]:g} is not a "
+                                 "non-negative integer", source=source, column="G_z")
+        gear = gear.astype(np.int64)
     check_speed_units(t, v, declared="speed_mps" if speed_unit == "mps" else "speed_kmh",
-                      source=str(path))
+                      source=source)
+    check_moves(v, source=source, column="V_z")
+    if gear is not None:
+        check_neutral(v, gear, source=source)
     return DriveCycle(name=name or path.stem, time_s=t, speed_mps=v, gear=gear,
                       provenance={"source": f"QSS-Toolbox file {path.name}"})
+
+
+def _mat_vector(data, key, source) -> np.ndarray:
+    """A numeric vector variable of a .mat file (a row or a column), checked."""
+    raw = np.asarray(data[key])
+    if raw.dtype.kind not in "biuf":
+        raise CycleFileError(f"holds {raw.dtype.kind == 'U' and 'text' or raw.dtype}, "
+                             "expected numbers", source=source, column=key)
+    if raw.ndim > 2 or (raw.ndim == 2 and min(raw.shape) > 1):
+        raise CycleFileError(f"has shape {raw.shape}, expected a vector", source=source,
+                             column=key)
+    values = raw.astype(float).ravel()
+    if values.size == 0:
+        raise CycleFileError("is empty", source=source, column=key)
+    return values

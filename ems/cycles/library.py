@@ -25,7 +25,22 @@ ALIASES = {
 
 
 def _data_dir():
-    return resources.files("ems._cycle_data")
+    """The bundled cycles: the installed ``ems._cycle_data``, or a checkout's ``cycles/``.
+
+    ``ems._cycle_data`` exists only in an installed package (pyproject maps
+    the top-level ``cycles/`` folder onto it); Python started in a checkout's
+    root imports the checkout's ``ems`` instead, whose cycles are in
+    ``cycles/`` beside it.
+    """
+    try:
+        return resources.files("ems._cycle_data")
+    except ModuleNotFoundError:
+        checkout = Path(__file__).resolve().parents[2] / "cycles"
+        if checkout.is_dir():
+            return checkout
+        raise EmsInputError("the bundled drive cycles are missing: neither the package data "
+                            f"ems._cycle_data nor {checkout} exists; reinstall ems",
+                            parameter="cycle") from None
 
 
 def available() -> list[str]:
@@ -58,9 +73,16 @@ def canonical_name(name: str) -> str:
                         "or give the path of a .csv or QSS .mat file", parameter="cycle")
 
 
+#: Largest repetition prefix (``8xUDC``): beyond it a typo would allocate a huge cycle.
+MAX_REPEAT = 1000
+
+
 @lru_cache(maxsize=64)
 def _load_bundled(name: str) -> DriveCycle:
-    with resources.as_file(_data_dir() / f"{name}.csv") as path:
+    data = _data_dir()
+    if isinstance(data, Path):
+        return read_csv(data / f"{name}.csv", name=name)
+    with resources.as_file(data / f"{name}.csv") as path:
         return read_csv(path, name=name)
 
 
@@ -73,14 +95,33 @@ def load(name_or_path) -> DriveCycle:
         ``"NEDC"``, ``"udc"``, ``"WLTC"``, ... or the path of a CSV file
         (see :func:`ems.cycles.read_csv`) or a QSS-Toolbox ``.mat`` file.
         A repetition prefix works for names: ``"8xUDC"``.
+
+    A bundled name wins over a same-named file or folder in the working
+    directory unless the argument looks like a path (``./NEDC``, ``x.csv``,
+    ``data/NEDC``).
     """
     text = str(name_or_path)
     path = Path(text)
-    if path.suffix.lower() in (".csv", ".mat") or path.exists():
-        if path.suffix.lower() == ".mat":
-            return read_qss_mat(path)
-        return read_csv(path)
-    head, sep, rest = text.partition("x")
-    if sep and head.isdigit() and rest:
-        return load(rest).repeat(int(head), name=f"{int(head)}x{canonical_name(rest)}")
-    return _load_bundled(canonical_name(text))
+    path_like = ("/" in text or "\\" in text or text.startswith((".", "~"))
+                 or path.suffix != "")
+    if not text.strip():
+        raise EmsInputError("empty cycle name; give a bundled name (ems cycles) or a file",
+                            parameter="cycle")
+    if not path_like:
+        head, sep, rest = text.partition("x")
+        if sep and head.isdigit() and rest:
+            count = int(head)
+            if not 1 <= count <= MAX_REPEAT:
+                raise EmsInputError(f"{text!r}: repeat count must be 1 to {MAX_REPEAT}",
+                                    parameter="cycle")
+            return load(rest).repeat(count, name=f"{count}x{canonical_name(rest)}")
+        try:
+            return _load_bundled(canonical_name(text))
+        except EmsInputError:
+            if not path.exists():
+                raise
+    if path.suffix.lower() == ".mat":
+        return read_qss_mat(path)
+    if path.is_dir():
+        raise EmsInputError(f"{text} is a folder, not a cycle file", parameter="cycle")
+    return read_csv(path)

@@ -2,8 +2,12 @@
 
 from __future__ import annotations
 
-import json
+import os
+import shutil
+import tempfile
+from pathlib import Path
 
+from ems import io_safety, limits
 from ems.errors import EmsInputError
 
 RANK_COLUMNS = (
@@ -32,7 +36,15 @@ def cmd_diagnose(args) -> int:
     from ems.diagnosis.report import write_report
     from ems.presets import load_vehicle
 
+    report_dir = io_safety.check_output_dir(args.report, "--report")
+    if args.max_effects < 1:
+        raise EmsInputError("--max-effects must be >= 1", parameter="--max-effects")
+    _check_soc(args.initial_soc)
     data = read_measured(args.measured)
+    limits.check(int(data.time_s.size), _max_samples(args),
+                 what=f"the measured log {args.measured} ({data.time_s.size} samples)",
+                 unit="samples", flag="--max-samples",
+                 hint="diagnose a shorter stretch of the log")
     if args.impose:
         data.meta["impose"] = args.impose
         if args.impose != "none" and args.impose not in data.signals:
@@ -42,6 +54,8 @@ def cmd_diagnose(args) -> int:
     if not source:
         raise EmsInputError("no vehicle: give --vehicle or a 'vehicle' header line",
                             source=args.measured, parameter="--vehicle")
+    if not args.vehicle:
+        source = _header_vehicle(source, args.measured)
     vehicle = load_vehicle(source)
     candidates = None
     if args.candidates:
@@ -51,14 +65,11 @@ def cmd_diagnose(args) -> int:
             if c not in CANDIDATES:
                 raise EmsInputError(f"unknown candidate '{c}'; known: {', '.join(CANDIDATES)}",
                                     parameter="--candidates")
-    if args.max_effects < 1:
-        raise EmsInputError("--max-effects must be >= 1", parameter="--max-effects")
     model = ReplayModel(vehicle, data, initial_soc=args.initial_soc)
     diag = diagnose(model, candidates=candidates, max_effects=args.max_effects)
-    summary = write_report(diag, args.report, vehicle_source=source)
+    summary = _write_report_atomically(write_report, diag, report_dir, source)
     if args.json:
-        from ems.diagnosis.report import _jsonable
-        print(json.dumps(_jsonable(summary), indent=2))
+        print(io_safety.dumps(summary))
         return 0
     rows = [{"rank": i, "candidate": r["candidate"],
              "parameters": ", ".join(f"{k}={v:.4g}" for k, v in r["parameters"].items()) or "-",
@@ -72,9 +83,64 @@ def cmd_diagnose(args) -> int:
         for p in summary["winner"]["parameters"]:
             std = f" +- {p['std']:.3g}" if p["std"] is not None else ""
             print(f"  {p['name']} = {p['value']:.5g}{std}")
-    print(f"report written to {args.report} ({', '.join(sorted(summary['files']))}); "
+    print(f"report written to {report_dir} ({', '.join(sorted(summary['files']))}); "
           f"{summary['runtime_s']:.1f} s")
     return 0
+
+
+def _check_soc(value):
+    if value is not None and not 0.0 <= value <= 1.0:
+        raise EmsInputError(f"must be in [0, 1], got {value}", parameter="--initial-soc")
+
+
+def _max_samples(args) -> int:
+    value = limits.MEASURED_SAMPLES if args.max_samples is None else args.max_samples
+    if value < 2:
+        raise EmsInputError(f"must be >= 2, got {value}", parameter="--max-samples")
+    return value
+
+
+def _header_vehicle(source: str, measured) -> str:
+    """The header's ``vehicle:``: a preset name, or a TOML in (or below) the CSV's folder.
+
+    A measured-data file from elsewhere must not make ems read arbitrary
+    files; ``--vehicle`` (or ``ems --allow-map-paths``) is the explicit way.
+    """
+    from ems.presets import ALLOW_MAP_PATHS_ENV, available, looks_like_path
+    if source in available() and not looks_like_path(source):
+        return source
+    folder = Path(measured).resolve().parent
+    path = Path(source)
+    full = (path if path.is_absolute() else folder / path).resolve()
+    if os.environ.get(ALLOW_MAP_PATHS_ENV, "") in ("", "0") and folder not in full.parents:
+        raise EmsInputError(f"header 'vehicle: {source}' points outside the CSV's folder "
+                            f"({folder}); give --vehicle, or put the TOML beside the CSV",
+                            source=str(measured), parameter="vehicle")
+    return str(full)
+
+
+def _write_report_atomically(write_report, diag, report_dir: Path, source) -> dict:
+    """The report written into a temporary folder beside ``report_dir``, then each file
+    renamed into it: an interrupted diagnosis leaves no half-written report."""
+    tmp = Path(tempfile.mkdtemp(prefix=f".{report_dir.name}.", dir=report_dir.parent))
+    try:
+        summary = write_report(diag, tmp, vehicle_source=source)
+        names = sorted(p.name for p in tmp.iterdir())
+        io_safety.announce_overwrite([report_dir / n for n in names])
+        for name in ("report.md", "report.json"):  # they name the files they sit beside
+            f = tmp / name
+            if f.exists():
+                f.write_text(f.read_text().replace(str(tmp), str(report_dir)))
+        for n in names:
+            os.replace(tmp / n, report_dir / n)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    summary["files"] = {k: str(v).replace(str(tmp), str(report_dir))
+                        for k, v in summary.get("files", {}).items()}
+    io_safety.write_manifest(report_dir, command="diagnose",
+                             inputs={"vehicle": str(source), "report": str(report_dir)},
+                             files=list(summary["files"].values()))
+    return summary
 
 
 def cmd_synth(args) -> int:
@@ -82,24 +148,44 @@ def cmd_synth(args) -> int:
     from ems.diagnosis.synth import parse_effects, synthesize
     from ems.presets import load_vehicle
 
+    output = io_safety.check_output_file(args.output, "-o/--output", suffixes=(".csv",),
+                                         default_suffix=".csv")
+    _check_soc(args.initial_soc)
+    if not args.sample_time_s > 0 or args.sample_time_s != args.sample_time_s:
+        raise EmsInputError(f"must be > 0, got {args.sample_time_s}",
+                            parameter="--sample-time-s")
+    if args.apu_power_w is not None and not args.apu_power_w >= 0:
+        raise EmsInputError(f"must be >= 0, got {args.apu_power_w}", parameter="--apu-power-w")
+    if not -60 <= args.ambient_temp_c <= 80:
+        raise EmsInputError(f"{args.ambient_temp_c} degC is not an ambient temperature "
+                            "(expected -60 to 80)", parameter="--ambient-temp-c")
     vehicle = load_vehicle(args.vehicle)
     effects = parse_effects(args.effect)
     from ems.cycles import load as load_cycle
     cycle = load_cycle(args.cycle)
     if args.duration_s is not None:
-        if not args.duration_s > 0:
-            raise EmsInputError("--duration-s must be > 0", parameter="--duration-s")
+        if not args.duration_s > 0 or args.duration_s == float("inf"):
+            raise EmsInputError("--duration-s must be a finite number > 0",
+                                parameter="--duration-s")
+    duration = cycle.duration_s if args.duration_s is None else args.duration_s
+    limits.check(duration / args.sample_time_s, _max_samples(args),
+                 what=f"the log ({duration:g} s at {args.sample_time_s:g} s)", unit="samples",
+                 flag="--max-samples", hint="use a shorter --duration-s or a longer "
+                 "--sample-time-s")
+    if args.duration_s is not None:
         cycle = cycle.repeat_until(args.duration_s)
     run = synthesize(vehicle, cycle, effects, noise=args.noise, seed=args.seed,
                      sample_time_s=args.sample_time_s, initial_soc=args.initial_soc,
                      ambient_temp_c=args.ambient_temp_c, apu_power_w=args.apu_power_w)
     run.meta["vehicle"] = args.vehicle
-    run.write(args.output)
-    row = {"file": args.output, "vehicle": args.vehicle, "cycle": cycle.name,
+    io_safety.announce_overwrite([output])
+    with io_safety.atomic_path(output) as tmp:
+        run.write(tmp)
+    row = {"file": str(output), "vehicle": args.vehicle, "cycle": cycle.name,
            "samples": int(run.time_s.size), "duration_s": float(run.time_s[-1]),
            "effect": run.meta["effect"], "truth": run.truth}
     if args.json:
-        print(json.dumps(row, indent=2))
+        print(io_safety.dumps(row))
     else:
         print(format_table([row], SYNTH_COLUMNS))
     return 0
@@ -123,6 +209,8 @@ def add_commands(sub) -> None:
     p.add_argument("--candidates", help="comma-separated candidates (default: all)")
     p.add_argument("--max-effects", type=int, default=2,
                    help="effects selected at most (greedy forward selection; default 2)")
+    p.add_argument("--max-samples", type=int, default=None,
+                   help=f"refuse a log of more samples (default {limits.MEASURED_SAMPLES})")
     p.add_argument("--json", action="store_true", help="print the report JSON")
     p.set_defaults(func=cmd_diagnose)
 
@@ -148,5 +236,7 @@ def add_commands(sub) -> None:
     p.add_argument("--apu-power-w", type=float, default=None,
                    help="APU power command [W] (fuel cell: fixed power, default 6000)")
     p.add_argument("-o", "--output", required=True, help="CSV to write")
+    p.add_argument("--max-samples", type=int, default=None,
+                   help=f"refuse a log of more samples (default {limits.MEASURED_SAMPLES})")
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.set_defaults(func=cmd_synth)

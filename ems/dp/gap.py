@@ -12,6 +12,11 @@ from ems.simulate import Result, resolve_vehicle, simulate
 #: Final-SOC half-window for a gap at equal final SOC [-] (0.01 % SOC: about 2 Wh on
 #: the 18 kWh seed 003 pack, well below the bounds' grid error).
 GAP_TOLERANCE = 1e-4
+#: Default SOC-only DP grid.
+DEFAULT_NX, DEFAULT_NU = 1001, 101
+#: Grid-error bands of the bounds at their default grids [%] (see :func:`grid_error_percent`).
+SOC_GRID_ERROR_PERCENT = 0.17
+TWO_STATE_GRID_ERROR_PERCENT = 0.15
 
 
 def fuel_kg(result: Result) -> float:
@@ -31,11 +36,12 @@ def needs_two_states(vehicle) -> bool:
     return vehicle.battery is not None and (vehicle.battery.level == "thevenin" or bypass)
 
 
-def solve_bound(vehicle, cycle, *, nx=1001, nu=101, **options):
+def solve_bound(vehicle, cycle, *, nx=None, nu=None, **options):
     """The DP bound with the solver the vehicle needs: SOC only, or SOC x RC voltage.
 
-    The two-state solver keeps its own (coarser) default grid; ``nx`` and
-    ``nu`` apply to the SOC-only solver.
+    ``nx`` and ``nu`` (default 1001 and 101) set the SOC-only solver's grid.
+    The two-state solver keeps its own grid: giving ``nx`` or ``nu`` for a
+    vehicle that needs it is refused rather than ignored.
     """
     vehicle = resolve_vehicle(vehicle)
     if needs_two_states(vehicle):
@@ -43,11 +49,46 @@ def solve_bound(vehicle, cycle, *, nx=1001, nu=101, **options):
             if options.pop(key, None) is not None:
                 raise EmsInputError("APU start costs are solved by the SOC-only DP only",
                                     parameter=key)
+        given = [f"--{k}" for k, v in (("nx", nx), ("nu", nu)) if v is not None]
+        if given:
+            raise EmsInputError(f"{' and '.join(given)} set the SOC-only DP's grid; vehicle "
+                                f"'{vehicle.name}' needs the two-state DP (SOC x RC voltage), "
+                                "which keeps its own grid: drop the flag",
+                                parameter=given[0])
+        options.pop("max_memory_bytes", None)
         return solve_general(vehicle, cycle, **options)
-    return solve(vehicle, cycle, nx=nx, nu=nu, **options)
+    return solve(vehicle, cycle, nx=DEFAULT_NX if nx is None else nx,
+                 nu=DEFAULT_NU if nu is None else nu, **options)
 
 
-def gap_to_optimum(vehicle, cycle, strategy, *, nx=1001, nu=101, initial_soc=None,
+def grid_error_percent(two_state: bool, nx: int | None = None, nu: int | None = None) -> float:
+    """Half-width of the grid-error band of a DP bound [%] (docs/validation.md).
+
+    SOC-only DP at the default 1001 x 101: 0.17 % (the upper end of the
+    0.13-0.17 % estimate of the convergence study on NEDC), taken to grow
+    in proportion to the coarser spacing on coarser grids. Two-state DP at
+    its default grid: 0.15 % (strategies land up to 0.13 % below it).
+    """
+    if two_state:
+        return TWO_STATE_GRID_ERROR_PERCENT
+    scale = max(1.0, DEFAULT_NX / (nx or DEFAULT_NX), DEFAULT_NU / (nu or DEFAULT_NU))
+    return SOC_GRID_ERROR_PERCENT * scale
+
+
+def gap_text(gap_percent, band_percent) -> str:
+    """A gap for a table: ``+1.23 (±0.17)``, or "within grid error (±x %)" when it cannot
+    be told from zero, or a warning when the strategy is below the bound beyond that band."""
+    if gap_percent is None or gap_percent != gap_percent:
+        return "-"
+    if abs(gap_percent) <= band_percent:
+        return f"within grid error (±{band_percent:.2f} %)"
+    if gap_percent < 0:
+        return (f"{gap_percent:+.2f} below the bound beyond its grid error (±{band_percent:.2f}"
+                " %): refine the grid")
+    return f"{gap_percent:+.2f} (±{band_percent:.2f})"
+
+
+def gap_to_optimum(vehicle, cycle, strategy, *, nx=None, nu=None, initial_soc=None,
                    tolerance=GAP_TOLERANCE, **strategy_params) -> dict:
     """A strategy's fuel against the DP bound re-solved at the strategy's final SOC.
 

@@ -35,6 +35,40 @@ BAND_MIN_MARGIN = 0.02
 #: The band counts as active when the trajectory comes this close to an edge
 #: that is not the battery's own limit (fraction of the band's width).
 BAND_ACTIVE_FRACTION = 0.05
+#: Largest control count a uint16 policy can index.
+UINT16_CONTROLS = np.iinfo(np.uint16).max + 1
+
+
+def policy_dtype(n_controls: int):
+    """Integer type of the stored policy: uint16 up to 65536 controls, else uint32.
+
+    A uint16 policy indexing more controls would wrap around silently and
+    make the "optimal run" follow wrong controls.
+    """
+    return np.uint16 if int(n_controls) <= UINT16_CONTROLS else np.uint32
+
+
+def check_grid(n_steps: int, nx: int, nu: int, max_memory_bytes: float | None = None) -> None:
+    """Refuse a grid below 2 points or one whose memory estimate passes the limit.
+
+    Raises
+    ------
+    EmsInputError
+        For ``nx`` or ``nu`` below 2.
+    EmsResourceError
+        When :func:`ems.limits.dp_memory_bytes` is above ``max_memory_bytes``
+        (default :data:`ems.limits.DP_MEMORY_BYTES`).
+    """
+    from ems import limits
+    for name, value in (("nx", nx), ("nu", nu)):
+        if int(value) != value or value < 2:
+            raise EmsInputError(f"{name} must be an integer >= 2, got {value}",
+                                parameter=f"--{name}")
+    limits.check(limits.dp_memory_bytes(n_steps, nx, nu),
+                 limits.DP_MEMORY_BYTES if max_memory_bytes is None else max_memory_bytes,
+                 what=f"memory of the DP grid ({n_steps} steps x {nx} SOC points x {nu} "
+                      "controls)", unit="bytes", flag="--max-memory-gb",
+                 hint="use a smaller --nx/--nu")
 
 
 @dataclass(frozen=True, eq=False)
@@ -54,7 +88,7 @@ class DPSolution:
         Wall time of the backward pass [s].
     grid : tuple of int
         (Nx, Nu).
-    policy : ndarray (N, Nx) of uint16
+    policy : ndarray (N, Nx) of uint16 (uint32 above 65536 controls)
         Optimal control index per step and grid point.
     soc_band : (float, float) or None
         SOC band the grid spans [-] (None: the battery's window).
@@ -239,13 +273,13 @@ def backward(problem: DPProblem, window, *, terminal_cost=None, method="boundary
         hi_clamped[:] = True
         lo_v[n] = v_final[0]
         hi_v[n] = v_final[-1]
-    policy = np.empty((n, nx), dtype=np.uint16)
+    policy = np.empty((n, nx), dtype=policy_dtype(nu))
     v_all = np.empty((n + 1, nx) if keep_cost_to_go else (1, 1))
     if start_cost_kg is not None or stop_cost_kg is not None:
         if implementation != "numba" or keep_cost_to_go:
             raise EmsInputError("the on/off state is solved by the numba kernel only, without "
                                 "keeping the cost-to-go", parameter="implementation")
-        policy_on = np.empty((n, nx), dtype=np.uint16)
+        policy_on = np.empty((n, nx), dtype=policy_dtype(nu))
         v_off, v_on = _backward_all_onoff(
             problem.battery_power_w, problem.fuel_kg, problem.apu_infeasible, problem.dt_s,
             problem.bounds, grid0, dx, problem.ocv_v, problem.r_discharge_ohm,
@@ -387,7 +421,7 @@ def solve(vehicle, cycle, *, nx: int = 1001, nu: int = 101, final_soc="initial",
           initial_soc=None, terminal_cost=None, method="boundary", implementation="numba",
           keep_cost_to_go=None, start_cost_kg=None, stop_cost_kg=None,
           final_tolerance=FINAL_TOLERANCE, forward="reminimise", soc_band="auto",
-          plant: Plant | None = None) -> DPSolution:
+          plant: Plant | None = None, max_memory_bytes: float | None = None) -> DPSolution:
     """The cycle-optimal fuel of a series or fuel-cell hybrid (DP lower bound).
 
     Parameters
@@ -413,7 +447,7 @@ def solve(vehicle, cycle, *, nx: int = 1001, nu: int = 101, final_soc="initial",
     forward : {"reminimise", "policy"}
         Forward pass: re-minimise the Bellman equation at the true SOC with
         the stored cost-to-go (default; exact controls of the grid), or
-        interpolate the stored policy (needs only the N x Nx uint16 policy;
+        interpolate the stored policy (needs only the N x Nx integer policy;
         used with APU start costs).
     start_cost_kg, stop_cost_kg : float, optional
         APU start and stop costs [kg]; make the APU state a discrete state.
@@ -431,11 +465,15 @@ def solve(vehicle, cycle, *, nx: int = 1001, nu: int = 101, final_soc="initial",
         every step; on NEDC a band 17 times narrower than the window takes
         the default grid from 1.1 % to within 0.05 % of the converged bound
         (``docs/validation.md``). ``"battery"``: the whole window.
+    max_memory_bytes : float, optional
+        Refuse a grid whose estimated memory is above this (default
+        :data:`ems.limits.DP_MEMORY_BYTES`), before allocating it.
     """
     vehicle = resolve_vehicle(vehicle)
     if plant is None:
         cycle = cycle if isinstance(cycle, DriveCycle) else load_cycle(cycle)
         plant = build_plant(vehicle, cycle)
+    check_grid(plant.demand.n_steps, nx, nu, max_memory_bytes)
     soc0 = vehicle.initial_soc if initial_soc is None else float(initial_soc)
     b = vehicle.battery
     window = _final_window(final_soc, soc0, b, final_tolerance)

@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
-import json
+import math
 
+from ems import io_safety, limits
 from ems.errors import EmsInputError
 
 RUN_COLUMNS = (
@@ -43,37 +44,41 @@ def _with_units(row: dict, unit: str) -> dict:
     return renamed
 
 
-def _json_safe(value):
-    """NaN (a percentage of zero consumption) as null: JSON has no NaN."""
-    if isinstance(value, float) and value != value:
-        return None
-    if isinstance(value, dict):
-        return {k: _json_safe(v) for k, v in value.items()}
-    if isinstance(value, list):
-        return [_json_safe(v) for v in value]
-    return value
+_json_safe = io_safety.json_safe
 
 
 def cmd_compare_forward(args) -> int:
-    from ems.cli import _parse_params, format_table
+    from ems.cli import _check_soc, _strategy_params, format_table
+    from ems.cycles import load as load_cycle
     from ems.forward.compare import compare_forward
     from ems.forward.params import DriverParams, dynamics_from_names
 
     if args.driver not in ("pi", "perfect"):
         raise EmsInputError(f"--driver must be pi or perfect, got {args.driver!r}",
                             parameter="--driver")
+    if not (args.dt > 0 and math.isfinite(args.dt)):
+        raise EmsInputError(f"must be a finite step > 0 s, got {args.dt}", parameter="--dt")
+    _check_soc(args.initial_soc)
+    max_steps = limits.FORWARD_STEPS if args.max_steps is None else args.max_steps
+    if max_steps < 1:
+        raise EmsInputError(f"must be >= 1, got {max_steps}", parameter="--max-steps")
     dynamics = dynamics_from_names(args.dynamics)
-    out = compare_forward(args.vehicle, args.cycle, args.strategy, dt_s=args.dt,
+    params = _strategy_params(args)
+    cycle = load_cycle(args.cycle)
+    limits.check(cycle.duration_s / args.dt, max_steps,
+                 what=f"the forward run ({cycle.duration_s:g} s at {args.dt:g} s)",
+                 unit="steps", flag="--max-steps", hint="use a larger --dt")
+    out = compare_forward(args.vehicle, cycle, args.strategy, dt_s=args.dt,
                           driver=DriverParams(perfect=args.driver == "perfect"),
                           dynamics=dynamics, initial_soc=args.initial_soc,
-                          decompose=not args.no_decompose, **_parse_params(args.param))
+                          decompose=not args.no_decompose, **params)
     unit = out["unit"]
     payload = {key: value for key, value in out.items() if key not in ("runs", "shares")}
     payload["runs"] = [_with_units(r, unit) for r in out["runs"]]
     if "shares" in out:
         payload["shares"] = [_with_units(s, unit) for s in out["shares"]]
     if args.json:
-        print(json.dumps(_json_safe(payload), indent=2, allow_nan=False))
+        print(io_safety.dumps(payload))
         return 0
     fill = (lambda cols: [(k, h.format(unit=unit), f) for k, h, f in cols])
     print(f"{out['vehicle']} on {out['cycle']}, {out['strategy']}, forward step "
@@ -109,5 +114,8 @@ def add_commands(subparsers) -> None:
                    help="all (default), none, or a comma list of genset_ramp, genset_inertia, "
                         "apu_start, fuel_cell_lag, compressor_limit, supervisor_preview")
     p.add_argument("--no-decompose", action="store_true", help="skip the decomposition runs")
+    p.add_argument("--max-steps", type=int, default=None,
+                   help=f"refuse a forward run of more fine steps (default "
+                        f"{limits.FORWARD_STEPS})")
     p.add_argument("--json", action="store_true", help="print JSON instead of tables")
     p.set_defaults(func=cmd_compare_forward)

@@ -107,7 +107,15 @@ def _gears(vehicle, cycle, wheel_speed, moving):
     if not tr.is_manual:
         return np.ones(n, dtype=np.int64), False
     if cycle.gear is not None and tr.gear_rule in ("cycle", "auto"):
-        return cycle.gear[1:].astype(np.int64), False
+        gear = cycle.gear[1:].astype(np.int64)
+        above = np.flatnonzero(gear > len(tr.gear_ratios))
+        if above.size:  # clipping it would drive in another gear without a word
+            k = int(above[0])
+            raise EmsInputError(f"cycle {cycle.name} asks for gear {gear[k]} at "
+                                f"t = {cycle.time_s[k + 1]:g} s, but the gearbox of "
+                                f"{vehicle.name} has {len(tr.gear_ratios)} gears",
+                                column="gear", parameter="transmission.gear_ratios")
+        return gear, False
     if tr.gear_rule == "cycle":
         raise EmsInputError(f"the transmission follows the cycle's gear signal, but cycle "
                             f"{cycle.name} has none; set transmission.gear_rule = "

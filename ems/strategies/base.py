@@ -75,7 +75,8 @@ def get_strategy(name_or_object, **params):
     Raises
     ------
     EmsInputError
-        For an unknown name (with the closest suggested), unknown parameters,
+        For an unknown name (with the closest suggested), unknown parameters
+        or values outside their declaration (:mod:`ems.strategies.parameters`),
         or an object that does not implement :class:`Supervisor`.
     """
     if not isinstance(name_or_object, str):
@@ -91,6 +92,8 @@ def get_strategy(name_or_object, **params):
         raise EmsInputError(f"unknown strategy '{name}'.{tip} Available: "
                             f"{', '.join(sorted(REGISTRY))}", parameter="strategy")
     cls = REGISTRY[name]
+    from ems.strategies.parameters import check_params
+    params = check_params(cls, params)
     try:
         return cls(**params)
     except TypeError as exc:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ems.strategies.base import register
+from ems.strategies.parameters import Param
 
 
 @register
@@ -13,6 +14,7 @@ class BatteryOnly:
 
     name = "battery_only"
     applies_to = ("bev", "series", "fuel_cell")
+    PARAMETERS = ()
     compiled_code = 0
 
     def __init__(self):

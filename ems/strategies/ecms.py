@@ -32,6 +32,7 @@ from numba import njit
 from ems.errors import EmsInputError
 from ems.powertrains.plant import N_SIGNALS, N_STATE, S_IBATT, S_OCV, S_PFUEL, plant_step
 from ems.strategies.base import register
+from ems.strategies.parameters import Param
 from ems.strategies.control import set_control
 
 P_S, P_SOC_REF, P_GAIN, P_WIDTH, P_ADAPTIVE, P_KP, P_PERIOD, P_N = range(8)
@@ -91,6 +92,18 @@ class ECMS:
 
     name = "ecms"
     applies_to = ("series", "fuel_cell")
+    PARAMETERS = (
+        Param("equivalence_factor", "float", "-", "s: fuel power per unit of battery "
+              "chemical power", 3.0, 0.0, low_open=True),
+        Param("soc_ref", "float", "-", "SOC reference of the penalty (default the initial "
+              "SOC)", None, 0.0, 1.0),
+        Param("penalty_gain", "float", "-", "k of the cubic SOC penalty", 1.0, 0.0),
+        Param("penalty_width", "float", "-", "SOC deviation at which the penalty changes s "
+              "by penalty_gain", 0.1, 0.0, 1.0, low_open=True),
+        Param("n_candidates", "int", "-", "APU power levels evaluated per step", 41, 2, 10000),
+        Param("kp", "float", "1/-", "gain of the adaptation of s (0: none)", 0.0, 0.0),
+        Param("period_s", "float", "s", "adaptation period", 1.0, 0.0, low_open=True),
+    )
     compiled_code = 5
     adaptive = False
 
@@ -137,6 +150,17 @@ class AdaptiveECMS(ECMS):
     """
 
     name = "aecms"
+    PARAMETERS = (
+        Param("equivalence_factor", "float", "-", "initial s", 3.0, 0.0, low_open=True),
+        Param("soc_ref", "float", "-", "SOC reference (default the initial SOC)", None, 0.0,
+              1.0),
+        Param("penalty_gain", "float", "-", "k of the cubic SOC penalty", 0.0, 0.0),
+        Param("penalty_width", "float", "-", "SOC deviation at which the penalty changes s "
+              "by penalty_gain", 0.1, 0.0, 1.0, low_open=True),
+        Param("n_candidates", "int", "-", "APU power levels evaluated per step", 41, 2, 10000),
+        Param("kp", "float", "1/-", "gain of the update per unit of SOC error", 20.0, 0.0),
+        Param("period_s", "float", "s", "update period", 10.0, 0.0, low_open=True),
+    )
     compiled_code = 5
     adaptive = True
 

@@ -17,6 +17,7 @@ from numba import njit
 
 
 from ems.strategies.base import register
+from ems.strategies.parameters import Param
 from ems.strategies.control import set_control
 
 
@@ -45,6 +46,10 @@ class FixedPower:
 
     name = "fixed_power"
     applies_to = ("fuel_cell",)
+    PARAMETERS = (
+        Param("power_w", "float", "W", "net fuel-cell system power", 3000.0, 0.0),
+        Param("start_s", "float", "s", "the fuel cell runs after this time", 0.0, 0.0),
+    )
     compiled_code = 2
 
     def __init__(self, power_w=3000.0, start_s=0.0):

@@ -57,6 +57,7 @@ import numpy as np
 from ems.errors import EmsInputError
 from ems.powertrains.plant import N_SIGNALS, N_STATE, plant_step
 from ems.strategies.base import register
+from ems.strategies.parameters import Param
 from ems.strategies.mpc_model import (FIT_DEGREE, battery_point, check_supported,
                                       fit_apu_fuel)
 from ems.strategies.predictors import PREDICTORS, DemandPredictor
@@ -240,6 +241,24 @@ class MPC:
 
     name = "mpc"
     applies_to = ("series", "fuel_cell")
+    PARAMETERS = (
+        Param("horizon_s", "float", "s", "horizon length", 20.0, 0.0, 3600.0, low_open=True),
+        Param("predictor", "str", "-", "demand over the horizon", "preview",
+              choices=PREDICTORS),
+        Param("equivalence_factor", "float", "-", "s at the reference SOC (default the inverse "
+              "of the APU's best efficiency)", None, 0.0, low_open=True),
+        Param("soc_ref", "float", "-", "reference SOC (default the initial SOC)", None, 0.0,
+              1.0),
+        Param("soc_width", "float", "-", "SOC deviation that doubles or cancels s", 0.1, 0.0,
+              1.0, low_open=True),
+        Param("ramp_w_per_s", "float", "W/s", "largest change of the APU level per second "
+              "(default none)", None, 0.0, low_open=True),
+        Param("predictor_tau_s", "float", "s", "decay time of the exponential predictor",
+              10.0, 0.0, low_open=True),
+        Param("ipopt_options", "mapping", "-", "overrides of IPOPT_OPTIONS (Python API only)",
+              None),
+        Param("jit", "bool", "-", "compile the NLP functions with the C compiler", False),
+    )
 
     def __init__(self, horizon_s=20.0, predictor="preview", equivalence_factor=None,
                  soc_ref=None, soc_width=0.1, ramp_w_per_s=None, predictor_tau_s=10.0,
@@ -433,6 +452,10 @@ class CausalMPC(MPC):
     """
 
     name = "mpc_causal"
+    PARAMETERS = tuple(
+        Param("predictor", "str", "-", "causal demand predictor", "exponential",
+              choices=tuple(p for p in PREDICTORS if p != "preview"))
+        if p.name == "predictor" else p for p in MPC.PARAMETERS)
 
     def __init__(self, horizon_s=20.0, predictor="exponential", **kwargs):
         if predictor == "preview":

@@ -41,6 +41,7 @@ from numba import njit
 
 from ems.errors import EmsInputError
 from ems.strategies.base import register
+from ems.strategies.parameters import Param
 
 PREDICTORS = ("preview", "causal")
 APPLY = ("costate", "power")
@@ -86,6 +87,26 @@ class MpcQp:
 
     name = "mpc_qp"
     applies_to = ("series", "fuel_cell")
+    PARAMETERS = (
+        Param("horizon", "int", "steps", "steps in the horizon", 20, 1, 10000),
+        Param("predictor", "str", "-", "future demand from the cycle, or the present demand "
+              "held", "preview", choices=PREDICTORS),
+        Param("equivalence_factor", "float", "-", "s at the end of the horizon (default the "
+              "best-efficiency cost of charging)", None, 0.0, low_open=True),
+        Param("penalty_width", "float", "-", "SOC deviation at which the terminal pull "
+              "doubles or cancels s", 0.05, 0.0, 1.0, low_open=True),
+        Param("soc_ref", "float", "-", "reference SOC (default the initial SOC)", None, 0.0,
+              1.0),
+        Param("apply", "str", "-", "how the plan becomes the plant's command", "costate",
+              choices=APPLY),
+        Param("n_candidates", "int", "-", "APU levels evaluated for apply=costate", 41, 2,
+              10000),
+        Param("min_power_w", "float", "W", "below this QP power the APU is off "
+              "(apply=power)", 1000.0, 0.0),
+        Param("tolerance", "float", "-", "OSQP absolute and relative tolerance", 1e-3, 0.0,
+              1.0, low_open=True),
+        Param("max_iter", "int", "-", "OSQP iteration limit", 4000, 1, 10**7),
+    )
 
     def __init__(self, horizon=20, predictor="preview", equivalence_factor=None,
                  penalty_width=0.05, soc_ref=None, apply="costate", n_candidates=41,

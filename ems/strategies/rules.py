@@ -19,6 +19,7 @@ from numba import njit
 
 from ems.errors import EmsInputError
 from ems.strategies.base import register
+from ems.strategies.parameters import Param
 from ems.strategies.control import set_control
 
 
@@ -78,6 +79,17 @@ class SocBand:
 
     name = "soc_band"
     applies_to = ("series", "fuel_cell")
+    PARAMETERS = (
+        Param("soc_on", "float", "-", "APU on below this SOC", 0.40, 0.0, 1.0),
+        Param("soc_off", "float", "-", "APU off above this SOC", 0.50, 0.0, 1.0),
+        Param("power_w", "float", "W", "APU electrical power while on (default: "
+              "power_fraction of its maximum)", None, 0.0, low_open=True),
+        Param("power_fraction", "float", "-", "share of the APU's maximum when power_w is "
+              "not given", 0.5, 0.0, 1.0, low_open=True),
+        Param("ramp_w_per_s", "float", "W/s", "rate limit of the APU power (inf: none)",
+              float("inf"), 0.0, low_open=True, allow_inf=True),
+    )
+    PARAMETER_RULES = (("soc_on", "<", "soc_off"),)
     compiled_code = 3
 
     def __init__(self, soc_on=0.40, soc_off=0.50, power_w=None, power_fraction=0.5,
@@ -150,6 +162,24 @@ class PowerFollower:
 
     name = "power_follower"
     applies_to = ("series", "fuel_cell")
+    PARAMETERS = (
+        Param("min_power_w", "float", "W", "lowest APU power while on (default 10 % of its "
+              "maximum)", None, 0.0),
+        Param("max_power_w", "float", "W", "highest APU power while on (default its maximum)",
+              None, 0.0, low_open=True),
+        Param("soc_gain_w", "float", "W", "SOC correction per unit of SOC error", 2.0e5, 0.0),
+        Param("soc_target", "float", "-", "SOC the correction aims at (default the initial "
+              "SOC)", None, 0.0, 1.0),
+        Param("soc_on", "float", "-", "APU on below this SOC (default target - 0.02)", None,
+              0.0, 1.0),
+        Param("soc_off", "float", "-", "APU off above this SOC (default target + 0.02)", None,
+              0.0, 1.0),
+        Param("ramp_w_per_s", "float", "W/s", "rate limit of the APU power", 5000.0, 0.0,
+              low_open=True, allow_inf=True),
+        Param("on_power_w", "float", "W", "demand that switches the APU on (default 30 % of "
+              "its maximum)", None, 0.0),
+    )
+    PARAMETER_RULES = (("min_power_w", "<=", "max_power_w"), ("soc_on", "<", "soc_off"))
     compiled_code = 4
 
     def __init__(self, min_power_w=None, max_power_w=None, soc_gain_w=2.0e5, soc_target=None,
@@ -193,6 +223,16 @@ class LoadFollower(PowerFollower):
 
     name = "load_follower"
     applies_to = ("fuel_cell",)
+    PARAMETERS = (
+        Param("min_power_w", "float", "W", "lowest stack power (default 10 % of its maximum)",
+              None, 0.0),
+        Param("max_power_w", "float", "W", "highest stack power (default its maximum)", None,
+              0.0, low_open=True),
+        Param("soc_gain_w", "float", "W", "SOC correction per unit of SOC error", 5.0e4, 0.0),
+        Param("ramp_w_per_s", "float", "W/s", "rate limit of the stack power", 500.0, 0.0,
+              low_open=True, allow_inf=True),
+    )
+    PARAMETER_RULES = (("min_power_w", "<=", "max_power_w"),)
 
     def __init__(self, min_power_w=None, max_power_w=None, soc_gain_w=5.0e4,
                  ramp_w_per_s=500.0):
@@ -272,6 +312,21 @@ class MicrocabRule:
 
     name = "microcab"
     applies_to = ("fuel_cell",)
+    PARAMETERS = (
+        Param("power_w", "float", "W", "constant stack net power while charging", 3000.0, 0.0,
+              low_open=True),
+        Param("voltage_limit_v", "float", "V", "battery voltage that ends charging", 87.0,
+              0.0, low_open=True),
+        Param("idle_power_w", "float", "W", "net power while idling", 300.0, 0.0),
+        Param("idle_timeout_s", "float", "s", "idling time after which the stack turns off",
+              1800.0, 0.0, low_open=True),
+        Param("wake_power_w", "float", "W", "bus demand that brings the stack back to "
+              "charging", 10000.0, 0.0),
+        Param("restart_voltage_v", "float", "V", "battery voltage below which an off stack "
+              "restarts (0: never)", 0.0, 0.0),
+    )
+    PARAMETER_RULES = (("idle_power_w", "<=", "power_w"),
+                       ("restart_voltage_v", "<", "voltage_limit_v"))
     compiled_code = 7
 
     def __init__(self, power_w=3000.0, voltage_limit_v=87.0, idle_power_w=300.0,

@@ -23,6 +23,7 @@ from numba import njit
 
 
 from ems.strategies.base import register
+from ems.strategies.parameters import Param
 from ems.strategies.control import set_control
 
 P_THRESHOLD, P_RAMP, P_TARGET_SPEED, P_TARGET_TORQUE, P_HOLD_UNTIL = range(5)
@@ -87,6 +88,17 @@ class Thermostatic:
 
     name = "thermostatic"
     applies_to = ("series",)
+    PARAMETERS = (
+        Param("threshold_fraction", "float", "-", "charge threshold as a fraction of the "
+              "initial charge", 0.9, 0.0, 1.0, low_open=True),
+        Param("ramp_rad_s_per_s", "float", "rad/s^2", "generator speed change per second",
+              5.0, 0.0, low_open=True),
+        Param("target_speed_rad_s", "float", "rad/s", "generator speed at full output", 480.0,
+              0.0, low_open=True),
+        Param("target_torque_nm", "float", "N m", "generator torque at full output", 25.0,
+              0.0, low_open=True),
+        Param("hold_until_s", "float", "s", "commands are zero until this time", 1.0, 0.0),
+    )
     compiled_code = 1
 
     def __init__(self, threshold_fraction=0.9, ramp_rad_s_per_s=5.0, target_speed_rad_s=480.0,
