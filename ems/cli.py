@@ -69,7 +69,7 @@ def _emit(args, rows, columns, payload=None):
 
 def _plot_path(args):
     """``--plot``, checked (format, folder) before computing; ``x`` becomes ``x.png``."""
-    if not getattr(args, "plot", None):
+    if getattr(args, "plot", None) is None:
         return None
     return io_safety.check_output_file(args.plot, "--plot", suffixes=io_safety.PLOT_SUFFIXES,
                                        default_suffix=".png")
@@ -111,7 +111,7 @@ def cmd_cycles(args) -> int:
             if plot:
                 print(f"plot written to {plot}")
         return 0
-    if args.name or args.plot:
+    if args.name or args.plot is not None:
         raise EmsInputError("'ems cycles list' takes no name and no --plot; use 'ems cycles "
                             "show NAME'", parameter="name")
     rows = [cycles.load(name).summary() for name in cycles.available()]
@@ -159,7 +159,8 @@ def cmd_simulate(args) -> int:
     from ems.simulate import timed_simulate
 
     csv_path = (io_safety.check_output_file(args.csv, "--csv", suffixes=(".csv", ".txt"),
-                                            default_suffix=".csv") if args.csv else None)
+                                            default_suffix=".csv") if args.csv is not None
+                else None)
     plot = _plot_path(args)
     _check_soc(args.initial_soc)
     result, wall = timed_simulate(args.vehicle, args.cycle, args.strategy,

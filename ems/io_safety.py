@@ -73,6 +73,8 @@ def check_output_file(path, option: str, *, suffixes=None, default_suffix=None) 
     if not text.strip():
         raise EmsInputError("empty file name", parameter=option)
     p = Path(text)
+    if p.is_dir():
+        raise EmsInputError(f"{p} is a folder; give a file name", parameter=option)
     if default_suffix and not p.suffix:
         p = p.with_name(p.name + default_suffix)
     if suffixes and p.suffix.lower() not in suffixes:

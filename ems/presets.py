@@ -452,8 +452,6 @@ def read_vehicle_toml(path) -> dict:
     except UnicodeDecodeError as exc:
         raise EmsInputError(f"not a UTF-8 text file (byte {exc.start}): not a TOML file",
                             source=str(path)) from None
-    except IsADirectoryError:
-        raise EmsInputError("is a folder, not a TOML file", source=str(path)) from None
     except OSError as exc:
         raise EmsInputError(f"cannot read the file ({exc.strerror})", source=str(path)) from None
 

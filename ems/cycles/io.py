@@ -369,6 +369,9 @@ def read_qss_mat(path, *, name: str | None = None, speed_unit: str = "mps") -> D
     if speed_unit not in ("mps", "kmh"):
         raise CycleFileError(f"speed_unit must be 'mps' or 'kmh', got {speed_unit!r}",
                              source=source)
+    if not path.is_file():
+        raise CycleFileError("file not found" if not path.exists() else "not a file",
+                             source=source)
     try:
         data = loadmat(path)
     except FileNotFoundError:

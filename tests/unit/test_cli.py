@@ -98,7 +98,7 @@ def test_a_user_toml_works_wherever_a_preset_name_does(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("argv, message", [
-    (["sweep", "--cycles", "ECE15", "--param", "bogus=1:2:3"], "unexpected keyword"),
+    (["sweep", "--cycles", "ECE15", "--param", "bogus=1:2:3"], "has no parameter 'bogus'"),
     (["dp", "--cycle", "ECE15", "--nx", "101", "--nu", "11", "--start-cost-g", "-5"], ">= 0"),
     (["dp", "--cycle", "ECE15", "--nx", "101", "--nu", "11", "--final-soc", "1.5"],
      "outside the battery's window"),

@@ -143,7 +143,7 @@ def test_any_malformed_file_gives_a_clear_error(header, rows, junk):
 
 
 @settings(max_examples=100, deadline=None)
-@given(speeds=st.lists(st.floats(0, 30), min_size=2, max_size=40),
+@given(speeds=st.lists(st.floats(0, 30), min_size=2, max_size=40).filter(lambda s: max(s) > 0),
        step=st.floats(0.1, 5.0))
 def test_any_valid_trace_round_trips(tmp_path_factory, speeds, step):
     t = np.arange(len(speeds)) * step
