@@ -364,7 +364,7 @@ def run_benchmark(matrix=None, strategies=DEFAULT_STRATEGIES, *, initial_soc=Non
         for i in range(len(pairs)):
             if key(i) in log.done:
                 results[i] = log.done[key(i)]
-        if progress and any(r is not None for r in results):
+        if any(r is not None for r in results):  # said even with --json (on stderr)
             print(f"resuming: {sum(r is not None for r in results)} of {len(pairs)} pairs "
                   f"kept from {log.path}", file=sys.stderr)
     todo = [i for i in range(len(pairs)) if results[i] is None]

@@ -265,7 +265,7 @@ def run_sweep(vehicle, strategy, params: dict, cycles, *, initial_soc=None, jobs
             if str(i) in log.done:
                 results[i] = log.done[str(i)]
         kept = sum(r is not None for r in results)
-        if progress and kept:
+        if kept:  # said even with --json (on stderr)
             print(f"resuming: {kept} of {len(batches)} batches kept from {log.path}",
                   file=sys.stderr)
     todo = [i for i in range(len(batches)) if results[i] is None]
