@@ -688,6 +688,8 @@ def _environment_message(exc: BaseException) -> str:
     if isinstance(exc, OSError) and (exc.filename or exc.strerror):
         where = f"{exc.filename}: " if exc.filename else ""
         return f"{where}{exc.strerror or exc}"
+    if isinstance(exc, ConnectionError) and exc.args and isinstance(exc.args[0], str):
+        return exc.args[0]
     return f"{type(exc).__name__}: {exc}"
 
 

@@ -323,10 +323,10 @@ def _run_dask(batches, todo, finish, scheduler, dask_workers):
         try:
             client = Client(scheduler, timeout=DASK_CONNECT_TIMEOUT_S)
         except (OSError, TimeoutError) as exc:
-            raise EmsInputError(f"cannot reach the Dask scheduler at {scheduler} within "
-                                f"{DASK_CONNECT_TIMEOUT_S} s ({type(exc).__name__}); is it "
-                                "running, and is the address right?",
-                                parameter="--scheduler") from None
+            # The network, not the input: exit status 1 (a well-formed address was given).
+            raise ConnectionError(f"cannot reach the Dask scheduler at {scheduler} within "
+                                  f"{DASK_CONNECT_TIMEOUT_S} s ({type(exc).__name__}); is it "
+                                  "running, and is the address right?") from None
     else:
         cluster = LocalCluster(n_workers=int(dask_workers), threads_per_worker=1,
                                processes=True, host="127.0.0.1", dashboard_address=None)

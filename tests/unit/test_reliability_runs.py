@@ -141,7 +141,7 @@ def test_unreachable_scheduler_is_one_line_naming_address_and_timeout(tmp_path, 
     code = main(["sweep", "--strategy", "soc_band", "--param", "soc_on=0.4", "--cycles",
                  "ECE15", "--scheduler", "tcp://127.0.0.1:9", "--out", str(tmp_path / "s")])
     err = capsys.readouterr().err
-    assert code == 2 and "Traceback" not in err
+    assert code == 1 and "Traceback" not in err  # the network, not the input
     assert "tcp://127.0.0.1:9" in err and "within 1 s" in err
 
 
