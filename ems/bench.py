@@ -21,7 +21,6 @@ SOC-only DP does not cover; ``mpc_qp`` is the OSQP MPC.
 from __future__ import annotations
 
 import csv
-import json
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor

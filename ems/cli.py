@@ -726,7 +726,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
     prefix = f"ems {args.command}: "
     try:
-        return int(args.func(args) or 0)
+        status = int(args.func(args) or 0)
+        sys.stdout.flush()  # a closed pipe shows here, inside the boundary, not at exit
+        return status
     except BrokenPipeError:
         if debug:
             raise

@@ -64,7 +64,7 @@ def read_csv(path, *, name: str | None = None, check_units: bool = True) -> Driv
         For a missing or unreadable file, missing or unknown columns,
         non-numeric, NaN or infinite cells, time not strictly increasing,
         negative speeds, implausible units or speeds, fewer than two samples,
-        a trace that never moves, or neutral (gear 0) while speeding up.
+        or a trace that never moves.
     """
     path = Path(path)
     try:
@@ -168,7 +168,6 @@ def parse_csv_text(text: str, *, source: str = "<text>", name: str = "cycle",
             raise CycleFileError(f"gear {g[bad[0]]:g} is not a non-negative integer",
                                  source=source, row=int(rows[bad[0]]), column="gear")
         gear = g.astype(np.int64)
-        check_neutral(speed_mps, gear, source=source, rows=rows)
     phase = np.array(values["phase"], dtype=object) if "phase" in columns else None
 
     name = provenance.get("name", name)
@@ -250,13 +249,16 @@ def check_moves(speed_mps, *, source: str = "<cycle>", column: str = "speed") ->
                              source=source, column=column)
 
 
-def check_neutral(speed_mps, gear, *, source: str = "<cycle>", rows=None) -> None:
+def check_neutral(speed_mps, gear, *, source: str = "<cycle>", rows=None,
+                  fix: str = "give the gear engaged, or leave the gear column out") -> None:
     """Refuse a gear signal in neutral (0) while the vehicle speeds up.
 
     Neutral while moving at constant speed or slowing down is a gear change
     or coasting (the regulation cycles have it); speeding up in neutral has
-    nothing driving the wheels, and the plant would report it as driven on
-    0 J.
+    nothing driving the wheels, and a gearbox following the signal would
+    report it as driven on 0 J. (Files of automatic-gearbox cycles may
+    carry 0 for "no gear given": the check belongs where a gearbox follows
+    the signal, :func:`ems.powertrains.demand.cycle_demand`.)
 
     Raises
     ------
@@ -270,8 +272,7 @@ def check_neutral(speed_mps, gear, *, source: str = "<cycle>", rows=None) -> Non
         k = int(bad[0])
         raise CycleFileError(
             f"gear 0 (neutral) while the speed rises from {v[k - 1]:g} to {v[k]:g} m/s "
-            f"({bad.size} such samples): nothing drives the wheels in neutral; give the gear "
-            "engaged, or leave the gear column out to let the vehicle choose",
+            f"({bad.size} such samples): nothing drives the wheels in neutral; {fix}",
             source=source, row=None if rows is None else int(rows[k]), column="gear")
 
 
@@ -423,8 +424,6 @@ def read_qss_mat(path, *, name: str | None = None, speed_unit: str = "mps") -> D
     check_speed_units(t, v, declared="speed_mps" if speed_unit == "mps" else "speed_kmh",
                       source=source)
     check_moves(v, source=source, column="V_z")
-    if gear is not None:
-        check_neutral(v, gear, source=source)
     return DriveCycle(name=name or path.stem, time_s=t, speed_mps=v, gear=gear,
                       provenance={"source": f"QSS-Toolbox file {path.name}"})
 

@@ -40,8 +40,20 @@ def cmd_diagnose(args) -> int:
     if args.max_effects < 1:
         raise EmsInputError("--max-effects must be >= 1", parameter="--max-effects")
     _check_soc(args.initial_soc)
+    # Before reading: a file too big to hold fewer rows than the limit, even at
+    # MAX_ROW_BYTES a row, is refused without being parsed.
+    max_samples = _max_samples(args)
+    try:
+        size = Path(args.measured).stat().st_size
+    except OSError:
+        size = 0  # the reader names the missing or unreadable file
+    limits.check(size // MAX_ROW_BYTES, max_samples,
+                 what=f"the measured log {args.measured} ({size / 1e6:.0f} MB, at least "
+                      f"{size // MAX_ROW_BYTES} rows of up to {MAX_ROW_BYTES} bytes)",
+                 unit="samples", flag="--max-samples",
+                 hint="diagnose a shorter stretch of the log")
     data = read_measured(args.measured)
-    limits.check(int(data.time_s.size), _max_samples(args),
+    limits.check(int(data.time_s.size), max_samples,
                  what=f"the measured log {args.measured} ({data.time_s.size} samples)",
                  unit="samples", flag="--max-samples",
                  hint="diagnose a shorter stretch of the log")
@@ -86,6 +98,10 @@ def cmd_diagnose(args) -> int:
     print(f"report written to {report_dir} ({', '.join(sorted(summary['files']))}); "
           f"{summary['runtime_s']:.1f} s")
     return 0
+
+
+#: Longest measured-data row assumed when estimating a log's samples from its size [bytes].
+MAX_ROW_BYTES = 400
 
 
 def _check_soc(value):

@@ -115,6 +115,10 @@ def _gears(vehicle, cycle, wheel_speed, moving):
                                 f"t = {cycle.time_s[k + 1]:g} s, but the gearbox of "
                                 f"{vehicle.name} has {len(tr.gear_ratios)} gears",
                                 column="gear", parameter="transmission.gear_ratios")
+        from ems.cycles.io import check_neutral
+        check_neutral(cycle.speed_mps, cycle.gear, source=f"cycle {cycle.name}",
+                      fix=f"the gearbox of {vehicle.name} follows the cycle's gears; set "
+                          "transmission.gear_rule = 'least_loss' to let it choose them")
         return gear, False
     if tr.gear_rule == "cycle":
         raise EmsInputError(f"the transmission follows the cycle's gear signal, but cycle "

@@ -454,7 +454,9 @@ class CausalMPC(MPC):
     name = "mpc_causal"
     PARAMETERS = tuple(
         Param("predictor", "str", "-", "causal demand predictor", "exponential",
-              choices=tuple(p for p in PREDICTORS if p != "preview"))
+              choices=tuple(p for p in PREDICTORS if p != "preview"),
+              hint="mpc_causal uses only past observations; use strategy 'mpc' for the "
+                   "preview")
         if p.name == "predictor" else p for p in MPC.PARAMETERS)
 
     def __init__(self, horizon_s=20.0, predictor="exponential", **kwargs):

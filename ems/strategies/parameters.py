@@ -39,6 +39,10 @@ class Param:
         The constructor's default (``None``: computed from the vehicle).
     choices : tuple of str, optional
         Allowed values of a ``str`` parameter.
+    allow_inf : bool
+        Whether an infinite value is allowed (``inf``: no limit).
+    hint : str
+        Added to the message when a value is refused.
     """
 
     name: str
@@ -52,6 +56,7 @@ class Param:
     high_open: bool = False
     choices: tuple = ()
     allow_inf: bool = False
+    hint: str = ""
 
     def range_text(self) -> str:
         """The range as ``(0, 1]``, ``>= 0`` or the choices."""
@@ -102,8 +107,9 @@ class Param:
             return value
         if self.kind == "str":
             if not isinstance(value, str) or (self.choices and value not in self.choices):
+                tip = f"; {self.hint}" if self.hint else ""
                 raise EmsInputError(f"{where}: {value!r} is not one of "
-                                    f"{', '.join(self.choices)}", parameter=self.name)
+                                    f"{', '.join(self.choices)}{tip}", parameter=self.name)
             return value
         if self.kind == "bool":
             if not isinstance(value, bool):

@@ -110,6 +110,9 @@ def files(tmp_path_factory):
     (work / "plain_file").write_text("a file, not a folder\n")
     _mat_files(work)
     (work / "measured_bad.csv").write_text("time_s,speed_mps\n0,0\n1,nan\n")
+    (work / "big_measured.csv").write_text("time_s,speed_mps\n" + "0,0\n" * 12000)
+    (work / "long_measured.csv").write_text(
+        "time_s,speed_mps\n" + "".join(f"{t},{1 + t % 5}\n" for t in range(300)))
     (work / "measured_outside.csv").write_text(
         "# vehicle: ../outside.toml\ntime_s,speed_mps,soc\n0,0,0.5\n1,1,0.5\n2,0,0.5\n")
     return work
@@ -151,7 +154,6 @@ CASES = [
     (["cycles", "show", "{d}/zero.csv"], 2, ["zero.csv", "never moves"]),
     (["cycles", "show", "{d}/one_row.csv"], 2, ["at least two"]),
     (["cycles", "show", "{d}/fast_kmh.csv"], 2, ["fast_kmh.csv", "1000 km/h"]),
-    (["cycles", "show", "{d}/neutral.csv"], 2, ["gear 0 (neutral)", "line 3"]),
     (["cycles", "show", "{d}/nan.csv"], 2, ["nan.csv", "line 3", "not a finite"]),
     (["cycles", "show", "{d}/backwards.csv"], 2, ["goes backwards"]),
     (["cycles", "show", "{d}/binary.csv"], 2, ["NUL bytes"]),
@@ -234,6 +236,8 @@ CASES = [
     (["simulate", "--plot", "{d}/p.gif"], 2, ["--plot", "unsupported format"]),
     (["simulate", "--plot", "{d}/plain_file/p.png"], 2, ["--plot", "not a folder"]),
     (["simulate", "--cycle", "{d}/gear_high.csv"], 2, ["gear 9", "has 5 gears"]),
+    (["simulate", "--cycle", "{d}/neutral.csv"], 2, ["gear 0 (neutral)", "gear_rule"]),
+    (["dp", "--cycle", "{d}/neutral.csv"], 2, ["gear 0 (neutral)"]),
     (["simulate", "--vehicle", "{d}/gears_empty.toml"], 2, ["gear_ratios"]),
     # --- dp
     (["dp", "--nx", "1"], 2, ["--nx", ">= 2"]),
@@ -391,6 +395,12 @@ CASES = [
      2, ["--max-effects"]),
     (["diagnose", "--measured", "{d}/good.csv", "--report", "{d}/r", "--initial-soc", "2"],
      2, ["--initial-soc"]),
+    (["diagnose", "--measured", "{d}/good.csv", "--report", "{d}/r", "--max-samples", "1"],
+     2, ["--max-samples", ">= 2"]),
+    (["diagnose", "--measured", "{d}/big_measured.csv", "--report", "{d}/r", "--max-samples",
+      "100"], 2, ["--max-samples", "rows of up to 400 bytes"]),
+    (["diagnose", "--measured", "{d}/long_measured.csv", "--report", "{d}/r",
+      "--max-samples", "100", "--vehicle", "han_agv"], 2, ["--max-samples", "samples, limit 100"]),
 ]
 
 
