@@ -32,7 +32,7 @@ def parse_values(spec: str, name: str, max_values: int | None = None) -> list[fl
     """``"0.3:0.6:4"`` -> [0.3, 0.4, 0.5, 0.6]; ``"1,2,5"`` -> [1, 2, 5].
 
     Ranges run from low to high (a reversed range would mirror the heat
-    map), values are finite and distinct, and a range has at most
+    map; a comma list is sorted), values are finite and distinct, and a range has at most
     ``max_values`` points (checked before the values are made).
     """
     from ems import limits
@@ -57,7 +57,8 @@ def parse_values(spec: str, name: str, max_values: int | None = None) -> list[fl
                                     "from low to high", parameter=name)
             values = [float(v) for v in np.linspace(lo, hi, count)]
         else:
-            values = [float(v) for v in spec.split(",")]
+            # Increasing, like a range: the heat map's axes assume it.
+            values = sorted(float(v) for v in spec.split(","))
     except ValueError as exc:
         if isinstance(exc, EmsInputError):
             raise

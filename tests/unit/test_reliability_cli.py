@@ -556,6 +556,11 @@ def test_plot_without_suffix_prints_the_path_written(files, capsys, monkeypatch)
     (files / "plotfile.png").unlink()
 
 
+def test_sweep_values_are_increasing():
+    from ems.sweep import parse_values
+    assert parse_values("5,1,2", "x") == [1.0, 2.0, 5.0]
+
+
 def test_json_never_holds_nan(files, capsys, monkeypatch):
     import json
     from ems import io_safety

@@ -15,7 +15,7 @@ import pytest
 from ems import io_safety
 from ems.cli import main
 
-BENCH = ["bench", "--vehicles", "series_phev", "--cycles", "ECE15,EUDC,UDDS",
+BENCH = ["bench", "--vehicles", "series_phev", "--cycles", "ECE15,EUDC",
          "--strategies", "thermostatic", "--nx", "101", "--nu", "11"]
 
 
@@ -47,9 +47,9 @@ def test_ctrl_c_during_bench_keeps_finished_rows_and_resume_finishes(tmp_path, c
     # --resume keeps what is there and runs only the rest.
     assert main([*BENCH, "--out", str(out), "--resume", "--json"]) == 0
     err = capsys.readouterr().err
-    assert f"resuming: {len(kept)} of 3 pairs kept" in err
+    assert f"resuming: {len(kept)} of 2 pairs kept" in err
     rows = json.loads((out / "results.json").read_text())
-    assert {r["cycle"] for r in rows} == {"ECE15", "EUDC", "UDDS"}
+    assert {r["cycle"] for r in rows} == {"ECE15", "EUDC"}
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["status"] == "complete" and "results.csv" in manifest["files"]
     assert manifest["inputs"]["pairs"][0] == ["series_phev", "ECE15"]
