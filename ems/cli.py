@@ -310,9 +310,12 @@ def cmd_dp(args) -> int:
                              "gap_percent": 100 * fair["gap"]})
         for r in rows_gap:
             r["grid_error_percent"] = band
-            r["gap_text"] = gap_text(r["gap_percent"], band)
             r["within_grid_error"] = (r["gap_percent"] is not None
                                       and abs(r["gap_percent"]) <= band)
+            r["gap_text"] = gap_text(r["gap_percent"], band)
+        # At another final SOC the figure is no gap to a bound: a plain difference.
+        if unequal["gap_percent"] is not None:
+            unequal["gap_text"] = f"{unequal['gap_percent']:+.2f} (not at equal final SOC)"
         payload["gap"] = [{**r, "unit": unit} for r in rows_gap]
         if plot:
             from ems.plotting import plot_dp_comparison
