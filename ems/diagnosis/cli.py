@@ -104,6 +104,25 @@ def cmd_diagnose(args) -> int:
 MAX_ROW_BYTES = 400
 
 
+def _check_effects(effects: dict, vehicle) -> None:
+    """Every effect value finite and within its candidate's bounds (what diagnose can fit)."""
+    import math
+    from types import SimpleNamespace
+
+    from ems.diagnosis.candidates import CANDIDATES
+    for name, values in effects.items():
+        bounds = {p.name: (p.lower, p.upper)
+                  for p in CANDIDATES[name].parameters(SimpleNamespace(vehicle=vehicle))}
+        for key, value in values.items():
+            if key not in bounds:
+                continue  # the synthesiser names the valid parameters
+            lo, hi = bounds[key]
+            if not math.isfinite(value) or not lo <= value <= hi:
+                raise EmsInputError(f"effect {name}: {key} = {value:g} is outside "
+                                    f"[{lo:g}, {hi:g}], the range the candidate covers",
+                                    parameter="--effect")
+
+
 def _check_soc(value):
     if value is not None and not 0.0 <= value <= 1.0:
         raise EmsInputError(f"must be in [0, 1], got {value}", parameter="--initial-soc")
@@ -177,6 +196,7 @@ def cmd_synth(args) -> int:
                             "(expected -60 to 80)", parameter="--ambient-temp-c")
     vehicle = load_vehicle(args.vehicle)
     effects = parse_effects(args.effect)
+    _check_effects(effects, vehicle)
     from ems.cycles import load as load_cycle
     cycle = load_cycle(args.cycle)
     if args.duration_s is not None:

@@ -380,6 +380,10 @@ CASES = [
     (["synth", "-o", "{d}/run.csv", "--vehicle", "nope"], 2, ["unknown vehicle"]),
     (["synth", "-o", "{d}/run.csv", "--cycle", "nope"], 2, ["unknown drive cycle"]),
     (["synth", "-o", "{d}/run.csv", "--max-samples", "1"], 2, ["--max-samples", ">= 2"]),
+    (["synth", "-o", "{d}/run.csv", "--effect", "battery_rc:r1=-1"], 2,
+     ["battery_rc", "r1_ohm = -1", "outside"]),
+    (["synth", "-o", "{d}/run.csv", "--effect", "battery_rc:r1=nan"], 2, ["outside"]),
+    (["synth", "-o", "{d}/run.csv", "--effect", "bogus"], 2, ["unknown effect"]),
     # --- diagnose
     (["diagnose", "--measured", "{d}/missing.csv", "--report", "{d}/r"], 2,
      ["missing.csv"]),
