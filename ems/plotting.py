@@ -82,7 +82,7 @@ def _single_axes(ax, figsize):
 
 
 def save_figure(fig, path, dpi: int = DEFAULT_DPI, **savefig_kw) -> Path:
-    """Write ``fig`` to ``path`` in the format its suffix names.
+    """Write ``fig`` to ``path`` in the format its suffix names, atomically.
 
     Parameters
     ----------
@@ -110,7 +110,9 @@ def save_figure(fig, path, dpi: int = DEFAULT_DPI, **savefig_kw) -> Path:
     if not dpi > 0:
         raise EmsInputError(f"dpi must be > 0, got {dpi}", parameter="dpi")
     savefig_kw.setdefault("bbox_inches", "tight")
-    fig.savefig(path, dpi=dpi, **savefig_kw)
+    from ems import io_safety
+    with io_safety.atomic_path(path) as tmp:  # a crash never leaves half a file
+        fig.savefig(tmp, dpi=dpi, format=suffix, **savefig_kw)
     return path
 
 
