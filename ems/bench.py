@@ -303,7 +303,7 @@ def _compile_dp_kernels():
         pass
 
 
-def _check_matrix(pairs, strategies, nx, nu, max_memory_bytes):
+def _check_matrix(pairs, nx, nu, max_memory_bytes):
     """Every vehicle, cycle and grid checked before the first pair runs."""
     from ems import cycles
     from ems.dp.gap import DEFAULT_NU, DEFAULT_NX, needs_two_states
@@ -351,7 +351,7 @@ def run_benchmark(matrix=None, strategies=DEFAULT_STRATEGIES, *, initial_soc=Non
     if int(jobs) < 1:
         raise EmsInputError(f"jobs must be >= 1, got {jobs}", parameter="--jobs")
     pairs = [(v, c) for v, cs in matrix.items() for c in cs]
-    _check_matrix(pairs, strategies, nx, nu, max_memory_bytes)
+    _check_matrix(pairs, nx, nu, max_memory_bytes)
     log = None
     if out is not None:
         log = RowLog(out, "bench", {"pairs": pairs, "strategies": list(strategies),
@@ -401,11 +401,7 @@ def run_benchmark(matrix=None, strategies=DEFAULT_STRATEGIES, *, initial_soc=Non
         else:
             for i in todo:
                 finish(i, run_pair(*pairs[i], strategies, initial_soc, nx, nu))
-    except KeyboardInterrupt:
-        if log is not None:
-            log.interrupted(len(pairs), "(vehicle, cycle) pairs")
-        raise
-    except Exception:
+    except BaseException:  # Ctrl-C or a crash: say where the finished pairs are
         if log is not None:
             log.interrupted(len(pairs), "(vehicle, cycle) pairs")
         raise
