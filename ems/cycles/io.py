@@ -405,6 +405,9 @@ def read_qss_mat(path, *, name: str | None = None, speed_unit: str = "mps") -> D
     if t[1] == t[0]:
         t, v = t[1:], v[1:]
         gear = gear[1:] if gear is not None else None
+    if t.size < 2:
+        raise CycleFileError(f"T_z has {t.size} distinct time sample(s); a drive cycle needs at "
+                             "least two", source=source, column="T_z")
     steps = np.diff(t)
     if np.any(steps <= 0):
         k = int(np.flatnonzero(steps <= 0)[0]) + 1

@@ -44,6 +44,7 @@ def _toml(data_edit=None, extra=""):
     from ems.presets import preset_data
     import copy
     data = copy.deepcopy(preset_data("series_phev"))
+    data.pop("variants", None)  # nested tables; the cases here edit the base sections
     if data_edit:
         data_edit(data)
     return _dump_toml(data) + extra
