@@ -55,7 +55,6 @@ def solve_bound(vehicle, cycle, *, nx=None, nu=None, **options):
                                 f"'{vehicle.name}' needs the two-state DP (SOC x RC voltage), "
                                 "which keeps its own grid: drop the flag",
                                 parameter=given[0])
-        options.pop("max_memory_bytes", None)
         return solve_general(vehicle, cycle, **options)
     return solve(vehicle, cycle, nx=DEFAULT_NX if nx is None else nx,
                  nu=DEFAULT_NU if nu is None else nu, **options)

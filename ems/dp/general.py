@@ -39,7 +39,8 @@ from numba import get_num_threads, njit, prange, set_num_threads
 
 from ems.components.fuel_cell import H2_LHV_J_PER_KG
 from ems.cycles import DriveCycle, load as load_cycle
-from ems.dp.solver import BAND_MIN_MARGIN, DPSolution, FINAL_TOLERANCE, _final_window, solve
+from ems.dp.solver import (BAND_MIN_MARGIN, DPSolution, FINAL_TOLERANCE, _final_window,
+                           policy_dtype, solve)
 from ems.errors import EmsInputError
 from ems.powertrains.plant import N_SIGNALS, N_STATE, S_FUEL, build_plant, plant_step
 from ems.simulate import resolve_vehicle, run
@@ -328,7 +329,7 @@ def _exact_penalty_kg_per_soc(vehicle) -> float:
 def solve_general(vehicle, cycle, *, nx=201, ny=3, nu=21, second="v_rc", second_range=None,
                   soc_range="auto", final_soc="initial", initial_soc=None,
                   final_tolerance=FINAL_TOLERANCE, terminal_cost=None,
-                  kernel="fast", threads=None) -> DPSolution:
+                  kernel="fast", threads=None, max_memory_bytes=None) -> DPSolution:
     """DP bound over SOC x a second continuous state with the full plant step.
 
     Parameters
@@ -364,6 +365,9 @@ def solve_general(vehicle, cycle, *, nx=201, ny=3, nu=21, second="v_rc", second_
         trajectory (tested); the reference is kept to check it.
     threads : int, optional
         As :func:`ems.dp.solve`: default the cores free when the solve starts.
+    max_memory_bytes : float, optional
+        Refuse a grid whose estimated memory is above this (default
+        :data:`ems.limits.DP_MEMORY_BYTES`), before allocating it.
     """
     from ems.workers import numba_threads
 
@@ -372,11 +376,28 @@ def solve_general(vehicle, cycle, *, nx=201, ny=3, nu=21, second="v_rc", second_
                               second_range=second_range, soc_range=soc_range,
                               final_soc=final_soc, initial_soc=initial_soc,
                               final_tolerance=final_tolerance, terminal_cost=terminal_cost,
-                              kernel=kernel)
+                              kernel=kernel, max_memory_bytes=max_memory_bytes)
+
+
+def check_two_state_memory(n_steps, nx, ny, nu, max_memory_bytes=None) -> None:
+    """Refuse a two-state grid whose memory estimate passes the limit, before allocating it.
+
+    Cost-to-go ((N+1) x Nx x Ny doubles), policy (N x Nx x Ny, 2 or 4
+    bytes) and the reused stage tables (Nx Ny x Nu plant steps and codes).
+    """
+    from ems import limits
+    width = np.dtype(policy_dtype(nu)).itemsize
+    estimate = (n_steps + 1) * nx * ny * 8 + n_steps * nx * ny * width + nx * ny * nu * 32
+    limits.check(estimate, limits.DP_MEMORY_BYTES if max_memory_bytes is None
+                 else max_memory_bytes,
+                 what=f"memory of the two-state DP grid ({n_steps} steps x {nx} SOC x {ny} "
+                      f"second-state points x {nu} controls)", unit="bytes",
+                 flag="--max-memory-gb", hint="use a coarser grid or a shorter cycle")
 
 
 def _solve_general(vehicle, cycle, *, nx, ny, nu, second, second_range, soc_range, final_soc,
-                   initial_soc, final_tolerance, terminal_cost, kernel) -> DPSolution:
+                   initial_soc, final_tolerance, terminal_cost, kernel,
+                   max_memory_bytes) -> DPSolution:
     """:func:`solve_general` on the thread count already set."""
     vehicle = resolve_vehicle(vehicle)
     cycle = cycle if isinstance(cycle, DriveCycle) else load_cycle(cycle)
@@ -424,13 +445,14 @@ def _solve_general(vehicle, cycle, *, nx, ny, nu, second, second_range, soc_rang
     d = plant.demand
     n = d.n_steps
     nx = soc_grid.size
+    check_two_state_memory(n, nx, ny, controls.size, max_memory_bytes)
     v_all = np.empty((n + 1, nx, ny))
     terminal = np.zeros(nx) if terminal_cost is None else np.asarray(terminal_cost(soc_grid),
                                                                      float)
     outside = np.maximum.reduce([window[0] - soc_grid, soc_grid - window[1], np.zeros(nx)])
     v_all[n] = (terminal + _exact_penalty_kg_per_soc(vehicle) * outside)[:, None] * np.ones(
         (1, ny))
-    policy = np.empty((n, nx, ny), dtype=np.uint16)
+    policy = np.empty((n, nx, ny), dtype=policy_dtype(controls.size))
     base = plant.initial_state(soc0)
     # The last step lands on the exact penalty unless a terminal cost is given.
     final = np.array([0.0 if terminal_cost is not None else 1.0, window[0], window[1],

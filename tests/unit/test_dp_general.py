@@ -85,3 +85,14 @@ def test_fast_kernel_computes_what_the_reference_computes(vehicle, cycle, span_s
 def test_unknown_kernel_is_an_input_error():
     with pytest.raises(EmsInputError, match="kernel must be one of fast, reference"):
         solve_general("han_agv", cycles.load("AGV").slice(0, 20), kernel="quick")
+
+
+def test_two_state_grid_past_the_memory_limit_is_refused_before_allocating():
+    """A 24 h AGV-like cycle at a fine grid is refused with the estimate and the flag."""
+    from ems.dp.general import check_two_state_memory
+    from ems.errors import EmsResourceError
+    check_two_state_memory(2269, 201, 3, 21)  # the bench grid on the AGV: fine
+    with pytest.raises(EmsResourceError, match=r"two-state DP grid.*GiB.*--max-memory-gb"):
+        check_two_state_memory(86400, 2001, 21, 21)
+    with pytest.raises(EmsResourceError, match="--max-memory-gb"):
+        solve_general("microcab_h2ev", "ECE15", nx=41, ny=3, nu=5, max_memory_bytes=1e5)
