@@ -4,13 +4,18 @@
 the same vehicle, cycle and supervisor and decomposes the consumption
 difference:
 
-* *time resolution*: forward with a perfect driver and every dynamic off,
-  at the fine step, minus quasi-static (the plant at 10 ms instead of 1 s,
-  battery losses of the instantaneous instead of the step-mean power);
-* one share per dynamic and for the driver: the full forward run minus the
-  full run with only that one switched off (to its quasi-static value);
-* *interaction*: what is left (the effects are not additive: a shifted
-  latch switching instant, for instance, changes every later step).
+* *time resolution*: the *base* run, forward with a perfect driver and
+  every dynamic off, at the fine step, minus quasi-static (the plant at
+  10 ms instead of 1 s, battery losses of the instantaneous instead of the
+  step-mean power);
+* one share per dynamic and for the driver: a forward run with only that
+  one switched on (the driver: the full run's driver with every dynamic
+  off) minus the base run. Each share is a measured difference of two runs,
+  so the shares do not sum to the total;
+* *interaction*: what the one-at-a-time shares leave of the total (the
+  effects are not additive: a shifted latch switching instant, for
+  instance, changes every later step). It is a remainder by definition,
+  reported for reading, not a check of anything (``is_remainder``).
 
 Consumption is compared raw and SOC-corrected (the final-SOC difference to
 the quasi-static run charged at the run's own mean APU efficiency), since a
@@ -18,6 +23,8 @@ threshold supervisor that fires a second later ends at another SOC.
 """
 
 from __future__ import annotations
+
+from dataclasses import replace
 
 import numpy as np
 
@@ -130,7 +137,9 @@ def compare_forward(vehicle, cycle, strategy=None, *, dt_s=0.01, driver=None, dy
         ``unit``; ``runs``: rows for ``qss`` and ``forward`` (consumption,
         SOC-corrected consumption, final SOC, APU on-time and starts, speed
         error); ``difference_percent``; with ``decompose``, ``shares``: rows
-        (cause, delta consumption, delta SOC-corrected) summing to the total.
+        (cause, delta consumption, delta SOC-corrected, ``is_remainder``): each
+        dynamic alone against the base run, and the interaction, the remainder
+        that makes them add up to the total.
     """
     vehicle = resolve_vehicle(vehicle)
     cycle = cycle if isinstance(cycle, DriveCycle) else load_cycle(cycle)
@@ -161,23 +170,27 @@ def compare_forward(vehicle, cycle, strategy=None, *, dt_s=0.01, driver=None, dy
     def share(name, other):
         return _row(name, vehicle, other, soc_ref, dt_cycle)
 
-    base = share("time resolution", forward(DriverParams(perfect=True), ForwardDynamics.off()))
+    off = ForwardDynamics.off()
+    base = share("time resolution", forward(DriverParams(perfect=True), off))
     shares.append(_delta("time resolution", base, q))
     if not driver.perfect:
-        shares.append(_delta("driver", f, share("driver", forward(
-            DriverParams(perfect=True), dynamics))))
+        shares.append(_delta("driver", share("driver", forward(driver, off)), base))
     for switch in APPLICABLE[vehicle.kind]:
         if getattr(dynamics, switch) == (switch == "supervisor_preview"):
             continue  # already at its quasi-static value
-        other = forward(driver, dynamics.without(switch))
+        # This dynamic alone on top of the base run (the preview: switched off alone).
+        alone = replace(off, **{switch: getattr(dynamics, switch)})
         label = "no look-ahead" if switch == "supervisor_preview" else switch.replace("_", " ")
-        shares.append(_delta(label, f, share(label, other)))
+        shares.append(_delta(label, share(label, forward(DriverParams(perfect=True), alone)),
+                             base))
     named = sum(s["delta"] for s in shares)
     named_c = sum(s["delta_soc_corrected"] for s in shares)
     total = f["consumption"] - q["consumption"]
     total_c = f["consumption_soc_corrected"] - q["consumption_soc_corrected"]
+    for s in shares:
+        s["is_remainder"] = False
     shares.append({"cause": "interaction", "delta": total - named,
-                   "delta_soc_corrected": total_c - named_c})
+                   "delta_soc_corrected": total_c - named_c, "is_remainder": True})
     for s in shares:
         s["share_of_qss_percent"] = 100.0 * s["delta"] / q["consumption"] \
             if q["consumption"] else float("nan")
