@@ -34,6 +34,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+LOG_DIR: Path | None = None
 
 
 @dataclass(frozen=True)
@@ -216,6 +217,8 @@ def run_one(m: Mutation, timeout_s: float) -> dict:
             code, out = "timeout", (exc.stdout or b"").decode() if isinstance(
                 exc.stdout, bytes) else (exc.stdout or "")
         wall = time.perf_counter() - t0
+    if LOG_DIR is not None:
+        (LOG_DIR / f"{m.key}.log").write_text(out)
     status = {0: "SURVIVED", 1: "caught"}.get(code, f"status {code}")
     failed = [line.split(" ")[1] for line in out.splitlines() if line.startswith("FAILED ")]
     return {"key": m.key, "area": m.area, "what": m.what, "file": m.path,
@@ -242,7 +245,12 @@ def main(argv=None) -> int:
     ap.add_argument("--list", action="store_true", help="list the mutations and exit")
     ap.add_argument("--timeout", type=float, default=1800.0, help="per mutation [s]")
     ap.add_argument("--markdown", help="also write the result table to this file")
+    ap.add_argument("--logs", help="folder for each mutation's pytest output")
     args = ap.parse_args(argv)
+    global LOG_DIR
+    if args.logs:
+        LOG_DIR = Path(args.logs)
+        LOG_DIR.mkdir(parents=True, exist_ok=True)
     chosen = MUTATIONS
     if args.only:
         keys = set(args.only.split(","))

@@ -332,6 +332,9 @@ def read_qss_mat(path, *, name: str | None = None, speed_unit: str = "mps") -> D
     t = np.asarray(data["T_z"], float).ravel()
     v = np.asarray(data["V_z"], float).ravel() * (1 / 3.6 if speed_unit == "kmh" else 1.0)
     gear = np.asarray(data["G_z"], float).ravel() if "G_z" in data else None
+    if v.size != t.size:
+        raise CycleFileError(f"T_z has {t.size} values, V_z {v.size}; they must match",
+                             source=str(path), column="V_z")
     keep = np.concatenate(([True], np.diff(t) > 0)) if t.size else np.zeros(0, bool)
     if keep.sum() < t.size - 1:
         raise CycleFileError("T_z is not increasing", source=str(path), column="T_z")

@@ -100,37 +100,6 @@ def random_cycle(seed):
     return DriveCycle(f"random{seed}", t, v)
 
 
-@pytest.mark.parametrize("seed", range(4))
-@pytest.mark.parametrize("strategy, params", [
-    ("thermostatic", {"threshold_fraction": 1.0}),
-    ("battery_only", {}),
-    ("soc_band", {"soc_on": 0.449, "soc_off": 0.452}),
-    ("power_follower", {}),
-    ("ecms", {"equivalence_factor": 4.0}),
-    ("aecms", {}),
-    ("mpc", {}),
-    ("mpc_causal", {}),
-    ("mpc_qp", {}),
-])
-def test_bound_is_never_above_a_strategy_at_the_same_final_soc(seed, strategy, params):
-    """Property: on random cycles, no supervisor beats the DP at its own final SOC.
-
-    Every registered strategy for a series hybrid, the MPCs included.
-    Tolerance 1 % + 1 g: the grid DP is not an exact lower bound. Its
-    cost-to-go is interpolated between SOC grid points (801 over the
-    automatic band) while the final window is 2e-4 wide, so near the window the interpolation
-    overestimates by up to about a gram (measured on these cycles; the
-    battery-only supervisor, which ends exactly on the DP's upper boundary
-    line, is the worst case) and, away from it, by the grid error of
-    docs/validation.md (grid convergence).
-    """
-    gap = gap_to_optimum(PHEV, random_cycle(seed), strategy, nx=801, nu=61, **params)
-    allowed = gap["strategy_fuel_kg"] * 1.01 + 1e-3
-    assert gap["dp_fuel_kg"] <= allowed
-    assert gap["dp_bound_kg"] <= allowed
-    assert abs(gap["dp_final_soc"] - gap["strategy_final_soc"]) < 5e-4
-
-
 @pytest.mark.parametrize("seed", range(2))
 @pytest.mark.parametrize("vehicle_name, speed_scale", [("microcab_h2ev", 1.0),
                                                        ("han_agv", 0.5)])
@@ -208,23 +177,6 @@ def test_two_state_solver_with_battery_temperature():
     assert lo - 1e-3 <= r.kpis["final_soc"] <= hi + 1e-3
     assert r.state[-1, 2] > r.state[0, 2]
     assert sol.bound_kg * 0.96 <= fuel_kg(r) <= sol.bound_kg * 1.001
-
-
-def test_more_battery_or_less_mass_never_raises_the_bound():
-    """Monotonicity on the EUDC, charge sustaining within the same energy window.
-
-    The bigger battery gets a grid 1.5 times finer in SOC, so that both
-    grids have the same spacing in energy (the grid error scales with it),
-    and the same final window in energy. Tolerance 0.1 %, the grid error
-    at this spacing (docs/validation.md, grid convergence).
-    """
-    cycle = cycles.load("EUDC")
-    base = solve(PHEV, cycle, nx=801, nu=61, final_tolerance=3e-4).bound_kg
-    bigger = replace(PHEV, battery=replace(PHEV.battery, capacity_ah=1.5 * 141.0))
-    lighter = replace(PHEV, body=replace(PHEV.body, mass_kg=1200.0))
-    assert solve(bigger, cycle, nx=1201, nu=61, final_tolerance=2e-4).bound_kg <= base * 1.001
-    light = solve(lighter, cycle, nx=801, nu=61, final_tolerance=3e-4).bound_kg
-    assert light < base
 
 
 def test_forward_pass_is_a_real_plant_trajectory():

@@ -144,6 +144,10 @@ def check_balance(vehicle, r, *, apu_rtol):
     assert np.all(residual[ok] <= apu_rtol * scale[ok] + 1e-6), float(
         np.max(residual[ok] / scale[ok]))
     np.testing.assert_allclose(s["fuel_power_w"][ok], fuel[ok], rtol=apu_rtol, atol=1e-6)
+    # The fuel mass: fuel power over the fuel's heating value (the engine's, or hydrogen's).
+    lhv = vehicle.genset.engine.fuel_lhv_j_per_kg if vehicle.kind == "series" else H2_LHV
+    np.testing.assert_allclose(s["fuel_rate_kg_s"][ok], fuel[ok] / lhv, rtol=max(apu_rtol, 1e-3)
+                               if vehicle.kind != "series" else apu_rtol, atol=1e-12)
 
 
 def coulomb_soc(vehicle, r):
