@@ -150,3 +150,19 @@ def test_any_valid_trace_round_trips(tmp_path_factory, speeds, step):
     text = "time_s,speed_mps\n" + "\n".join(f"{float(a)!r},{b!r}" for a, b in zip(t, speeds))
     c = parse_csv_text(text, check_units=False)
     np.testing.assert_allclose(c.speed_mps, speeds)
+
+
+def test_qss_mat_bad_speeds_are_rejected_by_the_reader_with_the_file(tmp_path):
+    """Negative speeds and km/h stored as m/s: the reader's own checks, naming file and variable."""
+    from scipy.io import savemat
+    savemat(tmp_path / "neg.mat", {"T_z": np.arange(5.0), "V_z": np.array([0, 1, -1, 1, 0.0])})
+    with pytest.raises(CycleFileError, match=r"V_z holds negative") as info:
+        read_qss_mat(tmp_path / "neg.mat")
+    assert "neg.mat" in str(info.value)
+    nedc = cycles.load("NEDC")
+    savemat(tmp_path / "kmh.mat", {"T_z": nedc.time_s, "V_z": nedc.speed_mps * 3.6})
+    with pytest.raises(CycleFileError, match="look like km/h") as info:
+        read_qss_mat(tmp_path / "kmh.mat")
+    assert "kmh.mat" in str(info.value)
+    assert read_qss_mat(tmp_path / "kmh.mat", speed_unit="kmh").speed_mps.max() == \
+        pytest.approx(nedc.speed_mps.max())

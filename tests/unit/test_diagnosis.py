@@ -219,3 +219,26 @@ def test_imposed_output_and_closed_loop_replay(tmp_path):
     closed = ReplayModel(phev, data)
     out = closed.outputs()
     assert closed.impose is None and np.all(np.isfinite(out["battery_voltage_v"]))
+
+
+def _fit(test_cost, bic):
+    from ems.diagnosis.fitting import Fit
+    from ems.diagnosis.replay import NOMINAL
+    return Fit(("x",), (), np.zeros(0), test_cost, test_cost, bic, bic, NOMINAL)
+
+
+@pytest.mark.parametrize("gain, delta_bic, expected", [
+    (0.2001, 10.0, True),   # at the thresholds (1 - 0.8 is 0.19999999999999996 in floats)
+    (0.25, 40.0, True),
+    (0.1999, 40.0, False),  # held-out gain just short of 20 %
+    (0.06, 40.0, False),    # a 5 % threshold would accept this
+    (0.50, 9.99, False),    # BIC change just short of 10
+    (0.50, 2.5, False),     # a BIC threshold of 2 would accept this
+])
+def test_significance_thresholds(gain, delta_bic, expected):
+    """docs/diagnosis.md: significant when the held-out cost falls by at least 20 % and the
+    BIC by at least 10 (Kass & Raftery's "very strong" evidence)."""
+    from ems.diagnosis.fitting import is_significant
+    reference = _fit(1.0, 500.0)
+    candidate = _fit(1.0 - gain, 500.0 - delta_bic)
+    assert is_significant(reference, candidate) is expected

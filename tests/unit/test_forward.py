@@ -238,9 +238,44 @@ def test_cli_compare_forward_json(capsys):
     out = json.loads(capsys.readouterr().out)
     assert [r["run"] for r in out["runs"]] == ["qss", "forward"]
     assert "consumption_g_per_km" in out["runs"][0]
-    shares = out["shares"]
-    total = out["runs"][1]["consumption_g_per_km"] - out["runs"][0]["consumption_g_per_km"]
-    assert sum(s["delta_g_per_km"] for s in shares) == pytest.approx(total, abs=1e-12)
+    shares = {s["cause"]: s for s in out["shares"]}
+    # The interaction is the remainder of the one-at-a-time shares: flagged, not checked.
+    assert shares["interaction"]["is_remainder"]
+    assert not any(s["is_remainder"] for c, s in shares.items() if c != "interaction")
+    assert {"time resolution", "driver", "apu start", "fuel cell lag"} <= set(shares)
+
+
+def test_decomposition_shares_are_separate_runs_with_one_dynamic_alone():
+    """Each dynamic's share equals a forward run with only it on, minus the base run.
+
+    The base run: perfect driver, every dynamic off; its difference to the
+    quasi-static run is the time-resolution share. The runs here are made
+    independently of compare_forward; same inputs, so equal to round-off.
+    """
+    from ems.forward.compare import compare_forward, consumption
+    vehicle = load_vehicle("microcab_h2ev")
+    cycle = load_cycle("ECE15")
+    out = compare_forward(vehicle, cycle, dt_s=0.5)
+    shares = {s["cause"]: s["delta"] for s in out["shares"]}
+
+    def run(driver, dynamics):
+        return consumption(vehicle, simulate_forward(vehicle, cycle, dt_s=0.5, driver=driver,
+                                                     dynamics=dynamics,
+                                                     store_fine=False).kpis)
+
+    off = ForwardDynamics.off()
+    base = run(DriverParams(perfect=True), off)
+    qss = consumption(vehicle, simulate(vehicle, cycle).kpis)
+    assert shares["time resolution"] == pytest.approx(base - qss, rel=1e-9, abs=1e-12)
+    assert shares["driver"] == pytest.approx(run(DriverParams(), off) - base, rel=1e-9,
+                                             abs=1e-12)
+    for switch in ("apu_start", "fuel_cell_lag", "compressor_limit"):
+        alone = run(DriverParams(perfect=True), dataclasses.replace(off, **{switch: True}))
+        assert shares[switch.replace("_", " ")] == pytest.approx(alone - base, rel=1e-9,
+                                                                 abs=1e-12), switch
+    # The one switch whose quasi-static value is "on": the share of switching it off alone.
+    causal = run(DriverParams(perfect=True), dataclasses.replace(off, supervisor_preview=False))
+    assert shares["no look-ahead"] == pytest.approx(causal - base, rel=1e-9, abs=1e-12)
 
 
 def test_cli_bad_input_exits_2(capsys):

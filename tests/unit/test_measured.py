@@ -126,3 +126,22 @@ def test_write_read_round_trip_and_sidecar(tmp_path):
 def test_missing_file_is_an_input_error(tmp_path):
     with pytest.raises(EmsInputError, match="file not found"):
         read_measured(tmp_path / "nope.csv")
+
+
+def test_spike_rule_at_ten_robust_deviations():
+    """The documented rule: more than 10 robust standard deviations from the running median.
+
+    A battery temperature (a slow signal, spike-checked) with Gaussian noise
+    of 0.1 K (robust estimate from the sample differences, about 0.1 K): an
+    outlier of 15 deviations is masked, one of 5 is kept as data, and no
+    noise sample is masked (P(|z| > 10) ~ 1e-23).
+    """
+    rng = np.random.default_rng(7)
+    temp = 25.0 + 0.1 * rng.standard_normal(300)
+    temp[100] += 1.5
+    temp[200] += 0.5
+    rows = [(k, 1.0, 80.0 + 0.01 * k, c) for k, c in enumerate(temp)]
+    data = parse_measured_text(_csv(rows, "time_s,speed_mps,battery_voltage_v,battery_temp_c"))
+    valid = data.valid["battery_temp_c"]
+    assert not valid[100]
+    assert valid[200] and valid.sum() == 299

@@ -42,11 +42,21 @@ def test_power_follower_respects_limits_and_ramp():
 
 
 def test_ecms_tuning_makes_the_cycle_charge_sustaining():
+    """Re-simulated with the factor the tuner returns (not its own report), NEDC ends at 45 %.
+
+    2e-3: the final SOC moves in steps with s (41 discrete candidates), the
+    tuner's 2e-4 target is not always reachable; 5 % either side of the
+    factor moves the end by more than that, so a wrong factor is seen.
+    """
     tuned = tune_equivalence_factor("series_phev", "NEDC")
-    assert abs(tuned["final_soc"] - 0.45) < 2e-3
-    low = simulate("series_phev", "NEDC", "ecms", equivalence_factor=0.5 * tuned[
-        "equivalence_factor"], penalty_gain=0.0)
-    assert low.kpis["final_soc"] < tuned["final_soc"]
+    s = tuned["equivalence_factor"]
+    run = simulate("series_phev", "NEDC", "ecms", equivalence_factor=s, penalty_gain=0.0)
+    assert abs(run.kpis["final_soc"] - 0.45) < 2e-3
+    assert run.kpis["final_soc"] == tuned["final_soc"]
+    for factor, side in ((0.95, -1), (1.05, 1)):
+        other = simulate("series_phev", "NEDC", "ecms", equivalence_factor=factor * s,
+                         penalty_gain=0.0)
+        assert side * (other.kpis["final_soc"] - 0.45) > 2e-3
 
 
 def test_aecms_adapts_the_equivalence_factor_from_the_soc_error():

@@ -12,8 +12,7 @@ import numpy as np
 import pytest
 
 from ems.forward import simulate_forward
-from ems.forward.compare import (SEED003_FORWARD_L_PER_100KM, SEED003_QSS_L_PER_100KM,
-                                 seed003_comparison)
+from ems.forward.compare import seed003_comparison
 
 
 @pytest.fixture(scope="module")
@@ -43,27 +42,28 @@ def test_generator_speed_state_follows_the_published_ramp():
     assert np.all(w[after] <= 5.0 * (t[after] - start + 1.0) + 1e-9)
 
 
-def test_published_deviation_is_43_percent():
-    # The figure the comparison is about (seed 003 Fig. 18): 2.531 / 1.770.
-    assert 100 * (SEED003_FORWARD_L_PER_100KM / SEED003_QSS_L_PER_100KM - 1) == \
-        pytest.approx(43.0, abs=0.05)
-
-
 def test_dynamics_explain_a_few_percent_not_43(comparison):
     # Same supervisor (95 %) in both: forward minus QSS is what dynamics,
     # driver and time resolution add. Observed +1 %; the bound 5 % says it is
     # an order of magnitude below the published 43 %.
     assert abs(comparison["dynamics_share_percent"]) < 5.0
     shares = {s["cause"]: s for s in comparison["shares"]}
-    total = comparison["forward_95"]["consumption"] - comparison["qss_95"]["consumption"]
-    assert sum(s["delta"] for s in shares.values()) == pytest.approx(total, abs=1e-12)
     assert {"driver", "genset ramp", "genset inertia", "apu start"} <= set(shares)
+    # Each dynamic alone moves the consumption by less than the bound too; the
+    # interaction (the remainder) is reported, not checked.
+    for cause in ("driver", "genset ramp", "genset inertia", "apu start"):
+        assert abs(shares[cause]["share_of_qss_percent"]) < 5.0, cause
+    assert shares["interaction"]["is_remainder"]
 
 
 def test_threshold_change_alone_exceeds_the_published_deviation(comparison):
+    # Seed 003 Fig. 18: forward 2.531 L/100 km against QSS 1.770, +43.0 %; the
+    # report carries those figures as published.
+    published = 100 * (2.531 / 1.770 - 1)
+    assert comparison["published_percent"] == pytest.approx(published, rel=1e-12)
     # 95 % instead of 90 % of the initial charge fires the latch at 42.75 %
     # SOC instead of 40.5 %: in our model (and in the QSS alone) that more
     # than doubles the NEDC fuel, so the seed's +43 % cannot be read as a
     # dynamics effect.
-    assert comparison["threshold_share_percent"] > 43.0
+    assert comparison["threshold_share_percent"] > published
     assert comparison["qss_95"]["apu_on_time_s"] > 2 * comparison["qss_90"]["apu_on_time_s"]
