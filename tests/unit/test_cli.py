@@ -1,5 +1,6 @@
 import json
 
+import numpy as np
 import pytest
 
 from ems.cli import main
@@ -15,11 +16,22 @@ def test_cycles_list_table_and_json(capsys):
     assert nedc["duration_s"] == 1180.0 and "distance_km" in nedc
 
 
-def test_cycles_show_plot_and_user_csv(tmp_path, capsys):
+def test_cycles_show_plot_and_user_csv(tmp_path, capsys, monkeypatch):
+    figures = captured_figures(monkeypatch)
     png = tmp_path / "nedc.png"
     assert main(["cycles", "show", "NEDC", "--plot", str(png), "--json"]) == 0
     info = json.loads(capsys.readouterr().out)
-    assert png.stat().st_size > 10_000 and info["plot"] == str(png)
+    assert png.is_file() and info["plot"] == str(png)
+    # NEDC has a gear signal: speed and gear panels; the speed trace is the cycle's, in km/h.
+    (fig,) = figures
+    axes = _axes(fig)
+    assert set(axes) == {"speed [km/h]", "gear [-]"}
+    # One trace; the other lines are the phase markers (two points each).
+    (line,) = [ln for ln in axes["speed [km/h]"].get_lines() if len(ln.get_xdata()) > 2]
+    nedc = __import__("ems").cycles.load("NEDC")
+    assert line.get_ydata().max() == pytest.approx(120.0) and line.get_xdata().size == 1181
+    assert fig.axes[-1].get_xlabel() == "time [s]" and "NEDC" in fig.axes[0].get_title()
+    assert nedc.n_samples == 1181
     csv = tmp_path / "mine.csv"
     csv.write_text("time_s,speed_kmh\n0,0\n1,3.6\n2,7.2\n3,3.6\n4,0\n")
     assert main(["cycles", "show", str(csv), "--json"]) == 0
@@ -36,14 +48,68 @@ def test_user_mistakes_give_one_line_and_status_2(tmp_path, capsys):
     assert "line 3, column 'speed_mps'" in capsys.readouterr().err
 
 
-def test_help_on_every_command(capsys):
+def _commands():
+    """Every subcommand of the parser, with its description (or one-line help) and options."""
+    import argparse
+    from ems.cli import build_parser
+    parser = build_parser()
+    action = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    helps = {c.dest: c.help for c in action._choices_actions}
+    return {name: (sub.description or helps[name], [o for a in sub._actions for o in a.option_strings
+                                 if o.startswith("--") and o != "--help"])
+            for name, sub in action.choices.items()}
+
+
+COMMANDS = _commands()
+
+
+def test_every_documented_command_is_registered():
+    assert {"cycles", "simulate", "dp", "bench", "sweep", "vehicles", "compare-forward",
+            "diagnose", "synth"} <= set(COMMANDS)
+
+
+@pytest.mark.parametrize("command", sorted(COMMANDS))
+def test_help_on_every_command(command, capsys):
+    """``ems COMMAND --help`` exits 0 and prints its usage, its description and every option."""
     with pytest.raises(SystemExit) as info:
-        main(["cycles", "--help"])
+        main([command, "--help"])
     assert info.value.code == 0
-    assert "bundled drive cycles" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert out.startswith(f"usage: ems {command}") or f"ems {command}" in out.splitlines()[0]
+    summary, options = COMMANDS[command]
+    assert summary and " ".join(summary.split()[:3]) in " ".join(out.split())
+    missing = [o for o in options if o not in out]
+    assert not missing, missing
 
 
-def test_simulate_table_json_csv_and_plot(tmp_path, capsys):
+def test_top_level_help_lists_every_command(capsys):
+    with pytest.raises(SystemExit) as info:
+        main(["--help"])
+    assert info.value.code == 0
+    out = capsys.readouterr().out
+    assert all(command in out for command in COMMANDS)
+
+
+def captured_figures(monkeypatch):
+    """Figures saved by ems.plotting, kept for inspection instead of only written."""
+    from matplotlib.figure import Figure
+    saved = []
+    original = Figure.savefig
+
+    def keep(self, *args, **kwargs):
+        saved.append(self)
+        return original(self, *args, **kwargs)
+
+    monkeypatch.setattr(Figure, "savefig", keep)
+    return saved
+
+
+def _axes(fig):
+    return {ax.get_ylabel(): ax for ax in fig.axes}
+
+
+def test_simulate_table_json_csv_and_plot(tmp_path, capsys, monkeypatch):
+    figures = captured_figures(monkeypatch)
     csv_path, png = tmp_path / "run.csv", tmp_path / "run.png"
     assert main(["simulate", "--vehicle", "series_phev", "--cycle", "NEDC", "--strategy",
                  "thermostatic", "--csv", str(csv_path), "--plot", str(png)]) == 0
@@ -56,7 +122,19 @@ def test_simulate_table_json_csv_and_plot(tmp_path, capsys):
     header = next(line for line in lines if not line.startswith("#")).split(",")
     assert header[:2] == ["time_s", "soc"] and "battery_power_w" in header
     assert len(lines) == 3 + 1 + 1180
-    assert png.stat().st_size > 20_000
+    # Four panels; the power panel has the three flows with a legend; the SOC
+    # panel plots the run's SOC (from the CSV written by the same run).
+    (fig,) = figures
+    axes = _axes(fig)
+    assert list(axes) == ["speed [km/h]", "SOC [-]", "power [kW]", "APU on"]
+    power = axes["power [kW]"]
+    assert [t.get_text() for t in power.get_legend().get_texts()] == ["bus demand", "battery",
+                                                                     "APU to bus"]
+    assert len(power.get_lines()) == 3
+    rows = [line.split(",") for line in lines if not line.startswith("#")][1:]
+    soc_column = np.array([float(r[1]) for r in rows])
+    (soc_line,) = axes["SOC [-]"].get_lines()
+    np.testing.assert_allclose(soc_line.get_ydata()[1:], soc_column, rtol=1e-9)
 
 
 def test_simulate_strategy_parameters_and_errors(capsys):
