@@ -8,7 +8,7 @@ from ems.cli import main
 def test_bench_table_files_and_gaps(tmp_path, capsys):
     out = tmp_path / "bench"
     assert main(["bench", "--vehicles", "series_phev", "--cycles", "ECE15,EUDC",
-                 "--strategies", "thermostatic,ecms", "--nx", "301", "--nu", "41",
+                 "--strategies", "thermostatic,ecms", "--nx", "801", "--nu", "61",
                  "--out", str(out), "--json"]) == 0
     rows = json.loads(capsys.readouterr().out)
     assert {(r["cycle"], r["strategy"].split(" ")[0]) for r in rows} >= {
@@ -17,9 +17,11 @@ def test_bench_table_files_and_gaps(tmp_path, capsys):
         assert (out / name).stat().st_size > 100
     for r in rows:
         if r.get("gap_percent") is not None:
-            # Equal final SOC: no strategy beats the DP by more than its grid error
-            # (2-3 % at Nx = 301, docs/validation.md: grid convergence).
-            assert r["gap_percent"] > -4.0
+            # Equal final SOC: no strategy beats the DP by more than its discretisation
+            # error at 801 x 61 (0.1 % SOC grid, docs/validation.md: grid convergence,
+            # plus its 61 APU levels against the strategy's own; see
+            # test_properties_dp.py): -0.5 %.
+            assert r["gap_percent"] > -0.5
     assert main(["bench", "--vehicles", "microcab_h2ev", "--cycles", "US06", "--strategies",
                  "ecms", "--out", str(out), "--json"]) == 0
     rows = json.loads(capsys.readouterr().out)

@@ -119,6 +119,18 @@ def test_hidden_resistance_found_with_its_value(tmp_path, bev):
     assert 0 < std < 0.05 * value
 
 
+@pytest.mark.xfail(strict=True, reason="the Jacobian standard deviation (about 0.0046) treats "
+                   "the 1 s residuals as independent; they are autocorrelated (the generator's "
+                   "0.1 s step, a smoothing driver), and the fit is biased by as much: 1.673 "
+                   "against the true 1.7, about 6 deviations (seeds 1-3 alike)")
+def test_hidden_resistance_truth_within_three_standard_deviations(tmp_path, bev):
+    """The reported uncertainty covers the truth: |fit - 1.7| <= 3 std."""
+    model = _model(tmp_path, bev, {"battery_resistance": {"r0_scale": 1.7}})
+    diag = diagnose(model, max_effects=1)
+    value, std = diag.final.values_dict()["r0_scale"], diag.final.std[0]
+    assert abs(value - 1.7) <= 3 * std
+
+
 def test_clean_data_no_significant_cause(tmp_path, bev):
     diag = diagnose(_model(tmp_path, bev, {}, seed=3), max_effects=1)
     assert not diag.significant and "no candidate" in diag.verdict

@@ -55,7 +55,12 @@ def test_dp_equals_exhaustive_search_on_a_tiny_problem():
 
 @pytest.mark.parametrize("final", ["initial", "free", 0.42])
 def test_numba_kernel_equals_numpy_reference(final):
-    """Same recursion, same arithmetic: identical policy and cost-to-go."""
+    """The compiled kernel and its vectorised NumPy form agree to the bit.
+
+    A consistency check of two implementations that share the boundary-line
+    bookkeeping (line_costs) and the stage algebra, not an independent
+    reference: that is test_properties_dp.py (dp_reference.py shares no code).
+    """
     plant = build_plant(PHEV, cycles.load("ECE15"))
     problem = build_problem(plant, nx=121, nu=31, align_to=0.45)
     window = _final_window(final, 0.45, PHEV.battery)

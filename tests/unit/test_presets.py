@@ -51,12 +51,29 @@ def test_presets_are_shipped():
 
 @pytest.mark.parametrize("name", PRESETS)
 def test_every_preset_loads(name):
-    """Each preset builds a vehicle of its declared kind with the parts it needs."""
+    """Each preset builds its kind of vehicle, and its TOML values are the ones the model uses.
+
+    The road load at a steady 50 km/h, from the demand the plant computes,
+    against the hand formula m g c_r + rho c_d A v^2 / 2 with the numbers read
+    from the TOML file itself (a value dropped or mis-mapped on loading shows;
+    1.18 kg/m3 is the documented default density of VehicleBody).
+    """
+    import numpy as np
+    from ems.cycles import DriveCycle
+    from ems.powertrains.demand import cycle_demand
     data = presets.preset_data(name)
     vehicle = presets.load_vehicle(name)
-    assert vehicle.name == data["name"]
-    assert vehicle.kind == data["kind"]
-    assert vehicle.body.mass_kg == data["body"]["mass_kg"]
+    assert vehicle.name == data["name"] and vehicle.kind == data["kind"]
+    parts = {"series": ("battery", "genset"), "fuel_cell": ("battery", "fuel_cell", "dcdc"),
+             "bev": ("battery",), "conventional": ("engine",)}[vehicle.kind]
+    assert all(getattr(vehicle, part) is not None for part in parts)
+    v = 50 / 3.6
+    body = data["body"]
+    demand = cycle_demand(vehicle, DriveCycle("steady", np.arange(3.0), np.full(3, v)))
+    force = (body["mass_kg"] * 9.81 * body["rolling_resistance_coefficient"]
+             + 0.5 * body.get("air_density_kg_m3", 1.18) * body["drag_coefficient"]
+             * body["frontal_area_m2"] * v ** 2)
+    np.testing.assert_allclose(demand.wheel_power_w, force * v, rtol=1e-12)
 
 
 @pytest.mark.parametrize("name", PRESETS)
@@ -77,10 +94,19 @@ def test_every_given_parameter_has_a_source(name):
     assert all(isinstance(v, str) and v.strip() for v in sources.values())
 
 
-def test_toml_writer_round_trips():
-    """The test helper writes TOML that parses back to the same dict."""
-    data = presets.preset_data("han_agv")
-    assert tomllib.loads(_dump_toml(data)) == data
+@pytest.mark.parametrize("name", PRESETS)
+def test_a_preset_written_to_a_file_loads_to_the_same_vehicle(name, tmp_path):
+    """load_vehicle(path) of a written copy behaves like load_vehicle(name): the same run."""
+    from ems.simulate import simulate
+    path = tmp_path / f"{name}.toml"
+    path.write_text(_dump_toml(presets.preset_data(name)))
+    assert tomllib.loads(path.read_text()) == presets.preset_data(name)
+    cycle = "AGV" if name == "han_agv" else "ECE15"
+    a = simulate(presets.load_vehicle(name), cycle)
+    b = simulate(presets.load_vehicle(path), cycle)
+    for key in ("fuel_energy_j", "battery_energy_j", "final_soc", "motor_loss_j"):
+        if key in a.kpis:
+            assert a.kpis[key] == b.kpis[key], key
 
 
 def test_modified_copy_loads_from_a_file(tmp_path):

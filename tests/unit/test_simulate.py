@@ -55,7 +55,11 @@ def test_compiled_and_python_loops_agree_exactly(vehicle, cycle, strategy):
 
 
 def test_soc_follows_coulomb_counting():
-    """SOC change equals the integrated current over the capacity."""
+    """SOC change equals the integrated current over the capacity.
+
+    (A consistency check of the result; the independent one, with the current
+    recomputed from the pack's parameters, is in test_properties_energy.py.)
+    """
     r = simulate("series_phev", "NEDC", "thermostatic")
     v = load_vehicle("series_phev")
     dt = np.diff(r.time_s)
@@ -119,7 +123,9 @@ def test_latch_follows_the_seed_003_code():
     speed = r.signals["apu_speed_rad_s"]
     on = np.flatnonzero(speed > 0)
     first = on[0]
-    assert r.soc[first] < 0.9 * 0.45 <= r.soc[first - 1] or r.soc[first] < 0.9 * 0.45
+    # The latch fires at the first step that starts below 90 % of the initial 45 %, not
+    # before and not later.
+    assert r.soc[first] < 0.9 * 0.45 and np.all(r.soc[:first] >= 0.9 * 0.45)
     ramp = speed[first:first + 96]
     np.testing.assert_allclose(ramp, 5.0 * np.arange(1, 97))
     np.testing.assert_allclose(r.signals["apu_torque_nm"][first:first + 96], 25 * ramp / 480)

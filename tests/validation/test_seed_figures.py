@@ -151,15 +151,26 @@ def agv_no_ac():
 
 
 def test_seed000_peak_wheel_power(agv_no_ac):
-    """Fig. 3: peak wheel power about 7.5 kW.
+    """Fig. 3: peak wheel power about 7.5 kW, at the end of the 1.2 m/s2 run-up to 7.5 m/s.
 
-    Tolerance 15 %: the value is read off a plot, and the mass (not
-    published) was estimated from this very figure, so this is a
-    consistency check of the cycle shape (1.2 m/s2 to 7.5 m/s), not an
-    independent validation.
+    The AGV's mass is not published: it was estimated from this figure, so
+    the comparison with 7.5 kW (15 %, read off a plot) is the calibration
+    target, not a validation. What can fail independently is the physics of
+    the peak: at the step of largest wheel power it must equal
+    (m (1 + rotating fraction) a + m g c_r + rho c_d A v^2 / 2) v with the
+    preset's numbers, to round-off.
     """
     r = simulate(agv_no_ac, "AGV", "battery_only")
-    assert r.signals["wheel_power_w"].max() == pytest.approx(7500.0, rel=0.15)
+    p = r.signals["wheel_power_w"]
+    k = int(np.argmax(p))
+    body = agv_no_ac.body
+    v, a = r.signals["speed_mps"][k], r.signals["acceleration_mps2"][k]
+    force = (body.mass_kg * (1 + body.rotating_mass_fraction) * a
+             + body.mass_kg * 9.81 * body.rolling_resistance_coefficient
+             + 0.5 * body.air_density_kg_m3 * body.drag_coefficient * body.frontal_area_m2 * v ** 2)
+    assert p[k] == pytest.approx(force * v, rel=1e-9)
+    assert 1.0 <= a <= 1.4 and 5.0 <= v <= 7.5  # the run-up of Fig. 3, not another peak
+    assert p[k] == pytest.approx(7500.0, rel=0.15)
 
 
 def test_seed000_peak_demand_with_air_conditioning():
@@ -208,16 +219,26 @@ def test_seed000_battery_voltage_swing(agv_no_ac):
 def test_seed000_charging_reduces_the_voltage_swing(agv_no_ac):
     """Sec. 4: with fixed-power charging the swing is smaller (7 V -> 5 V, ratio 0.71).
 
-    The ratio is what our model can be held to: the charging current
-    shifts the operating point where the battery carries less of the peaks.
-    We require a smaller swing with charging; the published ratio (0.71) is
-    not met (ours about 0.95): the paper's charger delivers most of the
-    peak current in the bypassed phases, ours too little.
+    The charging current shifts the operating point where the battery
+    carries less of the peaks: smaller in every one of the 12 part cycles,
+    not only on average. The published ratio is checked (and not met) below.
     """
     cycle = cycles.load("AGV")
     alone = part_cycle_voltage_swing(simulate(agv_no_ac, cycle, "battery_only"), cycle)
     charged = part_cycle_voltage_swing(simulate(agv_no_ac, cycle, "fixed_power"), cycle)
-    assert charged.mean() < alone.mean()
+    assert alone.size == charged.size == 12
+    assert np.all(charged < alone)
+
+
+@pytest.mark.xfail(strict=True, reason="seed 000 sec. 4: 7 V -> 5 V (ratio 0.71); ours about "
+                   "0.92: the paper's charger delivers most of the peak current in the bypassed "
+                   "phases, ours too little (docs/validation.md)")
+def test_seed000_charging_voltage_swing_ratio(agv_no_ac):
+    """The published ratio 5/7 = 0.71 within 15 % (both swings read off Fig. 8-9)."""
+    cycle = cycles.load("AGV")
+    alone = part_cycle_voltage_swing(simulate(agv_no_ac, cycle, "battery_only"), cycle)
+    charged = part_cycle_voltage_swing(simulate(agv_no_ac, cycle, "fixed_power"), cycle)
+    assert charged.mean() / alone.mean() == pytest.approx(5.0 / 7.0, rel=0.15)
 
 
 # ------------------------------------------------------------ seed 003 DP
