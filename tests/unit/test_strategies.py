@@ -82,3 +82,41 @@ def test_every_supervisor_documents_its_powertrains():
         simulate("series_phev", "NEDC", "microcab")
     with pytest.raises(EmsInputError, match="soc_on"):
         simulate("series_phev", "NEDC", "soc_band", soc_on=0.6, soc_off=0.5)
+
+
+def test_ecms_picks_the_least_equivalent_consumption_at_every_step():
+    """Each step's APU power minimises fuel power + s x chemical battery power (E I).
+
+    Recomputed here for the 41 candidates from the operating line (fuel
+    power at electrical power) and the pack's OCV and resistance, with the
+    battery current of each candidate solved from P = E I - R I^2: ECMS's
+    choice must be the least (to 1e-9 relative), penalty off.
+    """
+    from ems.powertrains import build_plant
+    from ems.presets import load_vehicle
+    from ems import cycles
+    vehicle = load_vehicle("series_phev")
+    cycle = cycles.load("EUDC")
+    s = 4.0  # charges on EUDC: the APU runs at several levels
+    r = simulate(vehicle, cycle, "ecms", equivalence_factor=s, penalty_gain=0.0)
+    line = build_plant(vehicle, cycle).operating_line
+    b = vehicle.battery
+    candidates = np.linspace(0.0, line.power_w[-1], 41)
+    fuel = np.where(candidates > 0, np.interp(candidates, line.power_w, line.fuel_power_w), 0.0)
+    chosen = r.signals["apu_power_w"]
+    checked = 0
+    for k in range(chosen.size):
+        soc = r.soc[k]
+        e = np.interp(soc, b.soc_grid, b.ocv_v)
+        p_batt = r.signals["bus_power_w"][k] - candidates
+        res = np.where(p_batt >= 0, np.interp(soc, b.soc_grid, b.r_discharge_ohm),
+                       np.interp(soc, b.soc_grid, b.r_charge_ohm))
+        disc = e * e - 4 * res * p_batt
+        current = (e - np.sqrt(np.maximum(disc, 0))) / (2 * res)
+        ok = (disc >= 0) & (np.abs(current) <= b.max_discharge_current_a)
+        cost = np.where(ok, fuel + s * e * current, np.inf)
+        j = int(np.argmin(np.abs(candidates - chosen[k])))
+        assert abs(candidates[j] - chosen[k]) <= 1e-6, k
+        assert cost[j] <= cost.min() + 1e-9 * abs(cost.min()) + 1e-9, k
+        checked += 1
+    assert checked == chosen.size and np.unique(chosen).size > 3

@@ -11,7 +11,11 @@ runs hide nothing.
 
 Requirements (issue 7) and why these tolerances: the hidden effect ranked
 first (and named significant) in >= 90 % of the cases; "no significant
-cause" in >= 95 % of the clean runs; the held-out error at least halved; the
+cause" in >= 95 % of the clean runs. Rates are claimed as rates: the
+one-sided 95 % Clopper-Pearson lower bound of the observed fraction must
+reach the stated rate, so the clean runs are 60 (15 per setting: even 60 of
+60 supports only 95.1 %; the 20 of the first version supported 86 %), and
+the 35 hidden-effect cases support 90 % only if all are found (91.8 %); the held-out error at least halved; the
 identifiable parameters within 15 % (identifiable: not flagged otherwise in
 the candidate library, e.g. a duty cycle's phase, and, for a time constant or
 period, at most half the log; the others are reported, and must stay few; an
@@ -29,19 +33,38 @@ from ems.diagnosis.suite import cases, confusion, run_suite, summary
 
 @pytest.fixture(scope="module")
 def rows():
-    return run_suite(cases())
+    # 15 clean runs per setting; the hidden-effect cases are drawn first, so they
+    # are the same as with the default 5.
+    return run_suite(cases(n_clean_each=15))
+
+
+def clopper_pearson_lower(successes: int, n: int, confidence: float = 0.95) -> float:
+    """One-sided lower confidence bound of a binomial proportion (exact, Clopper-Pearson)."""
+    from scipy.stats import beta
+    return 0.0 if successes == 0 else float(beta.ppf(1 - confidence, successes,
+                                                     n - successes + 1))
+
+
+def test_clopper_pearson_bound():
+    # Textbook values: 20/20 supports 86.1 %, 59/59 is the least n all-success for 95 %.
+    assert clopper_pearson_lower(20, 20) == pytest.approx(0.05 ** (1 / 20))
+    assert clopper_pearson_lower(20, 20) == pytest.approx(0.861, abs=1e-3)
+    assert clopper_pearson_lower(58, 58) < 0.95 <= clopper_pearson_lower(59, 59)
 
 
 def test_hidden_effect_ranked_first_in_90_percent(rows):
     s = summary(rows)
     assert s["hidden_cases"] >= 2 * 17
-    assert s["named_first_fraction"] >= 0.9, confusion(rows)
+    found = round(s["named_first_fraction"] * s["hidden_cases"])
+    assert clopper_pearson_lower(found, s["hidden_cases"]) >= 0.90, confusion(rows)
 
 
 def test_clean_runs_give_no_significant_cause_in_95_percent(rows):
     s = summary(rows)
-    assert s["clean_cases"] >= 20
-    assert s["clean_no_cause_fraction"] >= 0.95
+    assert s["clean_cases"] >= 59
+    quiet = round(s["clean_no_cause_fraction"] * s["clean_cases"])
+    assert clopper_pearson_lower(quiet, s["clean_cases"]) >= 0.95, \
+        [r["named"] for r in rows if r["hidden"] == "none"]
 
 
 def test_identifiable_parameters_within_15_percent(rows):
