@@ -110,7 +110,9 @@ MUTATIONS = [
     Mutation("M15", "dp", "ems/dp/kernels.py",
              "hi_v[k] = v_out[v_out.size - 1] if hi_clamped[k] else hi_step[k] + hi_v[k + 1]",
              "hi_v[k] = hi_step[k] + hi_v[k + 1]",
-             (U + "test_properties_dp.py",), "upper boundary line ignores its clamp"),
+             (U + "test_properties_dp.py",
+              U + "test_dp.py::test_backward_value_near_the_top_of_the_window"),
+             "upper boundary line ignores its clamp"),
     Mutation("M16", "dp", "ems/dp/solver.py", "FINAL_TOLERANCE = 2e-4",
              "FINAL_TOLERANCE = 2e-3", (U + "test_properties_dp.py",),
              "charge-sustaining window 10x wider"),
@@ -188,7 +190,7 @@ def check_mutations(mutations) -> None:
         if n != 1:
             raise SystemExit(f"{m.key}: the text to mutate occurs {n} times in {m.path}")
         for t in m.tests:
-            if not (ROOT / t).is_file():
+            if not (ROOT / t.split("::")[0]).is_file():
                 raise SystemExit(f"{m.key}: no test file {t}")
 
 
@@ -222,7 +224,7 @@ def run_one(m: Mutation, timeout_s: float) -> dict:
     status = {0: "SURVIVED", 1: "caught"}.get(code, f"status {code}")
     failed = [line.split(" ")[1] for line in out.splitlines() if line.startswith("FAILED ")]
     return {"key": m.key, "area": m.area, "what": m.what, "file": m.path,
-            "tests": ", ".join(Path(t).name for t in m.tests), "status": status,
+            "tests": ", ".join(Path(t).name.replace("::", " :: ") for t in m.tests), "status": status,
             "failed": failed[:1], "wall_s": wall}
 
 

@@ -65,6 +65,7 @@ def test_cost_to_go_equals_the_reference_away_from_the_window_edges():
     ("ECE15", 0.45, 0.01, 0.005),   # the seed 003 start
     ("ECE15", 0.12, 0.01, 0.005),   # 2 % above the window's floor: the lower line clamps
     ("EUDC", 0.97, 0.015, 0.01),    # high start, 7 km at up to 120 km/h
+    ("ECE15", 0.995, 0.01, 0.005),  # the upper line clamps at the window's top (100 %)
 ])
 def test_charge_sustaining_bound_against_the_reference(cycle_name, soc0, below, above):
     """The bound against the reference on a grid of 2e-5 (the kernel's own is 1001 points).
