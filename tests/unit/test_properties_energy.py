@@ -137,12 +137,13 @@ def check_balance(vehicle, r, *, apu_rtol):
     sinks = (s["wheel_power_w"] - s["untransmitted_wheel_w"] + s["transmission_loss_w"]
              + s["rotor_kinetic_w"] + s["friction_brake_w"] + motor_loss + loss
              + (fuel - p_apu) + dcdc + s["auxiliary_power_w"])
-    scale = np.maximum(np.abs(sources), 1.0)
     residual = np.abs(sources - sinks)
     # The APU's output and fuel come from interpolated tables in the plant
-    # (operating table of the fuel cell); apu_rtol is that interpolation error.
-    assert np.all(residual[ok] <= apu_rtol * scale[ok] + 1e-6), float(
-        np.max(residual[ok] / scale[ok]))
+    # (operating table of the fuel cell); apu_rtol is that interpolation error,
+    # relative to the APU's own powers (not to the step's net source, which can
+    # be near zero while the stack runs); the rest must close to round-off.
+    allowed = apu_rtol * (np.abs(fuel) + np.abs(p_apu)) + 1e-9 * np.abs(sources) + 1e-6
+    assert np.all(residual[ok] <= allowed[ok]), float(np.max(residual[ok] - allowed[ok]))
     np.testing.assert_allclose(s["fuel_power_w"][ok], fuel[ok], rtol=apu_rtol, atol=1e-6)
     # The fuel mass: fuel power over the fuel's heating value (the engine's, or hydrogen's).
     lhv = vehicle.genset.engine.fuel_lhv_j_per_kg if vehicle.kind == "series" else H2_LHV
