@@ -127,8 +127,8 @@ MUTATIONS = [
     # --- strategies
     Mutation("M19", "strategies", "ems/strategies/ecms.py",
              "cost = sig[S_PFUEL] + s_eff * sig[S_OCV] * sig[S_IBATT]",
-             "cost = sig[S_PFUEL] + s_eff * sig[S_PBATT]",
-             (U + "test_strategies.py",), "ECMS weighs terminal instead of chemical power"),
+             "cost = sig[S_PFUEL] + s_eff * sig[S_OCV] * abs(sig[S_IBATT])",
+             (U + "test_strategies.py",), "ECMS charges charging as if it were discharging"),
     Mutation("M20", "strategies", "ems/strategies/rules.py",
              "    if soc < params[0]:", "    if soc < params[1]:",
              (U + "test_strategies.py",), "SOC-band rule without hysteresis"),
@@ -222,6 +222,10 @@ def run_one(m: Mutation, timeout_s: float) -> dict:
     if LOG_DIR is not None:
         (LOG_DIR / f"{m.key}.log").write_text(out)
     status = {0: "SURVIVED", 1: "caught"}.get(code, f"status {code}")
+    # A mutant that does not compile or import is no test of the tests.
+    if any(f"{kind}:" in out for kind in ("NameError", "SyntaxError", "TypingError",
+                                          "ImportError", "IndentationError")):
+        status = "invalid mutant"
     failed = [line.split(" ")[1] for line in out.splitlines() if line.startswith("FAILED ")]
     return {"key": m.key, "area": m.area, "what": m.what, "file": m.path,
             "tests": ", ".join(Path(t).name.replace("::", " :: ") for t in m.tests), "status": status,
