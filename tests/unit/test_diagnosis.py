@@ -119,6 +119,18 @@ def test_hidden_resistance_found_with_its_value(tmp_path, bev):
     assert 0 < std < 0.05 * value
 
 
+@pytest.mark.xfail(strict=True, reason="the Jacobian standard deviation (about 0.0046) treats "
+                   "the 1 s residuals as independent; they are autocorrelated (the generator's "
+                   "0.1 s step, a smoothing driver), and the fit is biased by as much: 1.673 "
+                   "against the true 1.7, about 6 deviations (seeds 1-3 alike)")
+def test_hidden_resistance_truth_within_three_standard_deviations(tmp_path, bev):
+    """The reported uncertainty covers the truth: |fit - 1.7| <= 3 std."""
+    model = _model(tmp_path, bev, {"battery_resistance": {"r0_scale": 1.7}})
+    diag = diagnose(model, max_effects=1)
+    value, std = diag.final.values_dict()["r0_scale"], diag.final.std[0]
+    assert abs(value - 1.7) <= 3 * std
+
+
 def test_clean_data_no_significant_cause(tmp_path, bev):
     diag = diagnose(_model(tmp_path, bev, {}, seed=3), max_effects=1)
     assert not diag.significant and "no candidate" in diag.verdict
@@ -219,3 +231,26 @@ def test_imposed_output_and_closed_loop_replay(tmp_path):
     closed = ReplayModel(phev, data)
     out = closed.outputs()
     assert closed.impose is None and np.all(np.isfinite(out["battery_voltage_v"]))
+
+
+def _fit(test_cost, bic):
+    from ems.diagnosis.fitting import Fit
+    from ems.diagnosis.replay import NOMINAL
+    return Fit(("x",), (), np.zeros(0), test_cost, test_cost, bic, bic, NOMINAL)
+
+
+@pytest.mark.parametrize("gain, delta_bic, expected", [
+    (0.2001, 10.0, True),   # at the thresholds (1 - 0.8 is 0.19999999999999996 in floats)
+    (0.25, 40.0, True),
+    (0.1999, 40.0, False),  # held-out gain just short of 20 %
+    (0.06, 40.0, False),    # a 5 % threshold would accept this
+    (0.50, 9.99, False),    # BIC change just short of 10
+    (0.50, 2.5, False),     # a BIC threshold of 2 would accept this
+])
+def test_significance_thresholds(gain, delta_bic, expected):
+    """docs/diagnosis.md: significant when the held-out cost falls by at least 20 % and the
+    BIC by at least 10 (Kass & Raftery's "very strong" evidence)."""
+    from ems.diagnosis.fitting import is_significant
+    reference = _fit(1.0, 500.0)
+    candidate = _fit(1.0 - gain, 500.0 - delta_bic)
+    assert is_significant(reference, candidate) is expected
