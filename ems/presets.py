@@ -293,6 +293,9 @@ def _path(base: Path, value: str, key: str = "map_file", source: str = "<vehicle
     """
     import os
 
+    if not value.strip():
+        raise EmsInputError("must name a map file, got an empty string", source=source,
+                            parameter=key)
     if value.startswith(BUNDLED_PREFIX):
         return bundled_data_path(value[len(BUNDLED_PREFIX):])
     p = Path(value)
@@ -313,6 +316,9 @@ def _qss_build(builder, section, source, *args, **kwargs):
     try:
         return builder(*args, **kwargs)
     except EmsInputError as exc:
+        if exc.reason == "file not found":  # name the vehicle file and its key, not only the map
+            raise EmsInputError(f"map file {exc.source} not found", source=source,
+                                parameter=f"{section}.map_file") from None
         if "not a QSS matrix CSV" in exc.reason:
             raise EmsInputError("not a QSS map CSV (a header or cell is not a number; content "
                                 "not shown)", source=exc.source or source,

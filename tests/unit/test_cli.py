@@ -126,10 +126,11 @@ def test_simulate_table_json_csv_and_plot(tmp_path, capsys, monkeypatch):
     # panel plots the run's SOC (from the CSV written by the same run).
     (fig,) = figures
     axes = _axes(fig)
-    assert list(axes) == ["speed [km/h]", "SOC [-]", "power [kW]", "APU on"]
+    # a series hybrid's APU is named for what it is (a fuel cell would read "fuel cell")
+    assert list(axes) == ["speed [km/h]", "SOC [-]", "power [kW]", "genset on [-]"]
     power = axes["power [kW]"]
     assert [t.get_text() for t in power.get_legend().get_texts()] == ["bus demand", "battery",
-                                                                     "APU to bus"]
+                                                                     "genset to bus"]
     assert len(power.get_lines()) == 3
     rows = [line.split(",") for line in lines if not line.startswith("#")][1:]
     soc_column = np.array([float(r[1]) for r in rows])

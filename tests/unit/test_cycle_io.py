@@ -156,7 +156,7 @@ def test_qss_mat_bad_speeds_are_rejected_by_the_reader_with_the_file(tmp_path):
     """Negative speeds and km/h stored as m/s: the reader's own checks, naming file and variable."""
     from scipy.io import savemat
     savemat(tmp_path / "neg.mat", {"T_z": np.arange(5.0), "V_z": np.array([0, 1, -1, 1, 0.0])})
-    with pytest.raises(CycleFileError, match=r"V_z holds negative") as info:
+    with pytest.raises(CycleFileError, match=r"negative speed") as info:
         read_qss_mat(tmp_path / "neg.mat")
     assert "neg.mat" in str(info.value)
     nedc = cycles.load("NEDC")

@@ -61,13 +61,17 @@ def test_cost_to_go_equals_the_reference_away_from_the_window_edges():
     assert np.all(v_kernel[finite] <= v_ref[finite] + 1e-10 * np.abs(v_ref[finite]) + 1e-12)
 
 
-@pytest.mark.parametrize("cycle_name, soc0, below, above", [
-    ("ECE15", 0.45, 0.01, 0.005),   # the seed 003 start
-    ("ECE15", 0.12, 0.01, 0.005),   # 2 % above the window's floor: the lower line clamps
-    ("EUDC", 0.97, 0.015, 0.01),    # high start, 7 km at up to 120 km/h
-    ("ECE15", 0.995, 0.01, 0.005),  # the upper line clamps at the window's top (100 %)
+@pytest.mark.parametrize("cycle_name, soc0, below, above, rtol", [
+    ("ECE15", 0.45, 0.01, 0.005, 3e-3),   # the seed 003 start
+    # 2 % above the window's floor: the lower line clamps. Here the reference's own grid
+    # error is larger on the tabulated maps: 0.03193 / 0.03137 / 0.03111 kg at spacings of
+    # 4e-5 / 2e-5 / 1e-5 (first order), against the kernel's 0.03126 / 0.03119 / 0.03115 kg
+    # at 1001 / 2001 / 4001 points: 1 %.
+    ("ECE15", 0.12, 0.01, 0.005, 1e-2),
+    ("EUDC", 0.97, 0.015, 0.01, 3e-3),    # high start, 7 km at up to 120 km/h
+    ("ECE15", 0.995, 0.01, 0.005, 3e-3),  # the upper line clamps at the window's top (100 %)
 ])
-def test_charge_sustaining_bound_against_the_reference(cycle_name, soc0, below, above):
+def test_charge_sustaining_bound_against_the_reference(cycle_name, soc0, below, above, rtol):
     """The bound against the reference on a grid of 2e-5 (the kernel's own is 1001 points).
 
     The reference's plain grid overestimates: a cell touching the final
@@ -90,7 +94,7 @@ def test_charge_sustaining_bound_against_the_reference(cycle_name, soc0, below, 
     v = solve_reference(plant, grid, levels, window=(soc0 - CS_HALF_WIDTH, soc0 + CS_HALF_WIDTH),
                         band=(grid[0], grid[-1]))
     reference = float(np.interp(soc0, grid, v[0]))
-    assert sol.bound_kg == pytest.approx(reference, rel=3e-3)
+    assert sol.bound_kg == pytest.approx(reference, rel=rtol)
 
 
 # ---------------------------------------------------------------- properties
@@ -113,7 +117,7 @@ FAST = [("thermostatic", {"threshold_fraction": 1.0}), ("battery_only", {}),
         ("soc_band", {}), ("power_follower", {}),
         ("ecms", {"equivalence_factor": 4.0}), ("aecms", {})]
 SLOW = [("mpc", {}), ("mpc_causal", {}), ("mpc_qp", {})]
-NX, NU = 801, 61
+NX, NU = 801, 121
 
 
 def makeup_fuel_kg(delta_soc):
@@ -154,9 +158,12 @@ def check_dp_not_above(cycle, soc0, name, params):
     dp = gap["dp_fuel_kg"] + makeup_fuel_kg(gap["strategy_final_soc"] - gap["dp_final_soc"])
     # 0.5 %: the DP's own discretisation. Its SOC-grid error at 801 points on
     # the automatic band is about 0.1 % (docs/validation.md, grid convergence);
-    # its 61 APU levels are 600 W apart while ECMS picks from 41 others and the
+    # its 121 APU levels are 300 W apart while ECMS picks from 41 others and the
     # MPCs from a continuum, which on trips of a few minutes is worth a few
-    # tenths of a percent (a tuned ECMS lands within 0.2 % of the DP here).
+    # tenths of a percent (a tuned ECMS lands within 0.2 % of the DP here). At
+    # 61 levels (600 W) on the tabulated QSS maps, whose operating line has
+    # kinks, a full-suite run once found the DP 1.1 % above A-ECMS on a
+    # generated trip of 16 g of fuel.
     # The old check allowed 1 % + 1 g, about 2 % on these trips.
     assert dp <= gap["strategy_fuel_kg"] * 1.005 + 1e-9, (name, gap)
 
