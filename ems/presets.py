@@ -561,8 +561,13 @@ def looks_like_path(text: str) -> bool:
 
 
 def _split_variant(text: str) -> tuple[str, str | None]:
+    """``NAME@VARIANT`` -> (NAME, VARIANT); a variant is a plain word, so an ``@`` in a
+    folder or file name (``runs@lab/car.toml``) is left alone."""
+    import re
     base, at, variant = text.rpartition("@")
-    return (base, variant) if at and base and variant else (text, None)
+    if at and base and re.fullmatch(r"[A-Za-z_][A-Za-z0-9_-]*", variant):
+        return base, variant
+    return text, None
 
 
 def _raw_data(text: str) -> tuple[dict, str, Path]:

@@ -185,3 +185,11 @@ def test_diagnosis_writes_an_extended_tabulated_preset_that_loads(tmp_path):
         a = simulate(presets.load_vehicle(path), "ECE-15", "thermostatic").kpis["fuel_kg"]
         b = simulate(name, "ECE-15", "thermostatic").kpis["fuel_kg"]
         assert a == b
+
+
+def test_an_at_sign_in_a_folder_name_is_not_a_variant(tmp_path):
+    folder = tmp_path / "runs@lab"
+    folder.mkdir()
+    path = folder / "car.toml"
+    path.write_text((REPO / "ems" / "data" / "vehicles" / "bev.toml").read_text())
+    assert presets.load_vehicle(path).name == "bev"
