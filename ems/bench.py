@@ -341,7 +341,7 @@ def run_benchmark(matrix=None, strategies=DEFAULT_STRATEGIES, *, initial_soc=Non
     max_memory_bytes : float, optional
         DP grid memory limit (default :data:`ems.limits.DP_MEMORY_BYTES`).
     """
-    from ems.runlog import RowLog, stop_pool, worker_init
+    from ems.runlog import RowLog, run_in_pool
     from ems.strategies import REGISTRY
     matrix = DEFAULT_MATRIX if matrix is None else matrix
     unknown = [s for s in strategies if s not in REGISTRY]
@@ -381,23 +381,13 @@ def run_benchmark(matrix=None, strategies=DEFAULT_STRATEGIES, *, initial_soc=Non
 
     try:
         if jobs > 1 and len(todo) > 1:
-            from concurrent.futures import as_completed
             # Compile the parallel DP kernels first, in one worker: workers compiling
             # the same parallel function at once can write mismatched cache files
             # (numba issue #10128, a segfault); afterwards they only load them.
             with ProcessPoolExecutor(max_workers=1, mp_context=pool_context()) as pool:
                 pool.submit(_compile_dp_kernels).result()
-            pool = ProcessPoolExecutor(max_workers=jobs, initializer=worker_init,
-                                       initargs=(jobs,), mp_context=pool_context())
-            try:
-                futures = {pool.submit(run_pair, *pairs[i], strategies, initial_soc, nx, nu): i
-                           for i in todo}
-                for f in as_completed(futures):
-                    finish(futures[f], f.result())
-            except BaseException:
-                stop_pool(pool)
-                raise
-            pool.shutdown()
+            run_in_pool(run_pair, [(*pair, strategies, initial_soc, nx, nu) for pair in pairs],
+                        todo, jobs, finish)
         else:
             for i in todo:
                 finish(i, run_pair(*pairs[i], strategies, initial_soc, nx, nu))

@@ -115,3 +115,25 @@ def stop_pool(pool) -> None:
     # The executor has no public way to end running tasks; its worker processes do.
     for proc in list(getattr(pool, "_processes", {}).values()):
         proc.terminate()
+
+
+def run_in_pool(function, args, todo, jobs, finish) -> None:
+    """Run ``function(*args[i])`` for each ``i`` of ``todo`` on ``jobs`` worker processes.
+
+    Each result goes to ``finish(i, result)`` as it completes; on Ctrl-C or a
+    crash the pool is stopped at once (its workers ignore Ctrl-C) and the
+    exception propagates, so the caller can say where the finished work is.
+    """
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    from ems.workers import pool_context
+    pool = ProcessPoolExecutor(max_workers=jobs, initializer=worker_init, initargs=(jobs,),
+                               mp_context=pool_context())
+    try:
+        futures = {pool.submit(function, *args[i]): i for i in todo}
+        for future in as_completed(futures):
+            finish(futures[future], future.result())
+    except BaseException:
+        stop_pool(pool)
+        raise
+    pool.shutdown()

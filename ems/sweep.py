@@ -14,14 +14,12 @@ from __future__ import annotations
 
 import itertools
 import sys
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import fields, replace
 from pathlib import Path
 
 import numpy as np
 
 from ems.errors import EmsInputError
-from ems.workers import pool_context
 
 COMPONENT_SECTIONS = ("body", "battery", "transmission", "auxiliary", "regen", "tank")
 #: Runs per batch sent to a worker.
@@ -207,7 +205,7 @@ def run_sweep(vehicle, strategy, params: dict, cycles, *, initial_soc=None, jobs
     """
     from ems import cycles as cycle_lib
     from ems import limits
-    from ems.runlog import RowLog, stop_pool, worker_init
+    from ems.runlog import RowLog, run_in_pool
     from ems.strategies import REGISTRY
     from ems.strategies.parameters import declared
     if strategy not in REGISTRY:
@@ -286,17 +284,7 @@ def run_sweep(vehicle, strategy, params: dict, cycles, *, initial_soc=None, jobs
         if scheduler or dask_workers:
             _run_dask(batches, todo, finish, scheduler, dask_workers)
         elif jobs > 1 and len(todo) > 1:
-            from concurrent.futures import as_completed
-            pool = ProcessPoolExecutor(max_workers=jobs, initializer=worker_init,
-                                       initargs=(jobs,), mp_context=pool_context())
-            try:
-                futures = {pool.submit(run_batch, *batches[i]): i for i in todo}
-                for f in as_completed(futures):
-                    finish(futures[f], f.result())
-            except BaseException:
-                stop_pool(pool)
-                raise
-            pool.shutdown()
+            run_in_pool(run_batch, batches, todo, jobs, finish)
         else:
             for i in todo:
                 finish(i, run_batch(*batches[i]))
