@@ -193,3 +193,19 @@ def test_an_at_sign_in_a_folder_name_is_not_a_variant(tmp_path):
     path = folder / "car.toml"
     path.write_text((REPO / "ems" / "data" / "vehicles" / "bev.toml").read_text())
     assert presets.load_vehicle(path).name == "bev"
+
+
+def test_two_state_dp_runs_on_the_tabulated_genset():
+    """The two-state DP (SOC x RC voltage) on the tabulated series PHEV with a Thevenin
+    battery: a feasible trajectory back into the charge-sustaining window, and a bound
+    within 5 % of the SOC-only DP without the RC branch (the branch adds 20 mOhm of
+    polarisation loss on a 195 s cycle; 5 % also covers the coarse 51 x 3 x 11 grid)."""
+    from ems.dp import solve, solve_general
+    data = presets.vehicle_data("series_phev")
+    data["battery"].update(level="thevenin", r1_ohm=0.02, c1_f=2000.0)
+    thevenin = presets.vehicle_from_dict(data)
+    sol = solve_general(thevenin, "ECE15", nx=51, ny=3, nu=11)
+    assert sol.result.feasible
+    assert abs(sol.kpis["final_soc"] - 0.45) < 1e-3
+    rint = solve("series_phev", "ECE15", nx=201, nu=21)
+    assert sol.bound_kg == pytest.approx(rint.bound_kg, rel=0.05)
