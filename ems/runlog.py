@@ -111,9 +111,11 @@ def worker_init(jobs: int) -> None:
 
 def stop_pool(pool) -> None:
     """Stop a ProcessPoolExecutor now: cancel queued work and end running workers."""
+    # The executor has no public way to end running tasks; its worker processes
+    # do. Take them before shutdown(), which drops the executor's reference.
+    processes = list((getattr(pool, "_processes", None) or {}).values())
     pool.shutdown(wait=False, cancel_futures=True)
-    # The executor has no public way to end running tasks; its worker processes do.
-    for proc in list(getattr(pool, "_processes", {}).values()):
+    for proc in processes:
         proc.terminate()
 
 

@@ -60,6 +60,29 @@ def test_ctrl_c_during_bench_keeps_finished_rows_and_resume_finishes(tmp_path, c
     assert (out / "rows.jsonl").read_text() == before
 
 
+
+def test_ctrl_c_with_worker_processes_keeps_rows_and_exits_130(tmp_path):
+    """--jobs 2: the pool is stopped cleanly (this once ended in an AttributeError, exit 1)."""
+    out = tmp_path / "bench"
+    argv = [*BENCH[:4], "ECE15,EUDC,NEDC,UDDS", *BENCH[5:], "--jobs", "2", "--out", str(out)]
+    proc = subprocess.Popen([sys.executable, "-m", "ems.cli", *argv],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    log = out / "rows.jsonl"
+    deadline = time.time() + 900  # a cold numba cache compiles first
+    while time.time() < deadline and proc.poll() is None:
+        if log.exists() and len(log.read_text().splitlines()) >= 2:
+            break
+        time.sleep(0.05)
+    assert proc.poll() is None, proc.communicate()
+    proc.send_signal(signal.SIGINT)
+    stdout, stderr = proc.communicate(timeout=300)
+    assert proc.returncode == 130, stderr
+    assert "Traceback" not in stderr and "unexpected error" not in stderr
+    assert "interrupted" in stderr and "--resume" in stderr
+    kept = [json.loads(line) for line in log.read_text().splitlines()[1:]]
+    assert kept and all(r["key"].startswith("series_phev|") for r in kept)
+    assert json.loads((out / "manifest.json").read_text())["status"] == "interrupted"
+
 def test_sweep_streams_rows_and_resumes(tmp_path, capsys, monkeypatch):
     import ems.sweep
     out = tmp_path / "sweep"
