@@ -66,3 +66,34 @@ EXIT_ENVIRONMENT = 1
 EXIT_INPUT = 2
 #: Interrupted by Ctrl-C (128 + SIGINT).
 EXIT_INTERRUPTED = 130
+
+
+# Besides letters and digits (any script), the separators column names use.
+_COLUMN_NAME_SEPARATORS = frozenset("_ .-()[]%/#°")
+
+
+def looks_like_column_name(name: str) -> bool:
+    """True if ``name`` could be a column name (short; letters, digits, ``_ .-()[]%/#°``)."""
+    return 0 < len(name) <= 64 and all(c.isalnum() or c in _COLUMN_NAME_SEPARATORS
+                                       for c in name)
+
+
+def header_for_message(header) -> str:
+    """The header line for an error message, or a note that it is none.
+
+    A file that is not a CSV of named columns (a binary file, a password
+    file, prose) has its first line described, never quoted: an error
+    message must not echo a file's content.
+    """
+    header = list(header)
+    if header and len(header) <= 100 and all(looks_like_column_name(h) for h in header):
+        return "header is: " + ", ".join(header)
+    return (f"line 1 does not look like a header of column names ({len(header)} field(s)); "
+            "is this a CSV file with named columns?")
+
+
+def quoted_column(name: str) -> str:
+    """``repr(name)`` if it could be a column name, else a description of it."""
+    if looks_like_column_name(name):
+        return repr(name)
+    return f"a header field of {len(name)} characters that is not a column name"

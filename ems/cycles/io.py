@@ -37,7 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from ems.cycles.drive_cycle import DriveCycle
-from ems.errors import CycleFileError
+from ems.errors import CycleFileError, header_for_message, looks_like_column_name
 
 SPEED_UNITS = {"speed_mps": 1.0, "speed_kmh": 1 / 3.6, "speed_mph": 0.44704}
 GRADE_COLUMNS = ("grade_rad", "grade_percent", "grade_fraction")
@@ -205,6 +205,12 @@ def _resolve_columns(header, source, line_no, ignored=None) -> dict[str, int]:
             continue
         if key not in KNOWN:
             hint = difflib.get_close_matches(raw, KNOWN, n=1)
+            if raw and not looks_like_column_name(raw):
+                # Described, not quoted: this may not be a cycle file at all.
+                raise CycleFileError(f"header field {index + 1} is not a column name (letters, "
+                                     "digits and _ . - ( ) [ ] % / # ° only, at most 64 "
+                                     "characters); is this a drive-cycle CSV?",
+                                     source=source, row=line_no)
             if hint or not raw or ignored is None:
                 tip = f"; did you mean '{hint[0]}'?" if hint else ""
                 raise CycleFileError(f"unknown column '{raw}'{tip} Known columns: time_s, "
@@ -218,7 +224,7 @@ def _resolve_columns(header, source, line_no, ignored=None) -> dict[str, int]:
                                  column=raw)
         columns[key] = index
     if "time_s" not in columns:
-        raise CycleFileError(f"missing column 'time_s' (header is: {', '.join(header)})",
+        raise CycleFileError(f"missing column 'time_s' ({header_for_message(header)})",
                              source=source, row=line_no)
     speeds = [k for k in columns if k in SPEED_UNITS]
     if len(speeds) != 1:

@@ -42,7 +42,7 @@ from pathlib import Path
 
 from ems.diagnosis.measured import META_KEYS, SIGNALS, SPEED_COLUMNS, MeasuredData, \
     parse_measured_text
-from ems.errors import EmsInputError
+from ems.errors import EmsInputError, header_for_message, quoted_column
 
 #: D3 channel names (without the unit) -> ems signal.
 D3_COLUMNS = {
@@ -201,14 +201,14 @@ def logger_specs(header: list[str], column_map: dict, *, density=None, ignore_un
         specs.append(_spec(cell, signal, unit, density, source))
     if unknown:
         raise EmsInputError(f"{len(unknown)} column(s) ems does not know: "
-                            f"{', '.join(repr(u) for u in unknown)}; map each with --column-map "
+                            f"{', '.join(quoted_column(u) for u in unknown)}; map each with --column-map "
                             f"NAME=signal[:unit] (signals: time_s, speed_mps, {', '.join(SIGNALS)}) "
                             "or NAME=ignore, or set ignore_unmapped = true in the sidecar",
                             source=source)
     targets = [s.signal for s in specs if s is not None]
     for need in ("time_s", "speed_mps"):
         if need not in targets:
-            raise EmsInputError(f"no column is mapped to {need} (header: {', '.join(header)}); "
+            raise EmsInputError(f"no column is mapped to {need} ({header_for_message(header)}); "
                                 f"give --column-map NAME={need}", source=source)
     dup = sorted({t for t in targets if targets.count(t) > 1})
     if dup:

@@ -36,7 +36,7 @@ import numpy as np
 
 from ems.cycles.io import parse_comment_header
 import ems.diagnosis.data_checks as data_checks
-from ems.errors import EmsInputError
+from ems.errors import EmsInputError, header_for_message
 
 #: Known measured columns: name -> (description with unit, physical range).
 SIGNALS = {
@@ -281,7 +281,7 @@ def parse_measured_text(text: str, *, source: str = "<text>", meta: dict | None 
             continue
         columns[name] = index
     if "time_s" not in columns:
-        raise EmsInputError(f"missing column 'time_s' (header is: {', '.join(header)})",
+        raise EmsInputError(f"missing column 'time_s' ({header_for_message(header)})",
                             source=source, row=line_no)
     speeds = [k for k in columns if k in SPEED_COLUMNS]
     if len(speeds) != 1:

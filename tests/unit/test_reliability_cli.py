@@ -475,8 +475,28 @@ def test_passwd_content_is_never_echoed(files, capsys, monkeypatch):
     monkeypatch.chdir(files)
     assert main(["vehicles", "show", str(files / "map_notmap.toml")]) == 2
     assert main(["vehicles", "show", str(files / "map_abs.toml")]) == 2
+    # The same file given as a drive cycle or as measured data: described, not quoted.
+    assert main(["cycles", "show", str(files / "passwd_like.csv")]) == 2
+    assert main(["diagnose", "--measured", str(files / "passwd_like.csv")]) == 2
     err = capsys.readouterr().err
     assert "root:x" not in err and "/bin/bash" not in err
+    assert err.count("passwd_like.csv") >= 2 and "is this a drive-cycle CSV?" in err
+    assert err.count("not a column name") >= 2
+
+
+def test_header_is_quoted_only_when_it_is_column_names(tmp_path):
+    from ems.cycles import read_csv
+    from ems.errors import header_for_message
+    assert header_for_message(["t", "speed_kmh", "Geschwindigkeit (km/h)"]) == (
+        "header is: t, speed_kmh, Geschwindigkeit (km/h)")
+    assert "root" not in header_for_message(["root:x:0:0:root:/root:/bin/bash"])
+    # A real header with one non-ASCII name is still a header: that column is
+    # ignored with a warning, the cycle is read.
+    path = tmp_path / "c.csv"
+    path.write_text("time_s,speed_mps,Geschwindigkeit_é\n0,0,1\n1,1,1\n2,0,1\n")
+    with pytest.warns(UserWarning, match="Geschwindigkeit_é"):
+        cycle = read_csv(path)
+    assert cycle.time_s.tolist() == [0.0, 1.0, 2.0]
 
 
 def test_map_paths_flag_allows_an_outside_file(files, capsys, monkeypatch):
