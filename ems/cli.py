@@ -331,12 +331,13 @@ def cmd_bench(args) -> int:
     _check_jobs(args.jobs)
     _check_soc(args.initial_soc)
     out = io_safety.check_output_dir(args.out, "--out")
-    if args.vehicles or args.cycles:
-        vehicles = _names(args.vehicles, "--vehicles") if args.vehicles else \
+    # An empty value ('') is a mistake to report, not a request for the defaults.
+    if args.vehicles is not None or args.cycles is not None:
+        vehicles = _names(args.vehicles, "--vehicles") if args.vehicles is not None else \
             list(bench.DEFAULT_MATRIX)
         matrix = {}
         for v in vehicles:
-            if args.cycles:
+            if args.cycles is not None:
                 matrix[v] = tuple(_names(args.cycles, "--cycles"))
             elif v in bench.DEFAULT_MATRIX:
                 matrix[v] = bench.DEFAULT_MATRIX[v]
@@ -345,7 +346,8 @@ def cmd_bench(args) -> int:
                                     parameter="--cycles")
     else:
         matrix = None
-    strategies = tuple(_names(args.strategies, "--strategies")) if args.strategies else \
+    strategies = tuple(_names(args.strategies, "--strategies")) \
+        if args.strategies is not None else \
         bench.DEFAULT_STRATEGIES
     t0 = time.perf_counter()
     rows = bench.run_benchmark(matrix, strategies, initial_soc=args.initial_soc, jobs=args.jobs,

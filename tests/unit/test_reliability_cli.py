@@ -265,6 +265,10 @@ CASES = [
     (["dp", "--vehicle", "nope"], 2, ["unknown vehicle"]),
     # --- bench
     (["bench", "--jobs", "0", "--out", "{d}/b"], 2, ["--jobs", ">= 1"]),
+    # An empty list is a mistake, not the default matrix (it once ran the whole bench).
+    (["bench", "--strategies", "", "--out", "{d}/b"], 2, ["--strategies", "empty name"]),
+    (["bench", "--cycles", "", "--out", "{d}/b"], 2, ["--cycles", "empty name"]),
+    (["bench", "--vehicles", "", "--out", "{d}/b"], 2, ["--vehicles", "empty name"]),
     (["bench", "--jobs", "-4", "--out", "{d}/b"], 2, ["--jobs", ">= 1"]),
     (["bench", "--out", "{d}/existing.txt"], 2, ["--out", "not a folder"]),
     (["bench", "--out", "{d}/nodir/deeper"], 2, ["--out", "does not exist"]),
