@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import difflib
 from functools import lru_cache
 from importlib import resources
@@ -86,6 +88,10 @@ def _load_bundled(name: str) -> DriveCycle:
         return read_csv(path, name=name)
 
 
+def _looks_like_a_number(text: str) -> bool:
+    return re.fullmatch(r"[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?", text) is not None
+
+
 def load(name_or_path) -> DriveCycle:
     """A drive cycle by bundled name (or alias) or by file path.
 
@@ -107,8 +113,12 @@ def load(name_or_path) -> DriveCycle:
     if not text.strip():
         raise EmsInputError("empty cycle name; give a bundled name (ems cycles) or a file",
                             parameter="cycle")
+    head, sep, rest = text.partition("x")
+    if sep and rest and not path.exists() and _looks_like_a_number(head) and not head.isdigit():
+        # "2.5xNEDC", "-1xUDC": a repetition, miswritten (and no such file).
+        raise EmsInputError(f"{text!r}: repeat count must be a whole number 1 to {MAX_REPEAT}",
+                            parameter="cycle")
     if not path_like:
-        head, sep, rest = text.partition("x")
         if sep and head.isdigit() and rest:
             count = int(head)
             if not 1 <= count <= MAX_REPEAT:

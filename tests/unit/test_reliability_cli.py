@@ -172,6 +172,7 @@ CASES = [
     (["cycles", "show", "{d}/missing.mat"], 2, ["file not found"]),
     (["cycles", "show", "0xUDC"], 2, ["repeat count"]),
     (["cycles", "show", "100000xUDC"], 2, ["repeat count"]),
+    (["cycles", "show", "2.5xNEDC"], 2, ["repeat count", "whole number"]),
     (["cycles", "show", "ECE15", "--plot", "{d}/x.xyz"], 2, ["--plot", "unsupported format"]),
     (["cycles", "show", "ECE15", "--plot", "{d}/nodir/x.png"], 2, ["--plot", "does not exist"]),
     (["cycles", "show", "ECE15", "--plot", "{d}/results_dir"], 2, ["--plot", "is a folder"]),
