@@ -15,6 +15,7 @@ reverse direction are not reached and are strict xfails, so they report when
 a better model reaches them.
 """
 
+import numpy as np
 import pytest
 
 from ems.diagnosis.calibrate import validation_rows
@@ -62,12 +63,45 @@ def test_udds_calibration_lowers_the_hwfet_fuel_rate_rmse(udds_calibration):
     assert hwfet["rmse_ratio"] <= 0.8
 
 
-@pytest.mark.xfail(strict=True, reason="issue 13 target not reached: RMSE ratio 0.75, not 0.5 "
-                   "(the QSS Otto map's shape and the least-fuel gear rule stand in for the "
-                   "A25A's map and Toyota's shift schedule)")
+@pytest.mark.xfail(strict=True, reason="issue 13 target not reached: RMSE ratio 0.75, not 0.5, "
+                   "and not reachable by a model of the speed trace: half the as-given RMSE "
+                   "lies below the test-retest floor of the file's two HWFET runs (next test)")
 def test_udds_calibration_halves_the_hwfet_fuel_rate_rmse(udds_calibration):
     _, hwfet = udds_calibration
     assert hwfet["rmse_ratio"] <= 0.5
+
+
+@pytest.fixture(scope="module")
+def hwfet_retest():
+    """The HWFET file drives the cycle twice: the fuel-rate scatter between its two runs."""
+    from ems.diagnosis.repeatability import align_repeat, retest_floor
+    m = _model(HWFET)
+    speed, fuel = np.asarray(m.cycle.speed_mps), np.asarray(m.targets["fuel_rate_gps"])
+    length = 765  # HWFET: 765 s at 1 Hz
+    offset, speed_rms = align_repeat(speed, length)
+    return speed_rms, retest_floor(fuel[:length], fuel[offset:offset + length])
+
+
+def test_calibrated_hwfet_rmse_is_at_the_test_retest_floor(udds_calibration, hwfet_retest):
+    """Why "halved" is out of reach (docs/diagnosis.md, "Real data").
+
+    The two HWFET runs of one file (same car, same day, speed traces within
+    0.2 m/s RMS of each other) differ in fuel rate by a retest RMSE r; under
+    independent, equal scatter either run lies r/sqrt(2) from the car's mean
+    response, which no model of the speed trace is expected to beat. It is an
+    estimate, not a strict bound: the model replays each run's own speed, so
+    the part of the scatter that follows the 0.14 m/s speed differences is
+    open to it. Measured: the floor is
+    0.14 g/s, the UDDS-calibrated model's HWFET RMSE 0.14 g/s, and half the
+    as-given RMSE 0.09 g/s. Tolerance: the calibrated RMSE within 15 % of the
+    floor (the floor itself comes from one pair of runs: with about 765
+    correlated samples its own spread is of that order).
+    """
+    speed_rms, floor = hwfet_retest
+    _, hwfet = udds_calibration
+    assert speed_rms < 0.2                       # the same trace, driven twice
+    assert 0.5 * hwfet["fuel_rate_rmse_as_given_gps"] < 0.8 * floor["floor_rmse"]
+    assert hwfet["fuel_rate_rmse_calibrated_gps"] <= 1.15 * floor["floor_rmse"]
 
 
 def test_warm_up_is_never_named_on_the_hot_tests(udds_calibration, hwfet_calibration):
