@@ -6,6 +6,7 @@ which would then refuse that mutation. This test fails at once instead.
 """
 
 import importlib.util
+import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -15,6 +16,7 @@ def _mutations():
     spec = importlib.util.spec_from_file_location("mutation_check",
                                                   ROOT / "scripts" / "mutation_check.py")
     module = importlib.util.module_from_spec(spec)
+    sys.modules.setdefault("mutation_check", module)  # dataclasses look their module up
     spec.loader.exec_module(module)
     return module.MUTATIONS
 
