@@ -31,3 +31,69 @@ def check_soc(value, option="--initial-soc"):
     """Refuse an SOC option outside [0, 1] (``EmsInputError`` naming the option)."""
     if value is not None and not 0.0 <= value <= 1.0:
         raise EmsInputError(f"must be in [0, 1], got {value}", parameter=option)
+
+
+#: Cycle of a vehicle without a ``default_cycle`` key.
+FALLBACK_CYCLE = "NEDC"
+
+
+def default_cycle(vehicle_source) -> str:
+    """The cycle a command runs when ``--cycle`` is not given: the vehicle's ``default_cycle``.
+
+    A preset or TOML names its own cycle (``han_agv``: ``AGV``), so ``ems
+    simulate --vehicle han_agv`` drives the AGV's cycle, not NEDC, which it
+    cannot follow; without the key, :data:`FALLBACK_CYCLE`.
+    """
+    from ems.presets import vehicle_data
+    return str(vehicle_data(vehicle_source).get("default_cycle", FALLBACK_CYCLE))
+
+
+def parse_set_value(text: str):
+    """A ``--set`` value as a TOML file would give it: a number, true/false, a list or text."""
+    import json
+    try:
+        return json.loads(text)
+    except ValueError:
+        return text
+
+
+def vehicle_changes(vehicle, items, option: str = "--set"):
+    """``vehicle`` with ``--set section.field=value`` items applied (:func:`ems.presets.with_changes`).
+
+    Each value passes the checks a vehicle file's value would (type, finite,
+    range); an unknown section or field is refused with the valid names.
+
+    Returns
+    -------
+    (Vehicle, dict)
+        The changed vehicle and the changes by dotted name (for the JSON inputs).
+    """
+    if not items:
+        return vehicle, {}
+    from dataclasses import fields, is_dataclass
+
+    from ems.presets import with_changes
+    changes = {}
+    for item in items:
+        name, sep, text = item.partition("=")
+        name, text = name.strip(), text.strip()
+        if not sep or "." not in name or not text:
+            raise EmsInputError(f"expected section.field=value (battery.capacity_ah=160), got "
+                                f"{item!r}", parameter=option)
+        if name in changes:
+            raise EmsInputError(f"'{name}' is set twice; set each field once", parameter=option)
+        obj, path = vehicle, []
+        for part in name.split(".")[:-1]:
+            present = [f.name for f in fields(obj) if is_dataclass(getattr(obj, f.name))]
+            if part not in present:
+                where = ".".join(path) or "this vehicle"
+                raise EmsInputError(f"'{name}': {where} has no section '{part}'; sections: "
+                                    f"{', '.join(present)}", parameter=option)
+            obj, path = getattr(obj, part), path + [part]
+        field = name.rsplit(".", 1)[1]
+        valid = [f.name for f in fields(obj) if not is_dataclass(getattr(obj, f.name))]
+        if field not in valid:
+            raise EmsInputError(f"'{name}': no field '{field}' in {'.'.join(path)}; fields: "
+                                f"{', '.join(valid)}", parameter=option)
+        changes[name] = parse_set_value(text)
+    return with_changes(vehicle, **changes), changes

@@ -45,10 +45,14 @@ TWO_STATE_GAP_MAX_STEPS = 4000
 DEFAULT_STRATEGIES = ("thermostatic", "soc_band", "power_follower", "ecms", "aecms",
                       "fixed_power", "microcab", "load_follower", "mpc", "mpc_causal", "mpc_qp")
 
+#: Registry-like names of the two bound rows (their ``label`` says more).
+DP_BOUND = "dp_bound"
+CONVEX_BOUND = "convex_bound"
+
 COLUMNS = (
     ("vehicle", "vehicle", "{}"),
     ("cycle", "cycle", "{}"),
-    ("strategy", "strategy", "{}"),
+    ("label", "strategy", "{}"),
     ("consumption", "fuel", "{:.3f}"),
     ("unit", "unit", "{}"),
     ("final_soc", "final SOC [-]", "{:.4f}"),
@@ -62,11 +66,28 @@ COLUMNS = (
 )
 
 
-#: Columns of the CSV file: the consumption figures named with their unit.
-FILE_COLUMNS = ("vehicle", "cycle", "strategy", "fuel_l_per_100km", "h2_g_per_km", "final_soc",
+#: Columns of the CSV and Parquet files (tidy: ``strategy`` is the registry name, or
+#: ``dp_bound`` / ``convex_bound``; ``label`` the table's text; each setting its own column;
+#: consumption figures named with their unit; a missing number is empty, never ``-``).
+FILE_COLUMNS = ("vehicle", "cycle", "strategy", "label", "equivalence_factor", "penalty_gain",
+                "dp_grid", "fuel_l_per_100km", "h2_g_per_km", "final_soc",
                 "fuel_corrected_l_per_100km", "h2_corrected_g_per_km", "apu_on_fraction",
                 "apu_starts", "dp_at_final_soc_l_per_100km", "dp_at_final_soc_h2_g_per_km",
                 "gap_percent", "grid_error_percent", "wall_time_s", "status")
+
+
+def _is_bound(row) -> bool:
+    return row.get("strategy") in (DP_BOUND, CONVEX_BOUND)
+
+
+
+def _vehicle(name, changes=None):
+    """The preset or TOML ``name`` with ``changes`` (``section.field`` -> value) applied."""
+    from ems.presets import load_vehicle, with_changes
+    vehicle = load_vehicle(name)
+    return with_changes(vehicle, **changes) if changes else vehicle
+
+
 def _warm_up(strategies):
     """Compile (or load) the loops once, so that wall times exclude JIT warm-up."""
     from ems.cycles import DriveCycle
@@ -93,14 +114,19 @@ def table_rows(rows) -> list[dict]:
         r = dict(r)
         if r.get("gap_percent") is not None:
             band = r.get("grid_error_percent")
-            r["gap_text"] = (f"{r['gap_percent']:+.1f}" if band is None or r["strategy"]
-                             .startswith("DP bound") else gap_text(r["gap_percent"], band))
+            r["gap_text"] = (f"{r['gap_percent']:+.1f}" if band is None or
+                             r.get("strategy") == DP_BOUND else gap_text(r["gap_percent"], band))
         out.append(r)
     return out
 
 
-def run_pair(vehicle_name, cycle_name, strategies, initial_soc=None, nx=None, nu=None):
-    """All rows of one (vehicle, cycle): strategies, then the DP bound."""
+def run_pair(vehicle_name, cycle_name, strategies, initial_soc=None, nx=None, nu=None,
+             vehicle_changes=None):
+    """All rows of one (vehicle, cycle): strategies, then the DP bound.
+
+    ``vehicle_changes``: ``{"section.field": value}`` applied to the vehicle
+    (:func:`ems.presets.with_changes`, ``ems bench --set``).
+    """
     from ems import cycles
     from ems.dp import solve, solve_general
     from ems.dp.gap import DEFAULT_NU, DEFAULT_NX, GAP_TOLERANCE, grid_error_percent
@@ -112,13 +138,13 @@ def run_pair(vehicle_name, cycle_name, strategies, initial_soc=None, nx=None, nu
 
     nx = DEFAULT_NX if nx is None else nx
     nu = DEFAULT_NU if nu is None else nu
-    vehicle = load_vehicle(vehicle_name)
+    vehicle = _vehicle(vehicle_name, vehicle_changes)
     cycle = cycles.load(cycle_name)
     base = {"vehicle": vehicle.name, "cycle": cycle.name}
     plant = build_plant(vehicle, cycle)
     if plant.demand.infeasible.any():
-        return [{**base, "strategy": "-", "status": "infeasible: "
-                 + plant.demand.first_infeasible()}]
+        return [{**base, "strategy": None, "label": "(the vehicle cannot follow the cycle)",
+                 "status": "infeasible: " + plant.demand.first_infeasible()}]
     soc0 = vehicle.initial_soc if initial_soc is None else initial_soc
     dp_ok = vehicle.kind == "series" and vehicle.battery.level == "rint"
     # Otherwise (Thevenin battery, step-up bypass): the two-state DP, SOC x RC voltage.
@@ -164,13 +190,13 @@ def run_pair(vehicle_name, cycle_name, strategies, initial_soc=None, nx=None, nu
             t0 = time.perf_counter()
             result = run(plant, get_strategy(name, **params), soc0)
         except EmsInputError as exc:
-            rows.append({**base, "strategy": name, "status": f"error: {exc}"})
+            rows.append({**base, "strategy": name, "label": name, "status": f"error: {exc}"})
             continue
         wall = time.perf_counter() - t0
         k = result.kpis
         value, unit = consumption(vehicle, k)
         label = name + (f" (s={params['equivalence_factor']:.3f})" if params else "")
-        row = {**base, "strategy": label,
+        row = {**base, "strategy": name, "label": label, **params,
                "consumption": value, "unit": unit, "final_soc": k["final_soc"],
                "consumption_corrected": value + soc_correction(vehicle, k, plant=plant),
                "apu_on_fraction": k["apu_on_fraction"], "apu_starts": k["apu_starts"],
@@ -206,7 +232,8 @@ def run_pair(vehicle_name, cycle_name, strategies, initial_soc=None, nx=None, nu
             value, unit = consumption(vehicle, k)
             grid = "x".join(str(g) for g in dp.grid)
             label = f"DP bound ({grid})" if dp_ok else f"DP bound, SOC x RC voltage ({grid})"
-            rows.append({**base, "strategy": label, "consumption": value,
+            rows.append({**base, "strategy": DP_BOUND, "label": label, "dp_grid": grid,
+                         "consumption": value,
                          "unit": unit, "final_soc": k["final_soc"],
                          "consumption_corrected": value + soc_correction(vehicle, k, plant=plant),
                          "apu_on_fraction": k["apu_on_fraction"],
@@ -214,10 +241,12 @@ def run_pair(vehicle_name, cycle_name, strategies, initial_soc=None, nx=None, nu
                          "gap_percent": 0.0, "wall_time_s": time.perf_counter() - t0,
                          "status": "ok", "_soc": dp.result.soc.tolist()})
         except EmsInputError as exc:
-            rows.append({**base, "strategy": "DP bound", "status": f"error: {exc}"})
+            rows.append({**base, "strategy": DP_BOUND, "label": "DP bound",
+                         "status": f"error: {exc}"})
     rows.append(_convex_row(base, vehicle, plant, soc0, rows))
     if not (dp_ok or two_state):
-        rows.append({**base, "strategy": "DP bound", "status": "not computed: the DP needs an "
+        rows.append({**base, "strategy": DP_BOUND, "label": "DP bound",
+                     "status": "not computed: the DP needs an "
                      "APU and an internal-resistance or Thevenin battery; this vehicle's "
                      f"battery is '{vehicle.battery.level}'"})
     return rows
@@ -230,16 +259,19 @@ def _convex_row(base, vehicle, plant, soc0, rows):
     try:
         sol = solve_convex(vehicle, None, plant=plant, initial_soc=soc0)
     except EmsInputError as exc:
-        return {**base, "strategy": "convex bound", "status": f"error: {exc}"}
+        return {**base, "strategy": CONVEX_BOUND, "label": "convex bound",
+                "status": f"error: {exc}"}
     km = plant.demand.distance_m / 1000.0
     value, unit = consumption(vehicle, fuel_kpis(vehicle, sol.fuel_kg, km))
-    dp = next((r for r in rows if r["strategy"].startswith("DP bound")), None)
+    dp = next((r for r in rows if r.get("strategy") == DP_BOUND and "consumption" in r), None)
     vs_dp = f" {100 * (value / dp['consumption'] - 1):+.1f} % vs DP" if dp else ""
     on = float(np.dot(sol.apu_power_w > 1.0, plant.demand.dt_s) / np.sum(plant.demand.dt_s))
     cert = sol.certificate
-    return {**base, "strategy": "convex bound (hull, R fit)", "consumption": value, "unit": unit,
+    return {**base, "strategy": CONVEX_BOUND, "label": "convex bound (hull, R fit)",
+            "consumption": value, "unit": unit,
             "final_soc": float(sol.soc[-1]), "consumption_corrected": value,
-            "apu_on_fraction": on, "apu_starts": "-",
+            # A relaxed on/off: no start count (missing, not "-").
+            "apu_on_fraction": on, "apu_starts": None,
             "dp_at_final_soc": dp["consumption"] if dp else None,
             "wall_time_s": time.perf_counter() - t0,
             # Not a strategy: no gap column (it is below the DP by construction).
@@ -259,15 +291,14 @@ def _compile_dp_kernels():
         pass
 
 
-def _check_matrix(pairs, nx, nu, max_memory_bytes):
+def _check_matrix(pairs, nx, nu, max_memory_bytes, vehicle_changes=None):
     """Every vehicle, cycle and grid checked before the first pair runs."""
     from ems import cycles
     from ems.dp.gap import DEFAULT_NU, DEFAULT_NX, needs_two_states
     from ems.dp.solver import check_grid
-    from ems.presets import load_vehicle
     soc_only = 0
     for v, c in pairs:
-        vehicle = load_vehicle(v)
+        vehicle = _vehicle(v, vehicle_changes)
         cycle = cycles.load(c)
         if vehicle.kind == "series" and vehicle.battery.level == "rint":
             soc_only += 1
@@ -283,7 +314,7 @@ def _check_matrix(pairs, nx, nu, max_memory_bytes):
 
 def run_benchmark(matrix=None, strategies=DEFAULT_STRATEGIES, *, initial_soc=None, jobs=1,
                   nx=None, nu=None, progress=True, out=None, resume=False,
-                  max_memory_bytes=None):
+                  max_memory_bytes=None, vehicle_changes=None):
     """Rows of the benchmark, in a fixed order (reproducible whatever ``jobs`` is).
 
     Parameters
@@ -296,6 +327,11 @@ def run_benchmark(matrix=None, strategies=DEFAULT_STRATEGIES, *, initial_soc=Non
         Skip the pairs already in ``out/rows.jsonl`` (same inputs only).
     max_memory_bytes : float, optional
         DP grid memory limit (default :data:`ems.limits.DP_MEMORY_BYTES`).
+    vehicle_changes : dict, optional
+        ``{"section.field": value}`` for every vehicle (``ems bench --set``).
+    progress : bool
+        A line on stderr as each pair starts (one process) and ends, with the
+        elapsed time and an ETA.
     """
     from ems.runlog import RowLog, run_in_pool
     from ems.strategies import REGISTRY
@@ -307,12 +343,15 @@ def run_benchmark(matrix=None, strategies=DEFAULT_STRATEGIES, *, initial_soc=Non
     if int(jobs) < 1:
         raise EmsInputError(f"jobs must be >= 1, got {jobs}", parameter="--jobs")
     pairs = [(v, c) for v, cs in matrix.items() for c in cs]
-    _check_matrix(pairs, nx, nu, max_memory_bytes)
+    changes = dict(vehicle_changes or {})
+    _check_matrix(pairs, nx, nu, max_memory_bytes, changes)
     log = None
     if out is not None:
-        log = RowLog(out, "bench", {"pairs": pairs, "strategies": list(strategies),
-                                    "initial_soc": initial_soc, "nx": nx, "nu": nu},
-                     resume=resume)
+        inputs = {"pairs": pairs, "strategies": list(strategies), "initial_soc": initial_soc,
+                  "nx": nx, "nu": nu}
+        if changes:  # only when given: a run without --set resumes an older log
+            inputs["vehicle_changes"] = changes
+        log = RowLog(out, "bench", inputs, resume=resume)
     key = (lambda i: f"{pairs[i][0]}|{pairs[i][1]}")
     results = [None] * len(pairs)
     if log is not None:
@@ -323,17 +362,15 @@ def run_benchmark(matrix=None, strategies=DEFAULT_STRATEGIES, *, initial_soc=Non
             print(f"resuming: {sum(r is not None for r in results)} of {len(pairs)} pairs "
                   f"kept from {log.path}", file=sys.stderr)
     todo = [i for i in range(len(pairs)) if results[i] is None]
-    done = len(pairs) - len(todo)
+    from ems.progress import Progress
+    counter = Progress(len(pairs), "pairs", done=len(pairs) - len(todo), enabled=progress)
 
     def finish(i, rows):
-        nonlocal done
         results[i] = rows
         if log is not None:
             log.add(key(i), rows)
-        done += 1
-        if progress:
-            v, c = pairs[i]
-            print(f"[{done}/{len(pairs)}] {v} on {c}", file=sys.stderr, flush=True)
+        v, c = pairs[i]
+        counter.advance(f"{v} on {c}")
 
     try:
         if jobs > 1 and len(todo) > 1:
@@ -342,11 +379,12 @@ def run_benchmark(matrix=None, strategies=DEFAULT_STRATEGIES, *, initial_soc=Non
             # (numba issue #10128, a segfault); afterwards they only load them.
             with ProcessPoolExecutor(max_workers=1, mp_context=pool_context()) as pool:
                 pool.submit(_compile_dp_kernels).result()
-            run_in_pool(run_pair, [(*pair, strategies, initial_soc, nx, nu) for pair in pairs],
-                        todo, jobs, finish)
+            run_in_pool(run_pair, [(*pair, strategies, initial_soc, nx, nu, changes)
+                                   for pair in pairs], todo, jobs, finish)
         else:
             for i in todo:
-                finish(i, run_pair(*pairs[i], strategies, initial_soc, nx, nu))
+                counter.start(f"{pairs[i][0]} on {pairs[i][1]}")
+                finish(i, run_pair(*pairs[i], strategies, initial_soc, nx, nu, changes))
     except BaseException:  # Ctrl-C or a crash: say where the finished pairs are
         if log is not None:
             log.interrupted(len(pairs), "(vehicle, cycle) pairs")
@@ -356,22 +394,30 @@ def run_benchmark(matrix=None, strategies=DEFAULT_STRATEGIES, *, initial_soc=Non
     return [row for rows in results for row in rows]
 
 
-def write_outputs(rows, folder) -> list[Path]:
-    """CSV, JSON, Markdown and plots of the benchmark into ``folder``, each written atomically.
+def write_outputs(rows, folder, *, dpi=None, vehicle_changes=None) -> list[Path]:
+    """CSV, JSON, Parquet, Markdown and plots of the benchmark into ``folder``, atomically.
 
     Existing files are announced before they are replaced; the folder's
     ``manifest.json`` lists this run's files (and ``rows.jsonl``, the rows
     as they finished), so a file from an earlier run can never pass for one
-    of this run's.
+    of this run's. ``results.parquet`` (the CSV's columns, typed) is written
+    when pyarrow is installed; ``results.md`` is a Markdown pipe table.
+
+    Parameters
+    ----------
+    dpi : int, optional
+        Resolution of the plots (default :data:`ems.plotting.DEFAULT_DPI`).
+    vehicle_changes : dict, optional
+        The ``--set`` changes the rows were run with (the SOC plot re-runs them).
     """
     from ems import io_safety
-    from ems.tables import format_table
+    from ems.tables import format_markdown_table
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     public = [{k: v for k, v in r.items() if not k.startswith("_")} for r in rows]
     named = [unit_named(r) for r in rows]
     io_safety.announce_overwrite([folder / n for n in ("results.csv", "results.json",
-                                                        "results.md")])
+                                                        "results.parquet", "results.md")])
     out = []
     with io_safety.atomic_path(folder / "results.csv") as tmp:
         with tmp.open("w", newline="") as fh:
@@ -381,53 +427,81 @@ def write_outputs(rows, folder) -> list[Path]:
     out.append(folder / "results.csv")
     io_safety.atomic_write_text(folder / "results.json", io_safety.dumps(named))
     out.append(folder / "results.json")
+    parquet = _write_parquet(named, folder / "results.parquet")
+    if parquet:
+        out.append(parquet)
     md = ["# ems benchmark", "", "Consumption in the unit column; SOC-corrected: the fuel that "
           "restores the initial SOC at the APU's best efficiency is added; gap: against the DP "
           "bound re-solved at the strategy's own final SOC, with the DP's grid-error band "
-          "(a gap inside it cannot be told from zero).", "", "```",
-          format_table(table_rows(public), COLUMNS), "```", ""]
+          "(a gap inside it cannot be told from zero).", "",
+          format_markdown_table(table_rows(public), COLUMNS), ""]
     io_safety.atomic_write_text(folder / "results.md", "\n".join(md))
     out.append(folder / "results.md")
-    out += _plots(rows, folder)
+    out += _plots(rows, folder, dpi=dpi, vehicle_changes=vehicle_changes)
     io_safety.complete_manifest(folder, out, command="bench")
     return out
 
 
-def _plots(rows, folder):
+def _write_parquet(named_rows, path):
+    """The CSV's columns as a typed Parquet table (missing numbers null); None without pyarrow."""
+    try:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+    except ImportError:
+        return None
     from ems import io_safety
-    from ems.plotting import plot_gap_to_dp, plot_soc_traces, save_figure
+    safe = io_safety.json_safe(named_rows)
+    columns = {}
+    for name in FILE_COLUMNS:
+        values = [r.get(name) for r in safe]
+        numbers = [v for v in values if v is not None]
+        if numbers and all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                           for v in numbers):
+            # int and float mixed (apu_starts of a DP row is an int, a gap a float): float64.
+            kind = pa.int64() if all(isinstance(v, int) for v in numbers) else pa.float64()
+            columns[name] = pa.array(values, type=kind)
+        else:
+            columns[name] = pa.array([None if v is None else str(v) for v in values],
+                                     type=pa.string())
+    with io_safety.atomic_path(path) as tmp:
+        pq.write_table(pa.table(columns), tmp)
+    return Path(path)
+
+
+def _plots(rows, folder, dpi=None, vehicle_changes=None):
+    from ems import io_safety
+    from ems.plotting import DEFAULT_DPI, plot_gap_to_dp, plot_soc_traces, save_figure
+    dpi = DEFAULT_DPI if dpi is None else dpi
     paths = []
-    gaps = [r for r in rows if r.get("gap_percent") is not None and not
-            r["strategy"].startswith(("DP", "convex"))]
+    gaps = [r for r in rows if r.get("gap_percent") is not None and not _is_bound(r)]
     if gaps:
         io_safety.announce_overwrite([folder / "gap_to_dp.png"])
-        paths.append(save_figure(plot_gap_to_dp(rows), folder / "gap_to_dp.png"))
+        paths.append(save_figure(plot_gap_to_dp(rows), folder / "gap_to_dp.png", dpi=dpi))
     dp_rows = [r for r in rows if "_soc" in r]
     if dp_rows:
         first = dp_rows[0]
         from ems import cycles as cyc_lib
         from ems.powertrains import build_plant
-        from ems.presets import load_vehicle
         from ems.simulate import run
         from ems.strategies import get_strategy
-        vehicle = load_vehicle(first["vehicle"])
+        from ems.strategies.parameters import declared
+        from ems.strategies import REGISTRY
+        vehicle = _vehicle(first["vehicle"], vehicle_changes)
         cycle = cyc_lib.load(first["cycle"])
         plant = build_plant(vehicle, cycle)
         traces = [("DP optimum", cycle.time_s, first["_soc"])]
         for r in rows:
             if (r["vehicle"], r["cycle"]) == (first["vehicle"], first["cycle"]) and \
                     r.get("status", "").startswith("ok") and \
-                    not r["strategy"].startswith(("DP", "convex")):
-                name = r["strategy"].split(" ")[0]
-                params = {}
-                if "(s=" in r["strategy"]:
-                    params["equivalence_factor"] = float(r["strategy"].split("s=")[1][:-1])
-                    if name == "ecms":
-                        params["penalty_gain"] = 0.0
+                    not _is_bound(r):
+                name = r["strategy"]
+                # The settings the row ran with are its own columns (tidy rows).
+                known = {p.name for p in declared(REGISTRY[name])}
+                params = {k: r[k] for k in known if r.get(k) is not None}
                 res = run(plant, get_strategy(name, **params), vehicle.initial_soc)
                 traces.append((name, res.time_s, res.soc))
         fig = plot_soc_traces(traces, title=f"{first['vehicle']} on {first['cycle']}")
         name = folder / f"soc_{first['vehicle']}_{first['cycle']}.png"
         io_safety.announce_overwrite([name])
-        paths.append(save_figure(fig, name))
+        paths.append(save_figure(fig, name, dpi=dpi))
     return paths

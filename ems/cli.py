@@ -1,8 +1,15 @@
 """The ``ems`` command line.
 
 Every command has ``--help``; every command that computes something prints a
-table, or with ``--json`` the same fields as JSON (field names carry units;
-never NaN or Infinity: ``null`` with a ``*_null_reason`` beside it).
+table, or with ``--json`` the same fields as JSON in one envelope,
+``{"ems_version", "schema", "command", "inputs", "results"}`` (docs/cli.md;
+field names carry units; never NaN or Infinity: ``null`` with a
+``*_null_reason`` beside it).
+
+Start-up is kept short (``ems --help`` and ``--version`` import neither
+numpy nor the commands): each command's options are added only when that
+command runs (:data:`COMMANDS`), and every command imports what it needs
+inside its function.
 
 :func:`main` is the one error boundary. Every failure ends with a one-line
 message and a documented exit status, never a traceback (``--debug`` shows
@@ -24,9 +31,14 @@ from typing import Sequence
 
 from ems import io_safety
 from ems.errors import (EXIT_ENVIRONMENT, EXIT_INPUT, EXIT_INTERRUPTED, EmsInputError)
-from ems.arguments import check_soc, strategy_params
-from ems.kpis import unit_named
-from ems.tables import format_table
+from ems.arguments import check_soc, default_cycle, strategy_params, vehicle_changes
+from ems.tables import decimals_for, format_table
+
+
+def unit_named(row):
+    """:func:`ems.kpis.unit_named` (imported when called: ems.kpis needs numpy)."""
+    from ems.kpis import unit_named as named
+    return named(row)
 
 # Table columns: (JSON field, header with unit, format).
 CYCLE_COLUMNS = (
@@ -38,26 +50,61 @@ CYCLE_COLUMNS = (
 )
 
 
-def _emit(args, rows, columns, payload=None):
+def _command_name(args) -> str:
+    action = getattr(args, "action", None)
+    return f"{args.command} {action}" if action else args.command
+
+
+def _print_json(args, results, **resolved):
+    """The command's results in the one ``--json`` envelope (docs/cli.md)."""
+    print(io_safety.dumps_envelope(_command_name(args), io_safety.cli_inputs(args, **resolved),
+                                   results))
+
+
+def _emit(args, rows, columns):
     if args.json:
-        print(io_safety.dumps(payload if payload is not None else rows))
+        _print_json(args, rows)
     else:
         print(format_table(rows, columns))
 
 
+#: Resolution of plots the CLI writes when --dpi is not given [dots per inch]
+#: (ems.plotting.DEFAULT_DPI, repeated so that the parser does not import matplotlib).
+DEFAULT_DPI = 150
+
+
+def _check_dpi(args):
+    dpi = getattr(args, "dpi", None)
+    if dpi is not None and not 10 <= dpi <= 2400:
+        raise EmsInputError(f"must be 10 to 2400 dots per inch, got {dpi}", parameter="--dpi")
+    return DEFAULT_DPI if dpi is None else dpi
+
+
 def _plot_path(args):
-    """``--plot``, checked (format, folder) before computing; ``x`` becomes ``x.png``."""
+    """``--plot``, checked (format, folder, --dpi) before computing; ``x`` becomes ``x.png``."""
+    _check_dpi(args)
     if getattr(args, "plot", None) is None:
         return None
     return io_safety.check_output_file(args.plot, "--plot", suffixes=io_safety.PLOT_SUFFIXES,
                                        default_suffix=".png")
 
 
-def _write_plot(figure, path):
-    """Save a returned Figure to the checked ``--plot`` path (atomically, overwrite announced)."""
+def _write_plot(figure, path, args):
+    """Save a returned Figure to the checked ``--plot`` path at ``--dpi`` (atomically)."""
     from ems.plotting import save_figure
     io_safety.announce_overwrite([path])
-    return save_figure(figure, path)
+    return save_figure(figure, path, dpi=_check_dpi(args))
+
+
+def _vehicle_and_cycle(args):
+    """The vehicle with ``--set`` applied, and the cycle (default: the vehicle's own).
+
+    Returns (vehicle, cycle name, resolved inputs for the JSON envelope).
+    """
+    from ems.presets import load_vehicle
+    cycle = args.cycle if args.cycle is not None else default_cycle(args.vehicle)
+    vehicle, changes = vehicle_changes(load_vehicle(args.vehicle), getattr(args, "set", None))
+    return vehicle, cycle, {"cycle": cycle, "set": changes or None}
 
 
 # ----------------------------------------------------------------- commands
@@ -75,10 +122,10 @@ def cmd_cycles(args) -> int:
         info["phases"] = [{"phase": p, "start_s": a, "end_s": b} for p, a, b in cycle.phases()]
         if plot:
             from ems.plotting import plot_cycle
-            _write_plot(plot_cycle(cycle), plot)
+            _write_plot(plot_cycle(cycle), plot, args)
             info["plot"] = str(plot)
         if args.json:
-            print(io_safety.dumps(info))
+            _print_json(args, info)
         else:
             print(format_table([info], CYCLE_COLUMNS))
             for key, value in cycle.provenance.items():
@@ -123,8 +170,10 @@ def cmd_simulate(args) -> int:
                 else None)
     plot = _plot_path(args)
     _check_soc(args.initial_soc)
-    result, wall = timed_simulate(args.vehicle, args.cycle, args.strategy,
+    vehicle, cycle, resolved = _vehicle_and_cycle(args)
+    result, wall = timed_simulate(vehicle, cycle, args.strategy,
                                   initial_soc=args.initial_soc, **_strategy_params(args))
+    resolved["strategy"] = result.strategy
     row = {"vehicle": result.vehicle, "cycle": result.cycle, "strategy": result.strategy,
            **dict(result.kpis), "wall_time_s": wall}
     if csv_path:
@@ -134,9 +183,9 @@ def cmd_simulate(args) -> int:
             write_timeseries_csv(result, tmp)
     if plot:
         from ems.plotting import plot_result
-        _write_plot(plot_result(result), plot)
+        _write_plot(plot_result(result), plot, args)
     if args.json:
-        print(io_safety.dumps(row))
+        _print_json(args, row, **resolved)
     else:
         print(format_table([row], [c for c in KPI_COLUMNS if row.get(c[0]) is not None]))
         if not result.feasible:
@@ -201,7 +250,7 @@ def cmd_dp(args) -> int:
     plot = _plot_path(args)
     _check_soc(args.initial_soc)
     final_soc = _final_soc_arg(args.final_soc)
-    vehicle = load_vehicle(args.vehicle)
+    vehicle, cycle, resolved = _vehicle_and_cycle(args)
     two_state = needs_two_states(vehicle)
     memory = _max_memory(args)
     if args.convergence:
@@ -214,10 +263,22 @@ def cmd_dp(args) -> int:
             if value is not None:
                 raise EmsInputError(f"--convergence runs its own grids and plots nothing; "
                                     f"drop {flag}", parameter=flag)
-        conv = grid_convergence(vehicle, args.cycle, final_soc=final_soc,
-                                initial_soc=args.initial_soc)
+        from ems.progress import Progress
+        counter = None
+
+        def level(i, n, nx, nu):
+            # Before each grid (the finest take longest): a line as each one starts.
+            nonlocal counter
+            counter = counter or Progress(n, "grids", enabled=not args.json)
+            if i:
+                counter.advance()
+            counter.start(f"grid {nx} x {nu}")
+        conv = grid_convergence(vehicle, cycle, final_soc=final_soc,
+                                initial_soc=args.initial_soc, progress=level)
+        if counter is not None:
+            counter.advance()
         if args.json:
-            print(io_safety.dumps(conv))
+            _print_json(args, conv, **resolved)
         else:
             print(format_table([{**r, "error_percent": 100 * r["error_vs_extrapolated"]}
                                 for r in conv["rows"]],
@@ -237,7 +298,7 @@ def cmd_dp(args) -> int:
         get_strategy(args.compare)  # an unknown name fails before the solve
     start = None if args.start_cost_g is None else args.start_cost_g / 1000.0
     extra = {} if memory is None else {"max_memory_bytes": memory}
-    sol = solve_bound(vehicle, args.cycle, nx=args.nx, nu=args.nu, final_soc=final_soc,
+    sol = solve_bound(vehicle, cycle, nx=args.nx, nu=args.nu, final_soc=final_soc,
                       initial_soc=args.initial_soc, start_cost_kg=start, **extra)
     band = grid_error_percent(two_state, sol.grid[0], sol.grid[-1])
     k = sol.kpis
@@ -250,7 +311,7 @@ def cmd_dp(args) -> int:
     rows_gap = []
     if args.compare:
         from ems.simulate import simulate
-        run = simulate(vehicle, args.cycle, args.compare, initial_soc=args.initial_soc)
+        run = simulate(vehicle, cycle, args.compare, initial_soc=args.initial_soc)
         unit = "fuel_l_per_100km" if "fuel_l_per_100km" in k else "h2_g_per_km"
         dp_kg = fuel_kg(sol.result)
         unequal = {"comparison": f"{args.compare} vs this bound (final SOC differs)",
@@ -269,7 +330,7 @@ def cmd_dp(args) -> int:
             payload["gap_unavailable"] = (f"{args.compare} cannot follow the cycle: "
                                           f"{run.kpis['first_infeasible']}")
         else:
-            fair, fair_dp = gap_to_optimum(vehicle, args.cycle, args.compare, nx=args.nx,
+            fair, fair_dp = gap_to_optimum(vehicle, cycle, args.compare, nx=args.nx,
                                            nu=args.nu, initial_soc=args.initial_soc,
                                            return_solution=True)
             rows_gap.append({"comparison": f"{args.compare} vs DP at its final SOC",
@@ -291,12 +352,12 @@ def cmd_dp(args) -> int:
             from ems.plotting import plot_dp_comparison
             optimum = fair_dp.result if run.feasible else sol.result
             label = "DP at equal final SOC" if run.feasible else "DP (final SOC differs)"
-            _write_plot(plot_dp_comparison(optimum, run, optimal_label=label), plot)
+            _write_plot(plot_dp_comparison(optimum, run, optimal_label=label), plot, args)
     elif plot:
         from ems.plotting import plot_result
-        _write_plot(plot_result(sol.result), plot)
+        _write_plot(plot_result(sol.result), plot, args)
     if args.json:
-        print(io_safety.dumps(payload))
+        _print_json(args, payload, **resolved)
     else:
         print(format_table([row], [c for c in DP_COLUMNS if row.get(c[0]) is not None]))
         if rows_gap:
@@ -330,6 +391,7 @@ def cmd_bench(args) -> int:
 
     _check_jobs(args.jobs)
     _check_soc(args.initial_soc)
+    dpi = _check_dpi(args)
     out = io_safety.check_output_dir(args.out, "--out")
     if args.vehicles or args.cycles:
         vehicles = _names(args.vehicles, "--vehicles") if args.vehicles else \
@@ -341,19 +403,34 @@ def cmd_bench(args) -> int:
             elif v in bench.DEFAULT_MATRIX:
                 matrix[v] = bench.DEFAULT_MATRIX[v]
             else:
-                raise EmsInputError(f"no default cycles for vehicle '{v}'; give --cycles",
-                                    parameter="--cycles")
+                # Not a seed vehicle: its own default_cycle, if its file names one.
+                from ems.presets import vehicle_data
+                own = vehicle_data(v).get("default_cycle")
+                if own is None:
+                    raise EmsInputError(f"no default cycle for vehicle '{v}' (no "
+                                        "default_cycle in its file); give --cycles",
+                                        parameter="--cycles")
+                matrix[v] = (own,)
     else:
         matrix = None
+    changes = {}
+    if args.set:
+        # Checked on the first vehicle here (a bad name fails at once); run_pair applies
+        # them to every vehicle, and the matrix check refuses a section one lacks.
+        from ems.presets import load_vehicle
+        first = next(iter(matrix or bench.DEFAULT_MATRIX))
+        changes = vehicle_changes(load_vehicle(first), args.set)[1]
     strategies = tuple(_names(args.strategies, "--strategies")) if args.strategies else \
         bench.DEFAULT_STRATEGIES
     t0 = time.perf_counter()
     rows = bench.run_benchmark(matrix, strategies, initial_soc=args.initial_soc, jobs=args.jobs,
                                nx=args.nx, nu=args.nu, progress=not args.json, out=out,
-                               resume=args.resume, max_memory_bytes=_max_memory(args))
-    files = bench.write_outputs(rows, out)
+                               resume=args.resume, max_memory_bytes=_max_memory(args),
+                               vehicle_changes=changes)
+    files = bench.write_outputs(rows, out, dpi=dpi, vehicle_changes=changes)
     if args.json:
-        print(io_safety.dumps([unit_named(r) for r in rows]))
+        _print_json(args, [unit_named(r) for r in rows], set=changes or None,
+                    files=[str(f) for f in files])
     else:
         public = [{k: v for k, v in r.items() if not k.startswith("_")} for r in rows]
         print(format_table(bench.table_rows(public), bench.COLUMNS))
@@ -378,6 +455,7 @@ def cmd_sweep(args) -> int:
     if len(given) > 1:
         raise EmsInputError(f"{' and '.join(given)} exclude each other: run locally, on a "
                             "local Dask cluster or on a scheduler", parameter=given[0])
+    dpi = _check_dpi(args)
     max_runs = limits.SWEEP_RUNS if args.max_runs is None else args.max_runs
     if max_runs < 1:
         raise EmsInputError(f"must be >= 1, got {max_runs}", parameter="--max-runs")
@@ -391,22 +469,47 @@ def cmd_sweep(args) -> int:
                            progress=not args.json, out=out, resume=args.resume,
                            max_runs=max_runs)
     wall = time.perf_counter() - t0
-    files = sweep.write_sweep(rows, out, params, args.objective)
+    files = sweep.write_sweep(rows, out, params, args.objective, dpi=dpi)
     best = sweep.best_row(rows, params, args.objective)
+    unit = next((r["unit"] for r in rows if r.get("unit")), None)
     if args.json:
-        print(io_safety.dumps({"rows": [unit_named(r) for r in rows], "best": best,
-                               "wall_time_s": wall}))
+        from ems.kpis import unit_suffix
+        # The objective's value named with its unit, as every other consumption field.
+        named_best = None if best is None else {
+            **{n: best[n] for n in params},
+            "objective": args.objective,
+            f"{args.objective}_{unit_suffix(unit)}" if unit else args.objective:
+                best[args.objective]}
+        _print_json(args, {"rows": [unit_named(r) for r in rows], "best": named_best,
+                           "wall_time_s": wall, "files": [str(f) for f in files]})
     else:
-        cols = [(n, n, "{:g}") for n in params] + [
+        from ems.plotting import parameter_label
+        # One number of decimals per parameter column (0.35 beside 0.5067, not 0.506667).
+        places = {n: decimals_for(v) for n, v in params.items()}
+        cols = [(n, parameter_label(n), f"{{:.{places[n]}f}}") for n in params] + [
             ("cycle", "cycle", "{}"), ("consumption", "fuel", "{:.3f}"), ("unit", "unit", "{}"),
             ("final_soc", "final SOC [-]", "{:.4f}"), ("fuel_corrected", "SOC-corr. fuel",
                                                        "{:.3f}"),
-            ("apu_starts", "starts", "{}"), ("feasible", "feasible", "{}")]
+            ("apu_starts", "APU starts", "{}"), ("feasible", "feasible", "{}")]
         print(format_table(rows, cols))
-        print(f"\nbest ({args.objective}, mean over cycles, feasible everywhere): {best}")
+        what = {"fuel_corrected": "SOC-corrected consumption",
+                "consumption": "consumption"}[args.objective]
+        if best is None:
+            print(f"\nbest: none (no parameter set is feasible on every cycle)")
+        else:
+            setting = ", ".join(_value_with_unit(n, best[n], places[n]) for n in params)
+            print(f"\nbest (lowest mean {what} over the cycles, feasible on all): {setting}: "
+                  f"{best[args.objective]:.3f} {unit or ''}".rstrip())
         print(f"{len(rows)} runs in {wall:.1f} s ({len(rows) / max(wall, 1e-9):.0f} runs/s); "
               "written: " + ", ".join(str(f) for f in files))
     return 0
+
+
+def _value_with_unit(name, value, places):
+    """``battery.capacity_ah = 160 Ah``; ``soc_on = 0.35`` (a ``[-]`` unit is not written)."""
+    from ems.plotting import parameter_label
+    unit = parameter_label(name)[len(name):].strip(" []")
+    return f"{name} = {value:.{places}f}" + ("" if unit in ("", "-") else f" {unit}")
 
 
 VEHICLE_COLUMNS = (("name", "vehicle", "{}"), ("kind", "kind", "{}"),
@@ -435,9 +538,9 @@ def cmd_vehicles(args) -> int:
             else:
                 rows.append({"parameter": key, "value": value, "source": sources.get(key, "")})
         if args.json:
-            print(io_safety.dumps({"name": vehicle.name, "kind": vehicle.kind, "parameters": rows,
-                                   "variants": {k: v.get("description", "") for k, v in
-                                                data.get("variants", {}).items()}}))
+            _print_json(args, {"name": vehicle.name, "kind": vehicle.kind, "parameters": rows,
+                               "variants": {k: v.get("description", "") for k, v in
+                                            data.get("variants", {}).items()}})
         else:
             print(f"{vehicle.name} ({vehicle.kind}): {vehicle.description}")
             for variant, text in data.get("variants", {}).items():
@@ -485,7 +588,7 @@ def cmd_strategies(args) -> int:
         info = {"name": args.name, "applies_to": list(getattr(cls, "applies_to", ())),
                 "summary": summary(cls), "parameters": rows, "rules": rules}
         if args.json:
-            print(io_safety.dumps(info))
+            _print_json(args, info)
         else:
             print(f"{args.name} ({', '.join(info['applies_to'])}): {info['summary']}")
             if rows:
@@ -509,7 +612,215 @@ def cmd_strategies(args) -> int:
 
 
 # ------------------------------------------------------------------- parser
-def build_parser() -> argparse.ArgumentParser:
+def _strategy_names() -> str:
+    from ems.strategies import REGISTRY
+    return ", ".join(sorted(REGISTRY))
+
+
+def _add_vehicle_set(p):
+    p.add_argument("--set", action="append", metavar="SECTION.FIELD=VALUE",
+                   help="change a vehicle parameter, checked as in a vehicle file, e.g. --set "
+                        "battery.capacity_ah=160 (repeatable; 'ems vehicles show NAME' lists "
+                        "them)")
+
+
+def _add_dpi(p):
+    p.add_argument("--dpi", type=float, default=None,
+                   help=f"resolution of raster plots [dots per inch] (default {DEFAULT_DPI}); "
+                        "the plot's suffix picks the format (.png, .svg, .pdf, ...)")
+
+
+def _add_cycles(p):
+    p.description = ("Without arguments: list the bundled drive cycles with duration, "
+                     "distance, maximum and mean speed. 'ems cycles show NAME' shows one (a "
+                     "CSV or QSS .mat path works wherever a name does).")
+    p.add_argument("action", nargs="?", choices=["list", "show"], default="list",
+                   help="list (default) or show")
+    p.add_argument("name", nargs="?", help="cycle name, alias (UDC, WLTC, ...) or file path")
+    p.add_argument("--plot", metavar="FILE.png", help="write a plot of speed and gear")
+    _add_dpi(p)
+    p.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    p.set_defaults(func=cmd_cycles)
+
+
+def _add_simulate(p):
+    p.description = ("Quasi-static simulation; prints consumption, final SOC, APU on-time and "
+                     "feasibility.")
+    p.add_argument("--vehicle", default="series_phev",
+                   help="preset name or TOML path (default series_phev)")
+    p.add_argument("--cycle", default=None, help="cycle name or file (default: the vehicle's "
+                   "default_cycle, else NEDC)")
+    p.add_argument("--strategy", default=None,
+                   help=f"strategy: {_strategy_names()} (default: thermostatic for series "
+                        "hybrids, fixed_power for fuel-cell hybrids, battery_only for BEVs)")
+    p.add_argument("--initial-soc", type=float, default=None, help="initial SOC [-]")
+    p.add_argument("--param", action="append", metavar="NAME=VALUE",
+                   help="strategy parameter, e.g. --param power_w=2500 (repeatable; 'ems "
+                        "strategies show NAME' lists them)")
+    _add_vehicle_set(p)
+    p.add_argument("--csv", metavar="FILE", help="write the time series as CSV")
+    p.add_argument("--plot", metavar="FILE.png", help="plot speed, SOC, power split, APU on/off")
+    _add_dpi(p)
+    p.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    p.set_defaults(func=cmd_simulate)
+
+
+def _add_dp(p):
+    p.description = ("Grid dynamic programming over SOC (boundary-line final constraint), "
+                     "forward re-simulation on the true state. --compare STRATEGY adds its "
+                     "gap, both as published comparisons do (whatever final SOC each ends at) "
+                     "and at equal final SOC (DP re-solved at the strategy's).")
+    p.add_argument("--vehicle", default="series_phev", help="preset or TOML (default series_phev)")
+    p.add_argument("--cycle", default=None, help="cycle name or file (default: the vehicle's "
+                   "default_cycle, else NEDC)")
+    p.add_argument("--nx", type=int, default=None, help="SOC grid points (default 1001; "
+                   "SOC-only DP)")
+    p.add_argument("--nu", type=int, default=None, help="APU power levels (default 101; "
+                   "SOC-only DP)")
+    p.add_argument("--max-memory-gb", type=float, default=None,
+                   help="refuse a DP grid estimated above this memory (default 2 GiB)")
+    p.add_argument("--final-soc", default="initial",
+                   help="initial (charge sustaining, default), free, or a number")
+    p.add_argument("--initial-soc", type=float, default=None, help="initial SOC [-]")
+    p.add_argument("--start-cost-g", type=float, default=None,
+                   help="APU start cost [g of fuel]; makes APU on/off a state")
+    p.add_argument("--compare", metavar="STRATEGY",
+                   help=f"gap of a strategy to the optimum: {_strategy_names()}")
+    p.add_argument("--convergence", action="store_true",
+                   help="bound on successively finer grids and its extrapolation")
+    _add_vehicle_set(p)
+    p.add_argument("--plot", metavar="FILE.png", help="optimal SOC and power split (against "
+                   "the --compare strategy's)")
+    _add_dpi(p)
+    p.add_argument("--json", action="store_true", help="print JSON instead of tables")
+    p.set_defaults(func=cmd_dp)
+
+
+def _add_bench(p):
+    p.description = ("Without arguments: series_phev on NEDC, WLTC 3b, FTP-75, HWFET; "
+                     "microcab_h2ev on 8 x UDC and Artemis urban; han_agv on its AGV cycle; "
+                     "every applicable strategy and the DP bound. Prints a table and writes "
+                     "CSV, JSON, Parquet (with pyarrow), a Markdown table and plots.")
+    p.add_argument("--vehicles", help="comma-separated presets (default: the three seed vehicles)")
+    p.add_argument("--cycles", help="comma-separated cycles for every vehicle (default: each "
+                   "vehicle's own)")
+    p.add_argument("--strategies", help=f"comma-separated strategies (default: all that "
+                   f"apply): {_strategy_names()}")
+    p.add_argument("--initial-soc", type=float, default=None, help="initial SOC [-]")
+    p.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
+    p.add_argument("--nx", type=int, default=None, help="SOC-only DP SOC grid points "
+                   "(default 1001)")
+    p.add_argument("--nu", type=int, default=None, help="SOC-only DP APU power levels "
+                   "(default 101)")
+    p.add_argument("--max-memory-gb", type=float, default=None,
+                   help="refuse a DP grid estimated above this memory (default 2 GiB)")
+    _add_vehicle_set(p)
+    p.add_argument("--out", default="bench-results", help="output folder (default bench-results)")
+    _add_dpi(p)
+    p.add_argument("--resume", action="store_true",
+                   help="keep the (vehicle, cycle) pairs already in OUT/rows.jsonl from an "
+                        "interrupted run with the same inputs, run the rest")
+    p.add_argument("--json", action="store_true", help="print JSON instead of the table")
+    p.set_defaults(func=cmd_bench)
+
+
+def _add_sweep(p):
+    p.description = ("Runs the grid of --param values on each cycle (in parallel), writes a "
+                     "tidy table and a heat map or Pareto plot. Component parameters are "
+                     "written section.field (battery.capacity_ah).")
+    p.add_argument("--vehicle", default="series_phev", help="preset (default series_phev)")
+    p.add_argument("--strategy", default="thermostatic",
+                   help=f"strategy (default thermostatic): {_strategy_names()}")
+    p.add_argument("--param", action="append", metavar="NAME=lo:hi:n",
+                   help="swept parameter, n values from lo to hi, or NAME=a,b,c (repeatable)")
+    p.add_argument("--cycles", default="NEDC", help="comma-separated cycles (default NEDC)")
+    p.add_argument("--objective", default="fuel_corrected",
+                   choices=["fuel_corrected", "consumption"],
+                   help="what the 'best' line and the plot's star minimise, as the mean over "
+                        "the cycles (default fuel_corrected: SOC-corrected consumption)")
+    p.add_argument("--initial-soc", type=float, default=None, help="initial SOC [-]")
+    p.add_argument("--jobs", type=int, default=1, help="local worker processes")
+    p.add_argument("--scheduler", help="Dask scheduler address, tcp://HOST:PORT")
+    p.add_argument("--dask-workers", type=int, help="start a local Dask cluster of N workers")
+    p.add_argument("--out", default="sweep-results", help="output folder")
+    _add_dpi(p)
+    p.add_argument("--resume", action="store_true",
+                   help="keep the batches already in OUT/rows.jsonl from an interrupted run "
+                        "with the same inputs, run the rest")
+    p.add_argument("--max-runs", type=int, default=None,
+                   help="refuse a sweep of more runs (grid points x cycles; default 200000)")
+    p.add_argument("--json", action="store_true", help="print JSON instead of the table")
+    p.set_defaults(func=cmd_sweep)
+
+
+def _add_vehicles(p):
+    p.description = ("Without arguments: list the presets. 'ems vehicles show NAME' prints "
+                     "every parameter with its source.")
+    p.add_argument("action", nargs="?", choices=["list", "show"], default="list")
+    p.add_argument("name", nargs="?", help="preset name or TOML path")
+    p.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    p.set_defaults(func=cmd_vehicles)
+
+
+def _add_strategies(p):
+    p.description = ("Without arguments: list the registered strategies with the powertrains "
+                     "they drive and their parameters. 'ems strategies show NAME' prints each "
+                     "parameter's type, unit, range, default and meaning: what --param "
+                     "accepts.")
+    p.add_argument("action", nargs="?", choices=["list", "show"], default="list")
+    p.add_argument("name", nargs="?", help="strategy name")
+    p.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    p.set_defaults(func=cmd_strategies)
+
+
+def _add_compare_forward(p):
+    from ems.forward.cli import add_compare_forward
+    add_compare_forward(p)
+
+
+def _add_diagnose(p):
+    from ems.diagnosis.cli import add_diagnose
+    add_diagnose(p)
+
+
+def _add_synth(p):
+    from ems.diagnosis.cli import add_synth
+    add_synth(p)
+
+
+#: Every command: its one-line help (shown by ``ems --help``) and the function that adds its
+#: description and options. Only the command that runs gets its options (and imports what
+#: they name), so ``ems --help`` and ``ems --version`` import no command.
+COMMANDS = {
+    "cycles": ("list the bundled drive cycles, or show one", _add_cycles),
+    "simulate": ("simulate one vehicle on one cycle under one strategy", _add_simulate),
+    "dp": ("the cycle-optimal fuel (DP lower bound) and gaps to it", _add_dp),
+    "bench": ("benchmark strategies x cycles x vehicles against the DP bound (the main job)",
+              _add_bench),
+    "sweep": ("tuning and sizing sweeps over strategy and component parameters", _add_sweep),
+    "vehicles": ("list the vehicle presets, or show one with sources", _add_vehicles),
+    "strategies": ("list the strategies, or show one's parameters", _add_strategies),
+    "compare-forward": ("quasi-static against forward-dynamic, difference by cause",
+                        _add_compare_forward),
+    "diagnose": ("compare a measured run with the model, name the cause, extend the model",
+                 _add_diagnose),
+    "synth": ("write synthetic measured data with a hidden effect", _add_synth),
+}
+
+
+def _requested_command(argv) -> str | None:
+    """The sub-command named on the line (the first word that is not an option)."""
+    for word in argv:
+        if not word.startswith("-"):
+            return word
+    return None
+
+
+def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
+    """The ``ems`` parser; with ``argv``, only the command it names gets its options.
+
+    Without ``argv`` every command is complete (for tests and documentation).
+    """
     parser = argparse.ArgumentParser(
         prog="ems",
         description="Energy management of hybrid and fuel-cell vehicles: drive cycles, "
@@ -522,137 +833,12 @@ def build_parser() -> argparse.ArgumentParser:
                         help="let vehicle TOMLs and measured-data headers name files outside "
                              "their own folder (anywhere on the line)")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-
-    p = sub.add_parser("cycles", help="list the bundled drive cycles, or show one",
-                       description="Without arguments: list the bundled drive cycles with "
-                                   "duration, distance, maximum and mean speed. "
-                                   "'ems cycles show NAME' shows one (a CSV or QSS .mat path "
-                                   "works wherever a name does).")
-    p.add_argument("action", nargs="?", choices=["list", "show"], default="list",
-                   help="list (default) or show")
-    p.add_argument("name", nargs="?", help="cycle name, alias (UDC, WLTC, ...) or file path")
-    p.add_argument("--plot", metavar="FILE.png", help="write a plot of speed and gear")
-    p.add_argument("--json", action="store_true", help="print JSON instead of a table")
-    p.set_defaults(func=cmd_cycles)
-
-    p = sub.add_parser("simulate", help="simulate one vehicle on one cycle under one strategy",
-                       description="Quasi-static simulation; prints consumption, final SOC, APU "
-                                   "on-time and feasibility.")
-    p.add_argument("--vehicle", default="series_phev",
-                   help="preset name or TOML path (default series_phev)")
-    p.add_argument("--cycle", default="NEDC", help="cycle name or file (default NEDC)")
-    p.add_argument("--strategy", default=None,
-                   help="strategy name (default: thermostatic for series hybrids, fixed_power "
-                        "for fuel-cell hybrids, battery_only for BEVs)")
-    p.add_argument("--initial-soc", type=float, default=None, help="initial SOC [-]")
-    p.add_argument("--param", action="append", metavar="NAME=VALUE",
-                   help="strategy parameter, e.g. --param power_w=2500 (repeatable)")
-    p.add_argument("--csv", metavar="FILE", help="write the time series as CSV")
-    p.add_argument("--plot", metavar="FILE.png", help="plot speed, SOC, power split, APU on/off")
-    p.add_argument("--json", action="store_true", help="print JSON instead of a table")
-    p.set_defaults(func=cmd_simulate)
-
-    p = sub.add_parser("dp", help="the cycle-optimal fuel (DP lower bound) and gaps to it",
-                       description="Grid dynamic programming over SOC (boundary-line final "
-                                   "constraint), forward re-simulation on the true state. "
-                                   "--compare STRATEGY adds its gap, both as published "
-                                   "comparisons do (whatever final SOC each ends at) and at "
-                                   "equal final SOC (DP re-solved at the strategy's).")
-    p.add_argument("--vehicle", default="series_phev", help="preset or TOML (default series_phev)")
-    p.add_argument("--cycle", default="NEDC", help="cycle name or file (default NEDC)")
-    p.add_argument("--nx", type=int, default=None, help="SOC grid points (default 1001; "
-                   "SOC-only DP)")
-    p.add_argument("--nu", type=int, default=None, help="APU power levels (default 101; "
-                   "SOC-only DP)")
-    p.add_argument("--max-memory-gb", type=float, default=None,
-                   help="refuse a DP grid estimated above this memory (default 2 GiB)")
-    p.add_argument("--final-soc", default="initial",
-                   help="initial (charge sustaining, default), free, or a number")
-    p.add_argument("--initial-soc", type=float, default=None, help="initial SOC [-]")
-    p.add_argument("--start-cost-g", type=float, default=None,
-                   help="APU start cost [g of fuel]; makes APU on/off a state")
-    p.add_argument("--compare", metavar="STRATEGY", help="gap of a strategy to the optimum")
-    p.add_argument("--convergence", action="store_true",
-                   help="bound on successively finer grids and its extrapolation")
-    p.add_argument("--plot", metavar="FILE.png", help="optimal SOC and power split (against "
-                   "the --compare strategy's)")
-    p.add_argument("--json", action="store_true", help="print JSON instead of tables")
-    p.set_defaults(func=cmd_dp)
-
-    p = sub.add_parser("bench", help="benchmark strategies x cycles x vehicles against the DP "
-                       "bound (the main job)",
-                       description="Without arguments: series_phev on NEDC, WLTC 3b, FTP-75, "
-                                   "HWFET; microcab_h2ev on 8 x UDC and Artemis urban; han_agv on "
-                                   "its AGV cycle; every applicable strategy and the DP bound. "
-                                   "Prints a table and writes CSV, JSON, Markdown and plots.")
-    p.add_argument("--vehicles", help="comma-separated presets (default: the three seed vehicles)")
-    p.add_argument("--cycles", help="comma-separated cycles for every vehicle (default: each "
-                   "vehicle's own)")
-    p.add_argument("--strategies", help="comma-separated strategies (default: all registered "
-                   "ones that apply)")
-    p.add_argument("--initial-soc", type=float, default=None, help="initial SOC [-]")
-    p.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
-    p.add_argument("--nx", type=int, default=None, help="SOC-only DP SOC grid points "
-                   "(default 1001)")
-    p.add_argument("--nu", type=int, default=None, help="SOC-only DP APU power levels "
-                   "(default 101)")
-    p.add_argument("--max-memory-gb", type=float, default=None,
-                   help="refuse a DP grid estimated above this memory (default 2 GiB)")
-    p.add_argument("--out", default="bench-results", help="output folder (default bench-results)")
-    p.add_argument("--resume", action="store_true",
-                   help="keep the (vehicle, cycle) pairs already in OUT/rows.jsonl from an "
-                        "interrupted run with the same inputs, run the rest")
-    p.add_argument("--json", action="store_true", help="print JSON instead of the table")
-    p.set_defaults(func=cmd_bench)
-
-    p = sub.add_parser("sweep", help="tuning and sizing sweeps over strategy and component "
-                       "parameters", description="Runs the grid of --param values on each "
-                       "cycle (in parallel), writes a tidy table and a heat map or Pareto plot. "
-                       "Component parameters are written section.field (battery.capacity_ah).")
-    p.add_argument("--vehicle", default="series_phev", help="preset (default series_phev)")
-    p.add_argument("--strategy", default="thermostatic", help="strategy (default thermostatic)")
-    p.add_argument("--param", action="append", metavar="NAME=lo:hi:n",
-                   help="swept parameter, n values from lo to hi, or NAME=a,b,c (repeatable)")
-    p.add_argument("--cycles", default="NEDC", help="comma-separated cycles (default NEDC)")
-    p.add_argument("--objective", default="fuel_corrected",
-                   choices=["fuel_corrected", "consumption"], help="what --best minimises")
-    p.add_argument("--initial-soc", type=float, default=None, help="initial SOC [-]")
-    p.add_argument("--jobs", type=int, default=1, help="local worker processes")
-    p.add_argument("--scheduler", help="Dask scheduler address, tcp://HOST:PORT")
-    p.add_argument("--dask-workers", type=int, help="start a local Dask cluster of N workers")
-    p.add_argument("--out", default="sweep-results", help="output folder")
-    p.add_argument("--resume", action="store_true",
-                   help="keep the batches already in OUT/rows.jsonl from an interrupted run "
-                        "with the same inputs, run the rest")
-    p.add_argument("--max-runs", type=int, default=None,
-                   help="refuse a sweep of more runs (grid points x cycles; default 200000)")
-    p.add_argument("--json", action="store_true", help="print JSON instead of the table")
-    p.set_defaults(func=cmd_sweep)
-
-    p = sub.add_parser("vehicles", help="list the vehicle presets, or show one with sources",
-                       description="Without arguments: list the presets. 'ems vehicles show "
-                                   "NAME' prints every parameter with its source.")
-    p.add_argument("action", nargs="?", choices=["list", "show"], default="list")
-    p.add_argument("name", nargs="?", help="preset name or TOML path")
-    p.add_argument("--json", action="store_true", help="print JSON instead of a table")
-    p.set_defaults(func=cmd_vehicles)
-
-    p = sub.add_parser("strategies", help="list the strategies, or show one's parameters",
-                       description="Without arguments: list the registered strategies with "
-                                   "the powertrains they drive and their parameters. 'ems "
-                                   "strategies show NAME' prints each parameter's type, unit, "
-                                   "range, default and meaning: what --param accepts.")
-    p.add_argument("action", nargs="?", choices=["list", "show"], default="list")
-    p.add_argument("name", nargs="?", help="strategy name")
-    p.add_argument("--json", action="store_true", help="print JSON instead of a table")
-    p.set_defaults(func=cmd_strategies)
-    from ems.forward.cli import add_commands as add_forward_commands
-    add_forward_commands(sub)
-    from ems.diagnosis.cli import add_commands as add_diagnosis_commands
-    add_diagnosis_commands(sub)
+    wanted = None if argv is None else _requested_command(argv)
+    for name, (summary, add) in COMMANDS.items():
+        p = sub.add_parser(name, help=summary)
+        if argv is None or name == wanted:
+            add(p)
     return parser
-
-
 
 
 def _one_line(text: str) -> str:
@@ -694,7 +880,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         from ems.presets import ALLOW_MAP_PATHS_ENV
         os.environ[ALLOW_MAP_PATHS_ENV] = "1"  # worker processes inherit it
     argv = [a for a in argv if a not in ("--debug", "--allow-map-paths")]
-    parser = build_parser()
+    parser = build_parser(argv)
     try:
         args = parser.parse_args(argv)
     except KeyboardInterrupt:

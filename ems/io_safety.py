@@ -11,7 +11,9 @@ One place for everything a command writes:
 * :func:`write_manifest` records a run's inputs, version, time and files, so
   a stale file from an earlier run can never pass for this run's own;
 * :func:`json_safe` / :func:`dumps` replace NaN and infinities (not valid
-  JSON) by ``null`` with a reason beside them.
+  JSON) by ``null`` with a reason beside them;
+* :func:`envelope` / :func:`dumps_envelope` wrap every command's ``--json``
+  output in one documented shape (docs/cli.md, "JSON output").
 """
 
 from __future__ import annotations
@@ -27,8 +29,13 @@ from pathlib import Path
 
 from ems.errors import EmsInputError
 
-#: Plot formats matplotlib writes without extra packages.
-PLOT_SUFFIXES = (".png", ".pdf", ".svg", ".jpg", ".jpeg")
+#: Plot formats matplotlib writes without LaTeX (its ``get_supported_filetypes()`` less
+#: ``.pgf``), fixed here so that a path is checked before matplotlib is imported.
+PLOT_SUFFIXES = (".png", ".pdf", ".svg", ".svgz", ".eps", ".ps", ".jpg", ".jpeg", ".tif",
+                 ".tiff", ".webp", ".gif")
+#: Version of the ``--json`` envelope (docs/cli.md); raised when a top-level key changes
+#: meaning or goes away (new keys inside ``results`` do not raise it).
+JSON_SCHEMA = "ems-cli/1"
 #: Manifest file of a run folder.
 MANIFEST = "manifest.json"
 
@@ -182,6 +189,47 @@ def dumps(payload, **kwargs) -> str:
     """``json.dumps`` that never writes NaN or Infinity (see :func:`json_safe`)."""
     kwargs.setdefault("indent", 2)
     return json.dumps(json_safe(payload), allow_nan=False, default=_default, **kwargs)
+
+
+def envelope(command: str, inputs: dict, results) -> dict:
+    """The one ``--json`` shape of every ``ems`` command (docs/cli.md, "JSON output").
+
+    Parameters
+    ----------
+    command : str
+        The sub-command (``"bench"``, ``"cycles show"``, ...).
+    inputs : dict
+        The arguments as the command used them (defaults resolved).
+    results
+        What the command computed: a list of rows for the commands that
+        print one table, an object otherwise.
+
+    Returns
+    -------
+    dict
+        ``{"ems_version", "schema", "command", "inputs", "results"}``.
+    """
+    from ems import __version__
+    return {"ems_version": __version__, "schema": JSON_SCHEMA, "command": command,
+            "inputs": inputs, "results": results}
+
+
+def cli_inputs(args, **resolved) -> dict:
+    """An argparse namespace as the envelope's ``inputs`` (its own keys, values resolved).
+
+    ``func``, ``command`` and ``json`` are the machinery's, not inputs;
+    ``resolved`` replaces defaults the command filled in (the cycle that
+    followed the vehicle, the strategy chosen for its kind).
+    """
+    out = {k.replace("-", "_"): v for k, v in vars(args).items()
+           if k not in ("func", "command", "json")}
+    out.update(resolved)
+    return out
+
+
+def dumps_envelope(command: str, inputs: dict, results) -> str:
+    """:func:`dumps` of :func:`envelope`."""
+    return dumps(envelope(command, inputs, results))
 
 
 def _default(obj):

@@ -425,8 +425,11 @@ def _objective_label(rows, objective):
     return f"{name} [{unit}]" if unit else name
 
 
-def _param_label(name):
-    # Parameter names carry their unit as a suffix (battery.capacity_ah, soc_on).
+def parameter_label(name):
+    """``"battery.capacity_ah"`` -> ``"battery.capacity_ah [Ah]"``; no unit suffix: ``[-]``.
+
+    Parameter names carry their unit as a suffix (battery.capacity_ah, soc_on).
+    """
     units = {"_ah": "Ah", "_kg": "kg", "_w": "W", "_v": "V", "_s": "s", "_m": "m", "_m2": "m²",
              "_ohm": "Ω", "_j": "J", "_rad_s": "rad/s", "_mps": "m/s", "_pa": "Pa"}
     for suffix in sorted(units, key=len, reverse=True):
@@ -507,8 +510,8 @@ def _sweep_heatmap(rows, params, objective, label, ax):
         i, j = np.unravel_index(np.nanargmin(grid), grid.shape)
         handles.append(ax.scatter([xs[j]], [ys[i]], marker="*", s=160, color="w",
                                   edgecolor="k", label="best (feasible on every cycle)"))
-    ax.set_xlabel(_param_label(a))
-    ax.set_ylabel(_param_label(b))
+    ax.set_xlabel(parameter_label(a))
+    ax.set_ylabel(parameter_label(b))
     ax.set_xlim(ex[0], ex[-1])
     ax.set_ylim(ey[0], ey[-1])
     n_cycles = len({r["cycle"] for r in rows})
@@ -539,7 +542,7 @@ def _sweep_lines(rows, name, objective, label, ax):
         keys, values, _ = sweep_grid(rows, {name: None}, objective)
         ax.plot([k[0] for k in keys], [values[k] for k in keys], "ks--", ms=4, lw=1.4,
                 label="mean over cycles (feasible on all)")
-    ax.set_xlabel(_param_label(name))
+    ax.set_xlabel(parameter_label(name))
     ax.set_ylabel(label)
     ax.legend(fontsize=8)
     return fig

@@ -63,7 +63,9 @@ ANY = (lambda v: None)
 SCHEMA = {
     "": {"name": (STR, True, ANY), "kind": (STR, True, lambda v: None if v in KINDS else
                                               f"must be one of {', '.join(KINDS)}"),
-         "description": (STR, False, ANY), "initial_soc": (NUM, False, FRACTION)},
+         "description": (STR, False, ANY), "initial_soc": (NUM, False, FRACTION),
+         # The cycle the CLI runs when none is given (ems.arguments.default_cycle).
+         "default_cycle": (STR, False, ANY)},
     "body": {"mass_kg": (NUM, True, POSITIVE), "drag_coefficient": (NUM, True, NONNEG),
              "frontal_area_m2": (NUM, True, POSITIVE),
              "rolling_resistance_coefficient": (NUM, True, NONNEG),

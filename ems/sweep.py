@@ -258,17 +258,18 @@ def run_sweep(vehicle, strategy, params: dict, cycles, *, initial_soc=None, jobs
             print(f"resuming: {kept} of {len(batches)} batches kept from {log.path}",
                   file=sys.stderr)
     todo = [i for i in range(len(batches)) if results[i] is None]
-    count = len(batches) - len(todo)
+    from ems.progress import Progress
+    sizes = [len(b[4]) for b in batches]
+    # Counted in runs (a batch is up to BATCH of them), a line at most every 2 s.
+    counter = Progress(sum(sizes), "runs", done=sum(sizes[i] for i in range(len(batches))
+                                                    if results[i] is not None),
+                       enabled=progress, min_interval_s=2.0)
 
     def finish(i, rows):
-        nonlocal count
         results[i] = rows
         if log is not None:
             log.add(str(i), rows)
-        count += 1
-        if progress:
-            print(f"\r[{count}/{len(batches)} batches of up to {BATCH} runs]",
-                  end="", file=sys.stderr, flush=True)
+        counter.advance(count=sizes[i])
 
     try:
         if scheduler or dask_workers:
@@ -282,8 +283,6 @@ def run_sweep(vehicle, strategy, params: dict, cycles, *, initial_soc=None, jobs
         if log is not None:
             log.interrupted(len(batches), "batches")
         raise
-    if progress:
-        print(file=sys.stderr)
     if log is not None:
         log.close("rows complete; tables and plots not written yet")
     return [row for rows in results for row in rows]
@@ -320,11 +319,12 @@ def _run_dask(batches, todo, finish, scheduler, dask_workers):
             cluster.close()
 
 
-def write_sweep(rows, folder, params, objective="fuel_corrected") -> list[Path]:
+def write_sweep(rows, folder, params, objective="fuel_corrected", *, dpi=None) -> list[Path]:
     """Tidy CSV (and Parquet when pyarrow is installed), heat map or Pareto plot.
 
     Each file is written atomically, replacing an existing one is announced,
-    and the folder's ``manifest.json`` lists this run's files.
+    and the folder's ``manifest.json`` lists this run's files. ``dpi``: the
+    plot's resolution (default :data:`ems.plotting.DEFAULT_DPI`).
     """
     import csv
     from ems import io_safety
@@ -333,7 +333,8 @@ def write_sweep(rows, folder, params, objective="fuel_corrected") -> list[Path]:
     named = io_safety.json_safe([unit_named(r) for r in rows])
     keys = list(dict.fromkeys(k for r in named for k in r))
     io_safety.announce_overwrite([folder / n for n in ("sweep.csv", "sweep.parquet",
-                                                        "heatmap.png", "pareto.png")])
+                                                        "heatmap.png", "objective.png",
+                                                        "pareto.png")])
     out = [folder / "sweep.csv"]
     with io_safety.atomic_path(out[0]) as tmp:
         with tmp.open("w", newline="") as fh:
@@ -348,11 +349,12 @@ def write_sweep(rows, folder, params, objective="fuel_corrected") -> list[Path]:
         out.append(folder / "sweep.parquet")
     except ImportError:
         pass
-    from ems.plotting import plot_sweep, save_figure
+    from ems.plotting import DEFAULT_DPI, plot_sweep, save_figure
     # 2 parameters: heat map; 1: objective against the parameter per cycle; more: vs APU starts.
     name = {2: "heatmap.png", 1: "objective.png"}.get(len(params), "pareto.png")
     if rows:
-        out.append(save_figure(plot_sweep(rows, params, objective), folder / name))
+        out.append(save_figure(plot_sweep(rows, params, objective), folder / name,
+                               dpi=DEFAULT_DPI if dpi is None else dpi))
     io_safety.complete_manifest(folder, out, command="sweep")
     return out
 

@@ -76,7 +76,22 @@ def cmd_diagnose(args) -> int:
     from ems.diagnosis.conventional import replay_model
     models = [replay_model(vehicle, d, initial_soc=args.initial_soc) for d in runs]
     model = models[0] if len(models) == 1 else MultiRunModel(models)
-    diag = diagnose(model, candidates=candidates, max_effects=args.max_effects)
+    from ems.progress import Progress
+    counter = None
+
+    def fitting(name, i, n):
+        # Each candidate's fit takes seconds: a line as each starts, one when all are done.
+        nonlocal counter
+        counter = counter or Progress(n, "candidates", enabled=not args.json)
+        if i:
+            counter.advance()
+        if name is not None:
+            counter.start(f"fitting {name}")
+        elif args.max_effects > 1 and not args.json:
+            print("diagnose: single fits done; searching a second effect ...", file=sys.stderr,
+                  flush=True)
+    diag = diagnose(model, candidates=candidates, max_effects=args.max_effects,
+                    progress=fitting)
     summary = _write_report_atomically(write_report, diag, report_dir, source)
     if len(models) > 1 or held_out:
         val_models = [replay_model(vehicle, d, initial_soc=args.initial_soc) for d in held_out]
@@ -89,7 +104,8 @@ def cmd_diagnose(args) -> int:
                            + validation_rows(val_models, diag.calibrated_knobs, fitted=False))
         _add_runs_to_report(report_dir, summary)
     if args.json:
-        print(io_safety.dumps(summary))
+        print(io_safety.dumps_envelope("diagnose", io_safety.cli_inputs(args, vehicle=source),
+                                       summary))
         return 0
     rows = [{"rank": i, "candidate": r["candidate"],
              "parameters": ", ".join(f"{k}={v:.4g}" for k, v in r["parameters"].items()) or "-",
@@ -303,20 +319,31 @@ def cmd_synth(args) -> int:
            "generator": args.generator, "infeasible_steps": run.infeasible_steps,
            "infeasible_reason": run.infeasible_reason}
     if args.json:
-        print(io_safety.dumps(row))
+        print(io_safety.dumps_envelope("synth", io_safety.cli_inputs(args), row))
     else:
         print(format_table([row], SYNTH_COLUMNS))
     return 0
 
 
+HELP_DIAGNOSE = "compare a measured run with the model, name the cause, extend the model"
+HELP_SYNTH = "write synthetic measured data with a hidden effect"
+
+
 def add_commands(sub) -> None:
-    """Register ``diagnose`` and ``synth`` on the ``ems`` subparsers."""
-    p = sub.add_parser(
-        "diagnose", help="compare a measured run with the model, name the cause, extend the model",
-        description="Replays a measured CSV (docs/measured-data.md) through the model, fits "
-                    "every applicable candidate effect (docs/diagnosis.md), ranks them on "
-                    "held-out time blocks and by BIC, and writes report.md, report.json, "
-                    "plots and the extended vehicle TOML to --report.")
+    """Register ``diagnose`` and ``synth`` on the ``ems`` subparsers.
+
+    ``ems.cli`` adds them lazily with :func:`add_diagnose` and :func:`add_synth`.
+    """
+    add_diagnose(sub.add_parser("diagnose", help=HELP_DIAGNOSE))
+    add_synth(sub.add_parser("synth", help=HELP_SYNTH))
+
+
+def add_diagnose(p) -> None:
+    """Description and options of ``diagnose`` on its parser ``p``."""
+    p.description = ("Replays a measured CSV (docs/measured-data.md) through the model, fits "
+                     "every applicable candidate effect (docs/diagnosis.md), ranks them on "
+                     "held-out time blocks and by BIC, and writes report.md, report.json, "
+                     "plots and the extended vehicle TOML to --report.")
     p.add_argument("--measured", required=True, nargs="+", metavar="FILE",
                    help="measured-data CSV, ANL D3 test file or mapped logger CSV; several: one "
                         "vehicle calibrated on all (shared parameters, per-run initial states)")
@@ -341,12 +368,13 @@ def add_commands(sub) -> None:
     p.add_argument("--json", action="store_true", help="print the report JSON")
     p.set_defaults(func=cmd_diagnose)
 
-    p = sub.add_parser(
-        "synth", help="write synthetic measured data with a hidden effect",
-        description="Simulates the vehicle at a finer step with the effect's dynamics, adds "
-                    "sensor noise, quantisation and sample-time jitter, and writes a measured-"
-                    "data CSV. Effects: the candidate names of 'ems diagnose' with parameters, "
-                    "e.g. --effect battery_rc:r1=0.016,c1=25000.")
+
+def add_synth(p) -> None:
+    """Description and options of ``synth`` on its parser ``p``."""
+    p.description = ("Simulates the vehicle at a finer step with the effect's dynamics, adds "
+                     "sensor noise, quantisation and sample-time jitter, and writes a measured-"
+                     "data CSV. Effects: the candidate names of 'ems diagnose' with parameters, "
+                     "e.g. --effect battery_rc:r1=0.016,c1=25000.")
     p.add_argument("--vehicle", default="han_agv", help="preset or TOML (default han_agv)")
     p.add_argument("--cycle", default="AGV", help="cycle name or file (default AGV)")
     p.add_argument("--effect", action="append", metavar="NAME:p=v,...",

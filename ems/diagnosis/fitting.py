@@ -362,8 +362,13 @@ def parsimonious_order(fits: list) -> list:
 
 
 def diagnose(model: ReplayModel, *, candidates=None, max_effects: int = 2, n_blocks: int = 10,
-             max_nfev: int = 60, single_start: bool = False) -> Diagnosis:
-    """Fit every applicable candidate, rank on held-out blocks, select up to ``max_effects``."""
+             max_nfev: int = 60, single_start: bool = False, progress=None) -> Diagnosis:
+    """Fit every applicable candidate, rank on held-out blocks, select up to ``max_effects``.
+
+    ``progress(name, i, n)``, if given, is called before each of the ``n``
+    candidates' fits (``ems diagnose`` prints it); ``name`` is None once the
+    single fits are done (the second-effect search follows).
+    """
     import ems.diagnosis.outcome as outcome
     from ems.diagnosis.data_checks import blocking_issues
     t0 = time.perf_counter()
@@ -378,7 +383,9 @@ def diagnose(model: ReplayModel, *, candidates=None, max_effects: int = 2, n_blo
         diag.seconds = time.perf_counter() - t0
         return diag
     ranking, skipped = [], {}
-    for name in names:
+    for i, name in enumerate(names):
+        if progress is not None:
+            progress(name, i, len(names))
         cand = CANDIDATES[name]
         why = cand.applies(model)
         if why:
@@ -386,6 +393,8 @@ def diagnose(model: ReplayModel, *, candidates=None, max_effects: int = 2, n_blo
             continue
         ranking.append(fit_candidates(objective, [cand], max_nfev=max_nfev,
                                       single_start=single_start))
+    if progress is not None:
+        progress(None, len(names), len(names))
     ranking = parsimonious_order(ranking)
     diag = Diagnosis(model, objective, nominal, ranking, skipped)
     if ranking and is_significant(nominal, ranking[0]):

@@ -123,7 +123,7 @@ def gap_to_optimum(vehicle, cycle, strategy, *, nx=None, nu=None, initial_soc=No
 
 def grid_convergence(vehicle, cycle, *, grids=((251, 26), (501, 51), (1001, 101),
                                                (2001, 201), (4001, 401)), final_soc="initial",
-                     initial_soc=None) -> dict:
+                     initial_soc=None, progress=None) -> dict:
     """The bound on successively finer grids, and its Richardson extrapolation.
 
     Both spacings (SOC and APU power) are halved at each level, since both
@@ -131,10 +131,13 @@ def grid_convergence(vehicle, cycle, *, grids=((251, 26), (501, 51), (1001, 101)
     bound follow from the last three levels. Each level uses ``solve``'s
     automatic SOC band (the same band at every level: it comes from the same
     coarse pilot). Returns the rows (nx, nu, bound_kg, forward fuel_kg) and
-    the estimate.
+    the estimate. ``progress(i, n, nx, nu)``, if given, is called before
+    each level's solve (``ems dp --convergence`` prints it).
     """
     rows = []
-    for nx, nu in grids:
+    for i, (nx, nu) in enumerate(grids):
+        if progress is not None:
+            progress(i, len(grids), nx, nu)
         sol = solve(vehicle, cycle, nx=nx, nu=nu, final_soc=final_soc, initial_soc=initial_soc)
         rows.append({"nx": nx, "nu": nu, "bound_kg": sol.bound_kg,
                      "fuel_kg": fuel_kg(sol.result), "final_soc": sol.kpis["final_soc"],

@@ -6,7 +6,7 @@ import math
 
 from ems import io_safety, limits
 from ems.errors import EmsInputError
-from ems.arguments import check_soc, strategy_params
+from ems.arguments import check_soc, default_cycle, strategy_params, vehicle_changes
 from ems.kpis import unit_suffix
 from ems.tables import format_table
 
@@ -63,21 +63,38 @@ def cmd_compare_forward(args) -> int:
         raise EmsInputError(f"must be >= 1, got {max_steps}", parameter="--max-steps")
     dynamics = dynamics_from_names(args.dynamics)
     params = strategy_params(args)
-    cycle = load_cycle(args.cycle)
+    from ems.presets import load_vehicle
+    vehicle, changes = vehicle_changes(load_vehicle(args.vehicle), args.set)
+    cycle_name = args.cycle if args.cycle is not None else default_cycle(args.vehicle)
+    cycle = load_cycle(cycle_name)
     limits.check(cycle.duration_s / args.dt, max_steps,
                  what=f"the forward run ({cycle.duration_s:g} s at {args.dt:g} s)",
                  unit="steps", flag="--max-steps", hint="use a larger --dt")
-    out = compare_forward(args.vehicle, cycle, args.strategy, dt_s=args.dt,
+    from ems.progress import Progress
+    counter = None
+
+    def run_started(label, i, n):
+        # The forward runs take seconds each at a 10 ms step: a line as each one starts.
+        nonlocal counter
+        counter = counter or Progress(n, "runs", enabled=not args.json)
+        if i:
+            counter.advance()
+        counter.start(f"{label} run")
+    out = compare_forward(vehicle, cycle, args.strategy, dt_s=args.dt,
                           driver=DriverParams(perfect=args.driver == "perfect"),
                           dynamics=dynamics, initial_soc=args.initial_soc,
-                          decompose=not args.no_decompose, **params)
+                          decompose=not args.no_decompose, progress=run_started, **params)
+    if counter is not None:
+        counter.advance()
     unit = out["unit"]
     payload = {key: value for key, value in out.items() if key not in ("runs", "shares")}
     payload["runs"] = [_with_units(r, unit) for r in out["runs"]]
     if "shares" in out:
         payload["shares"] = [_with_units(s, unit) for s in out["shares"]]
     if args.json:
-        print(io_safety.dumps(payload))
+        io_safety_inputs = io_safety.cli_inputs(args, cycle=cycle_name, set=changes or None,
+                                                strategy=out["strategy"])
+        print(io_safety.dumps_envelope("compare-forward", io_safety_inputs, payload))
         return 0
     fill = (lambda cols: [(k, h.format(unit=unit), f) for k, h, f in cols])
     print(f"{out['vehicle']} on {out['cycle']}, {out['strategy']}, forward step "
@@ -91,22 +108,33 @@ def cmd_compare_forward(args) -> int:
     return 0
 
 
+HELP = "quasi-static against forward-dynamic, difference by cause"
+
+
 def add_commands(subparsers) -> None:
-    """Register ``compare-forward``."""
-    p = subparsers.add_parser(
-        "compare-forward", help="quasi-static against forward-dynamic, difference by cause",
-        description="Runs the quasi-static loop and the forward-dynamic model (PI driver, "
-                    "vehicle speed as a state, genset ramp and inertia, APU start-up, fuel-cell "
-                    "lag and compressor shutdown, causal supervisor) with the same vehicle, "
-                    "cycle and supervisor; reports consumption, final SOC, APU on-time and "
-                    "speed error side by side, and the difference by cause (each dynamic "
-                    "switched off in turn).")
+    """Register ``compare-forward`` (``ems.cli`` adds it lazily with :func:`add_compare_forward`)."""
+    add_compare_forward(subparsers.add_parser("compare-forward", help=HELP))
+
+
+def add_compare_forward(p) -> None:
+    """Description and options of ``compare-forward`` on its parser ``p``."""
+    p.description = ("Runs the quasi-static loop and the forward-dynamic model (PI driver, "
+                     "vehicle speed as a state, genset ramp and inertia, APU start-up, fuel-cell "
+                     "lag and compressor shutdown, causal supervisor) with the same vehicle, "
+                     "cycle and supervisor; reports consumption, final SOC, APU on-time and "
+                     "speed error side by side, and the difference by cause (each dynamic "
+                     "switched off in turn).")
     p.add_argument("--vehicle", default="series_phev", help="preset or TOML (default series_phev)")
-    p.add_argument("--cycle", default="NEDC", help="cycle name or file (default NEDC)")
-    p.add_argument("--strategy", default=None, help="strategy name (default per powertrain)")
+    p.add_argument("--cycle", default=None, help="cycle name or file (default: the vehicle's "
+                   "default_cycle, else NEDC)")
+    p.add_argument("--strategy", default=None, help="strategy name (default per powertrain; "
+                   "'ems strategies' lists them)")
     p.add_argument("--initial-soc", type=float, default=None, help="initial SOC [-]")
     p.add_argument("--param", action="append", metavar="NAME=VALUE",
                    help="strategy parameter (repeatable)")
+    p.add_argument("--set", action="append", metavar="SECTION.FIELD=VALUE",
+                   help="change a vehicle parameter, checked as in a vehicle file, e.g. --set "
+                        "battery.capacity_ah=160 (repeatable)")
     p.add_argument("--dt", type=float, default=0.01, help="forward fine step [s] (default 0.01)")
     p.add_argument("--driver", default="pi", help="pi (default) or perfect (speed imposed)")
     p.add_argument("--dynamics", default="all",

@@ -57,7 +57,7 @@ def _row(name, vehicle, res, reference_soc):
 
 def compare_forward(vehicle, cycle, strategy=None, *, dt_s=0.01, driver=None, dynamics=None,
                     initial_soc=None, decompose=True, forward_strategy_params=None,
-                    **strategy_params) -> dict:
+                    progress=None, **strategy_params) -> dict:
     """Quasi-static and forward runs side by side, and the difference by cause.
 
     Parameters
@@ -75,6 +75,9 @@ def compare_forward(vehicle, cycle, strategy=None, *, dt_s=0.01, driver=None, dy
     forward_strategy_params : dict, optional
         Different supervisor settings for the forward runs (the seed 003
         forward model used a 95 % threshold against 90 % in its QSS run).
+    progress : callable, optional
+        ``progress(label, i, n)`` before each of the ``n`` runs (``ems
+        compare-forward`` prints it: the forward runs take seconds each).
 
     Returns
     -------
@@ -91,10 +94,22 @@ def compare_forward(vehicle, cycle, strategy=None, *, dt_s=0.01, driver=None, dy
     driver = DriverParams() if driver is None else driver
     dynamics = ForwardDynamics() if dynamics is None else dynamics
     fparams = dict(strategy_params, **(forward_strategy_params or {}))
+    # The dynamics switched on one at a time (those not already at their quasi-static value).
+    switches = [s for s in APPLICABLE[vehicle.kind]
+                if getattr(dynamics, s) != (s == "supervisor_preview")]
+    n_runs = 2 + (1 + (not driver.perfect) + len(switches) if decompose else 0)
+    started = []
+
+    def step(label):
+        if progress is not None:
+            progress(label, len(started), n_runs)
+        started.append(label)
+    step("quasi-static")
     qss = simulate(vehicle, cycle, strategy, initial_soc=initial_soc, **strategy_params)
     soc_ref = float(qss.kpis.get("final_soc", float("nan")))
 
-    def forward(drv, dyn):
+    def forward(drv, dyn, label="forward"):
+        step(label)
         return simulate_forward(vehicle, cycle, strategy, dt_s=dt_s, driver=drv, dynamics=dyn,
                                 initial_soc=initial_soc, store_fine=False, **fparams).result
 
@@ -115,18 +130,16 @@ def compare_forward(vehicle, cycle, strategy=None, *, dt_s=0.01, driver=None, dy
         return _row(name, vehicle, other, soc_ref)
 
     off = ForwardDynamics.off()
-    base = share("time resolution", forward(DriverParams(perfect=True), off))
+    base = share("time resolution", forward(DriverParams(perfect=True), off, "time resolution"))
     shares.append(_delta("time resolution", base, q))
     if not driver.perfect:
-        shares.append(_delta("driver", share("driver", forward(driver, off)), base))
-    for switch in APPLICABLE[vehicle.kind]:
-        if getattr(dynamics, switch) == (switch == "supervisor_preview"):
-            continue  # already at its quasi-static value
+        shares.append(_delta("driver", share("driver", forward(driver, off, "driver")), base))
+    for switch in switches:
         # This dynamic alone on top of the base run (the preview: switched off alone).
         alone = replace(off, **{switch: getattr(dynamics, switch)})
         label = "no look-ahead" if switch == "supervisor_preview" else switch.replace("_", " ")
-        shares.append(_delta(label, share(label, forward(DriverParams(perfect=True), alone)),
-                             base))
+        shares.append(_delta(label, share(label, forward(DriverParams(perfect=True), alone,
+                                                         label)), base))
     named = sum(s["delta"] for s in shares)
     named_c = sum(s["delta_soc_corrected"] for s in shares)
     total = f["consumption"] - q["consumption"]

@@ -1,5 +1,6 @@
 """The strategy benchmark on a small matrix."""
 
+from cli_json import cli_results
 import json
 
 from ems.cli import main
@@ -10,9 +11,9 @@ def test_bench_table_files_and_gaps(tmp_path, capsys):
     assert main(["bench", "--vehicles", "series_phev", "--cycles", "ECE15,EUDC",
                  "--strategies", "thermostatic,ecms", "--nx", "801", "--nu", "61",
                  "--out", str(out), "--json"]) == 0
-    rows = json.loads(capsys.readouterr().out)
-    assert {(r["cycle"], r["strategy"].split(" ")[0]) for r in rows} >= {
-        ("ECE15", "thermostatic"), ("ECE15", "ecms"), ("EUDC", "DP")}
+    rows = cli_results(capsys.readouterr().out)
+    assert {(r["cycle"], r["strategy"]) for r in rows} >= {
+        ("ECE15", "thermostatic"), ("ECE15", "ecms"), ("EUDC", "dp_bound")}
     for name in ("results.csv", "results.json", "results.md", "gap_to_dp.png"):
         assert (out / name).stat().st_size > 100
     for r in rows:
@@ -24,14 +25,14 @@ def test_bench_table_files_and_gaps(tmp_path, capsys):
             assert r["gap_percent"] > -0.5
     assert main(["bench", "--vehicles", "microcab_h2ev", "--cycles", "US06", "--strategies",
                  "ecms", "--out", str(out), "--json"]) == 0
-    rows = json.loads(capsys.readouterr().out)
+    rows = cli_results(capsys.readouterr().out)
     assert rows[0]["status"].startswith("infeasible") and "motor speed" in rows[0]["status"]
     # A fuel-cell hybrid with a Thevenin battery gets the two-state DP row.
     assert main(["bench", "--vehicles", "microcab_h2ev", "--cycles", "ECE15", "--strategies",
                  "load_follower", "--out", str(out), "--json"]) == 0
-    rows = {r["strategy"].split(" ")[0].rstrip(","): r for r in
-            json.loads(capsys.readouterr().out)}
-    assert rows["DP"]["status"] == "ok" and "RC voltage" in rows["DP"]["strategy"]
+    rows = {r["strategy"]: r for r in cli_results(capsys.readouterr().out)}
+    rows["DP"] = rows["dp_bound"]
+    assert rows["DP"]["status"] == "ok" and "RC voltage" in rows["DP"]["label"]
     # The rule ends below the initial SOC: compare with its SOC-corrected figure,
     # and at its own final SOC (a short cycle: re-solved per strategy).
     assert rows["DP"]["h2_g_per_km"] < rows["load_follower"]["h2_corrected_g_per_km"]
@@ -62,8 +63,9 @@ def test_every_default_two_state_cycle_gets_per_strategy_gaps():
 def test_cycles_beyond_the_size_rule_get_the_charge_sustaining_row_only(monkeypatch):
     import ems.bench
     monkeypatch.setattr(ems.bench, "TWO_STATE_GAP_MAX_STEPS", 100)
-    rows = {r["strategy"].split(" ")[0].rstrip(","): r
+    rows = {r["strategy"]: r
             for r in ems.bench.run_pair("microcab_h2ev", "ECE15", ("load_follower",))}
+    rows["DP"] = rows["dp_bound"]
     assert rows["load_follower"].get("gap_percent") is None
     assert "no gap" in rows["load_follower"]["status"] and "100 steps" in \
         rows["load_follower"]["status"]
@@ -85,7 +87,8 @@ def test_workers_start_after_a_parallel_kernel_ran_in_this_process():
     assert pool_context().get_start_method() == "spawn"
     rows = run_benchmark({"series_phev": ("ECE15",)}, ("thermostatic",), jobs=2, nx=101, nu=11,
                          progress=False)
-    assert [r["strategy"] for r in rows][:2] == ["thermostatic", "DP bound (101x11)"]
+    assert [r["strategy"] for r in rows][:2] == ["thermostatic", "dp_bound"]
+    assert rows[1]["label"] == "DP bound (101x11)" and rows[1]["dp_grid"] == "101x11"
     assert all(r["status"].startswith("ok") for r in rows[:2])
 
 

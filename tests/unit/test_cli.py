@@ -1,3 +1,4 @@
+from cli_json import cli_results
 import json
 
 import numpy as np
@@ -11,7 +12,7 @@ def test_cycles_list_table_and_json(capsys):
     table = capsys.readouterr().out
     assert "distance [km]" in table and "NEDC" in table
     assert main(["cycles", "--json"]) == 0
-    rows = json.loads(capsys.readouterr().out)
+    rows = cli_results(capsys.readouterr().out)
     nedc = next(r for r in rows if r["name"] == "NEDC")
     assert nedc["duration_s"] == 1180.0 and "distance_km" in nedc
 
@@ -20,7 +21,7 @@ def test_cycles_show_plot_and_user_csv(tmp_path, capsys, monkeypatch):
     figures = captured_figures(monkeypatch)
     png = tmp_path / "nedc.png"
     assert main(["cycles", "show", "NEDC", "--plot", str(png), "--json"]) == 0
-    info = json.loads(capsys.readouterr().out)
+    info = cli_results(capsys.readouterr().out)
     assert png.is_file() and info["plot"] == str(png)
     # NEDC has a gear signal: speed and gear panels; the speed trace is the cycle's, in km/h.
     (fig,) = figures
@@ -35,7 +36,7 @@ def test_cycles_show_plot_and_user_csv(tmp_path, capsys, monkeypatch):
     csv = tmp_path / "mine.csv"
     csv.write_text("time_s,speed_kmh\n0,0\n1,3.6\n2,7.2\n3,3.6\n4,0\n")
     assert main(["cycles", "show", str(csv), "--json"]) == 0
-    assert json.loads(capsys.readouterr().out)["duration_s"] == 4.0
+    assert cli_results(capsys.readouterr().out)["duration_s"] == 4.0
 
 
 def test_user_mistakes_give_one_line_and_status_2(tmp_path, capsys):
@@ -116,7 +117,7 @@ def test_simulate_table_json_csv_and_plot(tmp_path, capsys, monkeypatch):
     table = capsys.readouterr().out
     assert "fuel [L/100km]" in table and "final SOC [-]" in table
     assert main(["simulate", "--json"]) == 0
-    row = json.loads(capsys.readouterr().out)
+    row = cli_results(capsys.readouterr().out)
     assert {"fuel_l_per_100km", "final_soc", "apu_on_time_s", "wall_time_s"} <= set(row)
     lines = csv_path.read_text().splitlines()
     header = next(line for line in lines if not line.startswith("#")).split(",")
@@ -141,7 +142,7 @@ def test_simulate_table_json_csv_and_plot(tmp_path, capsys, monkeypatch):
 def test_simulate_strategy_parameters_and_errors(capsys):
     assert main(["simulate", "--vehicle", "han_agv", "--cycle", "AGV", "--param",
                  "power_w=2500", "--json"]) == 0
-    assert json.loads(capsys.readouterr().out)["strategy"] == "fixed_power"
+    assert cli_results(capsys.readouterr().out)["strategy"] == "fixed_power"
     assert main(["simulate", "--vehicle", "han_agv", "--param", "power_w"]) == 2
     assert "NAME=VALUE" in capsys.readouterr().err
     assert main(["simulate", "--vehicle", "series_phevv"]) == 2
@@ -150,10 +151,10 @@ def test_simulate_strategy_parameters_and_errors(capsys):
 
 def test_vehicles_list_and_show_with_sources(capsys):
     assert main(["vehicles", "--json"]) == 0
-    names = {r["name"] for r in json.loads(capsys.readouterr().out)}
+    names = {r["name"] for r in cli_results(capsys.readouterr().out)}
     assert {"series_phev", "ice_baseline", "microcab_h2ev", "han_agv", "bev"} <= names
     assert main(["vehicles", "show", "series_phev", "--json"]) == 0
-    params = json.loads(capsys.readouterr().out)["parameters"]
+    params = cli_results(capsys.readouterr().out)["parameters"]
     mass = next(p for p in params if p["parameter"] == "body.mass_kg")
     assert mass["value"] == 1500.0 and "seed 003 Table 1" in mass["source"]
 
@@ -172,13 +173,13 @@ def test_a_user_toml_works_wherever_a_preset_name_does(tmp_path, capsys):
     path.write_text(_dump_toml(data))
     assert main(["simulate", "--vehicle", str(path), "--strategy", "battery_only",
                  "--json"]) == 0
-    light = json.loads(capsys.readouterr().out)
+    light = cli_results(capsys.readouterr().out)
     assert main(["simulate", "--vehicle", "series_phev", "--strategy", "battery_only",
                  "--json"]) == 0
-    base = json.loads(capsys.readouterr().out)
+    base = cli_results(capsys.readouterr().out)
     assert light["battery_wh_per_km"] < base["battery_wh_per_km"]
     assert main(["vehicles", "show", str(path), "--json"]) == 0
-    assert json.loads(capsys.readouterr().out)["name"] == "series_phev"
+    assert cli_results(capsys.readouterr().out)["name"] == "series_phev"
 
 
 @pytest.mark.parametrize("argv, message", [

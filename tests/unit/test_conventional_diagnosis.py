@@ -1,5 +1,6 @@
 """Diagnosis of an engine-only vehicle: replay, a hidden engine effect, calibration across runs."""
 
+from cli_json import cli_results
 import json
 
 import numpy as np
@@ -110,7 +111,7 @@ def test_cli_calibrates_on_two_runs_and_validates_on_a_third(tmp_path, capsys):
     assert main(["diagnose", "--measured", str(a), str(b), "--validate", str(c), "--report",
                  str(out), "--candidates", "engine_efficiency,idle_fuel", "--max-effects", "1",
                  "--json"]) == 0
-    summary = json.loads(capsys.readouterr().out)
+    summary = cli_results(capsys.readouterr().out)
     roles = [(r["run"], r["role"]) for r in summary["runs"]]
     assert roles == [("a Test Data.txt", "fitted"), ("b Test Data.txt", "fitted"),
                      ("c Test Data.txt", "validation")]

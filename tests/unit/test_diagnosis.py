@@ -1,5 +1,6 @@
 """Diagnosis pieces: replay, knobs, small dynamics, metrics, fitting, extended TOML, CLI."""
 
+from cli_json import cli_results
 import json
 
 import numpy as np
@@ -185,7 +186,7 @@ def test_cli_synth_and_diagnose(tmp_path, capsys):
     csv = tmp_path / "run.csv"
     assert main(["synth", "--vehicle", "bev", "--cycle", "UDDS", "--effect",
                  "aux_constant:aux_power_w=800", "-o", str(csv), "--json"]) == 0
-    assert json.loads(capsys.readouterr().out)["truth"]["aux_constant"]["aux_power_w"] == 800
+    assert cli_results(capsys.readouterr().out)["truth"]["aux_constant"]["aux_power_w"] == 800
     out = tmp_path / "rep"
     assert main(["diagnose", "--measured", str(csv), "--report", str(out),
                  "--max-effects", "1"]) == 0

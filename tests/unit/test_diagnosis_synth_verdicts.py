@@ -3,6 +3,7 @@
 Issue 13, items 6 and 7.
 """
 
+from cli_json import cli_results
 import json
 
 import numpy as np
@@ -16,7 +17,7 @@ def test_synth_conventional_car(tmp_path, capsys):
     out = tmp_path / "ice.csv"
     assert main(["synth", "--vehicle", "ice_baseline", "--cycle", "UDDS", "--duration-s", "300",
                  "-o", str(out), "--json"]) == 0
-    row = json.loads(capsys.readouterr().out)
+    row = cli_results(capsys.readouterr().out)
     assert row["infeasible_steps"] == 0
     from ems.diagnosis.measured import read_measured
     data = read_measured(out)
@@ -49,7 +50,7 @@ def test_synth_flags_an_infeasible_run_when_allowed(tmp_path, capsys):
     out = tmp_path / "bad.csv"
     assert main(["synth", "--vehicle", "bev", "--cycle", "UDDS", "--initial-soc", "0.06",
                  "--allow-infeasible", "-o", str(out), "--json"]) == 0
-    row = json.loads(capsys.readouterr().out)
+    row = cli_results(capsys.readouterr().out)
     assert row["infeasible_steps"] > 0 and "SOC" in row["infeasible_reason"]
     assert "INFEASIBLE" in out.read_text().splitlines()[7]
 

@@ -1,5 +1,6 @@
 """Forward-dynamic model: consistency with the quasi-static plant, convergence, dynamics."""
 
+from cli_json import cli_results
 import dataclasses
 import json
 
@@ -235,7 +236,7 @@ def test_cli_compare_forward_json(capsys):
     code = main(["compare-forward", "--vehicle", "microcab_h2ev", "--cycle", "ECE15",
                  "--dt", "0.5", "--json"])
     assert code == 0
-    out = json.loads(capsys.readouterr().out)
+    out = cli_results(capsys.readouterr().out)
     assert [r["run"] for r in out["runs"]] == ["qss", "forward"]
     assert "consumption_h2_g_per_km" in out["runs"][0]
     shares = {s["cause"]: s for s in out["shares"]}

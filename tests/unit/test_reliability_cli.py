@@ -8,6 +8,8 @@ refused before any computation, so the table runs in seconds.
 
 from __future__ import annotations
 
+from cli_json import cli_results
+
 import hashlib
 import math
 import os
@@ -579,10 +581,10 @@ def test_json_never_holds_nan(files, capsys, monkeypatch):
 def test_strategies_command_prints_declarations(capsys):
     import json
     assert main(["strategies", "--json"]) == 0
-    rows = json.loads(capsys.readouterr().out)
+    rows = cli_results(capsys.readouterr().out)
     assert {r["name"] for r in rows} == set(REGISTRY)
     assert main(["strategies", "show", "soc_band", "--json"]) == 0
-    info = json.loads(capsys.readouterr().out)
+    info = cli_results(capsys.readouterr().out)
     soc_on = next(p for p in info["parameters"] if p["parameter"] == "soc_on")
     assert soc_on["unit"] == "-" and soc_on["range"] == "[0, 1]" and soc_on["default"] == 0.4
     assert "soc_on < soc_off" in info["rules"]

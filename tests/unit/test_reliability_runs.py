@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from cli_json import cli_results
+
 import json
 import os
 import signal
@@ -80,7 +82,7 @@ def test_sweep_streams_rows_and_resumes(tmp_path, capsys, monkeypatch):
     assert json.loads((out / "manifest.json").read_text())["status"] == "interrupted"
     monkeypatch.setattr(ems.sweep, "run_batch", real)
     assert main([*argv, "--resume"]) == 0
-    data = json.loads(capsys.readouterr().out)
+    data = cli_results(capsys.readouterr().out)
     assert [r["cycle"] for r in data["rows"]] == ["ECE15", "ECE15", "EUDC", "EUDC"]
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["status"] == "complete" and "sweep.csv" in manifest["files"]

@@ -1,5 +1,6 @@
 """Sweeps: grid parsing, component variants, and identical tables locally and on Dask."""
 
+from cli_json import cli_results
 import json
 
 import pytest
@@ -44,7 +45,7 @@ def test_sweep_cli_writes_table_and_heatmap(tmp_path, capsys):
     assert main(["sweep", "--strategy", "soc_band", "--param", "soc_on=0.40:0.44:2",
                  "--param", "soc_off=0.46,0.5", "--cycles", "ECE15", "--out", str(out),
                  "--json"]) == 0
-    data = json.loads(capsys.readouterr().out)
+    data = cli_results(capsys.readouterr().out)
     assert len(data["rows"]) == 4 and set(data["best"]) >= {"soc_on", "soc_off"}
     assert {"fuel_l_per_100km", "fuel_corrected_l_per_100km"} <= set(data["rows"][0])
     assert (out / "sweep.csv").exists() and (out / "heatmap.png").stat().st_size > 5000
