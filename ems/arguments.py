@@ -93,7 +93,10 @@ def vehicle_changes(vehicle, items, option: str = "--set"):
         field = name.rsplit(".", 1)[1]
         valid = [f.name for f in fields(obj) if not is_dataclass(getattr(obj, f.name))]
         if field not in valid:
-            raise EmsInputError(f"'{name}': no field '{field}' in {'.'.join(path)}; fields: "
-                                f"{', '.join(valid)}", parameter=option)
+            import difflib
+            close = difflib.get_close_matches(field, valid, n=1)
+            tip = f"did you mean '{close[0]}'? " if close else ""
+            raise EmsInputError(f"'{name}': no field '{field}' in {'.'.join(path)}; {tip}"
+                                f"fields: {', '.join(valid)}", parameter=option)
         changes[name] = parse_set_value(text)
     return with_changes(vehicle, **changes), changes

@@ -217,12 +217,13 @@ def envelope(command: str, inputs: dict, results) -> dict:
 def cli_inputs(args, **resolved) -> dict:
     """An argparse namespace as the envelope's ``inputs`` (its own keys, values resolved).
 
-    ``func``, ``command`` and ``json`` are the machinery's, not inputs;
+    ``func``, ``command``, ``json``, ``debug`` and ``allow_map_paths`` are the
+    machinery's, not inputs;
     ``resolved`` replaces defaults the command filled in (the cycle that
     followed the vehicle, the strategy chosen for its kind).
     """
     out = {k.replace("-", "_"): v for k, v in vars(args).items()
-           if k not in ("func", "command", "json")}
+           if k not in ("func", "command", "json", "debug", "allow_map_paths")}
     out.update(resolved)
     return out
 

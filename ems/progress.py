@@ -52,6 +52,7 @@ class Progress:
         self.stream = stream
         self.t0 = time.perf_counter()
         self._last = -float("inf")
+        self._current = ""
 
     def _print(self, text: str) -> None:
         if self.enabled:
@@ -72,11 +73,17 @@ class Progress:
 
     def start(self, item: str) -> None:
         """Say an item begins (for items long enough to look frozen otherwise)."""
+        self._current = item
         self._print(f"[{self.done + 1}/{self.total}] {item} ... ({self.status()})")
 
     def advance(self, item: str = "", count: int = 1) -> None:
-        """``count`` more items done; prints a line unless one was printed too recently."""
+        """``count`` more items done; prints a line unless one was printed too recently.
+
+        ``item`` defaults to the one last :meth:`start`-ed.
+        """
         self.done += int(count)
+        item = item or self._current
+        self._current = ""
         now = time.perf_counter()
         if self.done < self.total and now - self._last < self.min_interval_s:
             return

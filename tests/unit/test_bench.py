@@ -3,6 +3,8 @@
 from cli_json import cli_results
 import json
 
+import pytest
+
 from ems.cli import main
 
 
@@ -16,6 +18,7 @@ def test_bench_table_files_and_gaps(tmp_path, capsys):
         ("ECE15", "thermostatic"), ("ECE15", "ecms"), ("EUDC", "dp_bound")}
     for name in ("results.csv", "results.json", "results.md", "gap_to_dp.png"):
         assert (out / name).stat().st_size > 100
+    _check_tidy(rows, out)
     for r in rows:
         if r.get("gap_percent") is not None:
             # Equal final SOC: no strategy beats the DP by more than its discretisation
@@ -109,3 +112,28 @@ def test_one_dp_solve_per_final_soc_within_a_pair(monkeypatch):
     assert len(gaps) == 3 and all(r.get("gap_percent") is not None for r in gaps)
     assert gaps[0]["dp_at_final_soc"] == gaps[1]["dp_at_final_soc"]
     assert len(calls) == len(set(calls)) == 3
+
+
+def _check_tidy(rows, out):
+    """Tidy rows (issue 16): registry names in `strategy`, settings in their own columns,
+    missing numbers null (never "-"), a Markdown pipe table, Parquet with numeric types."""
+    from ems.bench import CONVEX_BOUND, DP_BOUND
+    from ems.strategies import REGISTRY
+    assert {r["strategy"] for r in rows} <= set(REGISTRY) | {DP_BOUND, CONVEX_BOUND}
+    ecms = next(r for r in rows if r["strategy"] == "ecms")
+    assert ecms["label"] == f"ecms (s={ecms['equivalence_factor']:.3f})"
+    assert ecms["penalty_gain"] == 0.0
+    convex = next(r for r in rows if r["strategy"] == CONVEX_BOUND)
+    assert convex["apu_starts"] is None
+    assert all(isinstance(r.get("apu_starts"), (int, type(None))) for r in rows)
+    md = (out / "results.md").read_text().splitlines()
+    table = [line for line in md if line.startswith("|")]
+    assert table[0].startswith("| vehicle | cycle | strategy |") and table[1].startswith("|---")
+    assert len(table) == len(rows) + 2 and "```" not in "\n".join(md)
+    pq = pytest.importorskip("pyarrow.parquet")
+    back = pq.read_table(out / "results.parquet")
+    assert str(back.schema.field("apu_starts").type) == "int64"
+    assert back.column("strategy").to_pylist() == [r["strategy"] for r in rows]
+    import csv
+    with (out / "results.csv").open() as fh:
+        assert all(r["apu_starts"] != "-" for r in csv.DictReader(fh))
