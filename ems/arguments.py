@@ -7,6 +7,8 @@ no front end imports another.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from ems.errors import EmsInputError
 
 
@@ -100,3 +102,60 @@ def vehicle_changes(vehicle, items, option: str = "--set"):
                                 f"fields: {', '.join(valid)}", parameter=option)
         changes[name] = parse_set_value(text)
     return with_changes(vehicle, **changes), changes
+
+
+#: ``--speed-unit`` values and the cycle-file column each stands for.
+SPEED_UNIT_COLUMNS = {"mps": "speed_mps", "kmh": "speed_kmh", "mph": "speed_mph"}
+
+
+def load_cycle(text, speed_unit=None, option: str = "--speed-unit"):
+    """A cycle by name or file (:func:`ems.cycles.load`), the speed read in ``speed_unit``.
+
+    ``speed_unit`` (``mps``, ``kmh``, ``mph``) says what a file's speed
+    values are: for a QSS ``.mat`` (whose ``V_z`` carries no unit; the
+    toolbox stores m/s except in its WLTC class 3 file) it is passed to
+    :func:`ems.cycles.read_qss_mat`; for a CSV it replaces the unit the speed
+    column's name declares. The unit plausibility check then runs in that
+    unit, so a wrong choice is still refused.
+    """
+    from ems import cycles
+    from ems.errors import CycleFileError
+    path = Path(str(text))
+    is_mat = path.suffix.lower() == ".mat"
+    if speed_unit is None:
+        try:
+            return cycles.load(text)
+        except CycleFileError as exc:
+            if is_mat and "look like km/h" in str(exc):
+                # A .mat has no column to rename: say what does work.
+                raise CycleFileError("V_z looks like km/h, not the m/s a QSS .mat holds "
+                                     "by default; pass --speed-unit kmh",
+                                     source=str(path), column="V_z") from None
+            raise
+    if speed_unit not in SPEED_UNIT_COLUMNS:
+        raise EmsInputError(f"must be one of {', '.join(SPEED_UNIT_COLUMNS)}, got "
+                            f"{speed_unit!r}", parameter=option)
+    if is_mat:
+        if speed_unit == "mph":
+            raise EmsInputError("a QSS .mat holds m/s or km/h: use mps or kmh",
+                                parameter=option)
+        return cycles.read_qss_mat(path, speed_unit=speed_unit)
+    if not path.is_file():
+        raise EmsInputError(f"applies to a cycle file (.csv or .mat); {text!r} is not one "
+                            "(bundled cycles carry their unit)", parameter=option)
+    import dataclasses
+
+    from ems.cycles.io import (ALIASES, SPEED_UNITS, check_moves, check_speed_units,
+                               parse_comment_header)
+    raw = cycles.read_csv(path, check_units=False)  # the reader's own checks, unit aside
+    lines = path.read_text(encoding="utf-8-sig").splitlines()
+    _, header_row = parse_comment_header(lines)
+    header = [ALIASES.get(h.strip(), h.strip()) for h in lines[header_row].split(",")]
+    declared = next(h for h in header if h in SPEED_UNITS)
+    wanted = SPEED_UNIT_COLUMNS[speed_unit]
+    speed = raw.speed_mps / SPEED_UNITS[declared] * SPEED_UNITS[wanted]
+    check_speed_units(raw.time_s, speed, declared=wanted, source=str(path))
+    check_moves(speed, source=str(path), column=declared)
+    note = f"{wanted} (given by --speed-unit; the file's column is {declared})"
+    return dataclasses.replace(raw, speed_mps=speed,
+                               provenance={**raw.provenance, "speed_unit": note})

@@ -31,7 +31,8 @@ from typing import Sequence
 
 from ems import io_safety
 from ems.errors import (EXIT_ENVIRONMENT, EXIT_INPUT, EXIT_INTERRUPTED, EmsInputError)
-from ems.arguments import check_soc, default_cycle, strategy_params, vehicle_changes
+from ems.arguments import (SPEED_UNIT_COLUMNS, check_soc, default_cycle, load_cycle,
+                           strategy_params, vehicle_changes)
 from ems.tables import decimals_for, format_table
 
 
@@ -99,12 +100,13 @@ def _write_plot(figure, path, args):
 def _vehicle_and_cycle(args):
     """The vehicle with ``--set`` applied, and the cycle (default: the vehicle's own).
 
-    Returns (vehicle, cycle name, resolved inputs for the JSON envelope).
+    Returns (vehicle, cycle, resolved inputs for the JSON envelope).
     """
     from ems.presets import load_vehicle
-    cycle = args.cycle if args.cycle is not None else default_cycle(args.vehicle)
+    name = args.cycle if args.cycle is not None else default_cycle(args.vehicle)
     vehicle, changes = vehicle_changes(load_vehicle(args.vehicle), getattr(args, "set", None))
-    return vehicle, cycle, {"cycle": cycle, "set": changes or None}
+    cycle = load_cycle(name, getattr(args, "speed_unit", None))
+    return vehicle, cycle, {"cycle": name, "set": changes or None}
 
 
 # ----------------------------------------------------------------- commands
@@ -116,7 +118,7 @@ def cmd_cycles(args) -> int:
             raise EmsInputError("'ems cycles show' needs a cycle name or CSV path",
                                 parameter="name")
         plot = _plot_path(args)
-        cycle = cycles.load(args.name)
+        cycle = load_cycle(args.name, args.speed_unit)
         info = cycle.summary()
         info["provenance"] = dict(cycle.provenance)
         info["phases"] = [{"phase": p, "start_s": a, "end_s": b} for p, a, b in cycle.phases()]
@@ -624,6 +626,12 @@ def _add_vehicle_set(p):
                         "them)")
 
 
+def _add_speed_unit(p):
+    p.add_argument("--speed-unit", choices=list(SPEED_UNIT_COLUMNS), default=None,
+                   help="unit of the speed in a cycle file: a QSS .mat's V_z (default m/s), "
+                        "or instead of what a CSV's speed column name says")
+
+
 def _add_dpi(p):
     p.add_argument("--dpi", type=float, default=None,
                    help=f"resolution of raster plots [dots per inch] (default {DEFAULT_DPI}); "
@@ -637,6 +645,7 @@ def _add_cycles(p):
     p.add_argument("action", nargs="?", choices=["list", "show"], default="list",
                    help="list (default) or show")
     p.add_argument("name", nargs="?", help="cycle name, alias (UDC, WLTC, ...) or file path")
+    _add_speed_unit(p)
     p.add_argument("--plot", metavar="FILE.png", help="write a plot of speed and gear")
     _add_dpi(p)
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
@@ -650,6 +659,7 @@ def _add_simulate(p):
                    help="preset name or TOML path (default series_phev)")
     p.add_argument("--cycle", default=None, help="cycle name or file (default: the vehicle's "
                    "default_cycle, else NEDC)")
+    _add_speed_unit(p)
     p.add_argument("--strategy", default=None,
                    help=f"strategy: {_strategy_names()} (default: thermostatic for series "
                         "hybrids, fixed_power for fuel-cell hybrids, battery_only for BEVs)")
@@ -673,6 +683,7 @@ def _add_dp(p):
     p.add_argument("--vehicle", default="series_phev", help="preset or TOML (default series_phev)")
     p.add_argument("--cycle", default=None, help="cycle name or file (default: the vehicle's "
                    "default_cycle, else NEDC)")
+    _add_speed_unit(p)
     p.add_argument("--nx", type=int, default=None, help="SOC grid points (default 1001; "
                    "SOC-only DP)")
     p.add_argument("--nu", type=int, default=None, help="APU power levels (default 101; "
@@ -889,8 +900,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.print_help()
         return 0
     prefix = f"ems {args.command}: "
+    import warnings
+
+    def note(message, category, filename, lineno, file=None, line=None):
+        # A library warning (a cycle's ignored columns, ...) as one line, not a source dump.
+        print(f"{prefix}note: {_one_line(message)}", file=sys.stderr)
     try:
-        status = int(args.func(args) or 0)
+        with warnings.catch_warnings():
+            warnings.showwarning = note
+            status = int(args.func(args) or 0)
         sys.stdout.flush()  # a closed pipe shows here, inside the boundary, not at exit
         return status
     except BrokenPipeError:

@@ -6,7 +6,8 @@ import math
 
 from ems import io_safety, limits
 from ems.errors import EmsInputError
-from ems.arguments import check_soc, default_cycle, strategy_params, vehicle_changes
+from ems.arguments import (SPEED_UNIT_COLUMNS, check_soc, default_cycle, load_cycle,
+                           strategy_params, vehicle_changes)
 from ems.kpis import unit_suffix
 from ems.tables import format_table
 
@@ -48,7 +49,6 @@ _json_safe = io_safety.json_safe
 
 
 def cmd_compare_forward(args) -> int:
-    from ems.cycles import load as load_cycle
     from ems.forward.compare import compare_forward
     from ems.forward.params import DriverParams, dynamics_from_names
 
@@ -66,7 +66,7 @@ def cmd_compare_forward(args) -> int:
     from ems.presets import load_vehicle
     vehicle, changes = vehicle_changes(load_vehicle(args.vehicle), args.set)
     cycle_name = args.cycle if args.cycle is not None else default_cycle(args.vehicle)
-    cycle = load_cycle(cycle_name)
+    cycle = load_cycle(cycle_name, args.speed_unit)
     limits.check(cycle.duration_s / args.dt, max_steps,
                  what=f"the forward run ({cycle.duration_s:g} s at {args.dt:g} s)",
                  unit="steps", flag="--max-steps", hint="use a larger --dt")
@@ -127,6 +127,9 @@ def add_compare_forward(p) -> None:
     p.add_argument("--vehicle", default="series_phev", help="preset or TOML (default series_phev)")
     p.add_argument("--cycle", default=None, help="cycle name or file (default: the vehicle's "
                    "default_cycle, else NEDC)")
+    p.add_argument("--speed-unit", choices=list(SPEED_UNIT_COLUMNS), default=None,
+                   help="unit of the speed in a cycle file: a QSS .mat's V_z (default m/s), "
+                        "or instead of what a CSV's speed column name says")
     p.add_argument("--strategy", default=None, help="strategy name (default per powertrain; "
                    "'ems strategies' lists them)")
     p.add_argument("--initial-soc", type=float, default=None, help="initial SOC [-]")

@@ -213,3 +213,36 @@ def test_bench_progress_and_sweep_best_line(tmp_path, capsys):
     assert "{" not in best
     header = captured.out.splitlines()[0]
     assert "battery.capacity_ah [Ah]" in header and "soc_on [-]" in header
+
+
+def _kmh_trace():
+    """HWFET speeds [km/h] and times [s]: read as m/s, its 96 km/h peak is beyond any road vehicle."""
+    from ems import cycles
+    c = cycles.load("HWFET")
+    return c.time_s, c.speed_mps * 3.6, c.distance_m
+
+
+def test_speed_unit_reads_a_kmh_mat_and_overrides_a_csv_column(tmp_path, capsys):
+    from scipy.io import savemat
+    t, kmh, distance_m = _kmh_trace()
+    mat = tmp_path / "hwfet_kmh.mat"
+    savemat(mat, {"T_z": t.reshape(-1, 1), "V_z": kmh.reshape(-1, 1)})
+    # Without the unit: refused, and the message says what works for a .mat (no column).
+    assert main(["cycles", "show", str(mat)]) == 2
+    err = capsys.readouterr().err
+    assert "--speed-unit kmh" in err and "Name the column" not in err
+    assert main(["cycles", "show", str(mat), "--speed-unit", "kmh", "--json"]) == 0
+    info = cli_results(capsys.readouterr().out)
+    assert info["distance_km"] == pytest.approx(distance_m / 1000, rel=1e-12)
+    # A CSV whose column says m/s but holds km/h: --speed-unit replaces the column's unit.
+    csv = tmp_path / "hwfet.csv"
+    csv.write_text("time_s,speed_mps\n" + "".join(f"{a:g},{b:.10g}\n" for a, b in zip(t, kmh)))
+    assert main(["simulate", "--cycle", str(csv)]) == 2
+    assert "look like km/h" in capsys.readouterr().err
+    assert main(["simulate", "--cycle", str(csv), "--speed-unit", "kmh", "--json"]) == 0
+    run = cli_results(capsys.readouterr().out)
+    assert run["distance_km"] == pytest.approx(distance_m / 1000, rel=1e-9)
+    # A wrong unit is still caught by the plausibility check, in the unit given.
+    assert main(["cycles", "show", str(mat), "--speed-unit", "mps"]) == 2
+    assert main(["cycles", "show", "NEDC", "--speed-unit", "kmh"]) == 2
+    assert "bundled cycles carry their unit" in capsys.readouterr().err
