@@ -431,8 +431,8 @@ def cmd_bench(args) -> int:
                                vehicle_changes=changes)
     files = bench.write_outputs(rows, out, dpi=dpi, vehicle_changes=changes)
     if args.json:
-        _print_json(args, [unit_named(r) for r in rows], set=changes or None,
-                    files=[str(f) for f in files])
+        # The files are in OUT/manifest.json (results: the rows, as results.json).
+        _print_json(args, [unit_named(r) for r in rows], set=changes or None)
     else:
         public = [{k: v for k, v in r.items() if not k.startswith("_")} for r in rows]
         print(format_table(bench.table_rows(public), bench.COLUMNS))

@@ -246,3 +246,11 @@ def test_speed_unit_reads_a_kmh_mat_and_overrides_a_csv_column(tmp_path, capsys)
     assert main(["cycles", "show", str(mat), "--speed-unit", "mps"]) == 2
     assert main(["cycles", "show", "NEDC", "--speed-unit", "kmh"]) == 2
     assert "bundled cycles carry their unit" in capsys.readouterr().err
+
+
+def test_compare_forward_says_each_run_as_it_starts(capsys):
+    assert main(["compare-forward", "--cycle", "ECE15", "--dt", "0.5", "--no-decompose"]) == 0
+    err = capsys.readouterr().err.splitlines()
+    assert err[0].startswith("[1/2] quasi-static run ...")
+    assert any(line.startswith("[2/2] forward run ...") for line in err)
+    assert err[-1].startswith("[2/2 runs] forward run done")

@@ -190,8 +190,12 @@ def test_cli_synth_and_diagnose(tmp_path, capsys):
     out = tmp_path / "rep"
     assert main(["diagnose", "--measured", str(csv), "--report", str(out),
                  "--max-effects", "1"]) == 0
-    text = capsys.readouterr().out
+    captured = capsys.readouterr()
+    text = captured.out
     assert "aux_constant explains the discrepancy" in text and "held-out gain [%]" in text
+    # Progress on stderr, a line per candidate fit (issue 16), never on stdout.
+    assert "] fitting aux_constant ..." in captured.err and " candidates] " in captured.err
+    assert "fitting" not in text
     report = json.loads((out / "report.json").read_text())
     assert report["named"] == ["aux_constant"]
     assert {"report_md", "signals_png", "extended_vehicle_toml"} <= set(report["files"])
