@@ -170,6 +170,16 @@ def cmd_simulate(args) -> int:
     csv_path = (io_safety.check_output_file(args.csv, "--csv", suffixes=(".csv", ".txt"),
                                             default_suffix=".csv") if args.csv is not None
                 else None)
+    parquet_path = None
+    if args.parquet is not None:
+        parquet_path = io_safety.check_output_file(args.parquet, "--parquet",
+                                                   suffixes=(".parquet",),
+                                                   default_suffix=".parquet")
+        import importlib.util
+        missing = [m for m in ("pandas", "pyarrow") if importlib.util.find_spec(m) is None]
+        if missing:  # before the run, not after it
+            raise EmsInputError(f"--parquet needs {' and '.join(missing)}: pip install "
+                                "'ems[dataframe]'", parameter="--parquet")
     plot = _plot_path(args)
     _check_soc(args.initial_soc)
     vehicle, cycle, resolved = _vehicle_and_cycle(args)
@@ -183,6 +193,11 @@ def cmd_simulate(args) -> int:
         io_safety.announce_overwrite([csv_path])
         with io_safety.atomic_path(csv_path) as tmp:
             write_timeseries_csv(result, tmp)
+    if parquet_path:
+        # The same rows as the CSV (one per step, at its end time), typed; KPIs in metadata.
+        io_safety.announce_overwrite([parquet_path])
+        with io_safety.atomic_path(parquet_path) as tmp:
+            result.to_parquet(tmp)
     if plot:
         from ems.plotting import plot_result
         _write_plot(plot_result(result), plot, args)
@@ -192,7 +207,8 @@ def cmd_simulate(args) -> int:
         print(format_table([row], [c for c in KPI_COLUMNS if row.get(c[0]) is not None]))
         if not result.feasible:
             print(f"infeasible: {result.kpis['first_infeasible']}")
-        for what, path in (("time series", csv_path), ("plot", plot)):
+        for what, path in (("time series", csv_path), ("time series", parquet_path),
+                           ("plot", plot)):
             if path:
                 print(f"{what} written to {path}")
     return 0
@@ -265,20 +281,21 @@ def cmd_dp(args) -> int:
             if value is not None:
                 raise EmsInputError(f"--convergence runs its own grids and plots nothing; "
                                     f"drop {flag}", parameter=flag)
+        from ems.dp.gap import CONVERGENCE_GRIDS
         from ems.progress import Progress
-        counter = None
+        # A line as each grid starts. The ETA weighs each grid by nx: the backward pass
+        # grows as nx * nu, but on coarse grids the fixed costs (pilot, forward pass)
+        # dominate; nx is between the two (a rough ETA either way).
+        counter = Progress(len(CONVERGENCE_GRIDS), "grids", enabled=not args.json,
+                           weights=[nx for nx, _ in CONVERGENCE_GRIDS])
 
         def level(i, n, nx, nu):
-            # Before each grid (the finest take longest): a line as each one starts.
-            nonlocal counter
-            counter = counter or Progress(n, "grids", enabled=not args.json)
             if i:
                 counter.advance()
             counter.start(f"grid {nx} x {nu}")
-        conv = grid_convergence(vehicle, cycle, final_soc=final_soc,
+        conv = grid_convergence(vehicle, cycle, grids=CONVERGENCE_GRIDS, final_soc=final_soc,
                                 initial_soc=args.initial_soc, progress=level)
-        if counter is not None:
-            counter.advance()
+        counter.advance()
         if args.json:
             _print_json(args, conv, **resolved)
         else:
@@ -669,6 +686,9 @@ def _add_simulate(p):
                         "strategies show NAME' lists them)")
     _add_vehicle_set(p)
     p.add_argument("--csv", metavar="FILE", help="write the time series as CSV")
+    p.add_argument("--parquet", metavar="FILE", help="write the time series as Parquet "
+                   "(Result.to_parquet: the CSV's rows, typed, KPIs in the metadata; needs "
+                   "pandas and pyarrow)")
     p.add_argument("--plot", metavar="FILE.png", help="plot speed, SOC, power split, APU on/off")
     _add_dpi(p)
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")

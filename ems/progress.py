@@ -39,10 +39,13 @@ class Progress:
         always gets its line.
     stream : file, optional
         Default ``sys.stderr``.
+    weights : sequence of float, optional
+        Relative cost of each item, in order (a DP grid's nx * nu): the ETA
+        scales by the work left, not by the count left.
     """
 
     def __init__(self, total: int, what: str = "items", *, done: int = 0, enabled: bool = True,
-                 min_interval_s: float = 0.0, stream=None):
+                 min_interval_s: float = 0.0, stream=None, weights=None):
         self.total = int(total)
         self.what = what
         self.done = int(done)
@@ -53,6 +56,9 @@ class Progress:
         self.t0 = time.perf_counter()
         self._last = -float("inf")
         self._current = ""
+        self.weights = None if weights is None else [float(w) for w in weights]
+        if self.weights is not None and len(self.weights) != self.total:
+            raise ValueError(f"{len(self.weights)} weights for {self.total} items")
 
     def _print(self, text: str) -> None:
         if self.enabled:
@@ -63,7 +69,11 @@ class Progress:
         ran = self.done - self._start_done
         if ran <= 0:
             return None
-        return (time.perf_counter() - self.t0) / ran * (self.total - self.done)
+        elapsed = time.perf_counter() - self.t0
+        if self.weights is None:
+            return elapsed / ran * (self.total - self.done)
+        spent = sum(self.weights[self._start_done:self.done])
+        return elapsed / spent * sum(self.weights[self.done:]) if spent > 0 else None
 
     def status(self) -> str:
         """``"1:05 elapsed, ETA 2:10"`` (no ETA before the first item)."""

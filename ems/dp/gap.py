@@ -121,8 +121,11 @@ def gap_to_optimum(vehicle, cycle, strategy, *, nx=None, nu=None, initial_soc=No
     return (out, dp) if return_solution else out
 
 
-def grid_convergence(vehicle, cycle, *, grids=((251, 26), (501, 51), (1001, 101),
-                                               (2001, 201), (4001, 401)), final_soc="initial",
+#: Grids (nx, nu) of :func:`grid_convergence`: both spacings halved at each level.
+CONVERGENCE_GRIDS = ((251, 26), (501, 51), (1001, 101), (2001, 201), (4001, 401))
+
+
+def grid_convergence(vehicle, cycle, *, grids=CONVERGENCE_GRIDS, final_soc="initial",
                      initial_soc=None, progress=None) -> dict:
     """The bound on successively finer grids, and its Richardson extrapolation.
 

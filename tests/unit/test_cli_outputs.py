@@ -254,3 +254,32 @@ def test_compare_forward_says_each_run_as_it_starts(capsys):
     assert err[0].startswith("[1/2] quasi-static run ...")
     assert any(line.startswith("[2/2] forward run ...") for line in err)
     assert err[-1].startswith("[2/2 runs] forward run done")
+
+
+def test_simulate_writes_the_time_series_as_parquet_like_the_csv(tmp_path, capsys):
+    pq = pytest.importorskip("pyarrow.parquet")
+    import csv
+    assert main(["simulate", "--cycle", "ECE15", "--csv", str(tmp_path / "ts.csv"),
+                 "--parquet", str(tmp_path / "ts")]) == 0
+    assert f"time series written to {tmp_path / 'ts.parquet'}" in capsys.readouterr().out
+    table = pq.read_table(tmp_path / "ts.parquet").to_pydict()
+    with (tmp_path / "ts.csv").open() as fh:
+        rows = list(csv.DictReader(line for line in fh if not line.startswith("#")))
+    assert len(table["time_s"]) == len(rows)
+    assert table["time_s"] == pytest.approx([float(r["time_s"]) for r in rows], rel=1e-9)
+    assert table["soc"] == pytest.approx([float(r["soc"]) for r in rows], rel=1e-9)
+    assert table["battery_power_w"] == pytest.approx(
+        [float(r["battery_power_w"]) for r in rows], rel=1e-9, abs=1e-6)
+
+
+def test_weighted_eta_counts_the_work_left():
+    """Items of unequal cost (DP grids): the ETA scales by the weight left, not the count."""
+    from ems.progress import Progress
+    p = Progress(3, weights=[1.0, 1.0, 8.0], stream=io.StringIO())
+    p.t0 -= 2.0                      # two seconds spent on ...
+    p.done = 2                       # ... the first two items (weight 2)
+    assert p.eta_s() == pytest.approx(8.0, rel=0.01)    # 8 units left at 1 s per unit
+    plain = Progress(3, stream=io.StringIO())
+    plain.t0 -= 2.0
+    plain.done = 2
+    assert plain.eta_s() == pytest.approx(1.0, rel=0.01)
