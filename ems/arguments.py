@@ -60,10 +60,11 @@ def parse_set_value(text: str):
 
 
 def vehicle_changes(vehicle, items, option: str = "--set"):
-    """``vehicle`` with ``--set section.field=value`` items applied (:func:`ems.presets.with_changes`).
+    """``vehicle`` with ``--set section.field=value`` items applied.
 
-    Each value passes the checks a vehicle file's value would (type, finite,
-    range); an unknown section or field is refused with the valid names.
+    Each value goes through :func:`ems.presets.with_changes`, so it passes the
+    checks a vehicle file's value would (type, finite, range); an unknown
+    section or field is refused with the valid names.
 
     Returns
     -------

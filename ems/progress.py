@@ -100,9 +100,3 @@ class Progress:
         self._last = now
         label = f" {item}" if item else ""
         self._print(f"[{self.done}/{self.total} {self.what}]{label} done ({self.status()})")
-
-
-def announce(text: str, enabled: bool = True) -> None:
-    """One line on stderr (a stage of a command that has no item count)."""
-    if enabled:
-        print(text, file=sys.stderr, flush=True)

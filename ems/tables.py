@@ -3,7 +3,8 @@
 :func:`format_table` takes rows (dicts) and (field, header with unit, format)
 columns; a missing or None value prints as ``-`` (in the table only: files and
 JSON keep it missing); numeric columns are right-aligned.
-:func:`format_markdown_table` writes the same columns as a Markdown pipe table. A library function, so that the benchmark writer and every
+:func:`format_markdown_table` writes the same columns as a Markdown pipe
+table. A library module, so that the benchmark writer and every
 command-line front end (``ems.cli``, ``ems.forward.cli``, ``ems.diagnosis.cli``)
 format alike without importing each other.
 """

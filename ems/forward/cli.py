@@ -112,7 +112,7 @@ HELP = "quasi-static against forward-dynamic, difference by cause"
 
 
 def add_commands(subparsers) -> None:
-    """Register ``compare-forward`` (``ems.cli`` adds it lazily with :func:`add_compare_forward`)."""
+    """Register ``compare-forward`` (``ems.cli`` adds it lazily: :func:`add_compare_forward`)."""
     add_compare_forward(subparsers.add_parser("compare-forward", help=HELP))
 
 

@@ -1,10 +1,8 @@
 """The strategy benchmark on a small matrix."""
 
-from cli_json import cli_results
-import json
-
 import pytest
 
+from cli_json import cli_results
 from ems.cli import main
 
 

@@ -1,9 +1,7 @@
-from cli_json import cli_results
-import json
-
 import numpy as np
 import pytest
 
+from cli_json import cli_results
 from ems.cli import main
 
 

@@ -3,7 +3,6 @@ fast start, --set, the vehicle's own cycle, --dpi and formats, tidy bench files,
 tables, progress lines on stderr."""
 
 import io
-import json
 import struct
 import subprocess
 import sys
@@ -201,7 +200,8 @@ def test_progress_lines_are_whole_with_an_eta():
 def test_bench_progress_and_sweep_best_line(tmp_path, capsys):
     assert main(_bench_args(tmp_path)) == 0
     err = capsys.readouterr().err
-    assert "[1/1] series_phev on ECE15 ..." in err and "[1/1 pairs] series_phev on ECE15 done" in err
+    assert "[1/1] series_phev on ECE15 ..." in err
+    assert "[1/1 pairs] series_phev on ECE15 done" in err
     assert main(["sweep", "--strategy", "soc_band", "--param", "soc_on=0.35:0.45:3",
                  "--param", "battery.capacity_ah=120,160", "--cycles", "ECE15", "--out",
                  str(tmp_path / "s")]) == 0
@@ -216,7 +216,7 @@ def test_bench_progress_and_sweep_best_line(tmp_path, capsys):
 
 
 def _kmh_trace():
-    """HWFET speeds [km/h] and times [s]: read as m/s, its 96 km/h peak is beyond any road vehicle."""
+    """HWFET speeds [km/h] and times [s]: read as m/s, its 96 km/h peak is beyond any car."""
     from ems import cycles
     c = cycles.load("HWFET")
     return c.time_s, c.speed_mps * 3.6, c.distance_m

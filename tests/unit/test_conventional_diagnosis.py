@@ -1,11 +1,11 @@
 """Diagnosis of an engine-only vehicle: replay, a hidden engine effect, calibration across runs."""
 
-from cli_json import cli_results
 import json
 
 import numpy as np
 import pytest
 
+from cli_json import cli_results
 from ems.cli import main
 from ems.cycles import DriveCycle
 from ems.diagnosis.conventional import modified_conventional, replay_model

@@ -1,11 +1,11 @@
 """Diagnosis pieces: replay, knobs, small dynamics, metrics, fitting, extended TOML, CLI."""
 
-from cli_json import cli_results
 import json
 
 import numpy as np
 import pytest
 
+from cli_json import cli_results
 from ems.cli import main
 from ems.cycles import load as load_cycle
 from ems.diagnosis import ReplayModel, diagnose, read_measured, synthesize

@@ -3,12 +3,10 @@
 Issue 13, items 6 and 7.
 """
 
-from cli_json import cli_results
-import json
-
 import numpy as np
 import pytest
 
+from cli_json import cli_results
 from ems.cli import main
 from ems.errors import EmsInputError
 

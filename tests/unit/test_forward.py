@@ -1,12 +1,11 @@
 """Forward-dynamic model: consistency with the quasi-static plant, convergence, dynamics."""
 
-from cli_json import cli_results
 import dataclasses
-import json
 
 import numpy as np
 import pytest
 
+from cli_json import cli_results
 from ems.cycles import load as load_cycle
 from ems.errors import EmsInputError
 from ems.forward import DriverParams, ForwardDynamics, simulate_forward

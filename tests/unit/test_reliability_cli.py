@@ -8,7 +8,6 @@ refused before any computation, so the table runs in seconds.
 
 from __future__ import annotations
 
-from cli_json import cli_results
 
 import hashlib
 import math
@@ -18,6 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from cli_json import cli_results
 from ems.cli import main
 from ems.strategies import REGISTRY
 from ems.strategies.parameters import declared

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from cli_json import cli_results
-
 import json
 import os
 import signal
@@ -14,6 +12,7 @@ from pathlib import Path
 
 import pytest
 
+from cli_json import cli_results
 from ems import io_safety
 from ems.cli import main
 

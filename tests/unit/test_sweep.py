@@ -1,10 +1,10 @@
 """Sweeps: grid parsing, component variants, and identical tables locally and on Dask."""
 
-from cli_json import cli_results
 import json
 
 import pytest
 
+from cli_json import cli_results
 from ems.cli import main
 from ems.errors import EmsInputError
 from ems.sweep import parse_values, run_sweep
