@@ -169,11 +169,12 @@ def _read_run(path, max_samples, column_map, density):
 def _add_runs_to_report(report_dir: Path, summary: dict) -> None:
     """The per-run calibration / validation table appended to report.md and report.json."""
     import json
-    from ems.tables import format_table
+    from ems.tables import format_markdown_table
     md = report_dir / "report.md"
     if md.exists():
-        text = md.read_text() + ("\n## Runs: fitted and never fitted (validation)\n\n```\n"
-                                 + format_table(summary["runs"], RUN_COLUMNS) + "\n```\n")
+        # A pipe table, as the report's own tables (not a fenced console dump).
+        text = md.read_text() + ("\n## Runs: fitted and never fitted (validation)\n\n"
+                                 + format_markdown_table(summary["runs"], RUN_COLUMNS) + "\n")
         with io_safety.atomic_path(md) as tmp:
             Path(tmp).write_text(text)
     js = report_dir / "report.json"

@@ -130,8 +130,9 @@ def add_compare_forward(p) -> None:
     p.add_argument("--speed-unit", choices=list(SPEED_UNIT_COLUMNS), default=None,
                    help="unit of the speed in a cycle file: a QSS .mat's V_z (default m/s), "
                         "or instead of what a CSV's speed column name says")
-    p.add_argument("--strategy", default=None, help="strategy name (default per powertrain; "
-                   "'ems strategies' lists them)")
+    from ems.strategies import REGISTRY
+    p.add_argument("--strategy", default=None, help=f"strategy: {', '.join(sorted(REGISTRY))} "
+                   "(default per powertrain)")
     p.add_argument("--initial-soc", type=float, default=None, help="initial SOC [-]")
     p.add_argument("--param", action="append", metavar="NAME=VALUE",
                    help="strategy parameter (repeatable)")

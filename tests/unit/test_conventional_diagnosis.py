@@ -118,7 +118,11 @@ def test_cli_calibrates_on_two_runs_and_validates_on_a_third(tmp_path, capsys):
     assert {"fuel_measured_g", "fuel_error_calibrated_percent",
             "fuel_rate_rmse_as_given_gps"} <= set(summary["runs"][2])
     assert json.loads((out / "report.json").read_text())["runs"] == summary["runs"]
-    assert "validation" in (out / "report.md").read_text()
+    md = (out / "report.md").read_text()
+    assert "validation" in md and "```" not in md.split("## Runs:")[1]
+    # The runs table is a pipe table: a header, the rule, one line per run.
+    runs = [line for line in md.split("## Runs:")[1].splitlines() if line.startswith("|")]
+    assert runs[0].startswith("| run | role |") and runs[1].startswith("|---") and len(runs) == 5
 
 
 def test_a_hot_start_header_removes_the_warm_up_penalty(camry):
