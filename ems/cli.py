@@ -639,8 +639,8 @@ def _strategy_names() -> str:
 def _add_vehicle_set(p):
     p.add_argument("--set", action="append", metavar="SECTION.FIELD=VALUE",
                    help="change a vehicle parameter, checked as in a vehicle file, e.g. --set "
-                        "battery.capacity_ah=160 (repeatable; 'ems vehicles show NAME' lists "
-                        "them)")
+                        "battery.capacity_ah=160 (repeatable; a wrong name lists the valid "
+                        "ones)")
 
 
 def _add_speed_unit(p):
