@@ -5,6 +5,7 @@ import json
 import numpy as np
 import pytest
 
+from cli_json import cli_results
 from ems.cli import main
 from ems.cycles import load as load_cycle
 from ems.diagnosis import ReplayModel, diagnose, read_measured, synthesize
@@ -185,12 +186,16 @@ def test_cli_synth_and_diagnose(tmp_path, capsys):
     csv = tmp_path / "run.csv"
     assert main(["synth", "--vehicle", "bev", "--cycle", "UDDS", "--effect",
                  "aux_constant:aux_power_w=800", "-o", str(csv), "--json"]) == 0
-    assert json.loads(capsys.readouterr().out)["truth"]["aux_constant"]["aux_power_w"] == 800
+    assert cli_results(capsys.readouterr().out)["truth"]["aux_constant"]["aux_power_w"] == 800
     out = tmp_path / "rep"
     assert main(["diagnose", "--measured", str(csv), "--report", str(out),
                  "--max-effects", "1"]) == 0
-    text = capsys.readouterr().out
+    captured = capsys.readouterr()
+    text = captured.out
     assert "aux_constant explains the discrepancy" in text and "held-out gain [%]" in text
+    # Progress on stderr, a line per candidate fit (issue 16), never on stdout.
+    assert "] fitting aux_constant ..." in captured.err and " candidates] " in captured.err
+    assert "fitting" not in text
     report = json.loads((out / "report.json").read_text())
     assert report["named"] == ["aux_constant"]
     assert {"report_md", "signals_png", "extended_vehicle_toml"} <= set(report["files"])

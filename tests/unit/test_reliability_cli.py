@@ -8,6 +8,7 @@ refused before any computation, so the table runs in seconds.
 
 from __future__ import annotations
 
+
 import hashlib
 import math
 import os
@@ -16,6 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from cli_json import cli_results
 from ems.cli import main
 from ems.strategies import REGISTRY
 from ems.strategies.parameters import declared
@@ -235,7 +237,7 @@ CASES = [
     (["simulate", "--csv", "{d}/nodir/ts.csv"], 2, ["--csv", "does not exist"]),
     (["simulate", "--csv", "{d}/results_dir"], 2, ["--csv", "is a folder"]),
     (["simulate", "--csv", "{d}/ts.xlsx"], 2, ["--csv", "unsupported format"]),
-    (["simulate", "--plot", "{d}/p.gif"], 2, ["--plot", "unsupported format"]),
+    (["simulate", "--plot", "{d}/p.xlsx"], 2, ["--plot", "unsupported format"]),
     (["simulate", "--plot", "{d}/plain_file/p.png"], 2, ["--plot", "not a folder"]),
     (["simulate", "--cycle", "{d}/gear_high.csv"], 2, ["gear 9", "has 5 gears"]),
     (["simulate", "--cycle", "{d}/neutral.csv"], 2, ["gear 0 (neutral)", "gear_rule"]),
@@ -279,7 +281,7 @@ CASES = [
     (["bench", "--strategies", "ecms,ecms", "--out", "{d}/b"], 2, ["given twice"]),
     (["bench", "--vehicles", "nope", "--cycles", "ECE15", "--out", "{d}/b"], 2,
      ["unknown vehicle"]),
-    (["bench", "--vehicles", "bev", "--out", "{d}/b"], 2, ["no default cycles"]),
+    (["bench", "--vehicles", "bev", "--out", "{d}/b"], 2, ["no default cycle"]),
     (["bench", "--vehicles", "series_phev", "--cycles", "NEDCX", "--out", "{d}/b"], 2,
      ["unknown drive cycle"]),
     (["bench", "--vehicles", "series_phev", "--cycles", "ECE15", "--nx", "10000000", "--out",
@@ -604,10 +606,10 @@ def test_json_never_holds_nan(files, capsys, monkeypatch):
 def test_strategies_command_prints_declarations(capsys):
     import json
     assert main(["strategies", "--json"]) == 0
-    rows = json.loads(capsys.readouterr().out)
+    rows = cli_results(capsys.readouterr().out)
     assert {r["name"] for r in rows} == set(REGISTRY)
     assert main(["strategies", "show", "soc_band", "--json"]) == 0
-    info = json.loads(capsys.readouterr().out)
+    info = cli_results(capsys.readouterr().out)
     soc_on = next(p for p in info["parameters"] if p["parameter"] == "soc_on")
     assert soc_on["unit"] == "-" and soc_on["range"] == "[0, 1]" and soc_on["default"] == 0.4
     assert "soc_on < soc_off" in info["rules"]
