@@ -227,6 +227,46 @@ class AgeingCostParams:
                                     parameter=f"ageing_cost.{name}")
 
 
+def battery_cost_per_life(battery, prices: AgeingCostParams = AgeingCostParams()) -> float:
+    """Replacement cost of one whole battery life [currency]: cost/kWh x nominal kWh."""
+    return prices.battery_cost_per_kwh * battery.nominal_energy_j / 3.6e6
+
+
+def fuel_cell_cost_per_life(rated_power_w, prices: AgeingCostParams = AgeingCostParams()) -> float:
+    """Replacement cost of one whole stack life [currency]: cost/kW x rated kW."""
+    return prices.fuel_cell_cost_per_kw * float(rated_power_w) / 1000.0
+
+
+def ageing_fuel_kg_per_life(vehicle, prices: AgeingCostParams = AgeingCostParams()) -> dict:
+    """Equivalent fuel of one whole life [kg]: ``battery`` and ``fuel_cell`` (0 without one).
+
+    The factors every objective multiplies the life fractions by (the DP's
+    stage cost, ECMS's instantaneous cost, the environments' reward), so that
+    ``J = fuel_kg + w * sum(life fraction x kg per life)`` is the same
+    objective as ``fuel_kg + w * ageing_cost_kg(kpis, vehicle)``.
+    """
+    price = fuel_price_per_kg(vehicle, prices)
+    out = {"battery": 0.0, "fuel_cell": 0.0}
+    if getattr(vehicle, "battery", None) is not None:
+        out["battery"] = battery_cost_per_life(vehicle.battery, prices) / price
+    if getattr(vehicle, "fuel_cell", None) is not None:
+        rated, _ = fuel_cell_rating(vehicle.fuel_cell)
+        out["fuel_cell"] = fuel_cell_cost_per_life(rated, prices) / price
+    return out
+
+
+def check_ageing_weight(weight) -> float:
+    """``weight`` as a float, refused unless finite and >= 0 (0: fuel only)."""
+    try:
+        w = float(weight)
+    except (TypeError, ValueError):
+        w = float("nan")
+    if not np.isfinite(w) or w < 0:
+        raise EmsInputError(f"ageing_weight must be a finite number >= 0, got {weight!r}",
+                            parameter="ageing_weight")
+    return w
+
+
 def ageing_cost(kpis, vehicle, prices: AgeingCostParams = AgeingCostParams()) -> dict:
     """Replacement cost of the life a run used [currency].
 
@@ -239,12 +279,11 @@ def ageing_cost(kpis, vehicle, prices: AgeingCostParams = AgeingCostParams()) ->
     """
     out = {"battery_ageing_cost": 0.0, "fc_ageing_cost": 0.0}
     if vehicle.battery is not None and "battery_life_used_fraction" in kpis:
-        kwh = vehicle.battery.nominal_energy_j / 3.6e6
         out["battery_ageing_cost"] = (kpis["battery_life_used_fraction"]
-                                      * prices.battery_cost_per_kwh * kwh)
+                                      * battery_cost_per_life(vehicle.battery, prices))
     if vehicle.fuel_cell is not None and "fc_life_used_fraction" in kpis:
-        out["fc_ageing_cost"] = (kpis["fc_life_used_fraction"] * prices.fuel_cell_cost_per_kw
-                                 * kpis["fc_rated_power_w"] / 1000.0)
+        out["fc_ageing_cost"] = (kpis["fc_life_used_fraction"]
+                                 * fuel_cell_cost_per_life(kpis["fc_rated_power_w"], prices))
     out["ageing_cost"] = out["battery_ageing_cost"] + out["fc_ageing_cost"]
     return out
 

@@ -328,17 +328,61 @@ def battery_life_fraction_point(current_a, soc, temp_k, dt_s, capacity_ah, c_rat
     kernel) for the DP, ECMS and MPC objectives: |I| dt / 3600 / Ah_EOL,pack
     with Ah_EOL = (Q_EOL / (f_SOC B(c) exp(-(Ea - 370.3 c) / (R T))))^(1/z).
     Inputs are not checked here (the callers' tables are).
+
+    Evaluated in logarithms, 1 / Ah_EOL = exp((log k - log Q_EOL) / z) with
+    log k = log B(c) - (Ea - 370.3 c) / (R T) + log f_SOC: one exponential
+    (and one logarithm where the SOC factor is not 1) instead of three
+    exponentials and a power, because the DP evaluates it for every (step,
+    state, control) pair.
     """
     i = abs(current_a)
     if i == 0.0 or dt_s == 0.0:
         return 0.0
     c = i / capacity_ah
-    k = (np.exp(interp1_clamped(c, c_rate_points, log_pre_exponential))
-         * np.exp(-(activation_energy_j_per_mol - c_rate_energy_j_per_mol * c)
-                  / (GAS_CONSTANT_J_PER_MOL_K * temp_k))
-         * interp1_clamped(soc, soc_points, soc_factors))
-    cell_ah_eol = (end_of_life_loss_percent / k) ** (1.0 / exponent)
-    return i * dt_s / 3600.0 / (cell_ah_eol * capacity_ah / reference_cell_capacity_ah)
+    log_k = (interp1_clamped(c, c_rate_points, log_pre_exponential)
+             - (activation_energy_j_per_mol - c_rate_energy_j_per_mol * c)
+             / (GAS_CONSTANT_J_PER_MOL_K * temp_k))
+    f_soc = interp1_clamped(soc, soc_points, soc_factors)
+    if f_soc != 1.0:
+        log_k += np.log(f_soc)
+    per_cell_ah_eol = np.exp((log_k - np.log(end_of_life_loss_percent)) / exponent)
+    return i * dt_s / 3600.0 * per_cell_ah_eol * reference_cell_capacity_ah / capacity_ah
+
+
+#: Layout of :func:`severity_packed`: five scalars, the two table sizes, then the tables
+#: (C-rate points, log B, SOC points, SOC factors).
+(PACK_ACTIVATION_ENERGY, PACK_C_RATE_ENERGY, PACK_EXPONENT, PACK_END_OF_LIFE,
+ PACK_REFERENCE_CAPACITY, PACK_N_C_RATE, PACK_N_SOC, PACK_TABLES) = range(8)
+
+
+def severity_packed(params: "SeverityParams") -> np.ndarray:
+    """The severity model as one float array, for compiled callers whose arguments are fixed
+    (a strategy's parameter vector, the DP kernels): read by :func:`battery_life_fraction_packed`."""
+    a = severity_arrays(params)
+    head = np.zeros(PACK_TABLES)
+    head[PACK_ACTIVATION_ENERGY] = a.activation_energy_j_per_mol
+    head[PACK_C_RATE_ENERGY] = a.c_rate_energy_j_per_mol
+    head[PACK_EXPONENT] = a.exponent
+    head[PACK_END_OF_LIFE] = a.end_of_life_loss_percent
+    head[PACK_REFERENCE_CAPACITY] = a.reference_cell_capacity_ah
+    head[PACK_N_C_RATE] = a.c_rate_points.size
+    head[PACK_N_SOC] = a.soc_points.size
+    return np.concatenate((head, a.c_rate_points, a.log_pre_exponential, a.soc_points,
+                           a.soc_factors))
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def battery_life_fraction_packed(current_a, soc, temp_k, dt_s, capacity_ah, packed):
+    """:func:`battery_life_fraction_point` with the model read from :func:`severity_packed`."""
+    nc = int(packed[PACK_N_C_RATE])
+    ns = int(packed[PACK_N_SOC])
+    c0 = PACK_TABLES
+    s0 = c0 + 2 * nc
+    return battery_life_fraction_point(
+        current_a, soc, temp_k, dt_s, capacity_ah, packed[c0:c0 + nc], packed[c0 + nc:s0],
+        packed[s0:s0 + ns], packed[s0 + ns:s0 + 2 * ns], packed[PACK_ACTIVATION_ENERGY],
+        packed[PACK_C_RATE_ENERGY], packed[PACK_EXPONENT], packed[PACK_END_OF_LIFE],
+        packed[PACK_REFERENCE_CAPACITY])
 
 
 @njit(cache=True, error_model="numpy")

@@ -29,6 +29,7 @@ from numba import njit, prange
 
 from ems.components.battery import terminal_current
 from ems.components.interpolation import interp1_clamped
+from ems.dp.ageing import add_battery_ageing
 
 INF = np.inf
 #: SOC tolerance for landing on a boundary line [-].
@@ -256,8 +257,13 @@ def _least_cost_control(cost, j0, j1, bits):
 
 @njit(cache=True, error_model="numpy", parallel=True, inline="always")
 def backward_stage(v_next, lo_x, lo_v, hi_x, hi_v, grid0, dx, ocv, r_dis, r_chg, power, fuel,
-                   apu_bad, dt, bounds, v_out, policy_out, band_lo=-INF, band_hi=INF):
+                   apu_bad, dt, bounds, v_out, policy_out, band_lo, band_hi, age_kg_per_life,
+                   temp_k, capacity_ah, severity):
     """One stage of backward induction, parallel over the SOC grid.
+
+    ``age_kg_per_life`` > 0 adds the battery ageing of every feasible pair
+    (:func:`ems.dp.ageing.add_battery_ageing`, at ``temp_k``, ``capacity_ah``
+    and the packed ``severity`` model); at 0 the stage is the fuel-only one.
 
     Every feasible (state, control) pair is evaluated; what makes it fast
     is that the evaluations are branch-free and vectorised. Exact, so the
@@ -352,6 +358,9 @@ def backward_stage(v_next, lo_x, lo_v, hi_x, hi_v, grid0, dx, ocv, r_dis, r_chg,
                 _next_socs(power, xq, ja, d_end, x, e, rd, dt_c, lo_x, hi_x)
                 _next_socs(power, xq, c_start, jb, x, e, rc, dt_c, lo_x, hi_x)
                 _costs_any_cell(xq, fuel_ok, cost, ja, jb, grid0, inv_dx, ncell, slope, offset)
+            if age_kg_per_life > 0.0:
+                add_battery_ageing(cost, power, ja, jb, x, e, rd, rc, dt, bounds[0],
+                                   age_kg_per_life, temp_k, capacity_ah, severity)
             best_j = _least_cost_control(cost, ja, jb, bits)
             best = cost[best_j]
             v_out[i] = best
@@ -475,7 +484,8 @@ def line_costs(k, v_out, lo_step, hi_step, lo_clamped, hi_clamped, lo_v, hi_v):
 @njit(cache=True, error_model="numpy", parallel=True)
 def backward_stages(power, fuel, apu_bad, dt, bounds, grid0, dx, ocv, r_dis, r_chg, v_next,
                     v_out, k_stop, k_start, lo_x, lo_step, hi_x, hi_step, lo_clamped, hi_clamped,
-                    policy, keep_all, v_all, lo_v, hi_v):
+                    policy, keep_all, v_all, lo_v, hi_v, age_kg_per_life, temp_k, capacity_ah,
+                    severity):
     """Stages ``k_start - 1`` down to ``k_stop`` of the backward induction (one block).
 
     ``v_next`` holds V at step ``k_start`` on entry and V at ``k_stop`` on
@@ -495,7 +505,7 @@ def backward_stages(power, fuel, apu_bad, dt, bounds, grid0, dx, ocv, r_dis, r_c
     for k in range(k_start - 1, k_stop - 1, -1):
         backward_stage(a, lo_x[k + 1], lo_v[k + 1], hi_x[k + 1], hi_v[k + 1], grid0, dx,
                        ocv, r_dis, r_chg, power[k], fuel[k], apu_bad[k], dt[k], bounds, b,
-                       pol, lo_x[k], hi_x[k])
+                       pol, lo_x[k], hi_x[k], age_kg_per_life, temp_k, capacity_ah, severity)
         for i in range(pol.size):
             policy[k, i] = pol[i]
         line_costs(k, b, lo_step, hi_step, lo_clamped, hi_clamped, lo_v, hi_v)
@@ -543,3 +553,11 @@ def backward_stage_numpy(v_next, lo_x, lo_v, hi_x, hi_v, grid0, dx, ocv, r_dis, 
     keys = ((b ^ ((b >> 63) & int(_MAX_KEY))) & ~mask) | np.arange(nu, dtype=np.int64)[None, :]
     policy = keys.min(axis=1) & mask
     return cost[np.arange(nx), policy], policy
+
+
+@njit(cache=True, error_model="numpy")
+def extreme_control(x, k, side, power, dt, bounds, soc_grid_b, ocv_b, rdis_b, rchg_b):
+    """The boundary line's control at SOC x of step k (side 0: lower line, 1: upper), and
+    its next SOC: (next SOC, control index), (nan, -1) if none (for objective terms that
+    the lines' costs carry beside the fuel)."""
+    return _extreme_step(x, k, side, power, dt, bounds, soc_grid_b, ocv_b, rdis_b, rchg_b)

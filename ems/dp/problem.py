@@ -17,7 +17,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ems.ageing import AgeingCostParams, AgeingParams
 from ems.components.interpolation import interp1_clamped
+from ems.dp.ageing import DPAgeing, fuel_cell_stage_cost_kg
 from ems.errors import EmsInputError
 from ems.powertrains.plant import (N_SIGNALS, N_STATE, S_FUEL, S_PAPU_BUS, Plant, plant_step)
 
@@ -48,6 +50,10 @@ class DPProblem:
         Step lengths [s].
     apu_infeasible : ndarray of bool (N, Nu)
         Controls the APU cannot deliver.
+    ageing : DPAgeing, optional
+        Ageing terms of the objective (:mod:`ems.dp.ageing`); None: fuel only.
+    stage_cost_kg : ndarray (N, Nu), optional
+        ``fuel_kg`` plus the (step, control) part of the ageing cost; None: ``fuel_kg``.
     """
 
     plant: Plant
@@ -61,6 +67,20 @@ class DPProblem:
     bounds: np.ndarray
     dt_s: np.ndarray
     apu_infeasible: np.ndarray
+    ageing: DPAgeing | None = None
+    stage_cost_kg: np.ndarray | None = None
+
+    @property
+    def cost_kg(self) -> np.ndarray:
+        """Stage cost of each (step, control) [kg]: the fuel, plus with an ageing objective
+        what of the ageing depends on the step and control alone (fuel-cell idle and
+        high-power time); the battery's state-dependent ageing is the kernels'."""
+        return self.fuel_kg if self.stage_cost_kg is None else self.stage_cost_kg
+
+    @property
+    def ageing_active(self) -> bool:
+        """Whether the objective prices ageing (weight > 0)."""
+        return self.ageing is not None and self.ageing.active
 
     @property
     def shape(self) -> tuple[int, int, int]:
@@ -69,7 +89,9 @@ class DPProblem:
 
 
 def build_problem(plant: Plant, *, nx: int = 1001, nu: int = 101, soc_min=None,
-                  soc_max=None, align_to=None) -> DPProblem:
+                  soc_max=None, align_to=None, ageing: DPAgeing | None = None,
+                  ageing_params: AgeingParams = AgeingParams(),
+                  ageing_prices: AgeingCostParams = AgeingCostParams()) -> DPProblem:
     """Grids and the (step, control) / (state) split for ``plant``.
 
     Parameters
@@ -88,6 +110,10 @@ def build_problem(plant: Plant, *, nx: int = 1001, nu: int = 101, soc_min=None,
         A SOC (the initial one) that must be a grid point: the uniform grid
         is shifted down by less than one spacing so that it is, and its top
         point then lies up to one spacing below ``soc_max``.
+    ageing : DPAgeing, optional
+        Ageing terms of the objective (:func:`ems.dp.ageing.dp_ageing`); the
+        fuel-cell part that depends on (step, control) alone is tabulated here
+        with ``ageing_params`` and ``ageing_prices``.
     """
     v = plant.vehicle
     if not v.has_apu:
@@ -153,9 +179,15 @@ def build_problem(plant: Plant, *, nx: int = 1001, nu: int = 101, soc_min=None,
     bounds = np.array([b.capacity_c, band_lo, band_hi, b.max_discharge_current_a,
                        b.max_charge_current_a, b.min_voltage_v, b.max_voltage_v, 0.0])
     at_grid = (lambda table: np.array([interp1_clamped(x, grid, table) for x in soc_grid]))
+    fuel = np.ascontiguousarray(fuel)
+    stage_cost = None
+    if ageing is not None and ageing.active:
+        fc = fuel_cell_stage_cost_kg(v, control, d.dt_s, ageing, ageing_params, ageing_prices)
+        stage_cost = None if fc is None else np.ascontiguousarray(fuel + fc)
     return DPProblem(plant, soc_grid, control, np.ascontiguousarray(battery_power),
-                     np.ascontiguousarray(fuel), at_grid(ocv), at_grid(r_dis), at_grid(r_chg),
-                     bounds, d.dt_s.copy(), np.broadcast_to(infeasible_u, (n, nu)).copy())
+                     fuel, at_grid(ocv), at_grid(r_dis), at_grid(r_chg),
+                     bounds, d.dt_s.copy(), np.broadcast_to(infeasible_u, (n, nu)).copy(),
+                     ageing, stage_cost)
 
 
 def _apu_levels(plant: Plant, x_ref, control):

@@ -17,8 +17,12 @@ from numba import njit
 
 from ems.cycles import DriveCycle, load as load_cycle
 from ems.components.interpolation import interp1_clamped
+from ems.ageing import AgeingCostParams, AgeingParams
+from ems.components.ageing import SeverityParams, severity_packed
+from ems.components.battery import terminal_current
+from ems.dp.ageing import dp_ageing, pair_ageing_kg
 from ems.dp.kernels import (backward_stage, backward_stage_numpy, backward_stages, boundary_lines,
-                            cost_to_go, cost_to_go_cells, line_costs, next_soc)
+                            cost_to_go, cost_to_go_cells, extreme_control, line_costs, next_soc)
 from ems.dp.problem import DPProblem, build_problem
 from ems.errors import EmsInputError
 from ems.powertrains.plant import N_SIGNALS, N_STATE, Plant, build_plant, plant_step
@@ -79,7 +83,9 @@ class DPSolution:
     Attributes
     ----------
     bound_kg : float
-        Optimal cost of the backward pass at the initial SOC [kg of fuel].
+        Optimal cost of the backward pass at the initial SOC [kg of fuel]; with
+        an ageing objective, fuel plus w x the ageing's fuel equivalent [kg]
+        (the fuel alone is the forward run's KPI).
     result : Result
         The forward re-simulation (a real plant trajectory); its KPIs are
         the reported bound (fuel, final SOC, APU on-time).
@@ -93,6 +99,8 @@ class DPSolution:
         Optimal control index per step and grid point.
     soc_band : (float, float) or None
         SOC band the grid spans [-] (None: the battery's window).
+    ageing_weight : float
+        w of the objective fuel + w x ageing (0: fuel only).
     """
 
     bound_kg: float
@@ -104,6 +112,7 @@ class DPSolution:
     policy: np.ndarray = field(repr=False)
     cost_to_go: np.ndarray | None = field(default=None, repr=False)
     soc_band: tuple | None = None
+    ageing_weight: float = 0.0
 
     @property
     def kpis(self) -> Mapping:
@@ -142,7 +151,7 @@ def _final_window(final_soc, soc0, battery, tol=FINAL_TOLERANCE) -> tuple[float,
 
 def _backward_all_onoff(prob_power, prob_fuel, apu_bad, dt, bounds, grid0, dx, ocv, r_dis,
                         r_chg, v_final, lo_x, lo_step, hi_x, hi_step, lo_clamped, hi_clamped,
-                        lo_final, hi_final, start_cost, stop_cost, policy_off, policy_on):
+                        lo_final, hi_final, start_cost, stop_cost, policy_off, policy_on, age):
     """Two layers (APU off / on at the start of the step) with start and stop costs.
 
     From either layer, control 0 leads to the off layer and any other to
@@ -180,10 +189,10 @@ def _backward_all_onoff(prob_power, prob_fuel, apu_bad, dt, bounds, grid0, dx, o
             hi_on_next = hi_off[k + 1] + (stop_cost if k + 1 < n else 0.0)
             backward_stage(v_on, lo_x[k + 1], lo_on[k + 1], hi_x[k + 1], hi_on_next, grid0, dx,
                            ocv, r_dis, r_chg, prob_power[k], prob_fuel[k], bad_on, dt[k],
-                           bounds, a, pa, lo_x[k], hi_x[k])
+                           bounds, a, pa, lo_x[k], hi_x[k], *age)
             backward_stage(v_off, lo_x[k + 1], lo_off_next, hi_x[k + 1], hi_off[k + 1], grid0,
                            dx, ocv, r_dis, r_chg, prob_power[k], prob_fuel[k], bad_off, dt[k],
-                           bounds, b, pb, lo_x[k], hi_x[k])
+                           bounds, b, pb, lo_x[k], hi_x[k], *age)
             _combine_layers(a, b, pa, start_cost, stop_cost, v_off, v_on, policy_off[k],
                             policy_on[k])
             lo_on[k] = v_on[0] if lo_clamped[k] else lo_step[k] + lo_on[k + 1]
@@ -221,6 +230,47 @@ def _combine_layers(a, b, pa, start_cost, stop_cost, v_off, v_on, policy_off, po
         else:
             v_on[i] = a[i]
             policy_on[i] = pa[i]
+
+
+def ageing_arguments(problem: DPProblem) -> tuple:
+    """The kernels' ageing arguments (kg per life, temperature, capacity, packed model);
+    a zero factor (fuel only) without an active ageing objective."""
+    a = problem.ageing
+    if a is None or not a.active:
+        b = problem.plant.vehicle.battery
+        return (0.0, float(b.ambient_temp_k), float(b.capacity_ah), _NO_SEVERITY)
+    return (a.battery_kg_per_life, a.temp_k, a.capacity_ah, a.severity)
+
+
+_NO_SEVERITY = severity_packed(SeverityParams())
+
+
+@njit(cache=True, error_model="numpy")
+def _line_ageing(power, dt, bounds, soc_grid_b, ocv_b, rdis_b, rchg_b, lo_x, hi_x, lo_clamped,
+                 hi_clamped, lo_step, hi_step, age_kg_per_life, temp_k, capacity_ah, severity):
+    """Add the battery ageing of each boundary line's step to the line's step cost.
+
+    A line that is not clamped to the window edge moves with its extreme
+    control (:func:`~ems.dp.kernels.extreme_control`); its step then costs
+    the stage cost plus the ageing at that pair, as any pair of the grid.
+    """
+    for k in range(dt.size):
+        for side in range(2):
+            clamped = lo_clamped[k] if side == 0 else hi_clamped[k]
+            if clamped:
+                continue
+            x = lo_x[k] if side == 0 else hi_x[k]
+            xn, j = extreme_control(x, k, side, power, dt, bounds, soc_grid_b, ocv_b, rdis_b,
+                                    rchg_b)
+            if j < 0:
+                continue
+            current = (x - xn) * bounds[0] / dt[k]
+            extra = pair_ageing_kg(current, x, xn, dt[k], age_kg_per_life, temp_k, capacity_ah,
+                                   severity)
+            if side == 0:
+                lo_step[k] += extra
+            else:
+                hi_step[k] += extra
 
 
 def backward(problem: DPProblem, window, *, terminal_cost=None, method="boundary",
@@ -262,7 +312,12 @@ def backward(problem: DPProblem, window, *, terminal_cost=None, method="boundary
     hi_step = np.empty(n + 1)
     lo_clamped = np.zeros(n + 1, dtype=np.bool_)
     hi_clamped = np.zeros(n + 1, dtype=np.bool_)
-    crossed = boundary_lines(window[0], window[1], problem.battery_power_w, problem.fuel_kg,
+    if problem.ageing_active and implementation != "numba":
+        raise EmsInputError("the ageing objective is solved by the numba kernel only (its "
+                            "NumPy reference is the test's)", parameter="implementation")
+    stage_cost = problem.cost_kg
+    age = ageing_arguments(problem)
+    crossed = boundary_lines(window[0], window[1], problem.battery_power_w, stage_cost,
                              problem.dt_s, problem.bounds, bgrid, bocv, brd, brc, lo_x, hi_x,
                              lo_step, hi_step, lo_clamped, hi_clamped)
     if crossed >= 0:
@@ -274,6 +329,9 @@ def backward(problem: DPProblem, window, *, terminal_cost=None, method="boundary
             f"battery-only driving brings down into it ({hi_x[crossed]:.4f}); the APU "
             "cannot make up the charge the rest of the cycle draws, or the window is too "
             "narrow", parameter="final_soc")
+    if problem.ageing_active:
+        _line_ageing(problem.battery_power_w, problem.dt_s, problem.bounds, bgrid, bocv, brd,
+                     brc, lo_x, hi_x, lo_clamped, hi_clamped, lo_step, hi_step, *age)
     terminal = np.zeros(nx) if terminal_cost is None else np.asarray(terminal_cost(grid), float)
     v_final = np.where((grid >= window[0] - 1e-12) & (grid <= window[1] + 1e-12), terminal,
                        np.inf)
@@ -298,12 +356,14 @@ def backward(problem: DPProblem, window, *, terminal_cost=None, method="boundary
             raise EmsInputError("the on/off state is solved by the numba kernel only, without "
                                 "keeping the cost-to-go", parameter="implementation")
         policy_on = np.empty((n, nx), dtype=policy_dtype(nu))
+        if problem.ageing_active:
+            start_cost_kg = float(start_cost_kg or 0.0) + problem.ageing.fc_start_kg
         v_off, v_on = _backward_all_onoff(
-            problem.battery_power_w, problem.fuel_kg, problem.apu_infeasible, problem.dt_s,
+            problem.battery_power_w, stage_cost, problem.apu_infeasible, problem.dt_s,
             problem.bounds, grid0, dx, problem.ocv_v, problem.r_discharge_ohm,
             problem.r_charge_ohm, v_final, lo_x, lo_step, hi_x, hi_step, lo_clamped, hi_clamped,
             lo_v[n], hi_v[n], float(start_cost_kg or 0.0), float(stop_cost_kg or 0.0), policy,
-            policy_on)
+            policy_on, age)
         lines = dict(lo_x=lo_x, hi_x=hi_x)
         return v_off, (policy, policy_on), lines, v_on
     if implementation == "numba":
@@ -313,11 +373,11 @@ def backward(problem: DPProblem, window, *, terminal_cost=None, method="boundary
             v_all[n] = v0
 
         def block(k_stop, k_start):
-            backward_stages(problem.battery_power_w, problem.fuel_kg, problem.apu_infeasible,
+            backward_stages(problem.battery_power_w, stage_cost, problem.apu_infeasible,
                             problem.dt_s, problem.bounds, grid0, dx, problem.ocv_v,
                             problem.r_discharge_ohm, problem.r_charge_ohm, v0, scratch, k_stop,
                             k_start, lo_x, lo_step, hi_x, hi_step, lo_clamped, hi_clamped,
-                            policy, keep_cost_to_go, v_all, lo_v, hi_v)
+                            policy, keep_cost_to_go, v_all, lo_v, hi_v, *age)
         chooser = thread_chooser()
         if chooser is None:
             block(0, n)
@@ -345,8 +405,13 @@ def backward(problem: DPProblem, window, *, terminal_cost=None, method="boundary
 
 @njit(cache=True, error_model="numpy")
 def _best_control(x, soc_grid_b, ocv_b, rdis_b, rchg_b, power, fuel, apu_bad, dt, bounds,
-                  v_next, lo_x, lo_v, hi_x, hi_v, grid0, dx):
-    """Bellman minimisation at a true (off-grid) SOC; -1 when nothing is feasible."""
+                  v_next, lo_x, lo_v, hi_x, hi_v, grid0, dx, age_kg_per_life, temp_k,
+                  capacity_ah, severity):
+    """Bellman minimisation at a true (off-grid) SOC; -1 when nothing is feasible.
+
+    ``fuel`` is the stage cost; ``age_kg_per_life`` > 0 adds the battery
+    ageing of each pair, in the backward stage's order (after the cost-to-go).
+    """
     e = interp1_clamped(x, soc_grid_b, ocv_b)
     rd = interp1_clamped(x, soc_grid_b, rdis_b)
     rc = interp1_clamped(x, soc_grid_b, rchg_b)
@@ -363,6 +428,11 @@ def _best_control(x, soc_grid_b, ocv_b, rdis_b, rchg_b, power, fuel, apu_bad, dt
         if xn < 0.0:
             continue
         c = fuel[j] + cost_to_go(xn, grid0, dx, ncell, slope, offset, lo_x, hi_x)
+        if age_kg_per_life > 0.0:
+            p = power[j]
+            current = terminal_current(e, rd if p >= 0.0 else rc, p)
+            c += pair_ageing_kg(current, x, xn, dt, age_kg_per_life, temp_k, capacity_ah,
+                                severity)
         if c < best:
             best = c
             best_j = j
@@ -391,10 +461,10 @@ class DPReminimiser:
         p, k, lines = self.problem, obs.k, self.lines
         g = p.soc_grid
         j = _best_control(obs.soc, self.bgrid, self.bocv, self.brd, self.brc,
-                          p.battery_power_w[k], p.fuel_kg[k], p.apu_infeasible[k], p.dt_s[k],
+                          p.battery_power_w[k], p.cost_kg[k], p.apu_infeasible[k], p.dt_s[k],
                           p.bounds, self.v_all[k + 1], lines["lo_x"][k + 1],
                           lines["lo_v"][k + 1], lines["hi_x"][k + 1], lines["hi_v"][k + 1],
-                          g[0], g[1] - g[0])
+                          g[0], g[1] - g[0], *ageing_arguments(p))
         if j < 0:
             # Off the feasible band (round-off at its edge): steer back to it.
             j = p.control_w.size - 1 if obs.soc < lines["lo_x"][k] else 0
@@ -405,7 +475,8 @@ class DPReminimiser:
 @njit(cache=True, error_model="numpy")
 def _forward_reminimise(x0, p_bus, dt_plant, pack, offs, shp, dc, soc_grid_b, ocv_b, rdis_b,
                         rchg_b, power, fuel, apu_bad, dt, bounds, v_all, lo_x, lo_v, hi_x, hi_v,
-                        grid0, dx, control_w, sig_out, x_out, codes):
+                        grid0, dx, control_w, sig_out, x_out, codes, age_kg_per_life, temp_k,
+                        capacity_ah, severity):
     """:class:`DPReminimiser` run through the plant in one compiled loop.
 
     The same decisions (:func:`_best_control` at the true SOC, the same
@@ -425,7 +496,8 @@ def _forward_reminimise(x0, p_bus, dt_plant, pack, offs, shp, dc, soc_grid_b, oc
     for k in range(n):
         j = _best_control(x[0], soc_grid_b, ocv_b, rdis_b, rchg_b, power[k], fuel[k],
                           apu_bad[k], dt[k], bounds, v_all[k + 1], lo_x[k + 1], lo_v[k + 1],
-                          hi_x[k + 1], hi_v[k + 1], grid0, dx)
+                          hi_x[k + 1], hi_v[k + 1], grid0, dx, age_kg_per_life, temp_k,
+                          capacity_ah, severity)
         if j < 0:
             j = nu - 1 if x[0] < lo_x[k] else 0
         p = control_w[j]
@@ -450,10 +522,11 @@ def forward_reminimise(problem: DPProblem, v_all, lines, soc0: float) -> Result:
     codes = np.zeros(n, dtype=np.int64)
     g = problem.soc_grid
     _forward_reminimise(plant.initial_state(soc0), d.bus_power_w, d.dt_s, *plant.arrays, bgrid,
-                        bocv, brd, brc, problem.battery_power_w, problem.fuel_kg,
+                        bocv, brd, brc, problem.battery_power_w, problem.cost_kg,
                         problem.apu_infeasible, problem.dt_s, problem.bounds, v_all,
                         lines["lo_x"], lines["lo_v"], lines["hi_x"], lines["hi_v"], float(g[0]),
-                        float(g[1] - g[0]), problem.control_w, sig, states, codes)
+                        float(g[1] - g[0]), problem.control_w, sig, states, codes,
+                        *ageing_arguments(problem))
     return result_from_arrays(plant, DPReminimiser.name, sig, states, codes)
 
 
@@ -506,7 +579,8 @@ def solve(vehicle, cycle, *, nx: int = 1001, nu: int = 101, final_soc="initial",
           keep_cost_to_go=None, start_cost_kg=None, stop_cost_kg=None,
           final_tolerance=FINAL_TOLERANCE, forward="reminimise", soc_band="auto",
           plant: Plant | None = None, max_memory_bytes: float | None = None,
-          threads=None) -> DPSolution:
+          threads=None, ageing_weight=0.0, ageing_params: AgeingParams = AgeingParams(),
+          ageing_prices: AgeingCostParams = AgeingCostParams()) -> DPSolution:
     """The cycle-optimal fuel of a series or fuel-cell hybrid (DP lower bound).
 
     Parameters
@@ -560,6 +634,12 @@ def solve(vehicle, cycle, *, nx: int = 1001, nu: int = 101, final_soc="initial",
         (:class:`ems.workers.ThreadChooser`), so a busy machine, or a job
         that starts during the solve, does not stall every stage on a
         descheduled thread. An int fixes the count. Results do not depend on it.
+    ageing_weight : float
+        w >= 0 of the objective fuel + w x ageing cost as equivalent fuel [kg]
+        (:func:`ems.ageing.ageing_cost_kg`; :mod:`ems.dp.ageing` lists the
+        terms). 0 (default): the fuel DP, bit for bit.
+    ageing_params, ageing_prices : AgeingParams, AgeingCostParams
+        Ageing model and prices of the objective (:mod:`ems.ageing`).
     """
     from ems.workers import numba_threads
 
@@ -569,12 +649,15 @@ def solve(vehicle, cycle, *, nx: int = 1001, nu: int = 101, final_soc="initial",
                       implementation=implementation, keep_cost_to_go=keep_cost_to_go,
                       start_cost_kg=start_cost_kg, stop_cost_kg=stop_cost_kg,
                       final_tolerance=final_tolerance, forward=forward, soc_band=soc_band,
-                      plant=plant, max_memory_bytes=max_memory_bytes)
+                      plant=plant, max_memory_bytes=max_memory_bytes,
+                      ageing_weight=ageing_weight, ageing_params=ageing_params,
+                      ageing_prices=ageing_prices)
 
 
 def _solve(vehicle, cycle, *, nx, nu, final_soc, initial_soc, terminal_cost, method,
            implementation, keep_cost_to_go, start_cost_kg, stop_cost_kg, final_tolerance,
-           forward, soc_band, plant, max_memory_bytes) -> DPSolution:
+           forward, soc_band, plant, max_memory_bytes, ageing_weight=0.0,
+           ageing_params=AgeingParams(), ageing_prices=AgeingCostParams()) -> DPSolution:
     """:func:`solve` on the thread count already set."""
     vehicle = resolve_vehicle(vehicle)
     if plant is None:
@@ -587,9 +670,11 @@ def _solve(vehicle, cycle, *, nx, nu, final_soc, initial_soc, terminal_cost, met
     if forward not in ("reminimise", "policy"):
         raise EmsInputError(f"forward must be 'reminimise' or 'policy', got {forward!r}",
                             parameter="forward")
+    ageing = dp_ageing(vehicle, ageing_weight, ageing_params, ageing_prices)
     options = dict(window=window, soc0=soc0, terminal_cost=terminal_cost, method=method,
                    implementation=implementation, keep_cost_to_go=keep_cost_to_go,
-                   start_cost_kg=start_cost_kg, stop_cost_kg=stop_cost_kg, forward=forward)
+                   start_cost_kg=start_cost_kg, stop_cost_kg=stop_cost_kg, forward=forward,
+                   ageing=(ageing, ageing_params, ageing_prices))
     if isinstance(soc_band, str):
         if soc_band == "battery":
             return _solve_on(plant, nx, nu, None, **options)
@@ -635,10 +720,13 @@ def _band_active(soc, band, battery) -> bool:
 
 
 def _solve_on(plant, nx, nu, band, *, window, soc0, terminal_cost, method, implementation,
-              keep_cost_to_go, start_cost_kg, stop_cost_kg, forward) -> DPSolution:
+              keep_cost_to_go, start_cost_kg, stop_cost_kg, forward, ageing) -> DPSolution:
     """One backward pass and forward re-simulation on a grid over ``band`` (None: the window)."""
     lo, hi = (None, None) if band is None else band
-    problem = build_problem(plant, nx=nx, nu=nu, soc_min=lo, soc_max=hi, align_to=soc0)
+    terms, ageing_params, ageing_prices = ageing
+    problem = build_problem(plant, nx=nx, nu=nu, soc_min=lo, soc_max=hi, align_to=soc0,
+                            ageing=terms, ageing_params=ageing_params,
+                            ageing_prices=ageing_prices)
     layered = start_cost_kg is not None or stop_cost_kg is not None
     if layered:
         forward = "policy"
@@ -677,4 +765,5 @@ def _solve_on(plant, nx, nu, band, *, window, soc0, terminal_cost, method, imple
     if isinstance(policy, tuple):
         policy = np.stack(policy)
     return DPSolution(bound, result, window, runtime, (nx, nu), method, policy, v_all,
-                      None if band is None else (float(grid[0]), float(grid[-1])))
+                      None if band is None else (float(grid[0]), float(grid[-1])),
+                      terms.weight)

@@ -16,11 +16,11 @@ import numpy as np
 
 from numba import njit
 
-from ems.ageing import AgeingCostParams, AgeingParams, fuel_cell_rating, fuel_price_per_kg
+from ems.ageing import (AgeingCostParams, AgeingParams, ageing_fuel_kg_per_life,
+                        check_ageing_weight, fuel_cell_rating)
 from ems.components.ageing import (FUEL_CELL_CAUSES, battery_life_fraction_point,
                                    fuel_cell_events_point, fuel_cell_rates_percent,
                                    severity_arrays)
-from ems.errors import EmsInputError
 from ems.powertrains.plant import APU_ON, SOC, TEMP
 
 
@@ -59,18 +59,13 @@ class AgeingReward:
 
     def __init__(self, vehicle, weight: float, params: AgeingParams = AgeingParams(),
                  prices: AgeingCostParams = AgeingCostParams()):
-        weight = float(weight)
-        if not np.isfinite(weight) or weight < 0:
-            raise EmsInputError(f"ageing_weight must be finite and >= 0, got {weight!r}",
-                                parameter="ageing_weight")
-        self.weight = weight
+        self.weight = check_ageing_weight(weight)
         self.params = params
         battery = vehicle.battery
         self.capacity_ah = battery.capacity_ah
-        price = fuel_price_per_kg(vehicle, prices)
-        kwh = battery.nominal_energy_j / 3.6e6
+        kg_per_life = ageing_fuel_kg_per_life(vehicle, prices)
         # grams of fuel per unit of battery life / of fuel-cell life
-        self.battery_g_per_life = 1e3 * prices.battery_cost_per_kwh * kwh / price
+        self.battery_g_per_life = 1e3 * kg_per_life["battery"]
         self.severity = tuple(severity_arrays(params.battery))
         fc = params.fuel_cell
         rates = fuel_cell_rates_percent(fc)
@@ -82,8 +77,7 @@ class AgeingReward:
         self.fc_g_per_life_percent = 0.0
         if vehicle.fuel_cell is not None:
             self.rated_w, _ = fuel_cell_rating(vehicle.fuel_cell)
-            self.fc_g_per_life_percent = (1e3 * prices.fuel_cell_cost_per_kw * self.rated_w
-                                          / 1000.0 / price / fc.end_of_life_percent)
+            self.fc_g_per_life_percent = 1e3 * kg_per_life["fuel_cell"] / fc.end_of_life_percent
 
     def step_g(self, x_before, x_after, current_a, dt_s, apu_w, previous_apu_w):
         """Ageing cost [g] of one step of each episode (weight applied).

@@ -29,6 +29,11 @@ def stage_tables(plant, control_w):
 
 def next_soc(battery, x, p_batt, dt):
     """Next SOC of states x (column) at battery powers p_batt; NaN where infeasible."""
+    return next_soc_and_current(battery, x, p_batt, dt)[0]
+
+
+def next_soc_and_current(battery, x, p_batt, dt):
+    """:func:`next_soc` and the battery current [A] of each pair (NaN where infeasible)."""
     e = np.interp(x, battery.soc_grid, battery.ocv_v)[:, None]
     r = np.where(p_batt >= 0, np.interp(x, battery.soc_grid, battery.r_discharge_ohm)[:, None],
                  np.interp(x, battery.soc_grid, battery.r_charge_ohm)[:, None])
@@ -41,7 +46,7 @@ def next_soc(battery, x, p_batt, dt):
           & (-current <= battery.max_charge_current_a)
           & (voltage >= battery.min_voltage_v) & (voltage <= battery.max_voltage_v)
           & (xn >= battery.soc_min - 1e-12) & (xn <= battery.soc_max + 1e-12))
-    return np.where(ok, xn, np.nan)
+    return np.where(ok, xn, np.nan), np.where(ok, current, np.nan)
 
 
 def interpolate(v, x0, dx, xq):
@@ -56,11 +61,14 @@ def interpolate(v, x0, dx, xq):
     return np.where(np.isnan(xq) | np.isinf(vl) | np.isinf(vr), np.inf, out)
 
 
-def solve_reference(plant, soc_grid, control_w, *, window, terminal_cost=None, band=None):
+def solve_reference(plant, soc_grid, control_w, *, window, terminal_cost=None, band=None,
+                    ageing_kg=None):
     """Cost-to-go V_k on ``soc_grid`` for every k (N+1 rows) [kg].
 
     ``band``: SOC limits of the states (default the battery's window); between
     the grid's end nodes and the band the edge cells are extrapolated.
+    ``ageing_kg(current_a, soc_mean, dt_s)``: an ageing cost [kg] added to each
+    pair's stage cost (NaN currents are infeasible pairs).
     """
     b = plant.vehicle.battery
     x = np.asarray(soc_grid, float)
@@ -73,10 +81,14 @@ def solve_reference(plant, soc_grid, control_w, *, window, terminal_cost=None, b
     inside = (x >= window[0] - 1e-12) & (x <= window[1] + 1e-12)
     v[n] = np.where(inside, 0.0 if terminal_cost is None else terminal_cost(x), np.inf)
     for k in range(n - 1, -1, -1):
-        xn = next_soc(b, x, p_batt[k][None, :], dt[k])
+        xn, current = next_soc_and_current(b, x, p_batt[k][None, :], dt[k])
         if band is not None:
             xn = np.where((xn >= band[0] - 1e-12) & (xn <= band[1] + 1e-12), xn, np.nan)
-        cost = fuel_rate[None, :] * dt[k] + interpolate(v[k + 1], x[0], dx, xn)
+        stage = fuel_rate[None, :] * dt[k]
+        if ageing_kg is not None:
+            soc_mean = np.where(np.isnan(xn), x[:, None], 0.5 * (x[:, None] + xn))
+            stage = stage + ageing_kg(np.nan_to_num(current), soc_mean, dt[k])
+        cost = stage + interpolate(v[k + 1], x[0], dx, xn)
         cost = np.where(apu_ok[None, :], cost, np.inf)
         v[k] = cost.min(axis=1)
     return v

@@ -1,0 +1,85 @@
+"""Benchmark: what ageing costs to compute, as ratios against the fuel-only work in the same run.
+
+1. The SOC-only DP's backward pass on series_phev x NEDC (1180 steps, 1001 SOC points x
+   101 APU levels, charge sustaining), fuel only against the fuel + ageing objective
+   (ageing_weight = 1): the ageing objective evaluates the battery life fraction for every
+   feasible (step, state, control) pair (compiled point kernel), the fuel DP nothing but
+   the battery current. One numba thread, so the ratio does not depend on what else runs.
+2. The ageing KPIs of every run: a ``simulate`` call's loop against the compiled ageing
+   pass over its battery current, SOC and temperature (``ems.ageing.run_ageing_kpis``).
+
+Figures: median of repeats after JIT warm-up (``cache=True``). Run:
+``python benchmarks/bench_ageing.py [--quick]``.
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import sys
+
+from timing import median_time  # benchmarks/timing.py, beside this script
+
+
+def dp_part(quick):
+    import numpy as np
+
+    from ems import cycles
+    from ems.dp import backward, build_problem
+    from ems.dp.ageing import dp_ageing
+    from ems.dp.solver import _final_window
+    from ems.powertrains import build_plant
+    from ems.presets import load_vehicle
+    from ems.workers import numba_threads
+
+    vehicle = load_vehicle("series_phev")
+    plant = build_plant(vehicle, cycles.load("NEDC"))
+    window = _final_window("initial", 0.45, vehicle.battery)
+    fuel = build_problem(plant, nx=1001, nu=101, align_to=0.45)
+    aged = build_problem(plant, nx=1001, nu=101, align_to=0.45,
+                         ageing=dp_ageing(vehicle, 1.0))
+    zero = build_problem(plant, nx=1001, nu=101, align_to=0.45,
+                         ageing=dp_ageing(vehicle, 0.0))
+    repeats = 1 if quick else 3
+    with numba_threads(1):
+        backward(aged, window)
+        t_fuel, (v_f, p_f, _, _) = median_time(lambda: backward(fuel, window), repeats)
+        t_zero, (v_z, p_z, _, _) = median_time(lambda: backward(zero, window), repeats)
+        t_aged, (v_a, p_a, _, _) = median_time(lambda: backward(aged, window), repeats)
+    assert np.array_equal(v_f, v_z) and np.array_equal(p_f, p_z), "weight 0 must be the fuel DP"
+    print(f"DP backward, NEDC 1180 x 1001 x 101, 1 thread, median of {repeats}:")
+    print(f"  fuel only             {t_fuel:8.3f} s")
+    print(f"  ageing_weight = 0     {t_zero:8.3f} s  (x{t_zero / t_fuel:.2f}; identical policy)")
+    print(f"  ageing_weight = 1     {t_aged:8.3f} s  (x{t_aged / t_fuel:.2f})")
+    print(f"  policies that differ at w = 1: {100 * np.mean(p_a != p_f):.1f} % of (step, state)")
+
+
+def kpi_part(quick):
+    from ems.ageing import run_ageing_kpis
+    from ems.presets import load_vehicle
+    from ems.simulate import simulate
+
+    vehicle = load_vehicle("series_phev")
+    repeats = 5 if quick else 21
+    simulate(vehicle, "NEDC", "thermostatic")
+    t_sim, result = median_time(lambda: simulate(vehicle, "NEDC", "thermostatic"), repeats)
+    run_ageing_kpis(result.signals, result.state, result.time_s, vehicle)
+    t_age, _ = median_time(lambda: run_ageing_kpis(result.signals, result.state,
+                                                   result.time_s, vehicle), repeats * 10)
+    print(f"Ageing KPIs of a series_phev thermostatic NEDC run, median of {repeats}:")
+    print(f"  simulate (with its KPIs)  {1e3 * t_sim:8.3f} ms")
+    print(f"  compiled ageing pass      {1e3 * t_age:8.3f} ms  (x{t_age / t_sim:.3f} of simulate)")
+
+
+def main() -> int:
+    quick = "--quick" in sys.argv
+    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+          f"Python {platform.python_version()}")
+    dp_part(quick)
+    if "--dp-only" not in sys.argv:
+        kpi_part(quick)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
