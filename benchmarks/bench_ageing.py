@@ -55,6 +55,8 @@ def dp_part(quick):
 
 
 def kpi_part(quick):
+    import numpy as np
+
     from ems.ageing import run_ageing_kpis
     from ems.presets import load_vehicle
     from ems.simulate import simulate
@@ -63,9 +65,10 @@ def kpi_part(quick):
     repeats = 5 if quick else 21
     simulate(vehicle, "NEDC", "thermostatic")
     t_sim, result = median_time(lambda: simulate(vehicle, "NEDC", "thermostatic"), repeats)
-    run_ageing_kpis(result.signals, result.state, result.time_s, vehicle)
-    t_age, _ = median_time(lambda: run_ageing_kpis(result.signals, result.state,
-                                                   result.time_s, vehicle), repeats * 10)
+    dt = np.diff(result.time_s)
+    run_ageing_kpis(result.signals, result.state, dt, vehicle)
+    t_age, _ = median_time(lambda: run_ageing_kpis(result.signals, result.state, dt, vehicle),
+                           repeats * 10)
     print(f"Ageing KPIs of a series_phev thermostatic NEDC run, median of {repeats}:")
     print(f"  simulate (with its KPIs)  {1e3 * t_sim:8.3f} ms")
     print(f"  compiled ageing pass      {1e3 * t_age:8.3f} ms  (x{t_age / t_sim:.3f} of simulate)")

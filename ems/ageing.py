@@ -8,15 +8,13 @@ life fraction and capacity loss, and for fuel-cell vehicles the voltage decay
 [uV/cell] split by cause. ``ageing_cost_kg`` turns the life used into
 equivalent fuel with a documented price parameterisation.
 
-To join every run's KPIs (for the lead, at merge): in
-``ems.simulate._result``, after ``compute_kpis``, add
-``kpis.update(ageing_kpis_from_arrays(signals, states, plant.cycle.time_s,
-plant.vehicle))`` (and the same in ``_conventional_result``, where it returns
-nothing for a vehicle without battery or fuel cell). It needs only the step
-signals ``battery_current_a``, ``apu_power_w``, ``apu_on`` and the states;
-``summary_kpis`` can call it on ``sig`` by column name the same way if sweeps
-should rank by ageing. Ageing costs no more than the KPIs already computed
-(a few vector passes over the run).
+Every run's KPIs (:func:`ems.kpis.compute_kpis`, full set) carry the headline
+figures from :func:`run_ageing_kpis`, one compiled pass over the run's battery
+current, SOC, temperature and APU power on the same point kernels
+(``battery_capacity_loss_percent``, ``battery_life_used_fraction``,
+``battery_throughput_ah``; ``fc_voltage_loss_percent``,
+``fc_life_used_fraction``), equal to :func:`ageing_kpis`'s (test), which gives
+the full breakdown.
 """
 
 from __future__ import annotations
@@ -25,11 +23,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from numba import njit
+
 from ems.components.ageing import (FUEL_CELL_CAUSES, FuelCellDegradationParams, SeverityParams,
-                                   battery_step_life_fraction, fuel_cell_rates_percent,
+                                   battery_life_fraction_packed, battery_step_life_fraction,
+                                   fuel_cell_events_point, fuel_cell_rates_percent,
                                    fuel_cell_step_events, nominal_throughput_to_end_of_life_ah,
                                    percent_to_microvolt_per_cell, severity_factor,
-                                   wang_capacity_loss_percent)
+                                   severity_packed, wang_capacity_loss_percent)
 from ems.errors import EmsInputError
 
 # Columns of Result.state (ems.powertrains.plant: SOC, V_RC, TEMP, APU_ON).
@@ -156,6 +157,93 @@ def ageing_kpis_from_arrays(signals, state, time_s, vehicle,
     if fuel_cell is not None:
         out.update(_fuel_cell_kpis(signals, state, dt, fuel_cell, params))
     return out
+
+
+@njit(cache=True, error_model="numpy")
+def _ageing_pass(current, state, apu_w, apu_on, dt, capacity_ah, severity, fc_rated_w,
+                 idle_fraction, high_fraction, fc_rates, out):
+    """One pass over a run: out = (throughput [A h], battery life fraction, stack decay [%])."""
+    throughput = 0.0
+    life = 0.0
+    decay = 0.0
+    events = np.empty(fc_rates.size)
+    previous_w = 0.0
+    previous_on = state[0, _STATE_APU_ON] > 0.5
+    for k in range(dt.size):
+        if capacity_ah > 0.0:
+            i = current[k]
+            throughput += abs(i) * dt[k] / 3600.0
+            life += battery_life_fraction_packed(
+                i, 0.5 * (state[k, _STATE_SOC] + state[k + 1, _STATE_SOC]),
+                0.5 * (state[k, _STATE_TEMP] + state[k + 1, _STATE_TEMP]), dt[k], capacity_ah,
+                severity)
+        if fc_rated_w > 0.0:
+            on = apu_on[k] > 0.5
+            fuel_cell_events_point(apu_w[k], previous_w, on, previous_on, dt[k], fc_rated_w,
+                                   idle_fraction, high_fraction, events)
+            for e in range(events.size):
+                decay += fc_rates[e] * events[e]
+            previous_w = apu_w[k]
+            previous_on = on
+    out[0] = throughput
+    out[1] = life
+    out[2] = decay
+
+
+def run_ageing_kpis(signals, state, dt_s, vehicle, params: AgeingParams = AgeingParams()) -> dict:
+    """The headline ageing KPIs of a run in one compiled pass (as :func:`ageing_kpis`).
+
+    Parameters
+    ----------
+    signals : mapping
+        Step signals ``battery_current_a`` [A], ``apu_power_w`` [W], ``apu_on``.
+    state : ndarray (n + 1, 4)
+        Plant states (SOC, RC voltage, temperature [K], APU on).
+    dt_s : ndarray (n,)
+        Step lengths [s].
+    vehicle : Vehicle
+
+    Returns
+    -------
+    dict
+        With a battery: ``battery_throughput_ah``, ``battery_life_used_fraction``,
+        ``battery_capacity_loss_percent``; with a fuel cell:
+        ``fc_voltage_loss_percent``, ``fc_life_used_fraction``. Empty for a
+        vehicle with neither.
+    """
+    battery = getattr(vehicle, "battery", None)
+    fuel_cell = getattr(vehicle, "fuel_cell", None)
+    if battery is None and fuel_cell is None:
+        return {}
+    dt = np.asarray(dt_s, float)
+    n = dt.size
+    state = np.ascontiguousarray(state, dtype=float)
+    zeros = np.zeros(n)
+    current = _signal(signals, "battery_current_a", n) if battery is not None else zeros
+    rated, idle, high = 0.0, 0.0, 1.0
+    fp = params.fuel_cell
+    rates = fuel_cell_rates_percent(fp)
+    if fuel_cell is not None:
+        apu_w, apu_on = _signal(signals, "apu_power_w", n), _signal(signals, "apu_on", n)
+        rated = fuel_cell_rating(fuel_cell)[0]
+        idle, high = float(fp.idle_power_fraction), float(fp.high_power_fraction)
+    else:
+        apu_w = apu_on = zeros
+    out = np.zeros(3)
+    _ageing_pass(current, state, apu_w, apu_on, dt,
+                 0.0 if battery is None else float(battery.capacity_ah),
+                 severity_packed(params.battery), rated, idle, high,
+                 np.array([rates[c] for c in FUEL_CELL_CAUSES]), out)
+    kpis: dict = {}
+    if battery is not None:
+        kpis["battery_throughput_ah"] = float(out[0])
+        kpis["battery_life_used_fraction"] = float(out[1])
+        kpis["battery_capacity_loss_percent"] = (params.battery.law.end_of_life_loss_percent
+                                                 * float(out[1]))
+    if fuel_cell is not None:
+        kpis["fc_voltage_loss_percent"] = float(out[2])
+        kpis["fc_life_used_fraction"] = float(out[2]) / fp.end_of_life_percent
+    return kpis
 
 
 def _fuel_cell_kpis(signals, state, dt, fuel_cell, params: AgeingParams) -> dict:

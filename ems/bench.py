@@ -55,6 +55,8 @@ COLUMNS = (
     ("consumption_corrected", "SOC-corr. fuel", "{:.3f}"),
     ("apu_on_fraction", "APU on [-]", "{:.3f}"),
     ("apu_starts", "starts", "{}"),
+    ("battery_capacity_loss_percent", "capacity loss [%]", "{:.2e}"),
+    ("objective_kg", "objective [kg]", "{:.4f}"),
     ("dp_at_final_soc", "DP same SOC", "{:.3f}"),
     ("gap_text", "gap to DP [%]", "{}"),
     ("wall_time_s", "wall [s]", "{:.3f}"),
@@ -65,7 +67,8 @@ COLUMNS = (
 #: Columns of the CSV file: the consumption figures named with their unit.
 FILE_COLUMNS = ("vehicle", "cycle", "strategy", "fuel_l_per_100km", "h2_g_per_km", "final_soc",
                 "fuel_corrected_l_per_100km", "h2_corrected_g_per_km", "apu_on_fraction",
-                "apu_starts", "dp_at_final_soc_l_per_100km", "dp_at_final_soc_h2_g_per_km",
+                "apu_starts", "battery_capacity_loss_percent", "objective_kg",
+                "dp_at_final_soc_l_per_100km", "dp_at_final_soc_h2_g_per_km",
                 "gap_percent", "grid_error_percent", "wall_time_s", "status")
 def _warm_up(strategies):
     """Compile (or load) the loops once, so that wall times exclude JIT warm-up."""
@@ -99,8 +102,15 @@ def table_rows(rows) -> list[dict]:
     return out
 
 
-def run_pair(vehicle_name, cycle_name, strategies, initial_soc=None, nx=None, nu=None):
-    """All rows of one (vehicle, cycle): strategies, then the DP bound."""
+def run_pair(vehicle_name, cycle_name, strategies, initial_soc=None, nx=None, nu=None,
+             objective=None):
+    """All rows of one (vehicle, cycle): strategies, then the DP bound.
+
+    ``objective`` (:func:`ems.objective.parse_objective`): with an ageing
+    weight w > 0, ECMS/A-ECMS and the SOC-only DP minimise fuel + w x ageing,
+    every row reports that objective [kg] and the gap is on it.
+    """
+    from ems.objective import objective_kg, parse_objective
     from ems import cycles
     from ems.dp import solve, solve_general
     from ems.dp.gap import DEFAULT_NU, DEFAULT_NX, GAP_TOLERANCE, grid_error_percent
@@ -128,6 +138,9 @@ def run_pair(vehicle_name, cycle_name, strategies, initial_soc=None, nx=None, nu
     # charge-sustaining row alone. A size rule, not a time one: the table stays reproducible.
     per_strategy_dp = dp_ok or (two_state and plant.demand.n_steps <= TWO_STATE_GAP_MAX_STEPS)
     band = grid_error_percent(not dp_ok, nx, nu)
+    w = parse_objective(objective).ageing_weight
+    if w > 0.0 and two_state:
+        per_strategy_dp = False  # the two-state DP has no ageing objective: no gap on J
 
     solved = {}
 
@@ -139,7 +152,8 @@ def run_pair(vehicle_name, cycle_name, strategies, initial_soc=None, nx=None, nu
         if key not in solved:
             if dp_ok:
                 solved[key] = solve(vehicle, cycle, nx=nx, nu=nu, final_soc=final_soc,
-                                    initial_soc=soc0, final_tolerance=tolerance, plant=plant)
+                                    initial_soc=soc0, final_tolerance=tolerance, plant=plant,
+                                    ageing_weight=w)
             else:
                 solved[key] = solve_general(vehicle, cycle, final_soc=final_soc,
                                             initial_soc=soc0, final_tolerance=tolerance)
@@ -161,8 +175,9 @@ def run_pair(vehicle_name, cycle_name, strategies, initial_soc=None, nx=None, nu
             if name == "aecms":
                 params = {"equivalence_factor": tune_equivalence_factor(
                     vehicle, cycle, initial_soc=soc0)["equivalence_factor"]}
+            extra = {"ageing_weight": w} if w > 0.0 and name in ("ecms", "aecms") else {}
             t0 = time.perf_counter()
-            result = run(plant, get_strategy(name, **params), soc0)
+            result = run(plant, get_strategy(name, **params, **extra), soc0)
         except EmsInputError as exc:
             rows.append({**base, "strategy": name, "status": f"error: {exc}"})
             continue
@@ -174,6 +189,8 @@ def run_pair(vehicle_name, cycle_name, strategies, initial_soc=None, nx=None, nu
                "consumption": value, "unit": unit, "final_soc": k["final_soc"],
                "consumption_corrected": value + soc_correction(vehicle, k, plant=plant),
                "apu_on_fraction": k["apu_on_fraction"], "apu_starts": k["apu_starts"],
+               "battery_capacity_loss_percent": k.get("battery_capacity_loss_percent"),
+               "objective_kg": objective_kg(k, vehicle, w),
                "wall_time_s": wall, "status": "ok" if result.feasible else
                "infeasible: " + k["first_infeasible"]}
         if k.get("mpc_solver_failures"):
@@ -190,8 +207,8 @@ def run_pair(vehicle_name, cycle_name, strategies, initial_soc=None, nx=None, nu
             try:
                 dp = bound(k["final_soc"], GAP_TOLERANCE)
                 row["dp_at_final_soc"] = consumption(vehicle, dp.kpis)[0]
-                d_kg = fuel_mass_kg(dp.result.kpis)
-                row["gap_percent"] = (100 * (fuel_mass_kg(result.kpis) / d_kg - 1) if d_kg > 0
+                d_kg = objective_kg(dp.result.kpis, vehicle, w)
+                row["gap_percent"] = (100 * (row["objective_kg"] / d_kg - 1) if d_kg > 0
                                       else None)
                 row["grid_error_percent"] = band
             except EmsInputError as exc:
@@ -211,8 +228,11 @@ def run_pair(vehicle_name, cycle_name, strategies, initial_soc=None, nx=None, nu
                          "consumption_corrected": value + soc_correction(vehicle, k, plant=plant),
                          "apu_on_fraction": k["apu_on_fraction"],
                          "apu_starts": k["apu_starts"], "dp_at_final_soc": value,
+                         "battery_capacity_loss_percent": k.get("battery_capacity_loss_percent"),
+                         "objective_kg": objective_kg(k, vehicle, w if dp_ok else 0.0),
                          "gap_percent": 0.0, "wall_time_s": time.perf_counter() - t0,
-                         "status": "ok", "_soc": dp.result.soc.tolist()})
+                         "status": "ok" if dp_ok or w == 0.0 else "ok: fuel-only bound (the "
+                         "two-state DP has no ageing objective)", "_soc": dp.result.soc.tolist()})
         except EmsInputError as exc:
             rows.append({**base, "strategy": "DP bound", "status": f"error: {exc}"})
     rows.append(_convex_row(base, vehicle, plant, soc0, rows))
@@ -283,7 +303,7 @@ def _check_matrix(pairs, nx, nu, max_memory_bytes):
 
 def run_benchmark(matrix=None, strategies=DEFAULT_STRATEGIES, *, initial_soc=None, jobs=1,
                   nx=None, nu=None, progress=True, out=None, resume=False,
-                  max_memory_bytes=None):
+                  max_memory_bytes=None, objective=None):
     """Rows of the benchmark, in a fixed order (reproducible whatever ``jobs`` is).
 
     Parameters
@@ -296,7 +316,11 @@ def run_benchmark(matrix=None, strategies=DEFAULT_STRATEGIES, *, initial_soc=Non
         Skip the pairs already in ``out/rows.jsonl`` (same inputs only).
     max_memory_bytes : float, optional
         DP grid memory limit (default :data:`ems.limits.DP_MEMORY_BYTES`).
+    objective : str or Objective, optional
+        ``"fuel"`` (default) or ``"fuel+ageing:w=..."`` (:mod:`ems.objective`).
     """
+    from ems.objective import parse_objective
+    objective = parse_objective(objective).name
     from ems.runlog import RowLog, run_in_pool
     from ems.strategies import REGISTRY
     matrix = DEFAULT_MATRIX if matrix is None else matrix
@@ -311,7 +335,8 @@ def run_benchmark(matrix=None, strategies=DEFAULT_STRATEGIES, *, initial_soc=Non
     log = None
     if out is not None:
         log = RowLog(out, "bench", {"pairs": pairs, "strategies": list(strategies),
-                                    "initial_soc": initial_soc, "nx": nx, "nu": nu},
+                                    "initial_soc": initial_soc, "nx": nx, "nu": nu,
+                                    **({} if objective == "fuel" else {"objective": objective})},
                      resume=resume)
     key = (lambda i: f"{pairs[i][0]}|{pairs[i][1]}")
     results = [None] * len(pairs)
@@ -342,11 +367,11 @@ def run_benchmark(matrix=None, strategies=DEFAULT_STRATEGIES, *, initial_soc=Non
             # (numba issue #10128, a segfault); afterwards they only load them.
             with ProcessPoolExecutor(max_workers=1, mp_context=pool_context()) as pool:
                 pool.submit(_compile_dp_kernels).result()
-            run_in_pool(run_pair, [(*pair, strategies, initial_soc, nx, nu) for pair in pairs],
-                        todo, jobs, finish)
+            run_in_pool(run_pair, [(*pair, strategies, initial_soc, nx, nu, objective)
+                                   for pair in pairs], todo, jobs, finish)
         else:
             for i in todo:
-                finish(i, run_pair(*pairs[i], strategies, initial_soc, nx, nu))
+                finish(i, run_pair(*pairs[i], strategies, initial_soc, nx, nu, objective))
     except BaseException:  # Ctrl-C or a crash: say where the finished pairs are
         if log is not None:
             log.interrupted(len(pairs), "(vehicle, cycle) pairs")

@@ -350,7 +350,8 @@ def cmd_bench(args) -> int:
     t0 = time.perf_counter()
     rows = bench.run_benchmark(matrix, strategies, initial_soc=args.initial_soc, jobs=args.jobs,
                                nx=args.nx, nu=args.nu, progress=not args.json, out=out,
-                               resume=args.resume, max_memory_bytes=_max_memory(args))
+                               resume=args.resume, max_memory_bytes=_max_memory(args),
+                               objective=args.objective)
     files = bench.write_outputs(rows, out)
     if args.json:
         print(io_safety.dumps([unit_named(r) for r in rows]))
@@ -602,6 +603,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true",
                    help="keep the (vehicle, cycle) pairs already in OUT/rows.jsonl from an "
                         "interrupted run with the same inputs, run the rest")
+    p.add_argument("--objective", default="fuel",
+                   help="'fuel' (default) or 'fuel+ageing:w=W': ECMS, A-ECMS and the SOC-only "
+                        "DP minimise fuel + W x the ageing's equivalent fuel (docs/ageing.md); "
+                        "the table adds that objective [kg] and the gap is on it")
     p.add_argument("--json", action="store_true", help="print JSON instead of the table")
     p.set_defaults(func=cmd_bench)
 

@@ -1,7 +1,8 @@
 """The KPIs of a run: the one place each figure is defined.
 
 * :func:`compute_kpis`: consumption, SOC, APU use, energy by path and
-  feasibility of a run, units in the keys; ``summary=True`` returns the
+  feasibility of a run, units in the keys, with the headline ageing figures
+  (:func:`ems.ageing.run_ageing_kpis`); ``summary=True`` returns the
   headline subset (:data:`SUMMARY_KEYS`) of the same computation, as sweeps
   use it.
 * :func:`consumption`: the headline consumption of a vehicle with its unit
@@ -266,6 +267,8 @@ def compute_kpis(plant, signals, states, codes, *, summary: bool = False) -> dic
         kpis["apu_loss_j"] = energy(signals["apu_loss_w"])
         kpis["dcdc_loss_j"] = energy(signals["dcdc_loss_w"])
         kpis["auxiliary_energy_j"] = energy(signals["auxiliary_power_w"])
+        from ems.ageing import run_ageing_kpis  # numba: imported when a run is there
+        kpis.update(run_ageing_kpis(signals, states, dt, v))
     n_bad, message = first_infeasible(d, codes)
     kpis["feasible"] = n_bad == 0
     if message is not None:
