@@ -246,6 +246,60 @@ def run_ageing_kpis(signals, state, dt_s, vehicle, params: AgeingParams = Ageing
     return kpis
 
 
+def battery_life_rate_hull(battery, params: AgeingParams = AgeingParams(), *, n_points=48,
+                           temp_k=None):
+    """Affine pieces under the battery's life rate as a function of |I| (convex programs).
+
+    r(I) = life fraction per second at current |I| (the severity law, at the
+    SOC of the least SOC factor and at ``temp_k``, default the ambient); the
+    pieces are its lower convex envelope over 0 .. the larger current limit,
+    from ``n_points`` samples and the corners of the law (the C-rates of its
+    B table), lowered by the largest amount the envelope's chords exceed r
+    on a 16 times finer grid, so that max_i(a_i |I| + b_i,
+    0) <= r(|I|) everywhere: an epigraph variable above them keeps a convex
+    bound a lower bound. The envelope is nondecreasing (r(0) = 0 is r's
+    least value).
+
+    Returns
+    -------
+    slopes_per_a_s, intercepts_per_s : ndarray
+        a_i [life fraction per A s], b_i [life fraction per s].
+    """
+    bp = params.battery
+    temp = float(battery.ambient_temp_k if temp_k is None else temp_k)
+    soc = float(bp.soc_points[int(np.argmin(bp.soc_factors))])
+    i_max = max(float(battery.max_discharge_current_a), float(battery.max_charge_current_a))
+    if not np.isfinite(i_max) or i_max <= 0:
+        raise EmsInputError("the battery needs finite current limits for the ageing hull",
+                            parameter="battery.max_discharge_current_a")
+
+    def rate(i):
+        return battery_step_life_fraction(i, soc, temp, 1.0, battery.capacity_ah, bp)
+    # The law has corners at the C-rates of its B table (log-linear between them): sample
+    # them exactly, or a chord can pass above a corner.
+    corners = np.asarray(bp.law.c_rate_points, float) * battery.capacity_ah
+    corners = corners[(corners > 0) & (corners < i_max)]
+    x = np.union1d(np.linspace(0.0, i_max, int(n_points)), corners)
+    y = rate(x)
+    hull = [0]
+    for j in range(1, x.size):  # lower hull, monotone chain
+        while len(hull) >= 2:
+            a, b = hull[-2], hull[-1]
+            if (y[b] - y[a]) * (x[j] - x[a]) >= (y[j] - y[a]) * (x[b] - x[a]):
+                hull.pop()
+            else:
+                break
+        hull.append(j)
+    h = np.array(hull)
+    slopes = np.diff(y[h]) / np.diff(x[h])
+    intercepts = y[h[:-1]] - slopes * x[h[:-1]]
+    fine = np.union1d(np.linspace(0.0, i_max, 16 * int(n_points)), corners)
+    envelope = np.max(slopes[:, None] * fine[None, :] + intercepts[:, None], axis=0)
+    excess = float(np.max(envelope - rate(fine)))
+    # and by 1e-6 of the largest rate: what a finer grid could still find between points
+    return slopes, intercepts - max(excess, 0.0) - 1e-6 * float(y.max())
+
+
 def _fuel_cell_kpis(signals, state, dt, fuel_cell, params: AgeingParams) -> dict:
     n = dt.size
     power = _signal(signals, "apu_power_w", n)

@@ -235,7 +235,7 @@ def run_pair(vehicle_name, cycle_name, strategies, initial_soc=None, nx=None, nu
                          "two-state DP has no ageing objective)", "_soc": dp.result.soc.tolist()})
         except EmsInputError as exc:
             rows.append({**base, "strategy": "DP bound", "status": f"error: {exc}"})
-    rows.append(_convex_row(base, vehicle, plant, soc0, rows))
+    rows.append(_convex_row(base, vehicle, plant, soc0, rows, w))
     if not (dp_ok or two_state):
         rows.append({**base, "strategy": "DP bound", "status": "not computed: the DP needs an "
                      "APU and an internal-resistance or Thevenin battery; this vehicle's "
@@ -243,12 +243,13 @@ def run_pair(vehicle_name, cycle_name, strategies, initial_soc=None, nx=None, nu
     return rows
 
 
-def _convex_row(base, vehicle, plant, soc0, rows):
+def _convex_row(base, vehicle, plant, soc0, rows, ageing_weight=0.0):
     """The convex full-cycle bound (ems.convex), charge sustaining, beside the DP bound."""
     from ems.convex import solve_convex
     t0 = time.perf_counter()
     try:
-        sol = solve_convex(vehicle, None, plant=plant, initial_soc=soc0)
+        sol = solve_convex(vehicle, None, plant=plant, initial_soc=soc0,
+                           ageing_weight=ageing_weight if vehicle.kind == "series" else 0.0)
     except EmsInputError as exc:
         return {**base, "strategy": "convex bound", "status": f"error: {exc}"}
     km = plant.demand.distance_m / 1000.0
@@ -260,6 +261,7 @@ def _convex_row(base, vehicle, plant, soc0, rows):
     return {**base, "strategy": "convex bound (hull, R fit)", "consumption": value, "unit": unit,
             "final_soc": float(sol.soc[-1]), "consumption_corrected": value,
             "apu_on_fraction": on, "apu_starts": "-",
+            "objective_kg": sol.fuel_kg + sol.ageing_kg,
             "dp_at_final_soc": dp["consumption"] if dp else None,
             "wall_time_s": time.perf_counter() - t0,
             # Not a strategy: no gap column (it is below the DP by construction).

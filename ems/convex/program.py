@@ -122,6 +122,9 @@ class ConvexSolution:
     build_time_s: float
     solve_time_s: float
     model: ConvexModel = field(repr=False, default=None)
+    #: w x the equivalent fuel of the battery ageing under-estimate [kg] (0: fuel only);
+    #: the program's objective is fuel_kg + ageing_kg (ems.objective).
+    ageing_kg: float = 0.0
 
     @property
     def status(self) -> str:
@@ -151,10 +154,16 @@ class ConvexProgram:
     battery_model : {"cone", "cuts"}
     n_cuts : int
         Tangent cuts of the battery curve for ``battery_model="cuts"``.
+    ageing_weight : float
+        w > 0 adds w x the battery ageing's equivalent fuel, under-estimated
+        so that the optimum stays a lower bound: an epigraph variable A_k >=
+        a_i (P_dis + P_chg) / U_oc,max + b_i over the pieces of
+        :func:`ems.ageing.battery_life_rate_hull` (|I| >= |P_ch| / U_oc,max);
+        linear constraints, so the QP form keeps them.
     """
 
     def __init__(self, model: ConvexModel, *, final: str = "fixed", fuel_model: str = "hull",
-                 battery_model: str = "cone", n_cuts: int = 12):
+                 battery_model: str = "cone", n_cuts: int = 12, ageing_weight: float = 0.0):
         import cvxpy as cp
 
         if final not in ("fixed", "free"):
@@ -223,6 +232,20 @@ class ConvexProgram:
             quad = c0 * _KW + c1 * self.p_apu + (c2 / _KW) * cp.square(self.p_apu)
             self.fuel_kw = quad
             objective = cp.Minimize(dt @ quad * 1e-3)
+        self.ageing_mj_per_life = 0.0
+        if ageing_weight > 0.0:
+            from ems.ageing import ageing_fuel_kg_per_life, battery_life_rate_hull
+            v = plant.vehicle
+            slopes, intercepts = battery_life_rate_hull(v.battery)
+            u_max = float(np.max(v.battery.ocv_v))  # |I| >= |P_ch| / U_max at every SOC
+            # life rate [1/s] and the objective's MJ of fuel energy per unit of life
+            self.life_rate = cp.Variable(n, nonneg=True, name="life_rate_per_s")
+            for a, b0 in zip(slopes, intercepts):
+                cons.append(self.life_rate >= a * (self.p_dis + self.p_chg) / (_KW * u_max) + b0)
+            self.ageing_mj_per_life = (ageing_weight * ageing_fuel_kg_per_life(v)["battery"]
+                                       * f.fuel_lhv_j_per_kg * _MJ)
+            objective = cp.Minimize(objective.args[0] + self.ageing_mj_per_life
+                                    * (dt @ self.life_rate))
         self.problem = cp.Problem(objective, cons)
         self._compiled = {}
         self.build_time_s = time.perf_counter() - t0
@@ -319,9 +342,13 @@ class ConvexProgram:
         # E_{k+1} - E_k + dt P_ch = 0, its multiplier per MJ of energy.
         costate = np.abs(np.asarray(dual, float)) if dual is not None else np.full(p_apu.size,
                                                                                   np.nan)
+        ageing_kg = 0.0
+        if self.ageing_mj_per_life > 0.0:
+            life = float(np.dot(self.dt_s, np.asarray(self.life_rate.value, float)))
+            ageing_kg = self.ageing_mj_per_life * life / (f.fuel_lhv_j_per_kg * _MJ)
         return ConvexSolution(fuel_j / f.fuel_lhv_j_per_kg, fuel_j, p_apu, p_ch,
                               bus - f.bus_efficiency * p_apu, energy, b.soc(energy), costate,
-                              cert, build, solve, self.model)
+                              cert, build, solve, self.model, ageing_kg)
 
 
 def solve_inputs(plant, battery, dt_s, bus_power_w, initial_soc, final_soc):
@@ -342,7 +369,7 @@ def solve_inputs(plant, battery, dt_s, bus_power_w, initial_soc, final_soc):
 def solve_convex(vehicle, cycle, *, initial_soc=None, final_soc="initial",
                  relaxation="origin_hull", battery_mode="bound", fuel_model="hull",
                  battery_model="cone", solver="CLARABEL", backend="auto",
-                 plant=None) -> ConvexSolution:
+                 plant=None, ageing_weight=0.0) -> ConvexSolution:
     """Build and solve the full-cycle convex program once.
 
     ``backend="auto"`` assembles the hull-and-cone program directly for
@@ -360,7 +387,12 @@ def solve_convex(vehicle, cycle, *, initial_soc=None, final_soc="initial",
         See :func:`ems.powertrains.fits.fit_fuel` and :func:`~ems.powertrains.fits.fit_battery`.
     fuel_model, battery_model, solver : str
         See :class:`ConvexProgram`.
+    ageing_weight : float
+        w of fuel + w x battery ageing (:class:`ConvexProgram`); > 0 goes
+        through cvxpy. 0: the fuel program as it is.
     """
+    from ems.ageing import check_ageing_weight
+    ageing_weight = check_ageing_weight(ageing_weight)
     from ems.cycles import DriveCycle, load as load_cycle
     from ems.powertrains.plant import build_plant
     from ems.simulate import resolve_vehicle
@@ -378,13 +410,13 @@ def solve_convex(vehicle, cycle, *, initial_soc=None, final_soc="initial",
         raise EmsInputError(f"backend must be 'auto' or 'cvxpy', got {backend!r}",
                             parameter="backend")
     target = None if isinstance(final_soc, str) else float(final_soc)
-    if backend == "auto" and (fuel_model, battery_model, solver) == ("hull", "cone",
-                                                                     "CLARABEL"):
+    if backend == "auto" and ageing_weight == 0.0 and (fuel_model, battery_model, solver) == (
+            "hull", "cone", "CLARABEL"):
         from ems.convex.direct import DirectProgram
         program = DirectProgram(model, final="free" if free else "fixed")
         return program.solve(initial_soc=initial_soc, final_soc=target)
     program = ConvexProgram(model, final="free" if free else "fixed", fuel_model=fuel_model,
-                            battery_model=battery_model)
+                            battery_model=battery_model, ageing_weight=ageing_weight)
     return program.solve(initial_soc=initial_soc, final_soc=target, solver=solver)
 
 
