@@ -5,8 +5,9 @@
    (ageing_weight = 1): the ageing objective evaluates the battery life fraction for every
    feasible (step, state, control) pair (compiled point kernel), the fuel DP nothing but
    the battery current. One numba thread, so the ratio does not depend on what else runs.
-2. The ageing KPIs of every run: a ``simulate`` call's loop against the compiled ageing
-   pass over its battery current, SOC and temperature (``ems.ageing.run_ageing_kpis``).
+2. The ageing KPIs of every run: a ``simulate`` call (which now includes them) against the
+   compiled ageing pass over its battery current, SOC and temperature
+   (``ems.ageing.run_ageing_kpis``) and the NumPy breakdown (``ems.ageing.ageing_kpis``).
 
 Figures: median of repeats after JIT warm-up (``cache=True``). Run:
 ``python benchmarks/bench_ageing.py [--quick]``.
@@ -57,7 +58,7 @@ def dp_part(quick):
 def kpi_part(quick):
     import numpy as np
 
-    from ems.ageing import run_ageing_kpis
+    from ems.ageing import ageing_kpis, run_ageing_kpis
     from ems.presets import load_vehicle
     from ems.simulate import simulate
 
@@ -69,9 +70,12 @@ def kpi_part(quick):
     run_ageing_kpis(result.signals, result.state, dt, vehicle)
     t_age, _ = median_time(lambda: run_ageing_kpis(result.signals, result.state, dt, vehicle),
                            repeats * 10)
+    t_numpy, _ = median_time(lambda: ageing_kpis(result, vehicle), repeats)
     print(f"Ageing KPIs of a series_phev thermostatic NEDC run, median of {repeats}:")
     print(f"  simulate (with its KPIs)  {1e3 * t_sim:8.3f} ms")
     print(f"  compiled ageing pass      {1e3 * t_age:8.3f} ms  (x{t_age / t_sim:.3f} of simulate)")
+    print(f"  NumPy ageing_kpis         {1e3 * t_numpy:8.3f} ms  (x{t_numpy / t_sim:.3f}; the "
+          "full breakdown)")
 
 
 def main() -> int:
