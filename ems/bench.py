@@ -195,7 +195,8 @@ def run_pair(vehicle_name, cycle_name, strategies, initial_soc=None, nx=None, nu
                "infeasible: " + k["first_infeasible"]}
         if k.get("mpc_solver_failures"):
             row["status"] += f" ({k['mpc_solver_failures']} MPC solver failures, fallback moves)"
-        if per_strategy_dp and result.feasible and fuel_mass_kg(result.kpis) == 0.0:
+        if per_strategy_dp and result.feasible and fuel_mass_kg(result.kpis) == 0.0 \
+                and w == 0.0:  # (with ageing in J, battery-only driving still has a gap)
             # Battery only: no fuel is the floor, there is no gap to measure (a DP
             # re-solve would only show its own absolute grid error as -100 %).
             row["gap_percent"] = 0.0

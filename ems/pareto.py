@@ -131,9 +131,10 @@ def pareto_front(vehicle, cycle, weights, *, strategies=AGEING_AWARE, nx=None, n
 def plot_pareto(points, ax=None, title=None):
     """Fuel [kg] against battery capacity loss [%]: the DP front as a line, strategies as
     markers labelled with their weight. Returns the Figure (the backend is not changed)."""
-    import matplotlib.pyplot as plt
     if ax is None:
-        fig, ax = plt.subplots(figsize=(6.4, 4.4))
+        from ems.plotting import new_figure
+        fig, axes = new_figure(figsize=(6.4, 4.4))
+        ax = axes[0, 0]
     else:
         fig = ax.figure
     dp = sorted((p for p in points if p["source"] == "DP"), key=lambda p: p["ageing_weight"])

@@ -25,8 +25,6 @@ def main(argv=None) -> int:
     p.add_argument("--strategies", default="ecms,aecms")
     p.add_argument("--out", default="ageing-pareto", help="output folder")
     args = p.parse_args(argv)
-    import matplotlib
-    matplotlib.use("Agg")  # a script, not the library: no display needed
     from ems.errors import EmsInputError
     from ems.pareto import pareto_front, plot_pareto
     try:
