@@ -139,8 +139,10 @@ def run_pair(vehicle_name, cycle_name, strategies, initial_soc=None, nx=None, nu
     per_strategy_dp = dp_ok or (two_state and plant.demand.n_steps <= TWO_STATE_GAP_MAX_STEPS)
     band = grid_error_percent(not dp_ok, nx, nu)
     w = parse_objective(objective).ageing_weight
-    if w > 0.0 and two_state:
-        per_strategy_dp = False  # the two-state DP has no ageing objective: no gap on J
+    # The stack's starts and load changes are in J but no DP has the APU state for them:
+    # with ageing in J a fuel-cell vehicle's DP is no bound of it, so no gap is shown.
+    no_bound_of_j = w > 0.0 and vehicle.fuel_cell is not None
+    per_strategy_dp = per_strategy_dp and not no_bound_of_j
 
     solved = {}
 
@@ -156,7 +158,8 @@ def run_pair(vehicle_name, cycle_name, strategies, initial_soc=None, nx=None, nu
                                     ageing_weight=w)
             else:
                 solved[key] = solve_general(vehicle, cycle, final_soc=final_soc,
-                                            initial_soc=soc0, final_tolerance=tolerance)
+                                            initial_soc=soc0, final_tolerance=tolerance,
+                                            ageing_weight=w)
         return solved[key]
     _warm_up(strategies)
     rows = []
@@ -201,6 +204,9 @@ def run_pair(vehicle_name, cycle_name, strategies, initial_soc=None, nx=None, nu
             # re-solve would only show its own absolute grid error as -100 %).
             row["gap_percent"] = 0.0
             row["status"] += "; no fuel used: at the zero-fuel floor"
+        elif no_bound_of_j and result.feasible:
+            row["status"] += ("; no gap on J: the DP does not price the stack's starts and "
+                              "load changes")
         elif two_state and result.feasible and not per_strategy_dp:
             row["status"] += (f"; no gap: the two-state DP is re-solved per strategy only on "
                               f"cycles up to {TWO_STATE_GAP_MAX_STEPS} steps (see the DP row)")
@@ -230,10 +236,12 @@ def run_pair(vehicle_name, cycle_name, strategies, initial_soc=None, nx=None, nu
                          "apu_on_fraction": k["apu_on_fraction"],
                          "apu_starts": k["apu_starts"], "dp_at_final_soc": value,
                          "battery_capacity_loss_percent": k.get("battery_capacity_loss_percent"),
-                         "objective_kg": objective_kg(k, vehicle, w if dp_ok else 0.0),
+                         "objective_kg": objective_kg(k, vehicle, w),
                          "gap_percent": 0.0, "wall_time_s": time.perf_counter() - t0,
-                         "status": "ok" if dp_ok or w == 0.0 else "ok: fuel-only bound (the "
-                         "two-state DP has no ageing objective)", "_soc": dp.result.soc.tolist()})
+                         "status": "ok" if not no_bound_of_j else "ok; not a bound of J: the "
+                         "DP prices fuel and battery ageing, not the stack's starts and load "
+                         "changes (its run's are in J)",
+                         "_soc": dp.result.soc.tolist()})
         except EmsInputError as exc:
             rows.append({**base, "strategy": "DP bound", "status": f"error: {exc}"})
     rows.append(_convex_row(base, vehicle, plant, soc0, rows, w))

@@ -42,7 +42,9 @@ from ems.cycles import DriveCycle, load as load_cycle
 from ems.dp.solver import (BAND_MIN_MARGIN, DPSolution, FINAL_TOLERANCE, _final_window,
                            policy_dtype, solve)
 from ems.errors import EmsInputError
-from ems.powertrains.plant import N_SIGNALS, N_STATE, S_FUEL, build_plant, plant_step
+from ems.components.ageing import battery_life_fraction_packed
+from ems.powertrains.plant import (N_SIGNALS, N_STATE, S_FUEL, S_IBATT, SOC, TEMP, build_plant,
+                                   plant_step)
 from ems.simulate import resolve_vehicle, run
 from ems.strategies.imposed import Imposed
 from ems.workers import thread_chooser
@@ -53,6 +55,22 @@ KERNELS = ("fast", "reference")
 PENALTY_KG = 1.0e4
 INFEASIBLE_KG = 1.0e3
 _NOT_FINAL = np.zeros(4)
+#: Layout of the ageing array of the kernels: w x equivalent fuel per battery life [kg] (0:
+#: fuel only), pack capacity [A h], then the packed severity model (ems.dp.ageing).
+AGE_KG_PER_LIFE, AGE_CAPACITY_AH, AGE_SEVERITY = 0, 1, 2
+_NO_AGEING = np.zeros(AGE_SEVERITY)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _stage_rate(fuel_kg_s, current_a, x, xn, dt, age):
+    """Stage cost rate of a pair [kg/s]: the fuel, plus w x the battery life it uses (at the
+    mean SOC and temperature of the step) as equivalent fuel per second."""
+    if age[AGE_KG_PER_LIFE] == 0.0:
+        return fuel_kg_s
+    life = battery_life_fraction_packed(current_a, 0.5 * (x[SOC] + xn[SOC]),
+                                        0.5 * (x[TEMP] + xn[TEMP]), dt, age[AGE_CAPACITY_AH],
+                                        age[AGE_SEVERITY:])
+    return fuel_kg_s + age[AGE_KG_PER_LIFE] * life / dt
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -79,7 +97,7 @@ def _bilinear(v, x, y, x0, dx, y0, dy):
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _evaluate(x, u, p_bus, dt, pack, offs, shp, dc, v_next, second, x0, dx, y0, dy, sig, xn,
-              work, final):
+              work, final, age):
     """Stage cost + cost-to-go of one (state, control) pair.
 
     ``final`` = (flag, window low, window high, penalty slope): at the last
@@ -87,7 +105,10 @@ def _evaluate(x, u, p_bus, dt, pack, offs, shp, dc, v_next, second, x0, dx, y0, 
     interpolated one (a window narrower than a cell is not smeared).
     """
     code = plant_step(x, u, p_bus, dt, pack, offs, shp, dc, sig, xn, work)
-    return _pair_cost(code, sig[S_FUEL], xn[0], xn[second], dt, v_next, x0, dx, y0, dy, final)
+    rate = sig[S_FUEL] if code != 0 else 0.0
+    if code == 0:
+        rate = _stage_rate(sig[S_FUEL], sig[S_IBATT], x, xn, dt, age)
+    return _pair_cost(code, rate, xn[0], xn[second], dt, v_next, x0, dx, y0, dy, final)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -104,7 +125,7 @@ def _pair_cost(code, fuel_kg_s, soc_next, y_next, dt, v_next, x0, dx, y0, dy, fi
 
 @njit(cache=True, error_model="numpy", parallel=True)
 def _stage(v_next, soc_grid, y_grid, second, base_state, controls, p_bus, dt, pack, offs, shp,
-           dc, final, v_out, policy_out):
+           dc, final, v_out, policy_out, age):
     nx = soc_grid.size
     ny = y_grid.size
     x0, dx = soc_grid[0], soc_grid[1] - soc_grid[0]
@@ -125,7 +146,7 @@ def _stage(v_next, soc_grid, y_grid, second, base_state, controls, p_bus, dt, pa
             u[0] = 1.0 if controls[c] > 0.0 else 0.0
             u[1] = controls[c]
             cost = _evaluate(x, u, p_bus, dt, pack, offs, shp, dc, v_next, second, x0, dx, y0,
-                             dy, sig, xn, work, final)
+                             dy, sig, xn, work, final, age)
             if cost < best:
                 best = cost
                 arg = c
@@ -153,7 +174,7 @@ def _cell(x, y, x0, dx, y0, dy, nx, ny):
 
 @njit(cache=True, error_model="numpy", parallel=True, inline="always")
 def _stage_fast(v_next, soc_grid, y_grid, second, base_state, controls, p_bus, dt, pack, offs,
-                shp, dc, final, v_out, policy_out, n_blocks, table_f, table_i, fill):
+                shp, dc, final, v_out, policy_out, n_blocks, table_f, table_i, fill, age):
     """:func:`_stage` with the same arithmetic per pair, fewer repeats of it.
 
     The states are split into ``n_blocks`` contiguous blocks, each with its
@@ -197,14 +218,16 @@ def _stage_fast(v_next, soc_grid, y_grid, second, base_state, controls, p_bus, d
                     u[0] = 1.0 if controls[c] > 0.0 else 0.0
                     u[1] = controls[c]
                     code = plant_step(x, u, p_bus, dt, pack, offs, shp, dc, sig, xn, work)
-                    table_f[flat, c, 0] = sig[S_FUEL] * dt
+                    rate = sig[S_FUEL] if code != 0 else _stage_rate(
+                        sig[S_FUEL], sig[S_IBATT], x, xn, dt, age)
+                    table_f[flat, c, 0] = rate * dt
                     inside, ci, cj, wx, wy = _cell(xn[0], xn[second], x0, dx, y0, dy, nx, ny)
                     table_i[flat, c, 0] = -1 if code != 0 else (ci if inside else -2)
                     table_i[flat, c, 1] = cj
                     table_f[flat, c, 1] = wx
                     table_f[flat, c, 2] = wy
                     if last:
-                        cost = _pair_cost(code, sig[S_FUEL], xn[0], xn[second], dt, v_next,
+                        cost = _pair_cost(code, rate, xn[0], xn[second], dt, v_next,
                                           x0, dx, y0, dy, final)
                         if cost < best:
                             best = cost
@@ -236,7 +259,7 @@ def _stage_fast(v_next, soc_grid, y_grid, second, base_state, controls, p_bus, d
 @njit(cache=True, error_model="numpy", parallel=True)
 def _stages_fast(v_all, soc_grid, y_grid, second, base_state, controls, p_bus, dt, pack, offs,
                  shp, dc, final, policy, n_blocks, table_f, table_i, slot, fill, k_stop,
-                 k_start):
+                 k_start, age):
     """Stages ``k_start - 1`` down to ``k_stop`` of :func:`_stage_fast` in one call (a block).
 
     Stage k uses the tables of slot ``slot[k]``, filling them first where
@@ -254,7 +277,7 @@ def _stages_fast(v_all, soc_grid, y_grid, second, base_state, controls, p_bus, d
         fin = final if k == n - 1 else not_final
         _stage_fast(v_all[k + 1], soc_grid, y_grid, second, base_state, controls, p_bus[k],
                     dt[k], pack, offs, shp, dc, fin, v_all[k], policy[k], n_blocks,
-                    table_f[slot[k]], table_i[slot[k]], fill[k])
+                    table_f[slot[k]], table_i[slot[k]], fill[k], age)
         alive = False
         vk = v_all[k]
         for i in range(vk.shape[0]):
@@ -307,7 +330,7 @@ def _demand_slots(p_bus, dt, slots):
 
 @njit(cache=True, error_model="numpy")
 def _forward_controls(x0_state, v_all, soc_grid, y_grid, second, controls, p_bus, dt, pack, offs,
-                      shp, dc, finals):
+                      shp, dc, finals, age):
     """The forward pass of :class:`_Reminimiser`, compiled: the APU power of every step [W].
 
     From ``x0_state``, at every step the control minimising stage cost +
@@ -330,7 +353,8 @@ def _forward_controls(x0_state, v_all, soc_grid, y_grid, second, controls, p_bus
             u[0] = 1.0 if controls[c] > 0.0 else 0.0
             u[1] = controls[c]
             cost = _evaluate(x, u, p_bus[k], dt[k], pack, offs, shp, dc, v_all[k + 1], second,
-                             g[0], g[1] - g[0], y[0], y[1] - y[0], sig, xn, work, finals[k])
+                             g[0], g[1] - g[0], y[0], y[1] - y[0], sig, xn, work, finals[k],
+                             age)
             if cost < best:
                 best = cost
                 arg = controls[c]
@@ -347,8 +371,9 @@ class _Reminimiser:
 
     name = "dp_general"
 
-    def __init__(self, plant, v_all, soc_grid, y_grid, second, controls, finals):
-        self.plant, self.v_all, self.finals = plant, v_all, finals
+    def __init__(self, plant, v_all, soc_grid, y_grid, second, controls, finals,
+                 age=_NO_AGEING):
+        self.plant, self.v_all, self.finals, self.age = plant, v_all, finals, age
         self.soc_grid, self.y_grid, self.second, self.controls = soc_grid, y_grid, second, controls
 
     def reset(self, plant, initial_soc):
@@ -366,7 +391,7 @@ class _Reminimiser:
             cost = _evaluate(obs.state, u, float(d.bus_power_w[k]), float(d.dt_s[k]),
                              *self.plant.arrays, self.v_all[k + 1], self.second, g[0],
                              g[1] - g[0], y[0], y[1] - y[0], sig, xn, np.empty((2, 8)),
-                             self.finals[k])
+                             self.finals[k], self.age)
             if cost < best:
                 best, arg = cost, c
         return np.array([1.0 if arg > 0 else 0.0, arg, 0.0])
@@ -433,7 +458,8 @@ def _exact_penalty_kg_per_soc(vehicle) -> float:
 def solve_general(vehicle, cycle, *, nx=201, ny=3, nu=21, second="v_rc", second_range=None,
                   soc_range="auto", final_soc="initial", initial_soc=None,
                   final_tolerance=FINAL_TOLERANCE, terminal_cost=None,
-                  kernel="fast", threads=None, max_memory_bytes=None) -> DPSolution:
+                  kernel="fast", threads=None, max_memory_bytes=None, ageing_weight=0.0,
+                  ageing_params=None, ageing_prices=None) -> DPSolution:
     """DP bound over SOC x a second continuous state with the full plant step.
 
     Parameters
@@ -472,6 +498,14 @@ def solve_general(vehicle, cycle, *, nx=201, ny=3, nu=21, second="v_rc", second_
     max_memory_bytes : float, optional
         Refuse a grid whose estimated memory is above this (default
         :data:`ems.limits.DP_MEMORY_BYTES`), before allocating it.
+    ageing_weight : float
+        w of the objective fuel + w x battery ageing as equivalent fuel
+        (:mod:`ems.objective`): each pair adds the life fraction of its
+        current at the mean SOC and temperature of its plant step (so the
+        thermal level's temperature enters). The fuel cell's events are not
+        priced here (docs/ageing.md). 0 (default): the fuel DP bit for bit.
+    ageing_params, ageing_prices : AgeingParams, AgeingCostParams, optional
+        Ageing model and prices (default :mod:`ems.ageing`'s).
     """
     from ems.workers import numba_threads
 
@@ -480,7 +514,9 @@ def solve_general(vehicle, cycle, *, nx=201, ny=3, nu=21, second="v_rc", second_
                               second_range=second_range, soc_range=soc_range,
                               final_soc=final_soc, initial_soc=initial_soc,
                               final_tolerance=final_tolerance, terminal_cost=terminal_cost,
-                              kernel=kernel, max_memory_bytes=max_memory_bytes)
+                              kernel=kernel, max_memory_bytes=max_memory_bytes,
+                              ageing_weight=ageing_weight, ageing_params=ageing_params,
+                              ageing_prices=ageing_prices)
 
 
 def check_two_state_memory(n_steps, nx, ny, nu, max_memory_bytes=None) -> None:
@@ -503,8 +539,11 @@ def check_two_state_memory(n_steps, nx, ny, nu, max_memory_bytes=None) -> None:
 
 def _solve_general(vehicle, cycle, *, nx, ny, nu, second, second_range, soc_range, final_soc,
                    initial_soc, final_tolerance, terminal_cost, kernel,
-                   max_memory_bytes) -> DPSolution:
+                   max_memory_bytes, ageing_weight=0.0, ageing_params=None,
+                   ageing_prices=None) -> DPSolution:
     """:func:`solve_general` on the thread count already set."""
+    from ems.ageing import AgeingCostParams, AgeingParams
+    from ems.dp.ageing import dp_ageing
     vehicle = resolve_vehicle(vehicle)
     cycle = cycle if isinstance(cycle, DriveCycle) else load_cycle(cycle)
     if kernel not in KERNELS:
@@ -516,6 +555,10 @@ def _solve_general(vehicle, cycle, *, nx, ny, nu, second, second_range, soc_rang
     if not vehicle.has_apu:
         raise EmsInputError(f"the DP bound needs an APU; {vehicle.name} is {vehicle.kind}",
                             parameter="vehicle")
+    terms = dp_ageing(vehicle, ageing_weight, ageing_params or AgeingParams(),
+                      ageing_prices or AgeingCostParams())
+    age = _NO_AGEING if not terms.active else np.concatenate(
+        ([terms.battery_kg_per_life, terms.capacity_ah], terms.severity))
     plant = build_plant(vehicle, cycle)
     if plant.demand.infeasible.any():
         raise EmsInputError("the drivetrain cannot follow the cycle: "
@@ -583,7 +626,7 @@ def _solve_general(vehicle, cycle, *, nx, ny, nu, second, second_range, soc_rang
             if empty[0] < 0:
                 empty[0] = _stages_fast(v_all, soc_grid, y_grid, axis, base, controls, p_bus,
                                         dts, *plant.arrays, final, policy, n_blocks, table_f,
-                                        table_i, slot, fill, k_stop, k_start)
+                                        table_i, slot, fill, k_stop, k_start, age)
         chooser = thread_chooser()
         if chooser is None:
             block(0, n)
@@ -599,7 +642,7 @@ def _solve_general(vehicle, cycle, *, nx, ny, nu, second, second_range, soc_rang
     for k in range(n - 1, -1, -1) if kernel != "fast" else ():
         _stage(v_all[k + 1], soc_grid, y_grid, axis, base, controls,
                float(d.bus_power_w[k]), float(d.dt_s[k]), *plant.arrays, finals[k],
-               v_all[k], policy[k])
+               v_all[k], policy[k], age)
         if not (v_all[k] < INFEASIBLE_KG).any():
             raise EmsInputError(f"no trajectory meets the final SOC window {window}: the set of "
                                 f"states that reach it is empty from step {k + 1} "
@@ -614,10 +657,10 @@ def _solve_general(vehicle, cycle, *, nx, ny, nu, second, second_range, soc_rang
                             f"{window} on this grid", parameter="initial_soc")
     if kernel == "fast":
         power_w = _forward_controls(base, v_all, soc_grid, y_grid, axis, controls, p_bus, dts,
-                                    *plant.arrays, np.array(finals))
+                                    *plant.arrays, np.array(finals), age)
         supervisor = Imposed.from_power(power_w, name="dp_general")
     else:
-        supervisor = _Reminimiser(plant, v_all, soc_grid, y_grid, axis, controls, finals)
+        supervisor = _Reminimiser(plant, v_all, soc_grid, y_grid, axis, controls, finals, age)
     result = run(plant, supervisor, soc0, loop="python" if kernel != "fast" else "auto")
     return DPSolution(bound, result, window, runtime, (nx, ny, nu), "exact-penalty", policy,
-                      v_all, (float(soc_grid[0]), float(soc_grid[-1])))
+                      v_all, (float(soc_grid[0]), float(soc_grid[-1])), terms.weight)
