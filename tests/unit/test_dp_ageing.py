@@ -112,3 +112,32 @@ def test_ageing_objective_refuses_bad_weights_and_the_numpy_path():
     with pytest.raises(EmsInputError) as err:
         solve(PHEV, cycle, ageing_weight=1.0, nx=101, implementation="numpy")
     assert err.value.parameter == "implementation"
+
+
+def test_fuel_cell_idle_and_high_power_time_in_the_stage_table():
+    """A fuel-cell vehicle (microcab_h2ev with an internal-resistance battery): at w > 0 the
+    (step, control) table adds w x the stack's idle and high-power decay, priced with the
+    NumPy event counts of ems.components.ageing (a stack running at the control's power
+    through the step, no start, no load change); starts become a start cost."""
+    from dataclasses import replace
+
+    from ems.ageing import AgeingParams, fuel_cell_rating
+    from ems.components.ageing import fuel_cell_step_degradation_percent
+    v = load_vehicle("microcab_h2ev")
+    v = replace(v, battery=replace(v.battery, level="rint"))
+    plant = build_plant(v, cycles.load("ECE15"))
+    w = 20.0
+    terms = dp_ageing(v, w)
+    problem = build_problem(plant, nx=51, nu=11, ageing=terms)
+    assert build_problem(plant, nx=51, nu=11, ageing=dp_ageing(v, 0.0)).stage_cost_kg is None
+    rated, _ = fuel_cell_rating(v.fuel_cell)
+    p = problem.control_w[None, :] * np.ones((problem.dt_s.size, 1))
+    dt = problem.dt_s[:, None] * np.ones_like(p)
+    decay = fuel_cell_step_degradation_percent(p, p, p > 0, p > 0, dt, rated)
+    fc = AgeingParams().fuel_cell
+    kg_per_percent = w * ageing_fuel_kg_per_life(v)["fuel_cell"] / fc.end_of_life_percent
+    expected = kg_per_percent * (decay["idle"] + decay["high_power"])
+    np.testing.assert_allclose(problem.stage_cost_kg - problem.fuel_kg, expected, rtol=1e-12,
+                               atol=1e-18)
+    assert expected.max() > 0  # idle or high power happens on some (step, control)
+    assert terms.fc_start_kg == pytest.approx(kg_per_percent * fc.start_stop_percent_per_cycle)
