@@ -147,20 +147,20 @@ def _pair_kg(power_j, x, e, r_dis, r_chg, dt_s, dt_c, kg_per_life, temp_k, capac
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def add_battery_ageing(cost, power, j0, j1, x, e, r_dis, r_chg, dt_s, capacity_c, kg_per_life,
+def add_battery_ageing(cost, power, j0, j1, x, e, r_dis, r_chg, dt_s, dt_c, kg_per_life,
                        temp_k, capacity_ah, severity):
     """Add the battery ageing of the pairs (x, j), j0 <= j <= j1, to ``cost`` = fuel + V.
 
     The current is the battery's ``terminal_current`` at the pair's power and
     resistance (discharge resistance at positive battery power), as in the
-    stage; the next SOC is x - I dt / Q. Ageing is >= 0, so a pair whose fuel
+    stage; the next SOC is x - I ``dt_c`` (``dt_c`` = dt / Q [s/C], the
+    stage's own). Ageing is >= 0, so a pair whose fuel
     + cost-to-go already lies above the best full cost found (by
     :data:`PRUNE_MARGIN`) cannot be the least: it keeps its fuel + V, which
     stays above that best, and its ageing is not evaluated. The least cost and
     its control are those of evaluating every pair (the pairs left out are
     above the minimum either way), at a fraction of the exponentials.
     """
-    dt_c = dt_s / capacity_c
     first = j0
     base = np.inf
     for j in range(j0, j1 + 1):

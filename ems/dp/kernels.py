@@ -359,7 +359,7 @@ def backward_stage(v_next, lo_x, lo_v, hi_x, hi_v, grid0, dx, ocv, r_dis, r_chg,
                 _next_socs(power, xq, c_start, jb, x, e, rc, dt_c, lo_x, hi_x)
                 _costs_any_cell(xq, fuel_ok, cost, ja, jb, grid0, inv_dx, ncell, slope, offset)
             if age_kg_per_life > 0.0:
-                add_battery_ageing(cost, power, ja, jb, x, e, rd, rc, dt, bounds[0],
+                add_battery_ageing(cost, power, ja, jb, x, e, rd, rc, dt, dt_c,
                                    age_kg_per_life, temp_k, capacity_ah, severity)
             best_j = _least_cost_control(cost, ja, jb, bits)
             best = cost[best_j]

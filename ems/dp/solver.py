@@ -264,7 +264,7 @@ def _line_ageing(power, dt, bounds, soc_grid_b, ocv_b, rdis_b, rchg_b, lo_x, hi_
                                     rchg_b)
             if j < 0:
                 continue
-            current = (x - xn) * bounds[0] / dt[k]
+            current = (x - xn) * (3600.0 * capacity_ah) / dt[k]
             extra = pair_ageing_kg(current, x, xn, dt[k], age_kg_per_life, temp_k, capacity_ah,
                                    severity)
             if side == 0:
