@@ -128,9 +128,16 @@ def pareto_front(vehicle, cycle, weights, *, strategies=AGEING_AWARE, nx=None, n
     return points
 
 
+#: A strategy point whose final SOC is this far from the DP front's is drawn hollow: it is
+#: not comparable with the front in the plane, only with the DP at its own SOC [-].
+SOC_MISMATCH = 1e-3
+
+
 def plot_pareto(points, ax=None, title=None):
     """Fuel [kg] against battery capacity loss [%]: the DP front as a line, strategies as
-    markers labelled with their weight. Returns the Figure (the backend is not changed)."""
+    markers (hollow where their final SOC is more than :data:`SOC_MISMATCH` from the DP's:
+    those compare with the DP at their own SOC, ``gap_percent``, not with the front).
+    Returns the Figure (the backend is not changed)."""
     if ax is None:
         from ems.plotting import new_figure
         fig, axes = new_figure(figsize=(6.4, 4.4))
@@ -146,10 +153,19 @@ def plot_pareto(points, ax=None, title=None):
                                                       p["fuel_kg"]),
                         textcoords="offset points", xytext=(4, 4), fontsize=7)
     markers = iter("s^vDP*")
+    soc_dp = dp[0]["final_soc"] if dp else None
     for name in dict.fromkeys(p["source"] for p in points if p["source"] != "DP"):
         pts = sorted((p for p in points if p["source"] == name), key=lambda p: p["ageing_weight"])
-        ax.plot([p["battery_capacity_loss_percent"] for p in pts], [p["fuel_kg"] for p in pts],
-                linestyle=":", marker=next(markers, "o"), label=name)
+        line, = ax.plot([p["battery_capacity_loss_percent"] for p in pts],
+                        [p["fuel_kg"] for p in pts], linestyle=":", marker=next(markers, "o"),
+                        label=name)
+        off = [p for p in pts if soc_dp is not None
+               and abs(p["final_soc"] - soc_dp) > SOC_MISMATCH]
+        if off:
+            ax.scatter([p["battery_capacity_loss_percent"] for p in off],
+                       [p["fuel_kg"] for p in off], s=90, facecolors="white",
+                       edgecolors=line.get_color(), marker=line.get_marker(), zorder=3,
+                       label=f"{name}: final SOC off the DP's by > {SOC_MISMATCH:g}")
     ax.set_xlabel("battery capacity loss of the run [%]")
     ax.set_ylabel("fuel [kg]")
     ax.set_title(title or "fuel against battery ageing (final SOC: see the points)")

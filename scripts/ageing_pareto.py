@@ -24,6 +24,7 @@ def main(argv=None) -> int:
                    help="comma-separated ageing weights w >= 0")
     p.add_argument("--strategies", default="ecms,aecms")
     p.add_argument("--out", default="ageing-pareto", help="output folder")
+    p.add_argument("--figure", help="also save the plot here (docs/ageing_pareto.png)")
     args = p.parse_args(argv)
     from ems.errors import EmsInputError
     from ems.pareto import pareto_front, plot_pareto
@@ -44,6 +45,8 @@ def main(argv=None) -> int:
     (out / "pareto.json").write_text(json.dumps(points, indent=1))
     fig = plot_pareto(points, title=f"{args.vehicle} on {args.cycle}")
     fig.savefig(out / "pareto.png", dpi=120)
+    if args.figure:
+        fig.savefig(args.figure, dpi=120)
     print(f"{'source':8} {'w':>6} {'fuel [kg]':>10} {'loss [%]':>10} {'final SOC':>9} "
           f"{'J [kg]':>9} {'gap J [%]':>9}")
     for q in points:
