@@ -59,6 +59,8 @@ COLUMNS = (
     ("consumption_corrected", "SOC-corr. fuel", "{:.3f}"),
     ("apu_on_fraction", "APU on [-]", "{:.3f}"),
     ("apu_starts", "starts", "{}"),
+    ("battery_capacity_loss_percent", "capacity loss [%]", "{:.2e}"),
+    ("objective_kg", "objective [kg]", "{:.4f}"),
     ("dp_at_final_soc", "DP same SOC", "{:.3f}"),
     ("gap_text", "gap to DP [%]", "{}"),
     ("wall_time_s", "wall [s]", "{:.3f}"),
@@ -72,7 +74,8 @@ COLUMNS = (
 FILE_COLUMNS = ("vehicle", "cycle", "strategy", "label", "equivalence_factor", "penalty_gain",
                 "dp_grid", "fuel_l_per_100km", "h2_g_per_km", "final_soc",
                 "fuel_corrected_l_per_100km", "h2_corrected_g_per_km", "apu_on_fraction",
-                "apu_starts", "dp_at_final_soc_l_per_100km", "dp_at_final_soc_h2_g_per_km",
+                "apu_starts", "battery_capacity_loss_percent", "objective_kg",
+                "dp_at_final_soc_l_per_100km", "dp_at_final_soc_h2_g_per_km",
                 "gap_percent", "grid_error_percent", "wall_time_s", "status")
 
 
@@ -121,12 +124,16 @@ def table_rows(rows) -> list[dict]:
 
 
 def run_pair(vehicle_name, cycle_name, strategies, initial_soc=None, nx=None, nu=None,
-             vehicle_changes=None):
+             vehicle_changes=None, objective=None):
     """All rows of one (vehicle, cycle): strategies, then the DP bound.
 
     ``vehicle_changes``: ``{"section.field": value}`` applied to the vehicle
-    (:func:`ems.presets.with_changes`, ``ems bench --set``).
+    (:func:`ems.presets.with_changes`, ``ems bench --set``). ``objective``
+    (:func:`ems.objective.parse_objective`): with an ageing weight w > 0,
+    ECMS/A-ECMS and the SOC-only DP minimise fuel + w x ageing, every row
+    reports that objective [kg] and the gap is on it.
     """
+    from ems.objective import objective_kg, parse_objective
     from ems import cycles
     from ems.dp import solve, solve_general
     from ems.dp.gap import DEFAULT_NU, DEFAULT_NX, GAP_TOLERANCE, grid_error_percent
@@ -154,6 +161,11 @@ def run_pair(vehicle_name, cycle_name, strategies, initial_soc=None, nx=None, nu
     # charge-sustaining row alone. A size rule, not a time one: the table stays reproducible.
     per_strategy_dp = dp_ok or (two_state and plant.demand.n_steps <= TWO_STATE_GAP_MAX_STEPS)
     band = grid_error_percent(not dp_ok, nx, nu)
+    w = parse_objective(objective).ageing_weight
+    # The stack's starts and load changes are in J but no DP has the APU state for them:
+    # with ageing in J a fuel-cell vehicle's DP is no bound of it, so no gap is shown.
+    no_bound_of_j = w > 0.0 and vehicle.fuel_cell is not None
+    per_strategy_dp = per_strategy_dp and not no_bound_of_j
 
     solved = {}
 
@@ -165,10 +177,12 @@ def run_pair(vehicle_name, cycle_name, strategies, initial_soc=None, nx=None, nu
         if key not in solved:
             if dp_ok:
                 solved[key] = solve(vehicle, cycle, nx=nx, nu=nu, final_soc=final_soc,
-                                    initial_soc=soc0, final_tolerance=tolerance, plant=plant)
+                                    initial_soc=soc0, final_tolerance=tolerance, plant=plant,
+                                    ageing_weight=w)
             else:
                 solved[key] = solve_general(vehicle, cycle, final_soc=final_soc,
-                                            initial_soc=soc0, final_tolerance=tolerance)
+                                            initial_soc=soc0, final_tolerance=tolerance,
+                                            ageing_weight=w)
         return solved[key]
     _warm_up(strategies)
     rows = []
@@ -187,8 +201,9 @@ def run_pair(vehicle_name, cycle_name, strategies, initial_soc=None, nx=None, nu
             if name == "aecms":
                 params = {"equivalence_factor": tune_equivalence_factor(
                     vehicle, cycle, initial_soc=soc0)["equivalence_factor"]}
+            extra = {"ageing_weight": w} if w > 0.0 and name in ("ecms", "aecms") else {}
             t0 = time.perf_counter()
-            result = run(plant, get_strategy(name, **params), soc0)
+            result = run(plant, get_strategy(name, **params, **extra), soc0)
         except EmsInputError as exc:
             rows.append({**base, "strategy": name, "label": name, "status": f"error: {exc}"})
             continue
@@ -200,15 +215,21 @@ def run_pair(vehicle_name, cycle_name, strategies, initial_soc=None, nx=None, nu
                "consumption": value, "unit": unit, "final_soc": k["final_soc"],
                "consumption_corrected": value + soc_correction(vehicle, k, plant=plant),
                "apu_on_fraction": k["apu_on_fraction"], "apu_starts": k["apu_starts"],
+               "battery_capacity_loss_percent": k.get("battery_capacity_loss_percent"),
+               "objective_kg": objective_kg(k, vehicle, w),
                "wall_time_s": wall, "status": "ok" if result.feasible else
                "infeasible: " + k["first_infeasible"]}
         if k.get("mpc_solver_failures"):
             row["status"] += f" ({k['mpc_solver_failures']} MPC solver failures, fallback moves)"
-        if per_strategy_dp and result.feasible and fuel_mass_kg(result.kpis) == 0.0:
+        if per_strategy_dp and result.feasible and fuel_mass_kg(result.kpis) == 0.0 \
+                and w == 0.0:  # (with ageing in J, battery-only driving still has a gap)
             # Battery only: no fuel is the floor, there is no gap to measure (a DP
             # re-solve would only show its own absolute grid error as -100 %).
             row["gap_percent"] = 0.0
             row["status"] += "; no fuel used: at the zero-fuel floor"
+        elif no_bound_of_j and result.feasible:
+            row["status"] += ("; no gap on J: the DP does not price the stack's starts and "
+                              "load changes")
         elif two_state and result.feasible and not per_strategy_dp:
             row["status"] += (f"; no gap: the two-state DP is re-solved per strategy only on "
                               f"cycles up to {TWO_STATE_GAP_MAX_STEPS} steps (see the DP row)")
@@ -216,8 +237,8 @@ def run_pair(vehicle_name, cycle_name, strategies, initial_soc=None, nx=None, nu
             try:
                 dp = bound(k["final_soc"], GAP_TOLERANCE)
                 row["dp_at_final_soc"] = consumption(vehicle, dp.kpis)[0]
-                d_kg = fuel_mass_kg(dp.result.kpis)
-                row["gap_percent"] = (100 * (fuel_mass_kg(result.kpis) / d_kg - 1) if d_kg > 0
+                d_kg = objective_kg(dp.result.kpis, vehicle, w)
+                row["gap_percent"] = (100 * (row["objective_kg"] / d_kg - 1) if d_kg > 0
                                       else None)
                 row["grid_error_percent"] = band
             except EmsInputError as exc:
@@ -238,12 +259,17 @@ def run_pair(vehicle_name, cycle_name, strategies, initial_soc=None, nx=None, nu
                          "consumption_corrected": value + soc_correction(vehicle, k, plant=plant),
                          "apu_on_fraction": k["apu_on_fraction"],
                          "apu_starts": k["apu_starts"], "dp_at_final_soc": value,
+                         "battery_capacity_loss_percent": k.get("battery_capacity_loss_percent"),
+                         "objective_kg": objective_kg(k, vehicle, w),
                          "gap_percent": 0.0, "wall_time_s": time.perf_counter() - t0,
-                         "status": "ok", "_soc": dp.result.soc.tolist()})
+                         "status": "ok" if not no_bound_of_j else "ok; not a bound of J: the "
+                         "DP prices fuel and battery ageing, not the stack's starts and load "
+                         "changes (its run's are in J)",
+                         "_soc": dp.result.soc.tolist()})
         except EmsInputError as exc:
             rows.append({**base, "strategy": DP_BOUND, "label": "DP bound",
                          "status": f"error: {exc}"})
-    rows.append(_convex_row(base, vehicle, plant, soc0, rows))
+    rows.append(_convex_row(base, vehicle, plant, soc0, rows, w))
     if not (dp_ok or two_state):
         rows.append({**base, "strategy": DP_BOUND, "label": "DP bound",
                      "status": "not computed: the DP needs an "
@@ -252,12 +278,13 @@ def run_pair(vehicle_name, cycle_name, strategies, initial_soc=None, nx=None, nu
     return rows
 
 
-def _convex_row(base, vehicle, plant, soc0, rows):
+def _convex_row(base, vehicle, plant, soc0, rows, ageing_weight=0.0):
     """The convex full-cycle bound (ems.convex), charge sustaining, beside the DP bound."""
     from ems.convex import solve_convex
     t0 = time.perf_counter()
     try:
-        sol = solve_convex(vehicle, None, plant=plant, initial_soc=soc0)
+        sol = solve_convex(vehicle, None, plant=plant, initial_soc=soc0,
+                           ageing_weight=ageing_weight if vehicle.kind == "series" else 0.0)
     except EmsInputError as exc:
         return {**base, "strategy": CONVEX_BOUND, "label": "convex bound",
                 "status": f"error: {exc}"}
@@ -272,6 +299,7 @@ def _convex_row(base, vehicle, plant, soc0, rows):
             "final_soc": float(sol.soc[-1]), "consumption_corrected": value,
             # A relaxed on/off: no start count (missing, not "-").
             "apu_on_fraction": on, "apu_starts": None,
+            "objective_kg": sol.fuel_kg + sol.ageing_kg,
             "dp_at_final_soc": dp["consumption"] if dp else None,
             "wall_time_s": time.perf_counter() - t0,
             # Not a strategy: no gap column (it is below the DP by construction).
@@ -314,7 +342,7 @@ def _check_matrix(pairs, nx, nu, max_memory_bytes, vehicle_changes=None):
 
 def run_benchmark(matrix=None, strategies=DEFAULT_STRATEGIES, *, initial_soc=None, jobs=1,
                   nx=None, nu=None, progress=True, out=None, resume=False,
-                  max_memory_bytes=None, vehicle_changes=None):
+                  max_memory_bytes=None, vehicle_changes=None, objective=None):
     """Rows of the benchmark, in a fixed order (reproducible whatever ``jobs`` is).
 
     Parameters
@@ -332,7 +360,11 @@ def run_benchmark(matrix=None, strategies=DEFAULT_STRATEGIES, *, initial_soc=Non
     progress : bool
         A line on stderr as each pair starts (one process) and ends, with the
         elapsed time and an ETA.
+    objective : str or Objective, optional
+        ``"fuel"`` (default) or ``"fuel+ageing:w=..."`` (:mod:`ems.objective`).
     """
+    from ems.objective import parse_objective
+    objective = parse_objective(objective).name
     from ems.runlog import RowLog, run_in_pool
     from ems.strategies import REGISTRY
     matrix = DEFAULT_MATRIX if matrix is None else matrix
@@ -351,6 +383,8 @@ def run_benchmark(matrix=None, strategies=DEFAULT_STRATEGIES, *, initial_soc=Non
                   "nx": nx, "nu": nu}
         if changes:  # only when given: a run without --set resumes an older log
             inputs["vehicle_changes"] = changes
+        if objective != "fuel":
+            inputs["objective"] = objective
         log = RowLog(out, "bench", inputs, resume=resume)
     key = (lambda i: f"{pairs[i][0]}|{pairs[i][1]}")
     results = [None] * len(pairs)
@@ -379,12 +413,13 @@ def run_benchmark(matrix=None, strategies=DEFAULT_STRATEGIES, *, initial_soc=Non
             # (numba issue #10128, a segfault); afterwards they only load them.
             with ProcessPoolExecutor(max_workers=1, mp_context=pool_context()) as pool:
                 pool.submit(_compile_dp_kernels).result()
-            run_in_pool(run_pair, [(*pair, strategies, initial_soc, nx, nu, changes)
+            run_in_pool(run_pair, [(*pair, strategies, initial_soc, nx, nu, changes, objective)
                                    for pair in pairs], todo, jobs, finish)
         else:
             for i in todo:
                 counter.start(f"{pairs[i][0]} on {pairs[i][1]}")
-                finish(i, run_pair(*pairs[i], strategies, initial_soc, nx, nu, changes))
+                finish(i, run_pair(*pairs[i], strategies, initial_soc, nx, nu, changes,
+                                   objective))
     except BaseException:  # Ctrl-C or a crash: say where the finished pairs are
         if log is not None:
             log.interrupted(len(pairs), "(vehicle, cycle) pairs")

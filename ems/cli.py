@@ -447,7 +447,7 @@ def cmd_bench(args) -> int:
     rows = bench.run_benchmark(matrix, strategies, initial_soc=args.initial_soc, jobs=args.jobs,
                                nx=args.nx, nu=args.nu, progress=not args.json, out=out,
                                resume=args.resume, max_memory_bytes=_max_memory(args),
-                               vehicle_changes=changes)
+                               vehicle_changes=changes, objective=args.objective)
     files = bench.write_outputs(rows, out, dpi=dpi, vehicle_changes=changes)
     if args.json:
         # The files are in OUT/manifest.json (results: the rows, as results.json).
@@ -753,6 +753,10 @@ def _add_bench(p):
     p.add_argument("--resume", action="store_true",
                    help="keep the (vehicle, cycle) pairs already in OUT/rows.jsonl from an "
                         "interrupted run with the same inputs, run the rest")
+    p.add_argument("--objective", default="fuel",
+                   help="'fuel' (default) or 'fuel+ageing:w=W': ECMS, A-ECMS and the SOC-only "
+                        "DP minimise fuel + W x the ageing's equivalent fuel (docs/ageing.md); "
+                        "the table adds that objective [kg] and the gap is on it")
     p.add_argument("--json", action="store_true", help="print JSON instead of the table")
     p.set_defaults(func=cmd_bench)
 
