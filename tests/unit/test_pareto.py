@@ -72,15 +72,15 @@ def test_bad_objective(text):
 def test_bench_pair_with_the_ageing_objective():
     """run_pair at w = 10: ECMS runs ageing-aware, every row reports the objective and the
     capacity loss, the DP bound is the ageing DP's and the gap is on the objective."""
-    from ems.bench import run_pair
+    from ems.bench import DP_BOUND, run_pair
     rows = run_pair("series_phev", "ECE15", ["ecms", "thermostatic"],
                     objective="fuel+ageing:w=10")
     by = {r["strategy"].split(" ")[0]: r for r in rows}
-    dp = next(r for r in rows if r["strategy"].startswith("DP bound"))
+    dp = next(r for r in rows if r["strategy"] == DP_BOUND)
     for r in (by["ecms"], by["thermostatic"], dp):
         assert r["objective_kg"] > 0 and r["battery_capacity_loss_percent"] > 0
     assert by["ecms"]["gap_percent"] >= -grid_error_percent(False)
     fuel = run_pair("series_phev", "ECE15", ["ecms"])
-    dp_fuel = next(r for r in fuel if r["strategy"].startswith("DP bound"))
+    dp_fuel = next(r for r in fuel if r["strategy"] == DP_BOUND)
     assert dp["objective_kg"] > dp_fuel["objective_kg"]
     assert dp["battery_capacity_loss_percent"] < dp_fuel["battery_capacity_loss_percent"]
