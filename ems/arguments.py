@@ -46,13 +46,45 @@ def default_cycle(vehicle_source) -> str:
     simulate --vehicle han_agv`` drives the AGV's cycle, not NEDC, which it
     cannot follow; without the key, :data:`FALLBACK_CYCLE`.
     """
-    from ems.presets import vehicle_data
-    return str(vehicle_data(vehicle_source).get("default_cycle", FALLBACK_CYCLE))
+    from ems.presets import looks_like_path, vehicle_data
+    name = str(vehicle_data(vehicle_source).get("default_cycle", FALLBACK_CYCLE))
+    vehicle_file = Path(str(vehicle_source).split("@")[0])
+    if looks_like_path(str(vehicle_file)) and looks_like_path(name) and \
+            not Path(name).expanduser().is_absolute():
+        # A file the vehicle file names is found beside it (as its map_file is).
+        return str(vehicle_file.parent / name)
+    return name
+
+
+def cycle_of(vehicle_source, cycle=None, speed_unit=None):
+    """(name, DriveCycle): ``cycle`` if given, else the vehicle's :func:`default_cycle`.
+
+    A default cycle that cannot be loaded is reported against the vehicle
+    file's ``default_cycle`` key, not as a ``--cycle`` the user never gave.
+    """
+    if cycle is not None:
+        return cycle, load_cycle(cycle, speed_unit)
+    name = default_cycle(vehicle_source)
+    try:
+        return name, load_cycle(name, speed_unit)
+    except EmsInputError as exc:
+        raise EmsInputError(f"{exc.reason}; fix the key or give --cycle",
+                            source=f"{vehicle_source} (default_cycle = {name!r})",
+                            row=exc.row, column=exc.column) from None
 
 
 def parse_set_value(text: str):
-    """A ``--set`` value as a TOML file would give it: a number, true/false, a list or text."""
+    """A ``--set`` value as a TOML file would give it: a number, true/false, a list or text.
+
+    ``nan`` and ``inf`` read as TOML reads them (floats, then refused as not
+    finite by the vehicle checks); JSON's ``NaN``/``Infinity`` likewise.
+    """
     import json
+    import tomllib
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        pass
     try:
         return json.loads(text)
     except ValueError:
@@ -85,13 +117,21 @@ def vehicle_changes(vehicle, items, option: str = "--set"):
                                 f"{item!r}", parameter=option)
         if name in changes:
             raise EmsInputError(f"'{name}' is set twice; set each field once", parameter=option)
+        if not all(name.split(".")):
+            raise EmsInputError(f"'{name}' has an empty name part; expected section.field "
+                                "(battery.capacity_ah=160)", parameter=option)
         obj, path = vehicle, []
         for part in name.split(".")[:-1]:
             present = [f.name for f in fields(obj) if is_dataclass(getattr(obj, f.name))]
             if part not in present:
                 where = ".".join(path) or "this vehicle"
+                if part in {f.name for f in fields(obj)}:
+                    raise EmsInputError(f"'{name}': '{'.'.join(path + [part])}' is a field, "
+                                        f"not a section; set it as {'.'.join(path + [part])}"
+                                        "=VALUE", parameter=option)
+                listed = ", ".join(present) or "(none)"
                 raise EmsInputError(f"'{name}': {where} has no section '{part}'; sections: "
-                                    f"{', '.join(present)}", parameter=option)
+                                    f"{listed}", parameter=option)
             obj, path = getattr(obj, part), path + [part]
         field = name.rsplit(".", 1)[1]
         valid = [f.name for f in fields(obj) if not is_dataclass(getattr(obj, f.name))]
@@ -142,6 +182,9 @@ def load_cycle(text, speed_unit=None, option: str = "--speed-unit"):
                                 parameter=option)
         return cycles.read_qss_mat(path, speed_unit=speed_unit)
     if not path.is_file():
+        from ems.presets import looks_like_path
+        if looks_like_path(str(text)):
+            cycles.load(text)  # the reader's own message: file not found, a folder, ...
         raise EmsInputError(f"applies to a cycle file (.csv or .mat); {text!r} is not one "
                             "(bundled cycles carry their unit)", parameter=option)
     import dataclasses

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 import time
@@ -31,7 +32,7 @@ from typing import Sequence
 
 from ems import io_safety
 from ems.errors import (EXIT_ENVIRONMENT, EXIT_INPUT, EXIT_INTERRUPTED, EmsInputError)
-from ems.arguments import (SPEED_UNIT_COLUMNS, check_soc, default_cycle, load_cycle,
+from ems.arguments import (SPEED_UNIT_COLUMNS, check_soc, cycle_of, load_cycle,
                            strategy_params, vehicle_changes)
 from ems.tables import decimals_for, format_table
 
@@ -103,9 +104,8 @@ def _vehicle_and_cycle(args):
     Returns (vehicle, cycle, resolved inputs for the JSON envelope).
     """
     from ems.presets import load_vehicle
-    name = args.cycle if args.cycle is not None else default_cycle(args.vehicle)
     vehicle, changes = vehicle_changes(load_vehicle(args.vehicle), getattr(args, "set", None))
-    cycle = load_cycle(name, getattr(args, "speed_unit", None))
+    name, cycle = cycle_of(args.vehicle, args.cycle, getattr(args, "speed_unit", None))
     return vehicle, cycle, {"cycle": name, "set": changes or None}
 
 
@@ -244,10 +244,23 @@ def _final_soc_arg(text):
     if text in ("initial", "free"):
         return text
     try:
-        return float(text)
+        value = float(text)
     except ValueError:
         raise EmsInputError(f"--final-soc must be initial, free or a number, got {text!r}",
                             parameter="--final-soc") from None
+    if not 0.0 <= value <= 1.0:
+        raise EmsInputError(f"must be initial, free or an SOC in [0, 1], got {text}",
+                            parameter="--final-soc")
+    return value
+
+
+def _check_grid_flags(args):
+    """``--nx``/``--nu`` before any loading: the SOC-only DP needs nx >= 3 and nu >= 2
+    (ems.dp.problem), so the message is the same whatever the vehicle."""
+    for flag, value, low, what in (("--nx", args.nx, 3, "SOC grid points"),
+                                   ("--nu", args.nu, 2, "APU power levels")):
+        if value is not None and value < low:
+            raise EmsInputError(f"must be >= {low} {what}, got {value}", parameter=flag)
 
 
 def _max_memory(args):
@@ -268,6 +281,10 @@ def cmd_dp(args) -> int:
     plot = _plot_path(args)
     _check_soc(args.initial_soc)
     final_soc = _final_soc_arg(args.final_soc)
+    _check_grid_flags(args)
+    if args.start_cost_g is not None and not 0 <= args.start_cost_g < math.inf:
+        raise EmsInputError(f"must be a finite number >= 0 g, got {args.start_cost_g}",
+                            parameter="--start-cost-g")
     vehicle, cycle, resolved = _vehicle_and_cycle(args)
     two_state = needs_two_states(vehicle)
     memory = _max_memory(args)
@@ -410,6 +427,7 @@ def cmd_bench(args) -> int:
 
     _check_jobs(args.jobs)
     _check_soc(args.initial_soc)
+    _check_grid_flags(args)
     dpi = _check_dpi(args)
     out = io_safety.check_output_dir(args.out, "--out")
     # An empty value ('') is a mistake to report, not a request for the defaults.
@@ -431,6 +449,14 @@ def cmd_bench(args) -> int:
                                         "default_cycle in its file); give --cycles",
                                         parameter="--cycles")
                 matrix[v] = (own,)
+        from ems.presets import looks_like_path
+        files = sorted({c for cs in matrix.values() for c in cs if looks_like_path(str(c))})
+        if files:
+            # The bench's SOC plot and resume key reload cycles by name: a file would run
+            # every pair and then fail at the end. Refused before any work.
+            raise EmsInputError(f"{', '.join(files)}: ems bench runs bundled cycles (ems "
+                                "cycles); for a cycle file use ems simulate or ems dp",
+                                parameter="--cycles")
     else:
         matrix = None
     changes = {}

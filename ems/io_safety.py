@@ -48,6 +48,19 @@ def _writable_dir(folder: Path, option: str) -> None:
         raise EmsInputError(f"{folder} is not a folder", parameter=option)
     if not os.access(folder, os.W_OK | os.X_OK):
         raise EmsInputError(f"folder {folder} is not writable", parameter=option)
+    try:
+        # os.access trusts the mode bits; a read-only mount, /proc or root's view of a
+        # 0555 folder only show when a file is made. A probe, removed at once.
+        fd, probe = tempfile.mkstemp(prefix=".ems-write-check.", dir=folder)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise EmsInputError(f"cannot write in folder {folder} ({exc.strerror or exc})",
+                            parameter=option) from None
+
+
+#: Longest file name most file systems take [bytes].
+MAX_NAME_BYTES = 255
 
 
 def check_output_file(path, option: str, *, suffixes=None, default_suffix=None) -> Path:
@@ -79,6 +92,9 @@ def check_output_file(path, option: str, *, suffixes=None, default_suffix=None) 
     text = str(path)
     if not text.strip():
         raise EmsInputError("empty file name", parameter=option)
+    if text == "-":
+        raise EmsInputError("'-' (standard output) is not supported; give a file name",
+                            parameter=option)
     p = Path(text)
     if p.is_dir():
         raise EmsInputError(f"{p} is a folder; give a file name", parameter=option)
@@ -91,6 +107,13 @@ def check_output_file(path, option: str, *, suffixes=None, default_suffix=None) 
         raise EmsInputError(f"{p} is a folder; give a file name", parameter=option)
     if p.exists() and not os.access(p, os.W_OK):
         raise EmsInputError(f"{p} exists and is not writable", parameter=option)
+    if p.exists() and not p.is_file():
+        raise EmsInputError(f"{p} exists and is not a regular file (a device or pipe); give "
+                            "a file name", parameter=option)
+    # The temporary file beside it is ".NAME.XXXXXXXX.tmp.SUFFIX": 18 bytes more.
+    if len(p.name.encode()) + 18 > MAX_NAME_BYTES:
+        raise EmsInputError(f"file name of {len(p.name.encode())} bytes is too long (at most "
+                            f"{MAX_NAME_BYTES - 18})", parameter=option)
     _writable_dir(p.parent if str(p.parent) else Path("."), option)
     return p
 
@@ -136,12 +159,19 @@ def atomic_path(path):
     keeps its previous content.
     """
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp" + path.suffix,
-                               dir=path.parent if str(path.parent) else ".")
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp" + path.suffix,
+                                   dir=path.parent if str(path.parent) else ".")
+    except OSError as exc:
+        # Name the file the user asked for, not the temporary one.
+        raise OSError(exc.errno, exc.strerror, str(path)) from None
     os.close(fd)
     try:
         yield Path(tmp)
-        os.replace(tmp, path)
+        try:
+            os.replace(tmp, path)
+        except OSError as exc:
+            raise OSError(exc.errno, exc.strerror, str(path)) from None
     except BaseException:
         with contextlib.suppress(OSError):
             os.unlink(tmp)

@@ -74,8 +74,30 @@ def _notebook_display(figure_type):
     png.for_type(figure_type, lambda fig: print_figure(fig, "png", bbox_inches="tight"))
 
 
+def _checked_axes(ax, count=None, name="ax"):
+    """``ax`` if it is a matplotlib Axes (or ``count`` of them), else a clear EmsInputError."""
+    from ems.errors import EmsInputError
+
+    def is_axes(a):
+        return hasattr(a, "figure") and hasattr(a, "plot") and hasattr(a, "set_xlabel")
+    if count is None:
+        if not is_axes(ax):
+            raise EmsInputError(f"expected a matplotlib Axes (fig, ax = plt.subplots()), got "
+                                f"{type(ax).__name__}", parameter=name)
+        return ax
+    try:
+        axes = list(ax)
+    except TypeError:
+        axes = None
+    if axes is None or len(axes) != count or not all(is_axes(a) for a in axes):
+        raise EmsInputError(f"expected a sequence of {count} matplotlib Axes, got "
+                            f"{type(ax).__name__}", parameter=name)
+    return axes
+
+
 def _single_axes(ax, figsize):
     if ax is not None:
+        ax = _checked_axes(ax)
         return ax.figure, ax
     fig, axes = new_figure(figsize)
     return fig, axes[0, 0]
@@ -100,7 +122,15 @@ def save_figure(fig, path, dpi: int = DEFAULT_DPI, **savefig_kw) -> Path:
     Path
     """
     from ems.errors import EmsInputError
+    if not hasattr(fig, "savefig") or not hasattr(fig, "canvas"):
+        raise EmsInputError(f"expected a matplotlib Figure (what the plot_* functions return), "
+                            f"got {type(fig).__name__}", parameter="fig")
     path = Path(path)
+    if path.is_dir():
+        raise EmsInputError(f"{path} is a folder; give a file name", parameter="path")
+    if not path.parent.is_dir():
+        raise EmsInputError(f"folder {path.parent} does not exist; create it first",
+                            parameter="path")
     formats = fig.canvas.get_supported_filetypes()
     suffix = path.suffix.lower().lstrip(".")
     if suffix not in formats:
@@ -183,6 +213,7 @@ def plot_cycle(cycle, ax=None):
         fig, axes = new_figure((9, 2.6 * rows + 0.6), rows, 1, sharex=True)
         ax, gear_ax = axes[0, 0], (axes[1, 0] if rows == 2 else None)
     else:
+        ax = _checked_axes(ax)
         fig, gear_ax = ax.figure, None
     ax.plot(cycle.time_s, cycle.speed_mps * 3.6, lw=1.0, color="C0", label="speed")
     ax.set_ylabel("speed [km/h]")
@@ -219,7 +250,7 @@ def plot_result(result, axes=None):
                                gridspec_kw={"height_ratios": [1, 1, 1.4, 0.5]})
         axes = list(grid[:, 0])
     else:
-        axes = list(axes)
+        axes = _checked_axes(axes, 4, "axes")
         fig = axes[0].figure
     t = result.time_s[1:]
     s = result.signals
@@ -265,7 +296,7 @@ def plot_dp_comparison(optimal, other, axes=None, optimal_label="DP optimum"):
         fig, grid = new_figure((9, 5.5), 2, 1, sharex=True)
         axes = list(grid[:, 0])
     else:
-        axes = list(axes)
+        axes = _checked_axes(axes, 2, "axes")
         fig = axes[0].figure
     apu = apu_label(optimal)
     axes[0].plot(optimal.time_s, optimal.soc, color="k", lw=1.4, label=optimal_label)

@@ -222,6 +222,9 @@ def _check(data: dict, source: str) -> None:
                 _unknown(key, sorted(sections), source, "section")
             if key not in ("sources", "variants"):
                 _check_section(key, value, source)
+        elif key in sections:
+            raise EmsInputError(f"'{key}' is a section: expected a table [{key}] of keys, got "
+                                f"{type(value).__name__} {value!r}", source=source, parameter=key)
         elif key not in SCHEMA[""]:
             # A section key written at the top level ("mass_kg" outside [body])
             # is the likeliest typo: offer "section.key" names too.
@@ -264,7 +267,8 @@ def _check_section(section, values, source, required=True):
             _unknown(prefix + key, [prefix + k for k in schema], source, "key")
         types, _, check = schema[key]
         if isinstance(value, bool) and bool not in types:
-            raise EmsInputError(f"expected {types[0].__name__}, got a boolean", source=source,
+            want = "a number" if float in types else types[0].__name__
+            raise EmsInputError(f"expected {want}, got a boolean", source=source,
                                 parameter=prefix + key)
         if not isinstance(value, types):
             raise EmsInputError(f"expected {' or '.join(t.__name__ for t in types)}, got "
@@ -287,6 +291,11 @@ def _check_section(section, values, source, required=True):
             problem = check(value)
             if problem:
                 raise EmsInputError(f"{value!r} {problem}", source=source, parameter=prefix + key)
+        if isinstance(value, str):
+            problem = check(value)
+            if problem:
+                raise EmsInputError(f"{value!r}: {problem}", source=source,
+                                    parameter=prefix + key)
     for key, (_, needed, _) in schema.items():
         if required and needed and key not in values:
             raise EmsInputError(f"missing required key '{prefix + key}'", source=source,
@@ -763,8 +772,18 @@ def with_changes(vehicle: Vehicle, **changes) -> Vehicle:
         For a section the vehicle does not have, an unknown field (with the
         closest name), or a value the schema or the component refuses.
     """
+    changes = {k: _plain_number(v) for k, v in changes.items()}
     plain = {k: v for k, v in changes.items() if "." not in k}
     if plain:
+        from dataclasses import fields
+        names = [f.name for f in fields(vehicle)]
+        for key, value in plain.items():
+            if key not in names:
+                hint = difflib.get_close_matches(key, names, n=1)
+                tip = f"did you mean '{hint[0]}'? " if hint else ""
+                raise EmsInputError(f"'{key}' is not a field of the vehicle; {tip}fields: "
+                                    f"{', '.join(names)}", parameter=key or "''")
+            _check_like(getattr(vehicle, key), value, key)
         try:
             vehicle = replace(vehicle, **plain)
         except TypeError as exc:
@@ -773,11 +792,78 @@ def with_changes(vehicle: Vehicle, **changes) -> Vehicle:
     for key, value in changes.items():
         if "." in key:
             parts = key.split(".")
-            if len(parts) == 2 and parts[1] in SCHEMA.get(parts[0], {}):
-                shown = f"{value:g}" if isinstance(value, (int, float)) else repr(value)
-                check_field(parts[0], parts[1], value, source=f"value {key}={shown}")
+            if not all(parts):
+                raise EmsInputError(f"'{key}' has an empty name part; expected "
+                                    "section.field (battery.capacity_ah)", parameter=key)
+            section = _schema_section(parts)
+            if section is not None:
+                shown = _shown(value)
+                check_field(section, parts[-1], value, source=f"value {key}={shown}")
             vehicle = _replace_path(vehicle, parts, value, key)
     return vehicle
+
+
+#: Dataclass paths whose last field is a vehicle-file key of another section:
+#: ``genset.engine.idle_power_w`` is the file's ``engine.idle_power_w``.
+_NESTED_SECTIONS = {("genset", "engine"): "engine", ("genset", "generator"): "generator"}
+
+
+def _schema_section(parts):
+    """The vehicle-file section whose schema checks the dotted field ``parts``, or None."""
+    head = tuple(parts[:-1])
+    section = parts[0] if len(parts) == 2 else _NESTED_SECTIONS.get(head)
+    if section and parts[-1] in SCHEMA.get(section, {}):
+        return section
+    return None
+
+
+def _plain_number(value):
+    """A numpy scalar as the Python number a TOML file would give (np.int64(3) -> 3)."""
+    if isinstance(value, np.generic) and np.ndim(value) == 0:
+        return value.item()
+    return value
+
+
+def _shown(value):
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    return f"{value:g}" if isinstance(value, (int, float)) else repr(value)
+
+
+def _check_like(current, value, key):
+    """Refuse a value of another kind than the field holds, and any NaN or infinity.
+
+    The backstop for fields the vehicle-file schema does not name (a component's
+    own fields, ``genset.engine.*`` ones it lacks): a number stays a finite
+    number, a flag a flag, text text, a component a component of its type.
+    """
+    shown = _shown(value)
+    if isinstance(value, float) and not np.isfinite(value):
+        raise EmsInputError(f"{shown} is not a finite number", parameter=key)
+    if current is None:
+        return
+    if isinstance(current, bool) or isinstance(value, bool):
+        if not (isinstance(current, bool) and isinstance(value, bool)):
+            want = "true or false" if isinstance(current, bool) else "a number"
+            raise EmsInputError(f"expected {want}, got {shown}", parameter=key)
+    elif isinstance(current, (int, float)):
+        if not isinstance(value, (int, float)):
+            raise EmsInputError(f"expected a number, got {type(value).__name__} {shown}",
+                                parameter=key)
+    elif isinstance(current, str):
+        if not isinstance(value, str):
+            raise EmsInputError(f"expected text, got {type(value).__name__} {shown}",
+                                parameter=key)
+    elif isinstance(current, np.ndarray):
+        try:
+            array = np.asarray(value, dtype=float)
+        except (TypeError, ValueError):
+            raise EmsInputError(f"expected numbers, got {shown}", parameter=key) from None
+        if not np.all(np.isfinite(array)):
+            raise EmsInputError(f"{shown}: values must be finite", parameter=key)
+    elif hasattr(current, "__dataclass_fields__") and not isinstance(value, type(current)):
+        raise EmsInputError(f"expected a {type(current).__name__}, got "
+                            f"{type(value).__name__} {shown}", parameter=key)
 
 
 def _replace_path(obj, parts, value, key):
@@ -791,11 +877,13 @@ def _replace_path(obj, parts, value, key):
         tip = f"; did you mean '{prefix}{hint[0]}'?" if hint else ""
         raise EmsInputError(f"'{key}' is not a field of {owner}{tip}", parameter=key)
     if len(parts) == 1:
+        _check_like(getattr(obj, head), value, key)
         try:
             return replace(obj, **{head: value})
+        except EmsInputError:
+            raise  # already names the parameter and the reason
         except (ValueError, TypeError) as exc:
-            shown = f"{value:g}" if isinstance(value, (int, float)) else repr(value)
-            raise EmsInputError(f"{shown} is refused: {exc}", parameter=key) from None
+            raise EmsInputError(f"{_shown(value)} is refused: {exc}", parameter=key) from None
     part = getattr(obj, head)
     if part is None:
         raise EmsInputError(f"the vehicle has no [{head}] to change ('{key}')", parameter=key)

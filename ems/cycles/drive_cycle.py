@@ -20,10 +20,22 @@ from ems.errors import EmsInputError
 ACCELERATION_SCHEMES = ("backward", "forward", "central")
 
 
-def _frozen(array, dtype) -> np.ndarray | None:
+def _frozen(array, dtype, label="", source="cycle") -> np.ndarray | None:
     if array is None:
         return None
-    out = np.array(array, dtype=dtype, copy=True)
+    try:
+        raw = np.array(array, copy=True)
+        out = raw.astype(dtype) if dtype is not object else raw.astype(object)
+    except (TypeError, ValueError):
+        raise EmsInputError(f"{label} holds values that are not numbers; expected an array "
+                            "of numbers", source=source, column=label) from None
+    if dtype is np.int64 and raw.dtype.kind == "f":
+        # A gear of 2.5 is a mistake to report, not gear 2 (as the CSV and .mat readers say).
+        bad = np.flatnonzero(~np.isfinite(raw) | (raw != np.round(raw)))
+        if bad.size:
+            raise EmsInputError(f"gear {raw[bad[0]]:g} at sample {bad[0]} is not a whole "
+                                "number; expected gear numbers 0 (neutral), 1, 2, ...",
+                                source=source, column=label)
     out.setflags(write=False)
     return out
 
@@ -61,14 +73,15 @@ class DriveCycle:
 
     def __post_init__(self):
         set_ = object.__setattr__
-        set_(self, "time_s", _frozen(self.time_s, float))
-        set_(self, "speed_mps", _frozen(self.speed_mps, float))
-        set_(self, "grade_rad", _frozen(self.grade_rad, float))
-        set_(self, "gear", _frozen(self.gear, np.int64))
-        set_(self, "phase", _frozen(self.phase, object))
+        for label, dtype in (("time_s", float), ("speed_mps", float), ("grade_rad", float),
+                             ("gear", np.int64), ("phase", object)):
+            set_(self, label, _frozen(getattr(self, label), dtype, label, self.name))
         set_(self, "provenance", MappingProxyType(dict(self.provenance)))
         n = self.time_s.size
-        if self.time_s.ndim != 1 or n < 2:
+        if self.time_s.ndim != 1:
+            raise EmsInputError(f"time_s has shape {self.time_s.shape}; expected a 1-D array of "
+                                "sample times", source=self.name, column="time_s")
+        if n < 2:
             raise EmsInputError("a drive cycle needs at least two samples of time_s",
                                 source=self.name)
         for label in ("speed_mps", "grade_rad", "gear", "phase"):

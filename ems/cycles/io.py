@@ -322,8 +322,14 @@ def check_speed_units(time_s, speed_mps, *, declared: str = "speed_mps",
         When the trace is implausible in its declared unit.
     """
     v_max = float(np.max(speed_mps))
-    power = np.diff(speed_mps) / np.diff(time_s) * 0.5 * (speed_mps[1:] + speed_mps[:-1])
-    p_max = float(np.max(power)) if power.size else 0.0
+    with np.errstate(over="ignore", invalid="ignore"):  # 1e300 m/s: refused below, no warning
+        power = np.diff(speed_mps) / np.diff(time_s) * 0.5 * (speed_mps[1:] + speed_mps[:-1])
+    p_max = float(np.nanmax(power)) if power.size and not np.all(np.isnan(power)) else 0.0
+    if v_max > 1e4:
+        # Not a unit mix-up (km/h is only 3.6 times m/s): say so, with a short number.
+        raise CycleFileError(f"speed peaks at {v_max:.3g} m/s, beyond any vehicle whatever the "
+                             "unit; expected a road speed",
+                             source=source, column=declared)
     if declared == "speed_kmh" and v_max > MAX_PLAUSIBLE_SPEED_MPS:
         raise CycleFileError(
             f"speed declared as km/h peaks at {v_max * 3.6:.0f} km/h, above the "

@@ -106,6 +106,12 @@ def load(name_or_path) -> DriveCycle:
     directory unless the argument looks like a path (``./NEDC``, ``x.csv``,
     ``data/NEDC``).
     """
+    import os
+    if isinstance(name_or_path, DriveCycle):
+        return name_or_path
+    if not isinstance(name_or_path, (str, os.PathLike)):
+        raise EmsInputError(f"expected a cycle name or file path, got "
+                            f"{type(name_or_path).__name__} {name_or_path!r}", parameter="cycle")
     text = str(name_or_path)
     path = Path(text)
     path_like = ("/" in text or "\\" in text or text.startswith((".", "~"))

@@ -60,7 +60,8 @@ def cmd_diagnose(args) -> int:
     source = args.vehicle or data.meta.get("vehicle")
     if not source:
         raise EmsInputError("no vehicle: give --vehicle or a 'vehicle' header line",
-                            source=args.measured, parameter="--vehicle")
+                            source=", ".join(str(m) for m in args.measured),
+                            parameter="--vehicle")
     if not args.vehicle:
         source = _header_vehicle(source, data.source)
     vehicle = load_vehicle(source)

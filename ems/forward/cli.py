@@ -6,7 +6,7 @@ import math
 
 from ems import io_safety, limits
 from ems.errors import EmsInputError
-from ems.arguments import (SPEED_UNIT_COLUMNS, check_soc, default_cycle, load_cycle,
+from ems.arguments import (SPEED_UNIT_COLUMNS, check_soc, cycle_of,
                            strategy_params, vehicle_changes)
 from ems.kpis import unit_suffix
 from ems.tables import format_table
@@ -65,8 +65,7 @@ def cmd_compare_forward(args) -> int:
     params = strategy_params(args)
     from ems.presets import load_vehicle
     vehicle, changes = vehicle_changes(load_vehicle(args.vehicle), args.set)
-    cycle_name = args.cycle if args.cycle is not None else default_cycle(args.vehicle)
-    cycle = load_cycle(cycle_name, args.speed_unit)
+    cycle_name, cycle = cycle_of(args.vehicle, args.cycle, args.speed_unit)
     limits.check(cycle.duration_s / args.dt, max_steps,
                  what=f"the forward run ({cycle.duration_s:g} s at {args.dt:g} s)",
                  unit="steps", flag="--max-steps", hint="use a larger --dt")

@@ -244,9 +244,9 @@ CASES = [
     (["dp", "--cycle", "{d}/neutral.csv"], 2, ["gear 0 (neutral)"]),
     (["simulate", "--vehicle", "{d}/gears_empty.toml"], 2, ["gear_ratios"]),
     # --- dp
-    (["dp", "--nx", "1"], 2, ["--nx", ">= 2"]),
+    (["dp", "--nx", "1"], 2, ["--nx", ">= 3"]),
     (["dp", "--nu", "0"], 2, ["--nu", ">= 2"]),
-    (["dp", "--nx", "-5"], 2, ["--nx", ">= 2"]),
+    (["dp", "--nx", "-5"], 2, ["--nx", ">= 3"]),
     (["dp", "--cycle", "ECE15", "--nx", "10000000"], 2, ["GiB", "limit 2 GiB",
                                                           "--max-memory-gb"]),
     (["dp", "--cycle", "ECE15", "--nu", "70000", "--nx", "1000000"], 2, ["--max-memory-gb"]),
