@@ -23,19 +23,19 @@ ACCELERATION_SCHEMES = ("backward", "forward", "central")
 def _frozen(array, dtype, label="", source="cycle") -> np.ndarray | None:
     if array is None:
         return None
-    try:
-        raw = np.array(array, copy=True)
-        out = raw.astype(dtype) if dtype is not object else raw.astype(object)
-    except (TypeError, ValueError):
-        raise EmsInputError(f"{label} holds values that are not numbers; expected an array "
-                            "of numbers", source=source, column=label) from None
+    raw = np.array(array, copy=True)
     if dtype is np.int64 and raw.dtype.kind == "f":
         # A gear of 2.5 is a mistake to report, not gear 2 (as the CSV and .mat readers say).
         bad = np.flatnonzero(~np.isfinite(raw) | (raw != np.round(raw)))
         if bad.size:
-            raise EmsInputError(f"gear {raw[bad[0]]:g} at sample {bad[0]} is not a whole "
+            raise EmsInputError(f"gear {raw.flat[bad[0]]:g} at sample {bad[0]} is not a whole "
                                 "number; expected gear numbers 0 (neutral), 1, 2, ...",
                                 source=source, column=label)
+    try:
+        out = raw.astype(dtype)
+    except (TypeError, ValueError):
+        raise EmsInputError(f"{label} holds values that are not numbers; expected an array "
+                            "of numbers", source=source, column=label) from None
     out.setflags(write=False)
     return out
 

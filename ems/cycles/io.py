@@ -260,6 +260,18 @@ def _check_time(time_s, rows, source, column):
         raise CycleFileError(f"time {time_s[k]:g} s {what} (previous row {time_s[k - 1]:g} s); "
                              "time must be strictly increasing", source=source,
                              row=int(rows[k]), column=column)
+    k = int(np.argmax(steps))
+    if steps[k] > MAX_QUIET_STEP_S:
+        import warnings
+        # Not refused (a coarse trace is a valid trace), but every result over it is coarse.
+        warnings.warn(f"{source}: time steps up to {steps[k]:g} s (line {int(rows[k + 1])}); "
+                      "the quasi-static plant holds one acceleration over each step, so "
+                      f"results over steps above {MAX_QUIET_STEP_S:g} s are rough (drive "
+                      "cycles are sampled at 1-10 Hz)", stacklevel=3)
+
+
+#: Longest time step of a cycle file read without a note [s].
+MAX_QUIET_STEP_S = 10.0
 
 
 def check_moves(speed_mps, *, source: str = "<cycle>", column: str = "speed") -> None:

@@ -38,6 +38,7 @@ FILES = {
     "good.csv": NEDC_LIKE,
     "existing.txt": "keep me\n",
     "passwd_like.csv": "root:x:0:0:root:/root:/bin/bash\n",
+    "huge_speed.csv": "time_s,speed_mps\n0,0\n1,1e300\n2,0\n",
 }
 
 
@@ -94,6 +95,11 @@ TOMLS = {
     "map_abs.toml": _qss("/etc/passwd"),
     "map_up.toml": _qss("../outside.csv"),
     "map_notmap.toml": _qss("passwd_like.csv"),
+    "section_scalar.toml": lambda d: d.update(body=5),
+    "gear_rule.toml": _set("transmission", "gear_rule", "sideways"),
+    "dc_missing.toml": lambda d: d.update(default_cycle="NOPE_CYCLE"),
+    # A relative cycle file is looked for beside the vehicle file, not in the working folder.
+    "dc_file.toml": lambda d: d.update(default_cycle="no_such_cycle.csv"),
 }
 
 
@@ -413,6 +419,74 @@ CASES = [
       "100"], 2, ["--max-samples", "rows of up to 400 bytes"]),
     (["diagnose", "--measured", "{d}/long_measured.csv", "--report", "{d}/r",
       "--max-samples", "100", "--vehicle", "han_agv"], 2, ["--max-samples", "samples, limit 100"]),
+    # --- the new CLI features (issue 16), second pass of issue 15
+    # --set: read as TOML reads a value, so nan/inf are numbers and refused as not finite.
+    (["simulate", "--cycle", "ECE15", "--set", "body.mass_kg=nan"], 2,
+     ["body.mass_kg", "must be finite"]),
+    (["simulate", "--cycle", "ECE15", "--set", "body.mass_kg=inf"], 2, ["must be finite"]),
+    (["simulate", "--cycle", "ECE15", "--set", "body.mass_kg=-inf"], 2, ["must be finite"]),
+    (["simulate", "--cycle", "ECE15", "--set", "body.mass_kg=true"], 2,
+     ["expected a number, got a boolean"]),
+    # Fields below a section (the genset's engine) pass the file's checks too.
+    (["simulate", "--cycle", "ECE15", "--set", "genset.engine.idle_power_w=nan"], 2,
+     ["genset.engine.idle_power_w", "must be finite"]),
+    (["simulate", "--cycle", "ECE15", "--set", "genset.engine.idle_power_w=-5"], 2,
+     ["idle_power_w", "must be >= 0"]),
+    (["simulate", "--cycle", "ECE15", "--set", "genset.generator.inertia_kg_m2=-1"], 2,
+     ["inertia_kg_m2", "must be >= 0"]),
+    (["simulate", "--cycle", "ECE15", "--set", "transmission.gear_rule=sideways"], 2,
+     ["gear_rule", "must be auto, cycle or least_loss"]),
+    (["simulate", "--cycle", "ECE15", "--set", "body.mass_kg.x=5"], 2,
+     ["'body.mass_kg' is a field, not a section"]),
+    (["simulate", "--cycle", "ECE15", "--set", "body..mass_kg=5"], 2, ["empty name part"]),
+    (["simulate", "--cycle", "ECE15", "--set", ".mass_kg=5"], 2, ["empty name part"]),
+    (["dp", "--cycle", "ECE15", "--set", "battery.capacity_ah=nan"], 2, ["must be finite"]),
+    (["compare-forward", "--cycle", "ECE15", "--set", "body.mass_kg=inf"], 2,
+     ["must be finite"]),
+    (["bench", "--vehicles", "series_phev", "--cycles", "ECE15", "--set",
+      "genset.engine.idle_power_w=nan", "--out", "{d}/b"], 2, ["must be finite"]),
+    # Vehicle files: string choices are checked, a section is a table.
+    (["vehicles", "show", "{d}/gear_rule.toml"], 2, ["transmission.gear_rule", "sideways",
+                                                     "must be auto, cycle or least_loss"]),
+    (["vehicles", "show", "{d}/section_scalar.toml"], 2,
+     ["'body' is a section", "expected a table [body]"]),
+    # default_cycle: the error names the vehicle file's key, not a --cycle never given.
+    (["simulate", "--vehicle", "{d}/dc_missing.toml"], 2,
+     ["dc_missing.toml (default_cycle = 'NOPE_CYCLE')", "unknown drive cycle", "give --cycle"]),
+    (["dp", "--vehicle", "{d}/dc_missing.toml"], 2, ["default_cycle"]),
+    (["compare-forward", "--vehicle", "{d}/dc_missing.toml"], 2, ["default_cycle"]),
+    (["simulate", "--vehicle", "{d}/dc_file.toml"], 2,
+     ["{d}/no_such_cycle.csv", "file not found", "default_cycle"]),
+    # --speed-unit with a file that is not there: the reader's message, not "not a file".
+    (["cycles", "show", "{d}/missing.csv", "--speed-unit", "kmh"], 2, ["file not found"]),
+    (["simulate", "--cycle", "{d}/missing.mat", "--speed-unit", "kmh"], 2, ["file not found"]),
+    (["cycles", "show", "{d}/huge_speed.csv"], 2, ["1e+300 m/s", "beyond any vehicle"]),
+    # Output paths.
+    (["cycles", "show", "ECE15", "--plot", "-"], 2, ["--plot", "standard output"]),
+    (["simulate", "--cycle", "ECE15", "--csv", "-"], 2, ["--csv", "standard output"]),
+    (["cycles", "show", "ECE15", "--plot", "{d}/" + "x" * 300 + ".png"], 2,
+     ["--plot", "too long"]),
+    (["simulate", "--cycle", "ECE15", "--parquet", "{d}/nodir/x.parquet"], 2,
+     ["--parquet", "does not exist"]),
+    (["simulate", "--cycle", "ECE15", "--parquet", "{d}/x.csv"], 2,
+     ["--parquet", "unsupported format"]),
+    (["cycles", "show", "ECE15", "--plot", "{d}/p.png", "--dpi", "nan"], 2, ["--dpi"]),
+    (["cycles", "show", "ECE15", "--plot", "{d}/p.png", "--dpi", "1e9"], 2, ["--dpi"]),
+    (["sweep", "--param", "threshold_fraction=0.5", "--dpi", "0", "--out", "{d}/s"], 2,
+     ["--dpi"]),
+    # dp flags checked before the vehicle is built (the SOC-only DP needs nx >= 3).
+    (["dp", "--cycle", "ECE15", "--nx", "2"], 2, ["--nx", ">= 3"]),
+    (["bench", "--vehicles", "series_phev", "--cycles", "ECE15", "--nx", "2", "--out",
+      "{d}/b"], 2, ["--nx", ">= 3"]),
+    (["dp", "--cycle", "ECE15", "--start-cost-g", "inf"], 2, ["--start-cost-g", "finite"]),
+    (["dp", "--cycle", "ECE15", "--start-cost-g", "nan"], 2, ["--start-cost-g"]),
+    (["dp", "--cycle", "ECE15", "--final-soc", "nan"], 2, ["--final-soc"]),
+    (["dp", "--cycle", "ECE15", "--final-soc", "inf"], 2, ["--final-soc"]),
+    # A cycle file in bench ran every pair, then failed writing the SOC plot.
+    (["bench", "--vehicles", "series_phev", "--cycles", "{d}/good.csv", "--out", "{d}/b"], 2,
+     ["--cycles", "good.csv", "bundled cycles"]),
+    (["diagnose", "--measured", "{d}/good.csv", "--report", "{d}/r"], 2,
+     ["good.csv, parameter '--vehicle'", "no vehicle"]),
 ]
 
 
@@ -466,6 +540,7 @@ def test_bad_input_gives_one_line_status_and_keeps_files(files, capsys, monkeypa
     assert code == status, (code, err, captured.out[-500:])
     assert "Traceback" not in err and "Traceback" not in captured.out
     for word in words:
+        word = word.replace("{d}", str(files))
         assert word in err, (word, err)
     # One line of message (argparse prints its usage line before it).
     lines = [line for line in err.splitlines() if line.startswith("ems")]
