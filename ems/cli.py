@@ -75,27 +75,35 @@ def _emit(args, rows, columns):
 DEFAULT_DPI = 150
 
 
-def _check_dpi(args):
+def _check_dpi(args, suffix=".png"):
+    """``--dpi`` in range, and (for a raster ``suffix``) small enough that the largest
+    figure the CLI draws stays within :data:`ems.limits.PLOT_PIXELS` (checked before
+    computing; ``save_figure`` checks each figure's own size again)."""
     dpi = getattr(args, "dpi", None)
     if dpi is not None and not 10 <= dpi <= 2400:
         raise EmsInputError(f"must be 10 to 2400 dots per inch, got {dpi}", parameter="--dpi")
+    if dpi is not None:
+        from ems import limits
+        limits.check_plot_pixels(*limits.LARGEST_CLI_FIGURE_IN, dpi, suffix)
     return DEFAULT_DPI if dpi is None else dpi
 
 
 def _plot_path(args):
     """``--plot``, checked (format, folder, --dpi) before computing; ``x`` becomes ``x.png``."""
-    _check_dpi(args)
+    _check_dpi(args, ".svg")  # the range; the pixel count once the format is known
     if getattr(args, "plot", None) is None:
         return None
-    return io_safety.check_output_file(args.plot, "--plot", suffixes=io_safety.PLOT_SUFFIXES,
+    path = io_safety.check_output_file(args.plot, "--plot", suffixes=io_safety.PLOT_SUFFIXES,
                                        default_suffix=".png")
+    _check_dpi(args, path.suffix)
+    return path
 
 
 def _write_plot(figure, path, args):
     """Save a returned Figure to the checked ``--plot`` path at ``--dpi`` (atomically)."""
     from ems.plotting import save_figure
     io_safety.announce_overwrite([path])
-    return save_figure(figure, path, dpi=_check_dpi(args))
+    return save_figure(figure, path, dpi=_check_dpi(args, path.suffix))
 
 
 def _vehicle_and_cycle(args):

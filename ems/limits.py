@@ -20,6 +20,31 @@ FORWARD_STEPS = 2_000_000
 #: Samples of a measured-data log for ``ems diagnose``, or written by ``ems synth``;
 #: ``--max-samples``.
 MEASURED_SAMPLES = 200_000
+#: Pixels of one raster plot (width x height at ``--dpi``). Drawing takes about
+#: 15 bytes per pixel (measured: ``ems cycles show ECE15 --plot p.png --dpi 2400``,
+#: 166 Mpx, peaked at 2.5 GB in 61 s), so the limit keeps a plot near 0.6 GB; a
+#: vector format (.pdf, .svg) has no such cost. Lifted by a lower ``--dpi``.
+PLOT_PIXELS = 40_000_000
+#: The largest fixed figure the CLI draws (``plot_result``), width and height [in].
+LARGEST_CLI_FIGURE_IN = (9.0, 8.5)
+#: Formats drawn as pixels (the rest are vector formats).
+RASTER_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".webp", ".gif", ".raw",
+                   ".rgba", ".avif")
+
+
+def check_plot_pixels(width_in: float, height_in: float, dpi: float, suffix: str,
+                      *, limit: float = PLOT_PIXELS) -> None:
+    """Refuse a raster plot of more than ``limit`` pixels (EmsResourceError naming --dpi)."""
+    suffix = suffix.lower() if suffix.startswith(".") else "." + suffix.lower()
+    pixels = width_in * height_in * dpi ** 2
+    if suffix not in RASTER_SUFFIXES or pixels <= limit:
+        return
+    most = int((limit / (width_in * height_in)) ** 0.5)
+    raise EmsResourceError(f"a {suffix} plot of {width_in:g} x {height_in:g} in at {dpi:g} dpi "
+                           f"is {pixels / 1e6:,.0f} million pixels (about "
+                           f"{pixels * 15 / GIB:.1f} GiB to draw), limit {limit / 1e6:,.0f} "
+                           f"million; use --dpi {most} or less, or a vector format (.pdf, .svg)",
+                           parameter="--dpi")
 
 
 def check(estimate: float, limit: float, *, what: str, unit: str, flag: str,

@@ -139,6 +139,8 @@ def save_figure(fig, path, dpi: int = DEFAULT_DPI, **savefig_kw) -> Path:
                             parameter="plot")
     if not dpi > 0:
         raise EmsInputError(f"dpi must be > 0, got {dpi}", parameter="dpi")
+    from ems.limits import check_plot_pixels
+    check_plot_pixels(*fig.get_size_inches(), dpi, path.suffix)  # before drawing GiBs
     savefig_kw.setdefault("bbox_inches", "tight")
     from ems import io_safety
     with io_safety.atomic_path(path) as tmp:  # a crash never leaves half a file

@@ -132,6 +132,12 @@ def test_save_figure_checks_its_arguments(tmp_path):
         plotting.save_figure(fig, tmp_path / "nodir" / "x.png")
     with pytest.raises(EmsInputError, match="is a folder"):
         plotting.save_figure(fig, tmp_path)
+    # A raster image past ems.limits.PLOT_PIXELS is refused before drawing; a vector one
+    # at the same dpi is not (its cost does not grow with the dpi).
+    with pytest.raises(EmsInputError, match="million pixels.*vector format"):
+        plotting.save_figure(fig, tmp_path / "huge.png", dpi=2400)
+    assert plotting.save_figure(fig, tmp_path / "x.svg", dpi=2400).stat().st_size > 1000
+    (tmp_path / "x.svg").unlink()
     assert plotting.save_figure(fig, tmp_path / "x.png").stat().st_size > 1000
     assert [p.name for p in tmp_path.iterdir()] == ["x.png"]
 

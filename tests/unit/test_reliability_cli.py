@@ -474,6 +474,13 @@ CASES = [
     (["cycles", "show", "ECE15", "--plot", "{d}/p.png", "--dpi", "1e9"], 2, ["--dpi"]),
     (["sweep", "--param", "threshold_fraction=0.5", "--dpi", "0", "--out", "{d}/s"], 2,
      ["--dpi"]),
+    # --dpi 2400 on a raster plot drew 166 million pixels (2.5 GB, 61 s) for one cycle.
+    (["simulate", "--cycle", "ECE15", "--plot", "{d}/p.png", "--dpi", "2400"], 2,
+     ["--dpi", "441 million pixels", "limit 40 million", "vector format"]),
+    (["bench", "--vehicles", "series_phev", "--cycles", "ECE15", "--dpi", "1000", "--out",
+      "{d}/b"], 2, ["--dpi", "million pixels"]),
+    (["sweep", "--param", "threshold_fraction=0.5", "--dpi", "1000", "--out", "{d}/s"], 2,
+     ["--dpi", "million pixels"]),
     # dp flags checked before the vehicle is built (the SOC-only DP needs nx >= 3).
     (["dp", "--cycle", "ECE15", "--nx", "2"], 2, ["--nx", ">= 3"]),
     (["bench", "--vehicles", "series_phev", "--cycles", "ECE15", "--nx", "2", "--out",
