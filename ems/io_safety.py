@@ -96,6 +96,12 @@ def check_output_file(path, option: str, *, suffixes=None, default_suffix=None) 
         raise EmsInputError("'-' (standard output) is not supported; give a file name",
                             parameter=option)
     p = Path(text)
+    # Checked first: is_dir() itself fails on a name the file system cannot hold. The
+    # temporary file beside it is ".NAME.XXXXXXXX.tmp.SUFFIX", 18 bytes more.
+    size = len(p.name.encode()) + (len(default_suffix or "") if not p.suffix else 0)
+    if size + 18 > MAX_NAME_BYTES:
+        raise EmsInputError(f"file name of {size} bytes is too long (at most "
+                            f"{MAX_NAME_BYTES - 18})", parameter=option)
     if p.is_dir():
         raise EmsInputError(f"{p} is a folder; give a file name", parameter=option)
     if default_suffix and not p.suffix:
@@ -110,10 +116,6 @@ def check_output_file(path, option: str, *, suffixes=None, default_suffix=None) 
     if p.exists() and not p.is_file():
         raise EmsInputError(f"{p} exists and is not a regular file (a device or pipe); give "
                             "a file name", parameter=option)
-    # The temporary file beside it is ".NAME.XXXXXXXX.tmp.SUFFIX": 18 bytes more.
-    if len(p.name.encode()) + 18 > MAX_NAME_BYTES:
-        raise EmsInputError(f"file name of {len(p.name.encode())} bytes is too long (at most "
-                            f"{MAX_NAME_BYTES - 18})", parameter=option)
     _writable_dir(p.parent if str(p.parent) else Path("."), option)
     return p
 

@@ -61,6 +61,15 @@ def cmd_compare_forward(args) -> int:
     max_steps = limits.FORWARD_STEPS if args.max_steps is None else args.max_steps
     if max_steps < 1:
         raise EmsInputError(f"must be >= 1, got {max_steps}", parameter="--max-steps")
+    if args.dynamics is not None and args.dynamics not in ("all", "none"):
+        names = [n.strip() for n in args.dynamics.split(",")]
+        if not all(names):
+            # '' switched every dynamic off, as 'none' does, without a word.
+            raise EmsInputError(f"empty name in {args.dynamics!r}; give comma-separated "
+                                "names, all or none", parameter="--dynamics")
+        twice = sorted({n for n in names if names.count(n) > 1})
+        if twice:
+            raise EmsInputError(f"{', '.join(twice)} given twice", parameter="--dynamics")
     dynamics = dynamics_from_names(args.dynamics)
     params = strategy_params(args)
     from ems.presets import load_vehicle
@@ -99,8 +108,12 @@ def cmd_compare_forward(args) -> int:
     print(f"{out['vehicle']} on {out['cycle']}, {out['strategy']}, forward step "
           f"{out['dt_s']:g} s")
     print(format_table(_json_safe(out["runs"]), fill(RUN_COLUMNS)))
-    print(f"forward vs QSS: {out['difference_percent']:+.2f} % "
-          f"({out['difference_soc_corrected_percent']:+.2f} % SOC-corrected)")
+    def percent(value):
+        # 0/0 (a cycle on which the QSS run uses no fuel) is undefined, not "+nan %".
+        return f"{value:+.2f} %" if value is not None and math.isfinite(value) else \
+            "undefined (the QSS run's consumption is 0)"
+    print(f"forward vs QSS: {percent(out['difference_percent'])} "
+          f"({percent(out['difference_soc_corrected_percent'])} SOC-corrected)")
     if "shares" in out:
         print()
         print(format_table(_json_safe(out["shares"]), fill(SHARE_COLUMNS)))

@@ -474,6 +474,18 @@ CASES = [
     (["cycles", "show", "ECE15", "--plot", "{d}/p.png", "--dpi", "1e9"], 2, ["--dpi"]),
     (["sweep", "--param", "threshold_fraction=0.5", "--dpi", "0", "--out", "{d}/s"], 2,
      ["--dpi"]),
+    # A folder whose mode bits allow writing (root, a read-only mount, /proc) but
+    # where no file can be made: the probe finds it before computing.
+    *([(["cycles", "show", "ECE15", "--plot", "/proc/x.png"], 2,
+        ["--plot", "cannot write in folder /proc"]),
+       (["bench", "--vehicles", "series_phev", "--cycles", "ECE15", "--out", "/proc/b"], 2,
+        ["--out", "cannot write in folder /proc"])] if Path("/proc/self").exists() else []),
+    # '' switched every dynamic off, as 'none' does, without a word.
+    (["compare-forward", "--cycle", "ECE15", "--dynamics", ""], 2, ["--dynamics", "empty name"]),
+    (["compare-forward", "--cycle", "ECE15", "--dynamics", "apu_start,,genset_ramp"], 2,
+     ["--dynamics", "empty name"]),
+    (["compare-forward", "--cycle", "ECE15", "--dynamics", "apu_start,apu_start"], 2,
+     ["apu_start given twice"]),
     # --dpi 2400 on a raster plot drew 166 million pixels (2.5 GB, 61 s) for one cycle.
     (["simulate", "--cycle", "ECE15", "--plot", "{d}/p.png", "--dpi", "2400"], 2,
      ["--dpi", "441 million pixels", "limit 40 million", "vector format"]),
@@ -712,3 +724,13 @@ def test_policy_width_follows_the_control_count():
     assert policy_dtype(101) == np.uint16 and policy_dtype(65536) == np.uint16
     assert policy_dtype(65537) == np.uint32
     assert np.iinfo(policy_dtype(70000)).max >= 69999
+
+
+def test_compare_forward_says_undefined_not_nan(files, capsys, monkeypatch):
+    """On ECE15 the thermostat never starts the genset: 0 L against 0 L is undefined,
+    once printed as "+nan %"."""
+    monkeypatch.chdir(files)
+    assert main(["compare-forward", "--cycle", "ECE15", "--dynamics", "none"]) == 0
+    out = capsys.readouterr().out
+    assert "nan" not in out.lower()
+    assert "forward vs QSS: undefined (the QSS run's consumption is 0)" in out
