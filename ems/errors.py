@@ -97,3 +97,22 @@ def quoted_column(name: str) -> str:
     if looks_like_column_name(name):
         return repr(name)
     return f"a header field of {len(name)} characters that is not a column name"
+
+
+def refuse_special_file(path, *, parameter: str | None = None) -> None:
+    """Refuse a device, pipe or socket given as an input file (``/dev/zero``, a FIFO).
+
+    Reading one may never end (``/dev/zero`` filled 5.7 GB in seconds) or block
+    forever; its size (0) passes every size check. A missing path or a folder is
+    left to the reader's own message.
+    """
+    import os
+    import stat
+    try:
+        mode = os.stat(path).st_mode
+    except (OSError, ValueError):
+        return
+    if not stat.S_ISREG(mode) and not stat.S_ISDIR(mode):
+        raise EmsInputError("not a regular file (a device, pipe or socket: reading it might "
+                            "never end); give a data file", source=str(path),
+                            parameter=parameter)

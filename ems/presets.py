@@ -615,7 +615,9 @@ def available() -> list[str]:
 
 def read_vehicle_toml(path) -> dict:
     """Parse a vehicle TOML file into a dict (errors name the file)."""
+    from ems.errors import refuse_special_file
     path = Path(path)
+    refuse_special_file(path)
     try:
         with path.open("rb") as fh:
             return tomllib.load(fh)

@@ -37,7 +37,8 @@ from pathlib import Path
 import numpy as np
 
 from ems.cycles.drive_cycle import DriveCycle
-from ems.errors import CycleFileError, header_for_message, looks_like_column_name
+from ems.errors import (CycleFileError, header_for_message, looks_like_column_name,
+                        refuse_special_file)
 
 SPEED_UNITS = {"speed_mps": 1.0, "speed_kmh": 1 / 3.6, "speed_mph": 0.44704}
 GRADE_COLUMNS = ("grade_rad", "grade_percent", "grade_fraction")
@@ -76,6 +77,7 @@ def read_csv(path, *, name: str | None = None, check_units: bool = True) -> Driv
         or a trace that never moves.
     """
     path = Path(path)
+    refuse_special_file(path)
     try:
         raw = path.read_bytes()
     except FileNotFoundError:

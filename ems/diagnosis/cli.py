@@ -150,6 +150,8 @@ def _read_run(path, max_samples, column_map, density):
     """One measured file (any format ems.diagnosis.loggers reads), refused up front when its
     size alone says it has more rows than ``max_samples``."""
     from ems.diagnosis.loggers import read_any
+    from ems.errors import refuse_special_file
+    refuse_special_file(path, parameter="--measured")  # /dev/zero: size 0, endless
     try:
         size = Path(path).stat().st_size
     except OSError:

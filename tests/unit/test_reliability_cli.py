@@ -486,6 +486,13 @@ CASES = [
      ["--dynamics", "empty name"]),
     (["compare-forward", "--cycle", "ECE15", "--dynamics", "apu_start,apu_start"], 2,
      ["apu_start given twice"]),
+    # Devices and pipes: /dev/zero has size 0 (passing the size checks) and never ends;
+    # reading it once filled 5.7 GB in seconds (diagnose) or was killed (cycles show).
+    *([(["cycles", "show", "/dev/zero"], 2, ["/dev/zero", "not a regular file"]),
+       (["simulate", "--cycle", "/dev/zero", "--speed-unit", "kmh"], 2, ["not a regular file"]),
+       (["vehicles", "show", "/dev/zero"], 2, ["not a regular file"]),
+       (["diagnose", "--measured", "/dev/zero", "--vehicle", "han_agv", "--report", "{d}/r"], 2,
+        ["--measured", "not a regular file"])] if Path("/dev/zero").exists() else []),
     # --dpi 2400 on a raster plot drew 166 million pixels (2.5 GB, 61 s) for one cycle.
     (["simulate", "--cycle", "ECE15", "--plot", "{d}/p.png", "--dpi", "2400"], 2,
      ["--dpi", "441 million pixels", "limit 40 million", "vector format"]),
@@ -734,3 +741,12 @@ def test_compare_forward_says_undefined_not_nan(files, capsys, monkeypatch):
     out = capsys.readouterr().out
     assert "nan" not in out.lower()
     assert "forward vs QSS: undefined (the QSS run's consumption is 0)" in out
+
+
+def test_a_named_pipe_is_refused_not_waited_on(tmp_path, capsys):
+    if not hasattr(os, "mkfifo"):
+        pytest.skip("no named pipes here")
+    fifo = tmp_path / "cycle.csv"
+    os.mkfifo(fifo)  # opening it for reading would block until a writer comes
+    assert main(["cycles", "show", str(fifo)]) == 2
+    assert "not a regular file" in capsys.readouterr().err
