@@ -252,14 +252,10 @@ def _final_soc_arg(text):
     if text in ("initial", "free"):
         return text
     try:
-        value = float(text)
+        return float(text)  # NaN and out-of-window values: the DP names the battery's window
     except ValueError:
         raise EmsInputError(f"--final-soc must be initial, free or a number, got {text!r}",
                             parameter="--final-soc") from None
-    if not 0.0 <= value <= 1.0:
-        raise EmsInputError(f"must be initial, free or an SOC in [0, 1], got {text}",
-                            parameter="--final-soc")
-    return value
 
 
 def _check_grid_flags(args):

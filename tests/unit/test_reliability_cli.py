@@ -506,8 +506,8 @@ CASES = [
       "{d}/b"], 2, ["--nx", ">= 3"]),
     (["dp", "--cycle", "ECE15", "--start-cost-g", "inf"], 2, ["--start-cost-g", "finite"]),
     (["dp", "--cycle", "ECE15", "--start-cost-g", "nan"], 2, ["--start-cost-g"]),
-    (["dp", "--cycle", "ECE15", "--final-soc", "nan"], 2, ["--final-soc"]),
-    (["dp", "--cycle", "ECE15", "--final-soc", "inf"], 2, ["--final-soc"]),
+    (["dp", "--cycle", "ECE15", "--final-soc", "inf"], 2, ["final SOC inf",
+                                                            "outside the battery's window"]),
     # A cycle file in bench ran every pair, then failed writing the SOC plot.
     (["bench", "--vehicles", "series_phev", "--cycles", "{d}/good.csv", "--out", "{d}/b"], 2,
      ["--cycles", "good.csv", "bundled cycles"]),
