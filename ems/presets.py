@@ -807,15 +807,19 @@ def with_changes(vehicle: Vehicle, **changes) -> Vehicle:
 
 #: Dataclass paths whose last field is a vehicle-file key of another section:
 #: ``genset.engine.idle_power_w`` is the file's ``engine.idle_power_w``.
-_NESTED_SECTIONS = {("genset", "engine"): "engine", ("genset", "generator"): "generator"}
+#: The genset's coupling is a Transmission: its file keys are [genset_transmission]'s,
+#: its gear ratios checked as [transmission]'s.
+_NESTED_SECTIONS = {("genset", "engine"): ("engine",), ("genset", "generator"): ("generator",),
+                    ("genset", "transmission"): ("genset_transmission", "transmission")}
 
 
 def _schema_section(parts):
     """The vehicle-file section whose schema checks the dotted field ``parts``, or None."""
     head = tuple(parts[:-1])
-    section = parts[0] if len(parts) == 2 else _NESTED_SECTIONS.get(head)
-    if section and parts[-1] in SCHEMA.get(section, {}):
-        return section
+    sections = (parts[0],) if len(parts) == 2 else _NESTED_SECTIONS.get(head, ())
+    for section in sections:
+        if parts[-1] in SCHEMA.get(section, {}):
+            return section
     return None
 
 

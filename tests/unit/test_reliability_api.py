@@ -80,8 +80,9 @@ def phev():
     ({"nope": 5}, ["'nope' is not a field of the vehicle", "fields: name"]),
     ({"body.": 5}, ["empty name part"]),
     # A field the schema does not name still keeps its kind: a number stays a finite number.
-    ({"genset.transmission.idle_loss_w": float("inf")}, ["not a finite number"]),
-    ({"genset.transmission.idle_loss_w": "x"}, ["expected a number"]),
+    ({"initial_soc": float("nan")}, ["initial_soc", "not a finite number"]),
+    ({"motor.kind": 5}, ["motor.kind", "expected text"]),
+    ({"genset.transmission.efficiency": 7}, ["(0, 1]"]),
     ({"battery.soc_min": 0.9, "battery.soc_max": 0.1}, ["soc_min < soc_max"]),
 ])
 def test_with_changes_refuses(phev, changes, words):
