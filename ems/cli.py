@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 import time
@@ -31,7 +32,7 @@ from typing import Sequence
 
 from ems import io_safety
 from ems.errors import (EXIT_ENVIRONMENT, EXIT_INPUT, EXIT_INTERRUPTED, EmsInputError)
-from ems.arguments import (SPEED_UNIT_COLUMNS, check_soc, default_cycle, load_cycle,
+from ems.arguments import (SPEED_UNIT_COLUMNS, check_soc, cycle_of, load_cycle,
                            strategy_params, vehicle_changes)
 from ems.tables import decimals_for, format_table
 
@@ -74,27 +75,35 @@ def _emit(args, rows, columns):
 DEFAULT_DPI = 150
 
 
-def _check_dpi(args):
+def _check_dpi(args, suffix=".png"):
+    """``--dpi`` in range, and (for a raster ``suffix``) small enough that the largest
+    figure the CLI draws stays within :data:`ems.limits.PLOT_PIXELS` (checked before
+    computing; ``save_figure`` checks each figure's own size again)."""
     dpi = getattr(args, "dpi", None)
     if dpi is not None and not 10 <= dpi <= 2400:
         raise EmsInputError(f"must be 10 to 2400 dots per inch, got {dpi}", parameter="--dpi")
+    if dpi is not None:
+        from ems import limits
+        limits.check_plot_pixels(*limits.LARGEST_CLI_FIGURE_IN, dpi, suffix)
     return DEFAULT_DPI if dpi is None else dpi
 
 
 def _plot_path(args):
     """``--plot``, checked (format, folder, --dpi) before computing; ``x`` becomes ``x.png``."""
-    _check_dpi(args)
+    _check_dpi(args, ".svg")  # the range; the pixel count once the format is known
     if getattr(args, "plot", None) is None:
         return None
-    return io_safety.check_output_file(args.plot, "--plot", suffixes=io_safety.PLOT_SUFFIXES,
+    path = io_safety.check_output_file(args.plot, "--plot", suffixes=io_safety.PLOT_SUFFIXES,
                                        default_suffix=".png")
+    _check_dpi(args, path.suffix)
+    return path
 
 
 def _write_plot(figure, path, args):
     """Save a returned Figure to the checked ``--plot`` path at ``--dpi`` (atomically)."""
     from ems.plotting import save_figure
     io_safety.announce_overwrite([path])
-    return save_figure(figure, path, dpi=_check_dpi(args))
+    return save_figure(figure, path, dpi=_check_dpi(args, path.suffix))
 
 
 def _vehicle_and_cycle(args):
@@ -103,9 +112,8 @@ def _vehicle_and_cycle(args):
     Returns (vehicle, cycle, resolved inputs for the JSON envelope).
     """
     from ems.presets import load_vehicle
-    name = args.cycle if args.cycle is not None else default_cycle(args.vehicle)
     vehicle, changes = vehicle_changes(load_vehicle(args.vehicle), getattr(args, "set", None))
-    cycle = load_cycle(name, getattr(args, "speed_unit", None))
+    name, cycle = cycle_of(args.vehicle, args.cycle, getattr(args, "speed_unit", None))
     return vehicle, cycle, {"cycle": name, "set": changes or None}
 
 
@@ -244,10 +252,19 @@ def _final_soc_arg(text):
     if text in ("initial", "free"):
         return text
     try:
-        return float(text)
+        return float(text)  # NaN and out-of-window values: the DP names the battery's window
     except ValueError:
         raise EmsInputError(f"--final-soc must be initial, free or a number, got {text!r}",
                             parameter="--final-soc") from None
+
+
+def _check_grid_flags(args):
+    """``--nx``/``--nu`` before any loading: the SOC-only DP needs nx >= 3 and nu >= 2
+    (ems.dp.problem), so the message is the same whatever the vehicle."""
+    for flag, value, low, what in (("--nx", args.nx, 3, "SOC grid points"),
+                                   ("--nu", args.nu, 2, "APU power levels")):
+        if value is not None and value < low:
+            raise EmsInputError(f"must be >= {low} {what}, got {value}", parameter=flag)
 
 
 def _max_memory(args):
@@ -268,6 +285,10 @@ def cmd_dp(args) -> int:
     plot = _plot_path(args)
     _check_soc(args.initial_soc)
     final_soc = _final_soc_arg(args.final_soc)
+    _check_grid_flags(args)
+    if args.start_cost_g is not None and not 0 <= args.start_cost_g < math.inf:
+        raise EmsInputError(f"must be a finite number >= 0 g, got {args.start_cost_g}",
+                            parameter="--start-cost-g")
     vehicle, cycle, resolved = _vehicle_and_cycle(args)
     two_state = needs_two_states(vehicle)
     memory = _max_memory(args)
@@ -410,6 +431,7 @@ def cmd_bench(args) -> int:
 
     _check_jobs(args.jobs)
     _check_soc(args.initial_soc)
+    _check_grid_flags(args)
     dpi = _check_dpi(args)
     out = io_safety.check_output_dir(args.out, "--out")
     # An empty value ('') is a mistake to report, not a request for the defaults.
@@ -431,6 +453,14 @@ def cmd_bench(args) -> int:
                                         "default_cycle in its file); give --cycles",
                                         parameter="--cycles")
                 matrix[v] = (own,)
+        from ems.presets import looks_like_path
+        files = sorted({c for cs in matrix.values() for c in cs if looks_like_path(str(c))})
+        if files:
+            # The bench's SOC plot and resume key reload cycles by name: a file would run
+            # every pair and then fail at the end. Refused before any work.
+            raise EmsInputError(f"{', '.join(files)}: ems bench runs bundled cycles (ems "
+                                "cycles); for a cycle file use ems simulate or ems dp",
+                                parameter="--cycles")
     else:
         matrix = None
     changes = {}

@@ -37,7 +37,8 @@ from pathlib import Path
 import numpy as np
 
 from ems.cycles.drive_cycle import DriveCycle
-from ems.errors import CycleFileError, header_for_message, looks_like_column_name
+from ems.errors import (CycleFileError, header_for_message, looks_like_column_name,
+                        refuse_special_file)
 
 SPEED_UNITS = {"speed_mps": 1.0, "speed_kmh": 1 / 3.6, "speed_mph": 0.44704}
 GRADE_COLUMNS = ("grade_rad", "grade_percent", "grade_fraction")
@@ -76,6 +77,7 @@ def read_csv(path, *, name: str | None = None, check_units: bool = True) -> Driv
         or a trace that never moves.
     """
     path = Path(path)
+    refuse_special_file(path)
     try:
         raw = path.read_bytes()
     except FileNotFoundError:
@@ -260,6 +262,18 @@ def _check_time(time_s, rows, source, column):
         raise CycleFileError(f"time {time_s[k]:g} s {what} (previous row {time_s[k - 1]:g} s); "
                              "time must be strictly increasing", source=source,
                              row=int(rows[k]), column=column)
+    k = int(np.argmax(steps))
+    if steps[k] > MAX_QUIET_STEP_S:
+        import warnings
+        # Not refused (a coarse trace is a valid trace), but every result over it is coarse.
+        warnings.warn(f"{source}: time steps up to {steps[k]:g} s (line {int(rows[k + 1])}); "
+                      "the quasi-static plant holds one acceleration over each step, so "
+                      f"results over steps above {MAX_QUIET_STEP_S:g} s are rough (drive "
+                      "cycles are sampled at 1-10 Hz)", stacklevel=3)
+
+
+#: Longest time step of a cycle file read without a note [s].
+MAX_QUIET_STEP_S = 10.0
 
 
 def check_moves(speed_mps, *, source: str = "<cycle>", column: str = "speed") -> None:
@@ -322,8 +336,14 @@ def check_speed_units(time_s, speed_mps, *, declared: str = "speed_mps",
         When the trace is implausible in its declared unit.
     """
     v_max = float(np.max(speed_mps))
-    power = np.diff(speed_mps) / np.diff(time_s) * 0.5 * (speed_mps[1:] + speed_mps[:-1])
-    p_max = float(np.max(power)) if power.size else 0.0
+    with np.errstate(over="ignore", invalid="ignore"):  # 1e300 m/s: refused below, no warning
+        power = np.diff(speed_mps) / np.diff(time_s) * 0.5 * (speed_mps[1:] + speed_mps[:-1])
+    p_max = float(np.nanmax(power)) if power.size and not np.all(np.isnan(power)) else 0.0
+    if v_max > 1e4:
+        # Not a unit mix-up (km/h is only 3.6 times m/s): say so, with a short number.
+        raise CycleFileError(f"speed peaks at {v_max:.3g} m/s, beyond any vehicle whatever the "
+                             "unit; expected a road speed",
+                             source=source, column=declared)
     if declared == "speed_kmh" and v_max > MAX_PLAUSIBLE_SPEED_MPS:
         raise CycleFileError(
             f"speed declared as km/h peaks at {v_max * 3.6:.0f} km/h, above the "
