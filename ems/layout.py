@@ -16,6 +16,8 @@ that knows where anything sits in them:
   (:meth:`ems.components.engine.EngineMap.packed`), ``FUEL_CELL_*``;
 * the slots of ``dc`` (``DC_*``) and of the component kernels' output rows
   (``BATTERY_OUT_*``, ``GENSET_OUT_*``);
+* the drivetrain chain's scalars and output row (``BODY_*``, ``DRIVE_*``,
+  ``DRIVE_OUT_*``: :mod:`ems.powertrains.drivetrain`);
 * :class:`ApuKind` and :class:`ConverterMode`: the codes behind ``dc``.
   Compiled code compares the plain integers (``APU_GENSET``,
   ``CONVERTER_ABSENT``, ...), which numba freezes as constants; Python code
@@ -152,6 +154,52 @@ FUEL_CELL_SCALARS = ("n_cells", "cell_area_m2", "bop_constant_w", "bop_per_amper
  FUEL_CELL_IDLE_POWER, FUEL_CELL_LHV) = range(6)
 N_FUEL_CELL_SCALARS = len(FUEL_CELL_SCALARS)
 
+
+#: Glider scalars (:func:`ems.components.road_load.pack_body`): equivalent
+#: mass [kg], aerodynamic constant 1/2 rho c_d A_f [N s^2/m^2], rolling force
+#: m g c_r [N], weight m g [N], 1 for the coast-down form, its A [N], B
+#: [N s/m], C [N s^2/m^2], the added force A' [N] and C' [N s^2/m^2], wheel
+#: radius [m], mass [kg]. They open the drivetrain scalars below, so the
+#: road-load kernel reads either array.
+BODY_SCALARS = ("equivalent_mass_kg", "aero_n_per_mps2", "rolling_n", "weight_n", "coastdown",
+                "coastdown_a_n", "coastdown_b_n_per_mps", "coastdown_c_n_per_mps2",
+                "extra_force_n", "extra_force_per_mps2", "wheel_radius_m", "mass_kg")
+(BODY_EQUIVALENT_MASS, BODY_AERO, BODY_ROLLING, BODY_WEIGHT, BODY_COASTDOWN, BODY_A, BODY_B,
+ BODY_C, BODY_EXTRA_A, BODY_EXTRA_C, BODY_RADIUS, BODY_MASS) = range(12)
+N_BODY_SCALARS = len(BODY_SCALARS)
+
+#: Drivetrain scalars (:func:`ems.powertrains.drivetrain.pack_drivetrain`): the
+#: body's, then transmission efficiency [-], idle loss [W], minimum output
+#: speed [rad/s], shaft inertia (motor or engine) [kg m^2], regenerative
+#: braking fraction [-], minimum speed [m/s] and power bound [W], 1 when the
+#: motor map is a QSS power factor, machine top speed [rad/s], 1 when an engine
+#: drives the wheels; its packed scalars (``ENGINE_*``) follow at
+#: ``DRIVE_ENGINE_SCALARS``.
+DRIVE_SCALARS = BODY_SCALARS + (
+    "transmission_efficiency", "transmission_idle_loss_w", "transmission_min_output_speed_rad_s",
+    "shaft_inertia_kg_m2", "regen_fraction", "regen_min_speed_mps", "regen_max_power_w",
+    "machine_factor_map", "machine_max_speed_rad_s", "engine_drive")
+(DRIVE_EFFICIENCY, DRIVE_IDLE_LOSS, DRIVE_MIN_OUTPUT_SPEED, DRIVE_INERTIA, DRIVE_REGEN_FRACTION,
+ DRIVE_REGEN_MIN_SPEED, DRIVE_REGEN_MAX_POWER, DRIVE_FACTOR_MAP, DRIVE_MAX_SPEED,
+ DRIVE_ENGINE) = range(N_BODY_SCALARS, N_BODY_SCALARS + 10)
+DRIVE_ENGINE_SCALARS = len(DRIVE_SCALARS)
+N_DRIVE_SCALARS = DRIVE_ENGINE_SCALARS + N_ENGINE_SCALARS
+
+#: Outputs of ``drivetrain_point`` (its ``out`` row): wheel power [W], shaft
+#: speed [rad/s] and delivered torque [N m], transmission loss, rotor power,
+#: friction-brake power, machine loss, untransmitted wheel power, machine
+#: electrical power [W], the torque the shaft was asked for [N m], feasibility
+#: (1/0), the torque limit at that speed [N m], the tractive force [N], the
+#: engine's fuel power [W].
+DRIVE_OUT = ("wheel_power_w", "shaft_speed_rad_s", "shaft_torque_nm", "transmission_loss_w",
+             "rotor_kinetic_w", "friction_brake_w", "machine_loss_w", "untransmitted_wheel_w",
+             "electrical_power_w", "requested_torque_nm", "feasible", "torque_limit_nm",
+             "tractive_force_n", "engine_fuel_power_w")
+(DRIVE_OUT_WHEEL_POWER, DRIVE_OUT_SPEED, DRIVE_OUT_TORQUE, DRIVE_OUT_TRANSMISSION_LOSS,
+ DRIVE_OUT_ROTOR, DRIVE_OUT_FRICTION, DRIVE_OUT_MACHINE_LOSS, DRIVE_OUT_UNTRANSMITTED,
+ DRIVE_OUT_ELECTRICAL_POWER, DRIVE_OUT_TORQUE_REQUEST, DRIVE_OUT_FEASIBLE, DRIVE_OUT_LIMIT,
+ DRIVE_OUT_FORCE, DRIVE_OUT_FUEL) = range(14)
+N_DRIVE_OUT = len(DRIVE_OUT)
 
 @njit(cache=True, error_model="numpy", inline="always")
 def table(pack, offs, slot):

@@ -20,8 +20,9 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
+from numba import njit
 
-from ems.components.interpolation import interp2_array
+from ems.components.interpolation import interp2
 from ems.errors import EmsInputError
 
 FACTOR = "factor"
@@ -81,12 +82,59 @@ class MachineMap:
         return float(np.max(w * self.max_torque_nm(w)))
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def machine_power_point_w(speed_rad_s, torque_nm, speed_grid, torque_grid, table, factor_map):
+    """Electrical power [W] of a machine map at one point (the map's one equation).
+
+    ``factor_map``: the table is the QSS power factor k and P_el = w T k
+    (0 at zero speed or torque); otherwise the table is P_el itself. The
+    map is interpolated bilinearly, extrapolating (QSS Lookup blocks).
+    """
+    value = interp2(speed_rad_s, torque_nm, speed_grid, torque_grid, table)
+    if factor_map:
+        return 0.0 if (speed_rad_s == 0 or torque_nm == 0) else speed_rad_s * torque_nm * value
+    return value
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def machine_torque_limit_nm(speed_rad_s, limit_speed, limit_torque):
+    """Torque limit [N m] at one speed: linear in the limit curve, held beyond it."""
+    return np.interp(speed_rad_s, limit_speed, limit_torque)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def machine_feasible(speed_rad_s, torque_nm, limit_nm, max_speed_rad_s):
+    """Within the torque limit and the speed limit (1e-9 relative slack), one point."""
+    return abs(torque_nm) <= limit_nm * (1 + 1e-9) + 1e-9 and \
+        speed_rad_s <= max_speed_rad_s * (1 + 1e-9)
+
+
+@njit(cache=True, error_model="numpy")
+def _machine_points(w, t, speed_grid, torque_grid, table, factor_map, limit_speed, limit_torque,
+                    max_speed, power, feasible):
+    for i in range(w.size):
+        power[i] = machine_power_point_w(w[i], t[i], speed_grid, torque_grid, table, factor_map)
+        limit = machine_torque_limit_nm(w[i], limit_speed, limit_torque)
+        feasible[i] = machine_feasible(w[i], t[i], limit, max_speed)
+
+
+def machine_tables(machine: MachineMap):
+    """The map as the point kernels take it: (speed grid, torque grid, table, factor map,
+    limit speeds, limit torques, top speed)."""
+    return (np.asarray(machine.speed_grid_rad_s, float), np.asarray(machine.torque_grid_nm, float),
+            np.ascontiguousarray(machine.table, dtype=float), machine.kind == FACTOR,
+            np.asarray(machine.limit_speed_rad_s, float),
+            np.asarray(machine.limit_torque_nm, float), float(machine.max_speed_rad_s))
+
+
 def electrical_power_w(machine: MachineMap, speed_rad_s, torque_nm):
     """Electrical power of the machine at given shaft speed and torque.
 
     Positive torque (motoring) draws electrical power, negative torque
     (generating) returns it; for a generator map the torque is the
-    absorbed torque and the result is the electrical output.
+    absorbed torque and the result is the electrical output. The point
+    kernels (:func:`machine_power_point_w`, :func:`machine_feasible`) at
+    every point.
 
     Returns
     -------
@@ -95,14 +143,13 @@ def electrical_power_w(machine: MachineMap, speed_rad_s, torque_nm):
     feasible : ndarray of bool
         Within the torque limit (1e-9 relative slack) and the speed limit.
     """
-    w = np.asarray(speed_rad_s, float)
-    t = np.asarray(torque_nm, float)
-    value = interp2_array(w, t, machine.speed_grid_rad_s, machine.torque_grid_nm, machine.table)
-    power = w * t * value if machine.kind == FACTOR else value
-    power = np.where((w == 0) | (t == 0), 0.0, power) if machine.kind == FACTOR else power
-    limit = machine.max_torque_nm(w)
-    feasible = (np.abs(t) <= limit * (1 + 1e-9) + 1e-9) & (w <= machine.max_speed_rad_s * (1 + 1e-9))
-    return power, feasible
+    w, t = np.broadcast_arrays(np.asarray(speed_rad_s, float), np.asarray(torque_nm, float))
+    power = np.empty(w.size)
+    feasible = np.empty(w.size, dtype=np.bool_)
+    _machine_points(np.ascontiguousarray(w).ravel(), np.ascontiguousarray(t).ravel(),
+                    *machine_tables(machine), power, feasible)
+    # ([()] : a NumPy bool for scalar input, as the comparisons of arrays give)
+    return power.reshape(w.shape), feasible.reshape(w.shape)[()]
 
 
 def constant_efficiency_machine(efficiency: float, max_power_w: float, max_torque_nm: float,

@@ -14,6 +14,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
+
+from ems.layout import (BODY_A, BODY_AERO, BODY_B, BODY_C, BODY_COASTDOWN, BODY_EQUIVALENT_MASS,
+                        BODY_EXTRA_A, BODY_EXTRA_C, BODY_MASS, BODY_RADIUS, BODY_ROLLING,
+                        BODY_WEIGHT, N_BODY_SCALARS)
 
 GRAVITY_MPS2 = 9.81
 
@@ -96,30 +101,99 @@ def coastdown_si(a_lbf, b_lbf_per_mph, c_lbf_per_mph2):
             float(c_lbf_per_mph2) * LBF_N / MPH_MPS ** 2)
 
 
-def road_load_force_n(body: VehicleBody, mean_speed_mps, grade_rad=0.0, moving=None):
-    """Resistance to motion without inertia and grade weight [N] (the one road-load equation).
+def pack_body(body: VehicleBody) -> np.ndarray:
+    """The glider's scalars for the point kernels (slots ``BODY_*`` of :mod:`ems.layout`).
+
+    The constants are formed as the equations form them (1/2 rho c_d A_f
+    before the speed term, m g c_r before the grade term), so the kernels
+    give the same numbers wherever they are called.
+    """
+    s = np.zeros(N_BODY_SCALARS)
+    weight = body.mass_kg * GRAVITY_MPS2
+    s[BODY_EQUIVALENT_MASS] = body.equivalent_mass_kg
+    s[BODY_AERO] = 0.5 * body.air_density_kg_m3 * body.drag_coefficient * body.frontal_area_m2
+    s[BODY_ROLLING] = weight * body.rolling_resistance_coefficient
+    s[BODY_WEIGHT] = weight
+    if body.has_coastdown:
+        s[BODY_COASTDOWN] = 1.0
+        s[BODY_A] = body.road_load_a_n
+        s[BODY_B] = body.road_load_b_n_per_mps or 0.0
+        s[BODY_C] = body.road_load_c_n_per_mps2 or 0.0
+    s[BODY_EXTRA_A] = body.extra_force_n
+    s[BODY_EXTRA_C] = body.extra_force_per_mps2
+    s[BODY_RADIUS] = body.wheel_radius_m
+    s[BODY_MASS] = body.mass_kg
+    return s
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def road_load_point_n(v_mean, grade, moving, body):
+    """Resistance to motion without inertia and grade weight [N], one point (the one equation).
 
     Physical form: 1/2 rho c_d A_f v^2 + m g c_r cos(alpha) (rolling only
-    while moving). Coast-down form (``body.has_coastdown``): A + B v + C v^2
-    while moving, A times cos(alpha). Both add ``extra_force_n +
-    extra_force_per_mps2 v^2`` while moving.
+    while moving). Coast-down form (``body[BODY_COASTDOWN]``): A + B v + C v^2,
+    A times cos(alpha) and A + B v only while moving. Both add A' + C' v^2
+    while moving.
+
+    Parameters
+    ----------
+    v_mean : float
+        Mean speed over the step [m/s].
+    grade : float
+        Road grade angle [rad].
+    moving : bool
+        Whether rolling resistance acts.
+    body : ndarray
+        :func:`pack_body` (or drivetrain scalars, which begin with it).
     """
-    v = np.asarray(mean_speed_mps, float)
-    grade = np.asarray(grade_rad, float)
-    moving = v > 0 if moving is None else np.asarray(moving, bool)
-    if body.has_coastdown:
-        b = body.road_load_b_n_per_mps or 0.0
-        c = body.road_load_c_n_per_mps2 or 0.0
-        base = np.where(moving, body.road_load_a_n * np.cos(grade) + b * v, 0.0) + c * v ** 2
+    if body[BODY_COASTDOWN] > 0.5:
+        base = (body[BODY_A] * np.cos(grade) + body[BODY_B] * v_mean if moving else 0.0) \
+            + body[BODY_C] * v_mean ** 2
     else:
-        weight = body.mass_kg * GRAVITY_MPS2
-        aero = 0.5 * body.air_density_kg_m3 * body.drag_coefficient * body.frontal_area_m2 * v ** 2
-        base = aero + np.where(moving, weight * body.rolling_resistance_coefficient
-                               * np.cos(grade), 0.0)
-    if body.extra_force_n or body.extra_force_per_mps2:
-        base = base + np.where(moving, body.extra_force_n + body.extra_force_per_mps2 * v ** 2,
-                               0.0)
+        base = body[BODY_AERO] * v_mean ** 2 + (body[BODY_ROLLING] * np.cos(grade) if moving
+                                                else 0.0)
+    if body[BODY_EXTRA_A] != 0.0 or body[BODY_EXTRA_C] != 0.0:
+        base = base + (body[BODY_EXTRA_A] + body[BODY_EXTRA_C] * v_mean ** 2 if moving else 0.0)
     return base
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def tractive_force_point_n(v_mean, a, grade, moving, body):
+    """Force at the wheels [N] at one point: m_eq a + F_road + m g sin(alpha)."""
+    return (body[BODY_EQUIVALENT_MASS] * a + road_load_point_n(v_mean, grade, moving, body)
+            + body[BODY_WEIGHT] * np.sin(grade))
+
+
+@njit(cache=True, error_model="numpy")
+def _road_loads(v, a, grade, moving, body, out):
+    for i in range(v.size):
+        out[i] = road_load_point_n(v[i], grade[i], moving[i], body)
+
+
+@njit(cache=True, error_model="numpy")
+def _tractive_forces(v, a, grade, moving, body, out):
+    for i in range(v.size):
+        out[i] = tractive_force_point_n(v[i], a[i], grade[i], moving[i], body)
+
+
+def _over_arrays(loop, body, mean_speed_mps, acceleration_mps2, grade_rad, moving):
+    """A point kernel's loop over broadcast arrays (``moving`` defaults to v > 0)."""
+    v = np.asarray(mean_speed_mps, float)
+    a, grade = np.asarray(acceleration_mps2, float), np.asarray(grade_rad, float)
+    moving = v > 0 if moving is None else np.asarray(moving, bool)
+    v, a, grade, moving = np.broadcast_arrays(v, a, grade, moving)
+    out = np.empty(v.size)
+    loop(*(np.ascontiguousarray(x).ravel() for x in (v, a, grade, moving)), pack_body(body), out)
+    return out.reshape(v.shape)
+
+
+def road_load_force_n(body: VehicleBody, mean_speed_mps, grade_rad=0.0, moving=None):
+    """Resistance to motion without inertia and grade weight [N], over arrays.
+
+    :func:`road_load_point_n` at every point; ``moving`` defaults to
+    ``mean_speed_mps > 0``.
+    """
+    return _over_arrays(_road_loads, body, mean_speed_mps, 0.0, grade_rad, moving)
 
 
 def interval_kinematics(time_s, speed_mps):
@@ -141,8 +215,8 @@ def tractive_force_n(body: VehicleBody, mean_speed_mps, acceleration_mps2, grade
                      moving=None):
     """Force at the wheels needed to follow the trace [N].
 
-    F = m_eq a + F_road(v, alpha) + m g sin(alpha), with F_road from
-    :func:`road_load_force_n` (physical or coast-down form). Rolling
+    F = m_eq a + F_road(v, alpha) + m g sin(alpha): :func:`tractive_force_point_n`
+    at every point (F_road physical or coast-down form). Rolling
     resistance acts only while the vehicle moves (QSS convention).
 
     Parameters
@@ -157,11 +231,8 @@ def tractive_force_n(body: VehicleBody, mean_speed_mps, acceleration_mps2, grade
     moving : array_like of bool, optional
         Where rolling resistance applies; default ``mean_speed_mps > 0``.
     """
-    a = np.asarray(acceleration_mps2, float)
-    grade = np.asarray(grade_rad, float)
-    weight = body.mass_kg * GRAVITY_MPS2
-    return (body.equivalent_mass_kg * a + road_load_force_n(body, mean_speed_mps, grade, moving)
-            + weight * np.sin(grade))
+    return _over_arrays(_tractive_forces, body, mean_speed_mps, acceleration_mps2,
+                        grade_rad, moving)
 
 
 def wheel_quantities(body: VehicleBody, mean_speed_mps, acceleration_mps2, grade_rad=0.0):

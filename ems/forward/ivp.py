@@ -25,10 +25,11 @@ import numpy as np
 from ems.components.auxiliaries import auxiliary_power_w
 from ems.cycles import DriveCycle, load as load_cycle
 from ems.errors import EmsInputError
-from ems.forward.drivetrain import (N_OUT, O_LIMIT, O_PEL, O_TREQ, accel_at_force,
-                                    accel_at_torque_limit, drivetrain_point, pack_drivetrain,
-                                    wheel_force_n)
+from ems.forward.drivetrain import accel_at_force, accel_at_torque_limit
 from ems.forward.params import DriverParams, ForwardDynamics, pack_driver
+from ems.layout import (DRIVE_OUT_ELECTRICAL_POWER, DRIVE_OUT_LIMIT, DRIVE_OUT_TORQUE_REQUEST,
+                        N_DRIVE_OUT)
+from ems.powertrains.drivetrain import drivetrain_point, pack_drivetrain, wheel_force_n
 from ems.powertrains.plant import N_SIGNALS, S_FUEL, S_UBATT, build_plant, plant_step
 from ems.simulate import DEFAULT_STRATEGY, resolve_vehicle
 from ems.strategies.base import Observation, check_applies, get_strategy
@@ -86,7 +87,7 @@ def simulate_forward_ivp(vehicle, cycle, strategy=None, *, driver=None, dynamics
     d = plant.demand
     t_c, v_c = cycle.time_s, cycle.speed_mps
     grade_c = np.zeros(t_c.size) if cycle.grade_rad is None else cycle.grade_rad
-    out = np.empty(N_OUT)
+    out = np.empty(N_DRIVE_OUT)
     sig = np.empty(N_SIGNALS)
     xn = np.empty(4)
     work = np.empty((2, 8))
@@ -115,7 +116,7 @@ def simulate_forward_ivp(vehicle, cycle, strategy=None, *, driver=None, dynamics
                     saturated = True
                 else:
                     drivetrain_point(v, a, grade, gear, s, ratios, mw, mt, mtab, mlw, mlt, out)
-                    if out[O_TREQ] > out[O_LIMIT]:
+                    if out[DRIVE_OUT_TORQUE_REQUEST] > out[DRIVE_OUT_LIMIT]:
                         a = accel_at_torque_limit(v, a, grade, gear, 0.0, s, ratios, mw, mt,
                                                   mtab, mlw, mlt, out)
                         saturated = True
@@ -127,7 +128,7 @@ def simulate_forward_ivp(vehicle, cycle, strategy=None, *, driver=None, dynamics
             dy[1] = 0.0 if saturated else err
             dy[8] = err * err
         drivetrain_point(v, a, grade, gear, s, ratios, mw, mt, mtab, mlw, mlt, out)
-        p_bus = out[O_PEL] + float(auxiliary_power_w(vehicle.auxiliary, t))
+        p_bus = out[DRIVE_OUT_ELECTRICAL_POWER] + float(auxiliary_power_w(vehicle.auxiliary, t))
         x = np.array([y[2], y[3], y[4], 0.0])
         plant_step(x, u, p_bus, _H, *plant.arrays, sig, xn, work)
         dy[0] = a

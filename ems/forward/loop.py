@@ -7,7 +7,7 @@ One fine step (length dt, default 10 ms) of :func:`forward_steps`:
    force limit cut it (anti-windup: the integral stops while they do);
 2. the vehicle speed is integrated: v(t + dt) = v + a dt, the step driven
    at its mean speed as the quasi-static step is;
-3. the wheel-to-bus chain (:func:`ems.forward.drivetrain.drivetrain_point`)
+3. the wheel-to-bus chain (:func:`ems.powertrains.drivetrain.drivetrain_point`)
    gives the motor's electrical power at that speed and acceleration;
 4. the supervisor's control, held between its samples, passes through the
    APU dynamics (genset speed state with ramp and inertia, start-up,
@@ -27,22 +27,24 @@ from numba import njit
 
 from ems.components.engine import engine_fuel_power_w
 from ems.components.interpolation import interp1_clamped
-from ems.forward.drivetrain import (N_OUT, O_FEASIBLE, O_FORCE, O_FRICTION, O_FUEL, O_LIMIT,
-                                    O_MLOSS,
-                                    O_NEUTRAL, O_PEL, O_PWHEEL, O_ROTOR, O_SPEED, O_TLOSS,
-                                    O_TORQUE, O_TREQ, accel_at_force,
-                                    accel_at_torque_limit, drivetrain_point, wheel_force_n)
+from ems.forward.drivetrain import accel_at_force, accel_at_torque_limit
 from ems.forward.params import (D_ACC_GEN, D_AMB_COMP, D_COMP, D_FC_LAG, D_FC_RATED, D_INERTIA,
                                 D_J_GEN, D_MAX_COMP, D_MIN_GEN, D_PREVIEW, D_RAMP,
                                 D_RESTART_COMP, D_RISE_COMP, D_START, D_START_S, D_TAU_COMP,
                                 D_TAU_FC, D_TAU_GEN)
 # The plant's packed tables: their slots and views (one definition, in ems.layout).
+from ems.layout import (DRIVE_OUT_ELECTRICAL_POWER, DRIVE_OUT_FEASIBLE, DRIVE_OUT_FORCE,
+                        DRIVE_OUT_FRICTION, DRIVE_OUT_FUEL, DRIVE_OUT_LIMIT,
+                        DRIVE_OUT_MACHINE_LOSS, DRIVE_OUT_ROTOR, DRIVE_OUT_SPEED, DRIVE_OUT_TORQUE,
+                        DRIVE_OUT_TORQUE_REQUEST, DRIVE_OUT_TRANSMISSION_LOSS,
+                        DRIVE_OUT_UNTRANSMITTED, DRIVE_OUT_WHEEL_POWER, N_DRIVE_OUT)
 from ems.layout import (APU_FUEL_CELL, APU_GENSET, DC_APU_KIND, DC_FUEL_LHV,
                         ENGINE_AUXILIARY_POWER, ENGINE_IDLE_POWER, FUEL_CELL_IDLE_POWER,
                         GENSET_OUT_ENGINE_SPEED, GENSET_OUT_ENGINE_TORQUE, GENSET_RATIO,
                         N_GENSET_OUT, T_ENGINE_FUEL, T_ENGINE_SCALARS, T_ENGINE_SPEED_GRID,
                         T_ENGINE_TORQUE_GRID, T_FC_SCALARS, T_GENSET_SCALARS, T_LINE_POWER_W,
                         T_LINE_SPEED, T_LINE_TORQUE, matrix, table)
+from ems.powertrains.drivetrain import drivetrain_point, wheel_force_n
 from ems.powertrains.plant import (APU_ON, N_SIGNALS, S_APU_ON, S_APULOSS, S_FUEL, S_PAPU,
                                    S_PFUEL, S_UBATT, genset_point_packed, plant_step)
 from ems.strategies.dispatch import decide
@@ -201,7 +203,7 @@ def forward_steps(i0, i1, code, params, memory, x, fs, u, t_f, vref, grade_f, au
     of each cycle step, ``codes`` the first non-zero code in it.
     """
     kind = int(dc[DC_APU_KIND])
-    out = np.empty(N_OUT)
+    out = np.empty(N_DRIVE_OUT)
     sig = np.empty(N_SIGNALS)
     xn = np.empty(x.size)
     u_eff = np.zeros(3)
@@ -240,7 +242,7 @@ def forward_steps(i0, i1, code, params, memory, x, fs, u, t_f, vref, grade_f, au
                 else:
                     drivetrain_point(v + 0.5 * a * dt, a, grade, gear, veh, ratios, mw, mt, mtab,
                                      mlw, mlt, out)
-                    if out[O_TREQ] > out[O_LIMIT]:
+                    if out[DRIVE_OUT_TORQUE_REQUEST] > out[DRIVE_OUT_LIMIT]:
                         a = accel_at_torque_limit(v, a, grade, gear, dt, veh, ratios, mw, mt,
                                                   mtab, mlw, mlt, out)
                         saturated = True
@@ -255,11 +257,11 @@ def forward_steps(i0, i1, code, params, memory, x, fs, u, t_f, vref, grade_f, au
             v_next = v + a * dt
             v_mean = 0.5 * (v_next + v)
         drivetrain_point(v_mean, a, grade, gear, veh, ratios, mw, mt, mtab, mlw, mlt, out)
-        if out[O_TORQUE] > 0.0 and out[O_LIMIT] > 0.0:
-            accel = out[O_TORQUE] / out[O_LIMIT]
-        if out[O_FORCE] < 0.0:
-            brake = -out[O_FORCE] / f_brake
-        p_bus = out[O_PEL] + aux_f[i]
+        if out[DRIVE_OUT_TORQUE] > 0.0 and out[DRIVE_OUT_LIMIT] > 0.0:
+            accel = out[DRIVE_OUT_TORQUE] / out[DRIVE_OUT_LIMIT]
+        if out[DRIVE_OUT_FORCE] < 0.0:
+            brake = -out[DRIVE_OUT_FORCE] / f_brake
+        p_bus = out[DRIVE_OUT_ELECTRICAL_POWER] + aux_f[i]
         extra[0] = 0.0
         extra[1] = 0.0
         extra[2] = 0.0
@@ -275,15 +277,15 @@ def forward_steps(i0, i1, code, params, memory, x, fs, u, t_f, vref, grade_f, au
             # The engine drives the wheels: its fuel is the chain's, as in
             # ems.simulate._conventional_result.
             sig[:] = 0.0
-            sig[S_PFUEL] = out[O_FUEL]
-            sig[S_FUEL] = out[O_FUEL] / dc[DC_FUEL_LHV]
-            sig[S_APULOSS] = out[O_FUEL] - out[O_SPEED] * out[O_TORQUE]
+            sig[S_PFUEL] = out[DRIVE_OUT_FUEL]
+            sig[S_FUEL] = out[DRIVE_OUT_FUEL] / dc[DC_FUEL_LHV]
+            sig[S_APULOSS] = out[DRIVE_OUT_FUEL] - out[DRIVE_OUT_SPEED] * out[DRIVE_OUT_TORQUE]
             sig[S_APU_ON] = 1.0
             xn[:] = x
             c = 0
         else:
             c = plant_step(x, u_eff, p_bus, dt, pack, offs, shp, dc, sig, xn, work)
-        if c == 0 and perfect and out[O_FEASIBLE] < 0.5:
+        if c == 0 and perfect and out[DRIVE_OUT_FEASIBLE] < 0.5:
             c = MOTOR_LIMIT
         add = extra[0] + extra[1]
         if add != 0.0:
@@ -324,15 +326,15 @@ def forward_steps(i0, i1, code, params, memory, x, fs, u, t_f, vref, grade_f, au
         rec[R_A] = a
         rec[R_ACCEL] = accel
         rec[R_BRAKE] = brake
-        rec[R_PWHEEL] = out[O_PWHEEL]
-        rec[R_SPEED] = out[O_SPEED]
-        rec[R_TORQUE] = out[O_TORQUE]
-        rec[R_TLOSS] = out[O_TLOSS]
-        rec[R_ROTOR] = out[O_ROTOR]
-        rec[R_FRICTION] = out[O_FRICTION]
-        rec[R_MLOSS] = out[O_MLOSS]
-        rec[R_NEUTRAL] = out[O_NEUTRAL]
-        rec[R_PEL] = out[O_PEL]
+        rec[R_PWHEEL] = out[DRIVE_OUT_WHEEL_POWER]
+        rec[R_SPEED] = out[DRIVE_OUT_SPEED]
+        rec[R_TORQUE] = out[DRIVE_OUT_TORQUE]
+        rec[R_TLOSS] = out[DRIVE_OUT_TRANSMISSION_LOSS]
+        rec[R_ROTOR] = out[DRIVE_OUT_ROTOR]
+        rec[R_FRICTION] = out[DRIVE_OUT_FRICTION]
+        rec[R_MLOSS] = out[DRIVE_OUT_MACHINE_LOSS]
+        rec[R_NEUTRAL] = out[DRIVE_OUT_UNTRANSMITTED]
+        rec[R_PEL] = out[DRIVE_OUT_ELECTRICAL_POWER]
         rec[R_AUX] = aux_f[i]
         rec[R_PBUS] = p_bus
         rec[R_WG] = fs[F_WG]
@@ -340,7 +342,7 @@ def forward_steps(i0, i1, code, params, memory, x, fs, u, t_f, vref, grade_f, au
         rec[R_TC] = fs[F_TC]
         rec[R_START_FUEL] = extra[0]
         rec[R_INERTIA_FUEL] = extra[1]
-        rec[R_ENGINE_FUEL] = out[O_FUEL]
+        rec[R_ENGINE_FUEL] = out[DRIVE_OUT_FUEL]
         k = cyc_k[i]
         for j in range(N_RECORD):
             acc[k, j] += rec[j] * dt

@@ -26,11 +26,11 @@ import numpy as np
 from ems.components.auxiliaries import auxiliary_power_w
 from ems.cycles import DriveCycle, load as load_cycle
 from ems.errors import EmsInputError
-from ems.forward.drivetrain import pack_drivetrain
 from ems.forward.loop import (CONVENTIONAL, F_DIST, F_E2, F_EMAX, F_NSHUT, F_TC, F_TIME,
                               F_TOUT, F_V, MOTOR_LIMIT, N_FSTATE, N_RECORD, RECORD, forward_steps)
 from ems.forward.params import DriverParams, ForwardDynamics, pack_driver, pack_dynamics
 from ems.layout import DC_APU_KIND, N_TABLES, ApuKind, dc_codes
+from ems.powertrains.drivetrain import pack_drivetrain
 from ems.powertrains.plant import CODE_TEXT, N_SIGNALS, N_STATE, SIGNALS, build_plant
 from ems.kpis import compute_kpis
 from ems.simulate import DEFAULT_STRATEGY, Result, resolve_vehicle

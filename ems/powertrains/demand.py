@@ -1,8 +1,12 @@
 """The cycle-only part of the plant: road load -> transmission -> motor -> DC-bus demand.
 
 Everything here depends on the drive cycle alone, not on the state of
-charge or the supervisor's decision, so it is computed once per cycle,
-vectorised over all steps (DynaProg's ``sysfun_ext``). The step function of
+charge or the supervisor's decision, so it is computed once per cycle for
+all steps (DynaProg's ``sysfun_ext``): for a motor-driven vehicle the one
+compiled chain of :mod:`ems.powertrains.drivetrain` at every step (and every
+gear, where the gearbox chooses); for an engine on the wheels the components'
+array forms (the engine's on-vehicle behaviour and the torque converter
+are per cycle). The step function of
 :mod:`ems.powertrains.plant` then only handles battery and APU.
 
 Step k (1..n-1) is the interval (t[k-1], t[k]], driven at the mean speed of
@@ -16,12 +20,16 @@ from dataclasses import dataclass
 import numpy as np
 
 from ems.components.auxiliaries import auxiliary_power_w
-from ems.components.electric_machine import electrical_power_w
 from ems.components.engine import vehicle_engine_fuel_power_w
 from ems.components.road_load import interval_kinematics, wheel_quantities
 from ems.components.transmission import input_side, select_gear_least_loss
 from ems.cycles import DriveCycle
 from ems.errors import EmsInputError
+from ems.layout import (DRIVE_OUT_ELECTRICAL_POWER, DRIVE_OUT_FEASIBLE, DRIVE_OUT_FRICTION,
+                        DRIVE_OUT_MACHINE_LOSS, DRIVE_OUT_ROTOR, DRIVE_OUT_SPEED,
+                        DRIVE_OUT_TORQUE, DRIVE_OUT_TRANSMISSION_LOSS, DRIVE_OUT_UNTRANSMITTED,
+                        DRIVE_OUT_WHEEL_POWER)
+from ems.powertrains.drivetrain import drivetrain_over_steps, pack_drivetrain
 
 
 @dataclass(frozen=True, eq=False)
@@ -101,9 +109,9 @@ class Demand:
                 f"{bad.size} infeasible steps in all")
 
 
-def _gears(vehicle, cycle, wheel_speed, moving):
+def _gears(vehicle, cycle, moving):
     tr = vehicle.transmission
-    n = wheel_speed.size
+    n = moving.size
     if not tr.is_manual:
         return np.ones(n, dtype=np.int64), False
     if cycle.gear is not None and tr.gear_rule in ("cycle", "auto"):
@@ -131,54 +139,42 @@ def cycle_demand(vehicle, cycle: DriveCycle) -> Demand:
     """The cycle-only quantities of ``vehicle`` on ``cycle`` (see :class:`Demand`)."""
     dt, v, a = interval_kinematics(cycle.time_s, cycle.speed_mps)
     grade = 0.0 if cycle.grade_rad is None else 0.5 * (cycle.grade_rad[1:] + cycle.grade_rad[:-1])
-    body = vehicle.body
-    w_wheel, dw_wheel, t_wheel, p_wheel = wheel_quantities(body, v, a, grade)
     moving = v > 0
     n = dt.size
-    gear, choose = _gears(vehicle, cycle, w_wheel, moving)
+    gear, choose = _gears(vehicle, cycle, moving)
     if vehicle.kind == "conventional":
+        w_wheel, dw_wheel, t_wheel, p_wheel = wheel_quantities(vehicle.body, v, a, grade)
         return _conventional(vehicle, cycle, dt, v, a, gear, choose, w_wheel, dw_wheel, t_wheel,
                              p_wheel, moving)
 
     motor = vehicle.motor
     tr = vehicle.transmission
+    packed = pack_drivetrain(vehicle)
+    grade_steps = np.zeros(n) if cycle.grade_rad is None else grade
 
     def evaluate(g):
-        w, dw, t_in, loss_tr = input_side(tr, w_wheel, dw_wheel, t_wheel, g)
-        t_req = t_in + motor.inertia_kg_m2 * dw
-        t_act = _regen_limited(vehicle, motor, w, t_req, v)
-        p_el, feasible = electrical_power_w(motor, w, t_act)
-        return w, dw, t_req, t_act, loss_tr, p_el, feasible
+        # The one wheel -> transmission -> motor chain, at every step (ems.powertrains.drivetrain).
+        return drivetrain_over_steps(packed, v, a, grade_steps, g)
 
     if choose:
         options = [evaluate(np.full(n, g)) for g in range(1, len(tr.gear_ratios) + 1)]
-        power = np.array([o[5] for o in options])
-        ok = np.array([o[6] for o in options])
+        power = np.array([o[:, DRIVE_OUT_ELECTRICAL_POWER] for o in options])
+        ok = np.array([o[:, DRIVE_OUT_FEASIBLE] > 0.5 for o in options])
         gear = select_gear_least_loss(power, ok, moving)
-    w, dw, t_req, t_act, loss_tr, p_el, feasible = evaluate(gear)
+    out = evaluate(gear)
+    w, t_act = out[:, DRIVE_OUT_SPEED], out[:, DRIVE_OUT_TORQUE]
+    p_el = out[:, DRIVE_OUT_ELECTRICAL_POWER]
+    feasible = out[:, DRIVE_OUT_FEASIBLE] > 0.5
     reason = ["" if f else _motor_reason(motor, w[k], t_act[k])
               for k, f in enumerate(feasible)]
     aux = auxiliary_power_w(vehicle.auxiliary, cycle.time_s[1:])
-    rotor = motor.inertia_kg_m2 * dw * w
-    friction = (t_act - t_req) * w
-    mech = w * t_act
-    neutral = np.where(gear == 0, p_wheel, 0.0)
-    return Demand(cycle.name, cycle.time_s[1:], dt, v, a, gear, p_wheel, w, t_act, loss_tr, rotor,
-                  friction, p_el - mech, neutral, p_el, aux, p_el + aux, np.zeros(n), ~feasible,
-                  reason, cycle.distance_m)
-
-
-def _regen_limited(vehicle, motor, w, t_req, v):
-    """Motor torque after the regenerative-braking limits; the rest is friction braking."""
-    regen = vehicle.regen
-    braking = t_req < 0
-    limit = motor.max_torque_nm(w)
-    t = np.where(braking, t_req * regen.fraction, t_req)
-    t = np.where(braking, np.maximum(t, -limit), t)
-    if np.isfinite(regen.max_power_w):
-        cap = regen.max_power_w / np.maximum(w, 1e-9)
-        t = np.where(braking, np.maximum(t, -cap), t)
-    return np.where(braking & (v < regen.min_speed_mps), 0.0, t)
+    column = (lambda slot: np.ascontiguousarray(out[:, slot]))
+    return Demand(cycle.name, cycle.time_s[1:], dt, v, a, gear, column(DRIVE_OUT_WHEEL_POWER),
+                  column(DRIVE_OUT_SPEED), column(DRIVE_OUT_TORQUE),
+                  column(DRIVE_OUT_TRANSMISSION_LOSS), column(DRIVE_OUT_ROTOR),
+                  column(DRIVE_OUT_FRICTION), column(DRIVE_OUT_MACHINE_LOSS),
+                  column(DRIVE_OUT_UNTRANSMITTED), column(DRIVE_OUT_ELECTRICAL_POWER), aux,
+                  p_el + aux, np.zeros(n), ~feasible, reason, cycle.distance_m)
 
 
 def _motor_reason(motor, w, t):

@@ -42,15 +42,14 @@ QSS_CASES = [
 def test_dynamics_off_and_perfect_driver_reproduce_the_qss_plant(vehicle, cycle, strategy, kw):
     # The strongest check that both models share one physics: with the speed
     # imposed, every dynamic off and the fine step equal to the cycle step,
-    # the forward loop must give the quasi-static numbers (observed: bit for
-    # bit; the tolerance allows for round-off only).
+    # the forward loop must give the quasi-static numbers bit for bit (both
+    # call the one compiled chain, ems.powertrains.drivetrain.drivetrain_point).
     q = simulate(vehicle, cycle, strategy, **kw)
     f = simulate_forward(vehicle, cycle, strategy, dt_s=1.0, driver=PERFECT, dynamics=OFF,
                          **kw).result
     for name, values in q.signals.items():
-        np.testing.assert_allclose(f.signals[name], values, rtol=1e-12, atol=1e-9,
-                                   err_msg=name)
-    np.testing.assert_allclose(f.state, q.state, rtol=1e-12, atol=1e-12)
+        np.testing.assert_array_equal(f.signals[name], values, err_msg=name)
+    np.testing.assert_array_equal(f.state, q.state)
     demand = cycle_demand(load_vehicle(vehicle), load_cycle(cycle))
     np.testing.assert_array_equal(f.codes != 0, (q.codes != 0) | demand.infeasible)
     for key in ("fuel_energy_j", "battery_energy_j", "final_soc", "apu_on_time_s",
@@ -364,7 +363,7 @@ def test_graded_cycle_matches_the_qss_plant():
     q = simulate("bev", hilly)
     f = simulate_forward("bev", hilly, dt_s=1.0, driver=PERFECT, dynamics=OFF).result
     for name in ("wheel_power_w", "motor_power_w", "battery_power_w"):
-        np.testing.assert_allclose(f.signals[name], q.signals[name], rtol=1e-12, atol=1e-9)
+        np.testing.assert_array_equal(f.signals[name], q.signals[name], err_msg=name)
     flat = simulate("bev", base)
     # the grade acts (otherwise the comparison above would prove nothing)
     assert q.kpis["battery_energy_j"] != pytest.approx(flat.kpis["battery_energy_j"], rel=1e-3)
