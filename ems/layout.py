@@ -16,6 +16,7 @@ that knows where anything sits in them:
   (:meth:`ems.components.engine.EngineMap.packed`), ``FUEL_CELL_*``;
 * the slots of ``dc`` (``DC_*``) and of the component kernels' output rows
   (``BATTERY_OUT_*``, ``GENSET_OUT_*``);
+* the DP's battery bounds (``BOUND_*``, :func:`dp_bounds`);
 * the drivetrain chain's scalars and output row (``BODY_*``, ``DRIVE_*``,
   ``DRIVE_OUT_*``: :mod:`ems.powertrains.drivetrain`);
 * :class:`ApuKind` and :class:`ConverterMode`: the codes behind ``dc``.
@@ -201,6 +202,15 @@ DRIVE_OUT = ("wheel_power_w", "shaft_speed_rad_s", "shaft_torque_nm", "transmiss
  DRIVE_OUT_FORCE, DRIVE_OUT_FUEL) = range(14)
 N_DRIVE_OUT = len(DRIVE_OUT)
 
+#: The DP's battery bounds (``DPProblem.bounds``, read by :mod:`ems.dp.kernels`):
+#: capacity [C], SOC band [-], current limits (discharge, charge) [A],
+#: terminal-voltage limits [V], and a spare slot (0).
+DP_BOUNDS = ("capacity_c", "soc_min", "soc_max", "max_discharge_current_a",
+             "max_charge_current_a", "min_voltage_v", "max_voltage_v", "spare")
+(BOUND_CAPACITY_C, BOUND_SOC_MIN, BOUND_SOC_MAX, BOUND_I_DISCHARGE_MAX, BOUND_I_CHARGE_MAX,
+ BOUND_V_MIN, BOUND_V_MAX, BOUND_SPARE) = range(8)
+N_DP_BOUNDS = len(DP_BOUNDS)
+
 @njit(cache=True, error_model="numpy", inline="always")
 def table(pack, offs, slot):
     """The packed 1-D table ``slot`` (a ``T_*`` name), as a view."""
@@ -262,3 +272,17 @@ def named_tables(pack, offs, shp) -> dict:
         view = pack[offs[i]:offs[i + 1]]
         out[name] = view.reshape(shp[i, 0], shp[i, 1]) if shp[i, 1] > 1 else view
     return out
+
+
+def dp_bounds(capacity_c, soc_min, soc_max, max_discharge_current_a, max_charge_current_a,
+              min_voltage_v=0.0, max_voltage_v=np.inf) -> np.ndarray:
+    """The DP's battery bounds (slots :data:`DP_BOUNDS`; units there)."""
+    bounds = np.zeros(N_DP_BOUNDS)
+    bounds[BOUND_CAPACITY_C] = capacity_c
+    bounds[BOUND_SOC_MIN] = soc_min
+    bounds[BOUND_SOC_MAX] = soc_max
+    bounds[BOUND_I_DISCHARGE_MAX] = max_discharge_current_a
+    bounds[BOUND_I_CHARGE_MAX] = max_charge_current_a
+    bounds[BOUND_V_MIN] = min_voltage_v
+    bounds[BOUND_V_MAX] = max_voltage_v
+    return bounds

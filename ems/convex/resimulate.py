@@ -32,6 +32,7 @@ import numpy as np
 
 from ems.convex.program import ConvexModel, ConvexSolution
 from ems.errors import EmsInputError
+from ems.layout import dp_bounds
 from ems.strategies.imposed import Imposed
 
 
@@ -57,10 +58,13 @@ class CostateTracker:
         self.gain, self.width, self.n = float(gain), float(width), int(n_candidates)
 
     def reset(self, plant, initial_soc):
-        from ems.strategies.ecms import P_N
+        from ems.strategies.ecms import P_GAIN, P_N, P_PERIOD, P_SOC_REF, P_WIDTH
         self.plant = plant
         controls = np.linspace(0.0, plant.apu_max_power_w, self.n)
-        head = np.array([0.0, initial_soc, self.gain, self.width, 0.0, 0.0, 1.0, self.n])
+        # The ECMS decision's parameters (not adaptive: the co-state is the plan's).
+        head = np.zeros(P_N + 1)
+        head[P_SOC_REF], head[P_GAIN], head[P_WIDTH] = initial_soc, self.gain, self.width
+        head[P_PERIOD], head[P_N] = 1.0, self.n
         self.params = np.concatenate((head, controls))
         self.memory = np.zeros(3)
         self._p_n = P_N
@@ -169,8 +173,8 @@ def convexified_dp(model: ConvexModel, *, nx: int = 1001, nu: int = 101, initial
     power = d.bus_power_w[:, None] - f.bus_efficiency * control[None, :]
     fuel = d.dt_s[:, None] * (f(control) / f.fuel_lhv_j_per_kg)[None, :]
     m = grid.size
-    bounds = np.array([battery.capacity_c, x_lo, x_hi, battery.max_discharge_current_a,
-                       battery.max_charge_current_a, 0.0, np.inf, 0.0])
+    bounds = dp_bounds(battery.capacity_c, x_lo, x_hi, battery.max_discharge_current_a,
+                       battery.max_charge_current_a)
     problem = DPProblem(view, grid, control, np.ascontiguousarray(power),
                         np.ascontiguousarray(fuel), np.full(m, b.ocv_v),
                         np.full(m, b.r_discharge_ohm), np.full(m, b.r_charge_ohm), bounds,

@@ -29,6 +29,8 @@ from numba import njit, prange
 
 from ems.components.battery import terminal_current
 from ems.components.interpolation import interp1_clamped
+from ems.layout import (BOUND_CAPACITY_C, BOUND_I_CHARGE_MAX, BOUND_I_DISCHARGE_MAX, BOUND_SOC_MAX,
+                        BOUND_SOC_MIN, BOUND_V_MAX, BOUND_V_MIN)
 
 INF = np.inf
 #: SOC tolerance for landing on a boundary line [-].
@@ -96,11 +98,12 @@ def next_soc(x, e, r_dis, r_chg, p, dt, bounds):
 
     NaN-free: every infeasible case returns a negative flag.
     """
-    xn, low, high = _landing(x, e, r_dis, r_chg, p, dt / bounds[0], bounds, -INF, INF)
+    xn, low, high = _landing(x, e, r_dis, r_chg, p, dt / bounds[BOUND_CAPACITY_C], bounds, -INF,
+                             INF)
     if low:
         return -1.0
     if high:
-        return -2.0 if xn > bounds[2] + 1e-12 else -1.0
+        return -2.0 if xn > bounds[BOUND_SOC_MAX] + 1e-12 else -1.0
     return xn
 
 
@@ -122,10 +125,11 @@ def _landing(x, e, r_dis, r_chg, p, dt_c, bounds, lo_x, hi_x):
     current = terminal_current(e, r, p)
     voltage = e - r * current
     xn = x - current * dt_c
-    low = (e * e - 4.0 * r * p < 0.0 or current > bounds[3] or voltage < bounds[5]
-           or xn < bounds[1] - 1e-12 or xn < lo_x - BOUNDARY_TOL)
-    high = (-current > bounds[4] or voltage > bounds[6] or xn > bounds[2] + 1e-12
-            or xn > hi_x + BOUNDARY_TOL)
+    low = (e * e - 4.0 * r * p < 0.0 or current > bounds[BOUND_I_DISCHARGE_MAX]
+           or voltage < bounds[BOUND_V_MIN] or xn < bounds[BOUND_SOC_MIN] - 1e-12
+           or xn < lo_x - BOUNDARY_TOL)
+    high = (-current > bounds[BOUND_I_CHARGE_MAX] or voltage > bounds[BOUND_V_MAX]
+            or xn > bounds[BOUND_SOC_MAX] + 1e-12 or xn > hi_x + BOUNDARY_TOL)
     return xn, low, high
 
 
@@ -293,7 +297,7 @@ def backward_stage(v_next, lo_x, lo_v, hi_x, hi_v, grid0, dx, ocv, r_dis, r_chg,
         fuel_ok[j] = INF if apu_bad[j] else fuel[j]
         if power[j] < 0.0:
             split = j
-    dt_c = dt / bounds[0]
+    dt_c = dt / bounds[BOUND_CAPACITY_C]
     bits = control_bits(nu)
     margin = 1e-9
     i_lo = 0
@@ -377,9 +381,9 @@ def _extreme_step(x, k, side, power, dt, bounds, soc_grid_b, ocv_b, rdis_b, rchg
         if e * e - 4.0 * r * p < 0.0:
             continue
         current = terminal_current(e, r, p)
-        if current > bounds[3] or -current > bounds[4]:
+        if current > bounds[BOUND_I_DISCHARGE_MAX] or -current > bounds[BOUND_I_CHARGE_MAX]:
             continue
-        return x - current * (dt[k] / bounds[0]), j
+        return x - current * (dt[k] / bounds[BOUND_CAPACITY_C]), j
     return np.nan, -1
 
 
@@ -411,7 +415,7 @@ def boundary_lines(final_lo, final_hi, power, fuel, dt, bounds, soc_grid_b, ocv_
             # inside the next band (checked directly: bisection never returns
             # the edge itself, and a line taken for unclamped there would carry
             # the cost of a landing point it does not reach).
-            edge = bounds[1] if side == 0 else bounds[2]
+            edge = bounds[BOUND_SOC_MIN] if side == 0 else bounds[BOUND_SOC_MAX]
             xe, je = _extreme_step(edge, k, side, power, dt, bounds, soc_grid_b, ocv_b, rdis_b,
                                    rchg_b)
             if je >= 0 and ((side == 0 and xe >= target) or (side == 1 and xe <= target)):
@@ -424,8 +428,8 @@ def boundary_lines(final_lo, final_hi, power, fuel, dt, bounds, soc_grid_b, ocv_
                     hi_clamped[k] = True
                     hi_step[k] = fuel[k, je]
                 continue
-            a = bounds[1]
-            b = bounds[2]
+            a = bounds[BOUND_SOC_MIN]
+            b = bounds[BOUND_SOC_MAX]
             j_used = -1
             for _ in range(80):
                 mid = 0.5 * (a + b)
@@ -442,17 +446,17 @@ def boundary_lines(final_lo, final_hi, power, fuel, dt, bounds, soc_grid_b, ocv_
                     b = mid
             x = 0.5 * (a + b)
             if j_used < 0:
-                x = bounds[1] if side == 0 else bounds[2]
+                x = bounds[BOUND_SOC_MIN] if side == 0 else bounds[BOUND_SOC_MAX]
                 j_used = 0
             if side == 0:
-                if x <= bounds[1]:
-                    x = bounds[1]
+                if x <= bounds[BOUND_SOC_MIN]:
+                    x = bounds[BOUND_SOC_MIN]
                     lo_clamped[k] = True
                 lo_x[k] = x
                 lo_step[k] = fuel[k, j_used]
             else:
-                if x >= bounds[2]:
-                    x = bounds[2]
+                if x >= bounds[BOUND_SOC_MAX]:
+                    x = bounds[BOUND_SOC_MAX]
                     hi_clamped[k] = True
                 hi_x[k] = x
                 hi_step[k] = fuel[k, j_used]
@@ -526,10 +530,12 @@ def backward_stage_numpy(v_next, lo_x, lo_v, hi_x, hi_v, grid0, dx, ocv, r_dis, 
         # terminal_current, vectorised (the same operations in the same order)
         current = (e - np.sqrt(np.maximum(disc, 0.0))) * (0.5 / r)
         voltage = e - r * current
-        xn = x[:, None] - current * (dt / bounds[0])
-    ok = ((disc >= 0.0) & (current <= bounds[3]) & (-current <= bounds[4])
-          & (voltage >= bounds[5]) & (voltage <= bounds[6])
-          & (xn >= bounds[1] - 1e-12) & (xn <= bounds[2] + 1e-12) & ~apu_bad[None, :])
+        xn = x[:, None] - current * (dt / bounds[BOUND_CAPACITY_C])
+    ok = ((disc >= 0.0) & (current <= bounds[BOUND_I_DISCHARGE_MAX])
+          & (-current <= bounds[BOUND_I_CHARGE_MAX])
+          & (voltage >= bounds[BOUND_V_MIN]) & (voltage <= bounds[BOUND_V_MAX])
+          & (xn >= bounds[BOUND_SOC_MIN] - 1e-12) & (xn <= bounds[BOUND_SOC_MAX] + 1e-12)
+          & ~apu_bad[None, :])
     inside = ok & (xn >= lo_x - BOUNDARY_TOL) & (xn <= hi_x + BOUNDARY_TOL)
     xq = np.clip(np.where(np.isfinite(xn), xn, lo_x), lo_x, hi_x)
     # cell_index, vectorised

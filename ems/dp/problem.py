@@ -19,6 +19,7 @@ import numpy as np
 
 from ems.components.interpolation import interp1_clamped
 from ems.errors import EmsInputError
+from ems.layout import dp_bounds
 from ems.powertrains.plant import (N_SIGNALS, N_STATE, S_FUEL, S_PAPU_BUS, Plant, plant_step)
 
 
@@ -43,7 +44,7 @@ class DPProblem:
         Battery OCV and resistances at the grid points.
     bounds : ndarray (8,)
         capacity [C], soc_min, soc_max, max discharge / charge current [A],
-        min / max terminal voltage [V], 0.
+        min / max terminal voltage [V], 0 (slots ``BOUND_*`` of :mod:`ems.layout`).
     dt_s : ndarray (N,)
         Step lengths [s].
     apu_infeasible : ndarray of bool (N, Nu)
@@ -150,8 +151,8 @@ def build_problem(plant: Plant, *, nx: int = 1001, nu: int = 101, soc_min=None,
     s, grid, ocv, r_dis, r_chg = b.packed()
     band_lo = b.soc_min if soc_min is None else float(soc_grid[0])
     band_hi = b.soc_max if soc_max is None else float(soc_grid[-1])
-    bounds = np.array([b.capacity_c, band_lo, band_hi, b.max_discharge_current_a,
-                       b.max_charge_current_a, b.min_voltage_v, b.max_voltage_v, 0.0])
+    bounds = dp_bounds(b.capacity_c, band_lo, band_hi, b.max_discharge_current_a,
+                       b.max_charge_current_a, b.min_voltage_v, b.max_voltage_v)
     at_grid = (lambda table: np.array([interp1_clamped(x, grid, table) for x in soc_grid]))
     return DPProblem(plant, soc_grid, control, np.ascontiguousarray(battery_power),
                      np.ascontiguousarray(fuel), at_grid(ocv), at_grid(r_dis), at_grid(r_chg),

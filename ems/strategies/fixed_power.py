@@ -21,11 +21,15 @@ from ems.strategies.parameters import Param
 from ems.strategies.control import set_control
 
 
+#: Parameter slots: net power [W], start time [s].
+FP_POWER, FP_START = range(2)
+
+
 @njit(cache=True, error_model="numpy")
 def fixed_power_decide(time_s, soc, params, memory, u):
     """Fill ``u`` = (1, power, 1) from ``params`` = (net power [W], start time [s])."""
-    if time_s > params[1]:
-        set_control(u, 1.0, params[0], 1.0)
+    if time_s > params[FP_START]:
+        set_control(u, 1.0, params[FP_POWER], 1.0)
     else:
         set_control(u, 0.0, 0.0, 0.0)
 
@@ -56,7 +60,8 @@ class FixedPower:
         if power_w < 0:
             from ems.errors import EmsInputError
             raise EmsInputError(f"power_w must be >= 0, got {power_w}", parameter="power_w")
-        self.params = np.array([float(power_w), float(start_s)])
+        self.params = np.zeros(2)
+        self.params[FP_POWER], self.params[FP_START] = float(power_w), float(start_s)
         self.memory = np.zeros(1)
 
     def reset(self, plant, initial_soc):

@@ -23,20 +23,21 @@ from ems.errors import EmsInputError
 
 #: memory slot: the next row.
 M_ROW = 0
+#: Entries of a control row (mode, a, b), the row length of ``params``.
+N_CONTROL = 3
 
 
 @njit(cache=True, error_model="numpy")
 def imposed_decide(params, memory, u):
-    """Fill ``u`` with the next row of ``params`` (rows of 3, flattened); then advance."""
+    """Fill ``u`` with the next row of ``params`` (rows of N_CONTROL, flattened); then advance."""
     k = int(memory[M_ROW])
-    if 3 * k + 2 < params.size:
-        u[0] = params[3 * k]
-        u[1] = params[3 * k + 1]
-        u[2] = params[3 * k + 2]
+    first = N_CONTROL * k
+    if first + N_CONTROL <= params.size:
+        for i in range(N_CONTROL):
+            u[i] = params[first + i]
     else:
-        u[0] = 0.0
-        u[1] = 0.0
-        u[2] = 0.0
+        for i in range(N_CONTROL):
+            u[i] = 0.0
     memory[M_ROW] = k + 1.0
 
 

@@ -28,6 +28,9 @@ SHORT = DriveCycle("short", np.arange(6.0), np.array([0.0, 2.0, 4.0, 4.0, 2.0, 0
     (layout.GENSET_OUT, layout.N_GENSET_OUT, layout.GENSET_OUT_MECHANICAL_POWER),
     (layout.ENGINE_SCALARS, layout.N_ENGINE_SCALARS, layout.ENGINE_MAX_SPEED),
     (layout.FUEL_CELL_SCALARS, layout.N_FUEL_CELL_SCALARS, layout.FUEL_CELL_LHV),
+    (layout.BODY_SCALARS, layout.N_BODY_SCALARS, layout.BODY_MASS),
+    (layout.DRIVE_SCALARS, layout.DRIVE_ENGINE_SCALARS, layout.DRIVE_ENGINE),
+    (layout.DRIVE_OUT, layout.N_DRIVE_OUT, layout.DRIVE_OUT_FUEL),
 ])
 def test_each_name_list_matches_its_slot_constants(names, count, last):
     assert len(names) == count == last + 1
