@@ -39,7 +39,7 @@ DEMAND_SIGNALS = ("speed_mps", "acceleration_mps2", "gear", "wheel_power_w", "sh
 _run_compiled = run_steps
 
 
-def _run_python(supervisor, plant: Plant, x0, sig_out, x_out, codes):
+def _run_python(supervisor, plant: Plant, x0, p_bus, sig_out, x_out, codes):
     d = plant.demand
     x = x0.copy()
     x_out[0] = x
@@ -47,18 +47,49 @@ def _run_python(supervisor, plant: Plant, x0, sig_out, x_out, codes):
     xn = np.empty(N_STATE)
     u_batt = 0.0
     for k in range(d.n_steps):
-        obs = Observation(k, float(d.time_s[k]), float(x[0]), float(d.bus_power_w[k]), x.copy(),
+        obs = Observation(k, float(d.time_s[k]), float(x[0]), float(p_bus[k]), x.copy(),
                           u_batt)
         u = np.asarray(supervisor.step(obs), dtype=float)
         if u.shape != (3,) or not np.all(np.isfinite(u)):
             raise EmsInputError(f"supervisor '{supervisor.name}' returned {u!r} at step {k}; "
                                 "expected a finite (mode, a, b) control", parameter="strategy")
-        codes[k] = plant_step(x, u, float(d.bus_power_w[k]), float(d.dt_s[k]), *plant.arrays,
+        codes[k] = plant_step(x, u, float(p_bus[k]), float(d.dt_s[k]), *plant.arrays,
                               sig, xn)
         u_batt = float(sig[S_UBATT])
         sig_out[k] = sig
         x[:] = xn
         x_out[k + 1] = x
+
+
+def loop_arrays(plant: Plant, supervisor, x0, code=None, *, bus_power_w=None):
+    """The step loop alone: a reset ``supervisor`` on ``plant`` from the full state ``x0``.
+
+    Parameters
+    ----------
+    code : int or None
+        The supervisor's checked ``compiled_code``
+        (:func:`ems.strategies.dispatch.check_compiled`): the compiled loop;
+        None: the Python loop (``supervisor.step`` at every step).
+    bus_power_w : ndarray, optional
+        The DC-bus demand the loop uses instead of the plant's [W] (a
+        diagnosis knob on the motor's efficiency).
+
+    Returns
+    -------
+    sig : ndarray (n, N_SIGNALS), states : ndarray (n + 1, N_STATE), codes : ndarray (n,)
+    """
+    d = plant.demand
+    n = d.n_steps
+    p_bus = d.bus_power_w if bus_power_w is None else np.ascontiguousarray(bus_power_w, float)
+    sig = np.empty((n, N_SIGNALS))
+    states = np.empty((n + 1, N_STATE))
+    codes = np.zeros(n, dtype=np.int64)
+    if code is not None:
+        _run_compiled(code, supervisor.params, supervisor.memory, x0, p_bus, d.dt_s,
+                      d.time_s, *plant.arrays, sig, states, codes)
+    else:
+        _run_python(supervisor, plant, x0, p_bus, sig, states, codes)
+    return sig, states, codes
 
 
 @dataclass(frozen=True, eq=False)
@@ -220,22 +251,13 @@ def run(plant: Plant, supervisor, initial_soc: float, *, loop: str = "auto",
     if loop not in ("auto", "compiled", "python"):
         raise EmsInputError(f"loop must be auto, compiled or python, got {loop!r}",
                             parameter="loop")
-    d = plant.demand
-    n = d.n_steps
     x0 = plant.initial_state(initial_soc)
     supervisor.reset(plant, initial_soc)
     code = check_compiled(supervisor) if loop != "python" else None
-    sig = np.empty((n, N_SIGNALS))
-    states = np.empty((n + 1, N_STATE))
-    codes = np.zeros(n, dtype=np.int64)
     if loop == "compiled" and code is None:
         raise EmsInputError(f"strategy '{supervisor.name}' has no compiled form; use "
                             "loop='python'", parameter="loop")
-    if loop != "python" and code is not None:
-        _run_compiled(code, supervisor.params, supervisor.memory, x0, d.bus_power_w, d.dt_s,
-                      d.time_s, *plant.arrays, sig, states, codes)
-    else:
-        _run_python(supervisor, plant, x0, sig, states, codes)
+    sig, states, codes = loop_arrays(plant, supervisor, x0, code)
     # A supervisor may report figures of its own run (the MPC: solver
     # failures and solve times); they join the KPIs.
     extra = getattr(supervisor, "run_kpis", None)

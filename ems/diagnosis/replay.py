@@ -4,9 +4,12 @@
 simulates the run with the model modified by :class:`Knobs` (the candidate
 effects of :mod:`ems.diagnosis.candidates`) and returns, for every compared
 signal, the model's value aligned with the measurement. The physics is the
-plant's own: ``build_plant`` (demand, packed tables) and ``plant_step`` in a
-compiled loop whose control is imposed step by step, so the plant is judged
-apart from the controller. Without an imposed column the run's supervisor
+plant's own: ``build_plant`` (demand, packed tables) and ``plant_step`` in
+the simulation's loop (:func:`ems.simulate.loop_arrays`) under the
+imposed-control supervisor (:class:`ems.strategies.imposed.Imposed`), so the
+plant is judged apart from the controller. A run logged under the
+``fixed_power`` supervisor imposes that supervisor's own controls (from the
+registry; it decides on time alone). Without an imposed column the run's supervisor
 (header ``strategy``) closes the loop through :func:`ems.simulate.run`.
 
 Alignment: step k of the model is the interval (t[k], t[k+1]]; its power,
@@ -29,9 +32,12 @@ from numba import njit
 from ems.components.auxiliaries import AuxiliaryLoad
 from ems.cycles import DriveCycle
 from ems.errors import EmsInputError
-from ems.powertrains.plant import (N_SIGNALS, N_STATE, S_APU_ON, S_FUEL, S_IBATT, S_ISTACK,
-                                   S_PAPU, S_PBATT, S_UBATT, S_VSTACK, TEMP, build_plant,
-                                   pack_arrays, plant_step)
+from ems.powertrains.plant import (SIGNALS, S_APU_ON, S_FUEL, S_IBATT, S_ISTACK, S_PAPU, S_PBATT,
+                                   S_UBATT, S_VSTACK, TEMP, build_plant, pack_arrays)
+from ems.simulate import loop_arrays, run
+from ems.strategies.base import Observation, get_strategy
+from ems.strategies.dispatch import IMPOSED
+from ems.strategies.imposed import N_CONTROL, Imposed
 
 KELVIN = 273.15
 
@@ -211,25 +217,6 @@ def modified_vehicle(vehicle, knobs: Knobs, ambient_temp_k: float | None = None)
 
 
 @njit(cache=True, error_model="numpy")
-def _replay_loop(x0, mode, a, b, p_bus, dt, pack, offs, shp, dc, sig_out, x_out, codes):
-    """The plant step under an imposed control sequence (mode, a, b) per step."""
-    x = x0.copy()
-    u = np.zeros(3)
-    sig = np.empty(sig_out.shape[1])
-    xn = np.empty(x0.size)
-    work = np.empty((2, 8))
-    x_out[0] = x
-    for k in range(p_bus.size):
-        u[0] = mode[k]
-        u[1] = a[k]
-        u[2] = b[k]
-        codes[k] = plant_step(x, u, p_bus[k], dt[k], pack, offs, shp, dc, sig, xn, work)
-        sig_out[k] = sig
-        x[:] = xn
-        x_out[k + 1] = x
-
-
-@njit(cache=True, error_model="numpy")
 def first_order_lag(command, on, dt, tau_s):
     """APU power behind its command: dP/dt = (P_cmd - P) / tau while on, 0 when off [W].
 
@@ -300,8 +287,9 @@ class ReplayModel:
     cache_plants : bool
         Reuse built plants across evaluations (see ``_cached_plant``).
     loop : {"compiled", "python"}
-        The compiled replay loop, or a Python loop over the compiled step
-        (the benchmark's baseline).
+        The compiled loop, or the simulation's Python loop over the compiled
+        step (the benchmark's baseline: what a supervisor without a compiled
+        form costs).
     """
 
     def __init__(self, vehicle, data, initial_soc: float | None = None, *,
@@ -379,10 +367,11 @@ class ReplayModel:
                 return None
             if strategy != "fixed_power":
                 return "strategy"
-            params = _strategy_params(data.meta)
-            power = params.get("power_w", 3000.0)
-            start = params.get("start_s", 0.0)
-            cmd = np.where(data.time_s[1:] > start, power, 0.0)
+            # The registry's fixed-power supervisor decides on time alone: its
+            # controls are known before the run, and are imposed like a measured column.
+            cmd = _open_loop_command(get_strategy("fixed_power",
+                                                  **_strategy_params(data.meta)),
+                                     data.time_s[1:], self.initial_soc)
         on = (cmd > 1.0).astype(float)
         return on, np.where(on > 0, cmd, 0.0)
 
@@ -423,9 +412,6 @@ class ReplayModel:
                               self._plants, self.loop)
 
     def _closed_loop(self, plant, p_bus):
-        from ems.powertrains.plant import SIGNALS
-        from ems.simulate import run
-        from ems.strategies.base import get_strategy
         if not np.array_equal(p_bus, plant.demand.bus_power_w):
             plant = replace(plant, demand=replace(plant.demand, bus_power_w=p_bus))
         sup = get_strategy(self.data.meta["strategy"], **_strategy_params(self.data.meta))
@@ -476,26 +462,11 @@ def _cached_plant(vehicle, cycle, grade_rad, knobs, cache):
     if plant.vehicle.battery is vehicle.battery:
         return plant
     # Same demand and APU: only the battery tables change.
-    tables = (vehicle.battery.packed(),) + tuple(plant.tables[1:])
+    _, *apu_tables = plant.tables                    # the groups of ems.layout.TABLES
+    tables = (vehicle.battery.packed(), *apu_tables)
     pack, offs, shp = pack_arrays(*tables)
-    return replace(plant, vehicle=vehicle, arrays=(pack, offs, shp, plant.arrays[3]),
-                   tables=tables)
-
-
-def _replay_python(x0, mode, a, b, p_bus, dt, pack, offs, shp, dc, sig_out, x_out, codes):
-    """:func:`_replay_loop` as a Python loop over the compiled step (the benchmark's baseline,
-    what a custom supervisor in ``ems.simulate``'s Python loop amounts to)."""
-    x = x0.copy()
-    u = np.zeros(3)
-    sig = np.empty(sig_out.shape[1])
-    xn = np.empty(x0.size)
-    x_out[0] = x
-    for k in range(p_bus.size):
-        u[0], u[1], u[2] = mode[k], a[k], b[k]
-        codes[k] = plant_step(x, u, p_bus[k], dt[k], pack, offs, shp, dc, sig, xn)
-        sig_out[k] = sig
-        x[:] = xn
-        x_out[k + 1] = x
+    *_, dc = plant.arrays
+    return replace(plant, vehicle=vehicle, arrays=(pack, offs, shp, dc), tables=tables)
 
 
 def simulate_knobs(vehicle, cycle, knobs: Knobs, control, initial_soc, initial_temp_k,
@@ -516,18 +487,16 @@ def simulate_knobs(vehicle, cycle, knobs: Knobs, control, initial_soc, initial_t
     d = plant.demand
     p_bus = bus_power_w(d, knobs)
     x0 = plant.initial_state(initial_soc, temp_k=initial_temp_k)
-    n = d.n_steps
-    sig = np.empty((n, N_SIGNALS))
-    states = np.empty((n + 1, N_STATE))
-    codes = np.zeros(n, dtype=np.int64)
-    step_loop = _replay_loop if loop == "compiled" else _replay_python
-    if control is None:
-        zeros = np.zeros(n)
-        step_loop(x0, zeros, zeros, zeros, p_bus, d.dt_s, *plant.arrays, sig, states, codes)
-    else:
+    controls = np.zeros((d.n_steps, N_CONTROL))
+    if control is not None:
         on, cmd = control
         power = first_order_lag(cmd, on, d.dt_s, knobs.apu_tau_s) if knobs.apu_tau_s > 0 else cmd
-        step_loop(x0, on, power, on, p_bus, d.dt_s, *plant.arrays, sig, states, codes)
+        controls[:, 0], controls[:, 1], controls[:, 2] = on, power, on
+    # The imposed-control supervisor, in the compiled loop or in the Python loop.
+    supervisor = Imposed(controls, name="replay")
+    supervisor.reset(plant, initial_soc)
+    sig, states, _ = loop_arrays(plant, supervisor, x0, IMPOSED if loop == "compiled" else None,
+                                 bus_power_w=p_bus)
     return sig, states, d
 
 
@@ -574,6 +543,21 @@ def sensor_outputs(sig, states, demand, knobs: Knobs, names, soc_reported0, rate
         if not np.all(np.isfinite(values)):
             out[name] = np.nan_to_num(values, nan=1e9, posinf=1e9, neginf=-1e9)
     return out
+
+
+def _open_loop_command(supervisor, time_s, initial_soc):
+    """APU power command [W] per step of a supervisor whose decision depends on time only.
+
+    Mode 1 (power ``a``) gives its power, any other mode 0; the caller turns
+    it into (on, power) rows as it does a measured command.
+    """
+    supervisor.reset(None, initial_soc)
+    state = np.array([initial_soc, 0.0, 0.0, 0.0])
+    cmd = np.zeros(time_s.size)
+    for k, t in enumerate(time_s):
+        u = supervisor.step(Observation(k, float(t), initial_soc, 0.0, state))
+        cmd[k] = u[1] if u[0] == 1.0 else 0.0
+    return cmd
 
 
 def _meta_float(meta, key):

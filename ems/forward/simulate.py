@@ -34,7 +34,7 @@ from ems.powertrains.drivetrain import pack_drivetrain
 from ems.powertrains.plant import CODE_TEXT, N_SIGNALS, N_STATE, SIGNALS, build_plant
 from ems.kpis import compute_kpis
 from ems.simulate import DEFAULT_STRATEGY, Result, resolve_vehicle
-from ems.strategies.base import Observation, check_applies, get_strategy
+from ems.strategies.base import Observation, check_applies, decision_code, get_strategy
 from ems.strategies.dispatch import check_compiled
 
 #: Fine steps above which the fine signals are not kept unless asked for.
@@ -346,7 +346,7 @@ class _EngineOnly:
     """A conventional vehicle has no supervisor: the compiled loop's no-decision code."""
 
     name = "engine"
-    compiled_code = 0
+    compiled_code = decision_code("apu_off")
     params = np.zeros(1)
     memory = np.zeros(1)
 

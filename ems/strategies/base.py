@@ -66,9 +66,10 @@ class CompiledSupervisor(Supervisor, Protocol):
 
     Besides :class:`Supervisor`'s ``name``, ``reset`` and ``step``:
 
-    * ``compiled_code`` (int): the code of its decision in
-      :func:`ems.strategies.dispatch.decide` (a built-in decision: the
-      compiled loops cannot call a function they were not compiled with);
+    * ``compiled_code`` (int): the code of its decision,
+      ``decision_code(name)`` for one of :data:`COMPILED_DECISIONS` (a
+      registered decision: the compiled loops cannot call a function they
+      were not compiled with);
     * ``params`` (1-D float array): what the decision reads, set at the
       latest by ``reset``;
     * ``memory`` (1-D float array): its state, set by ``reset`` and changed
@@ -84,6 +85,26 @@ class CompiledSupervisor(Supervisor, Protocol):
     compiled_code: int
     params: np.ndarray
     memory: np.ndarray
+
+
+#: The compiled decisions, in registration order: a decision's code (a
+#: supervisor's ``compiled_code``) is its place in this tuple, the names are
+#: the numba functions :func:`ems.strategies.dispatch.decide` calls
+#: ("apu_off": none, the APU stays off). The compiled loops freeze the codes
+#: as constants, so the order is fixed here, not by the order in which modules
+#: happen to be imported. A new compiled decision is added at the end, with
+#: its branch in ``decide`` and ``run_steps``.
+COMPILED_DECISIONS = ("apu_off", "latch_decide", "fixed_power_decide", "soc_band_decide",
+                      "follower_decide", "ecms_decide", "microcab_decide", "imposed_decide")
+
+
+def decision_code(decision: str) -> int:
+    """The code of the registered compiled decision ``decision`` (a supervisor's
+    ``compiled_code = decision_code("latch_decide")``)."""
+    if decision not in COMPILED_DECISIONS:
+        raise EmsInputError(f"unknown compiled decision {decision!r}; registered: "
+                            f"{', '.join(COMPILED_DECISIONS)}", parameter="compiled_code")
+    return COMPILED_DECISIONS.index(decision)
 
 
 REGISTRY: dict[str, type] = {}

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ems.strategies.base import register
+from ems.strategies.base import decision_code, register
 from ems.strategies.parameters import Param
 
 
@@ -15,7 +15,7 @@ class BatteryOnly:
     name = "battery_only"
     applies_to = ("bev", "series", "fuel_cell")
     PARAMETERS = ()
-    compiled_code = 0
+    compiled_code = decision_code("apu_off")
 
     def __init__(self):
         self.params = np.zeros(1)

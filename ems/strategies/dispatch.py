@@ -1,9 +1,11 @@
 """The compiled supervisors' one dispatch: ``decide(code, ...)``.
 
 Each built-in supervisor writes its decision once, as a numba function in
-its own module, and declares its code as the class attribute
-``compiled_code`` (its registration). :func:`decide` is the only place that
-maps a code to that function; the quasi-static loop
+its own module. The decisions are registered by name, in a fixed order, in
+:data:`ems.strategies.base.COMPILED_DECISIONS`: a decision's code is its
+place there, and a class declares ``compiled_code = decision_code(name)``
+(no hand-kept numbers). :func:`decide` is the only place that maps a code
+to that function; the quasi-static loop
 (:func:`ems.simulate.run`) and the forward loop (:mod:`ems.forward.loop`)
 both call it, with one signature. Code 0 (and any unknown code) keeps the
 APU off. A supervisor without a compiled form runs in the Python loops.
@@ -15,10 +17,10 @@ each of its eight array arguments). Both chains are here, side by side, and
 ``tests/unit/test_kpis.py`` checks that they name the same decisions; the
 forward loop, whose fine step costs far more, calls :func:`decide`.
 
-The codes below are read from the classes, so a class is the one place its
-code is written; ``tests/unit/test_dispatch.py`` checks that every
-registered strategy with a ``compiled_code`` is dispatched here and decides
-as its own ``step`` does.
+The codes below are read from the registration; ``tests/unit/test_kpis.py``
+checks that every registered strategy with a ``compiled_code`` is dispatched
+here, and ``tests/unit/test_supervisors.py`` that the compiled runs equal the
+Python loop, where each class's ``step`` calls its decision.
 """
 
 from __future__ import annotations
@@ -29,29 +31,28 @@ from numba import njit
 from ems.errors import EmsInputError
 from ems.powertrains.plant import S_UBATT, plant_step
 
-from ems.strategies.battery_only import BatteryOnly
-from ems.strategies.ecms import ECMS, ecms_decide
-from ems.strategies.fixed_power import FixedPower, fixed_power_decide
-from ems.strategies.imposed import Imposed, imposed_decide
-from ems.strategies.rules import (MicrocabRule, PowerFollower, SocBand, follower_decide,
-                                  microcab_decide, soc_band_decide)
-from ems.strategies.thermostatic import Thermostatic, latch_decide
+from ems.strategies.base import COMPILED_DECISIONS, decision_code
+from ems.strategies.ecms import ecms_decide
+from ems.strategies.fixed_power import fixed_power_decide
+from ems.strategies.imposed import imposed_decide
+from ems.strategies.rules import follower_decide, microcab_decide, soc_band_decide
+from ems.strategies.thermostatic import latch_decide
 
-APU_OFF = BatteryOnly.compiled_code
-LATCH = Thermostatic.compiled_code
-FIXED_POWER = FixedPower.compiled_code
-SOC_BAND = SocBand.compiled_code
-FOLLOWER = PowerFollower.compiled_code
-ECMS_CODE = ECMS.compiled_code
-MICROCAB = MicrocabRule.compiled_code
-IMPOSED = Imposed.compiled_code
+# The codes, from the registration (ems.strategies.base.COMPILED_DECISIONS).
+APU_OFF = decision_code("apu_off")
+LATCH = decision_code("latch_decide")
+FIXED_POWER = decision_code("fixed_power_decide")
+SOC_BAND = decision_code("soc_band_decide")
+FOLLOWER = decision_code("follower_decide")
+ECMS_CODE = decision_code("ecms_decide")
+MICROCAB = decision_code("microcab_decide")
+IMPOSED = decision_code("imposed_decide")
 
 #: Code -> the compiled decision's name (what :func:`decide` dispatches).
-DISPATCHED = {APU_OFF: "apu off", LATCH: "latch_decide", FIXED_POWER: "fixed_power_decide",
-              SOC_BAND: "soc_band_decide", FOLLOWER: "follower_decide",
-              ECMS_CODE: "ecms_decide", MICROCAB: "microcab_decide", IMPOSED: "imposed_decide"}
-if len(DISPATCHED) != 8:
-    raise RuntimeError("two compiled supervisors declare the same compiled_code")
+DISPATCHED = dict(enumerate(COMPILED_DECISIONS))
+_missing = [name for name in COMPILED_DECISIONS[1:] if name not in globals()]
+if _missing:
+    raise RuntimeError(f"registered compiled decisions without a branch here: {_missing}")
 
 
 def check_compiled(supervisor):

@@ -31,7 +31,7 @@ from numba import njit
 
 from ems.errors import EmsInputError
 from ems.powertrains.plant import N_SIGNALS, N_STATE, S_IBATT, S_OCV, S_PFUEL, plant_step
-from ems.strategies.base import register
+from ems.strategies.base import decision_code, register
 from ems.strategies.parameters import Param
 from ems.strategies.control import set_control
 
@@ -104,7 +104,7 @@ class ECMS:
         Param("kp", "float", "1/-", "gain of the adaptation of s (0: none)", 0.0, 0.0),
         Param("period_s", "float", "s", "adaptation period", 1.0, 0.0, low_open=True),
     )
-    compiled_code = 5
+    compiled_code = decision_code("ecms_decide")
     adaptive = False
 
     def __init__(self, equivalence_factor=3.0, soc_ref=None, penalty_gain=1.0,
@@ -161,7 +161,7 @@ class AdaptiveECMS(ECMS):
         Param("kp", "float", "1/-", "gain of the update per unit of SOC error", 20.0, 0.0),
         Param("period_s", "float", "s", "update period", 10.0, 0.0, low_open=True),
     )
-    compiled_code = 5
+    compiled_code = decision_code("ecms_decide")
     adaptive = True
 
     def __init__(self, equivalence_factor=3.0, soc_ref=None, penalty_gain=0.0,

@@ -16,7 +16,7 @@ import numpy as np
 from numba import njit
 
 
-from ems.strategies.base import register
+from ems.strategies.base import decision_code, register
 from ems.strategies.parameters import Param
 from ems.strategies.control import set_control
 
@@ -54,7 +54,7 @@ class FixedPower:
         Param("power_w", "float", "W", "net fuel-cell system power", 3000.0, 0.0),
         Param("start_s", "float", "s", "the fuel cell runs after this time", 0.0, 0.0),
     )
-    compiled_code = 2
+    compiled_code = decision_code("fixed_power_decide")
 
     def __init__(self, power_w=3000.0, start_s=0.0):
         if power_w < 0:

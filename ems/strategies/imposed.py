@@ -20,6 +20,7 @@ import numpy as np
 from numba import njit
 
 from ems.errors import EmsInputError
+from ems.strategies.base import decision_code
 
 #: memory slot: the next row.
 M_ROW = 0
@@ -53,7 +54,7 @@ class Imposed:
     """
 
     name = "imposed"
-    compiled_code = 8
+    compiled_code = decision_code("imposed_decide")
 
     def __init__(self, controls=np.zeros((0, 3)), name="imposed"):
         controls = np.asarray(controls, dtype=float)

@@ -18,7 +18,7 @@ from numba import njit
 
 
 from ems.errors import EmsInputError
-from ems.strategies.base import register
+from ems.strategies.base import decision_code, register
 from ems.strategies.parameters import Param
 from ems.strategies.control import set_control
 
@@ -104,7 +104,7 @@ class SocBand:
               float("inf"), 0.0, low_open=True, allow_inf=True),
     )
     PARAMETER_RULES = (("soc_on", "<", "soc_off"),)
-    compiled_code = 3
+    compiled_code = decision_code("soc_band_decide")
 
     def __init__(self, soc_on=0.40, soc_off=0.50, power_w=None, power_fraction=0.5,
                  ramp_w_per_s=float("inf")):
@@ -194,7 +194,7 @@ class PowerFollower:
               "its maximum)", None, 0.0),
     )
     PARAMETER_RULES = (("min_power_w", "<=", "max_power_w"), ("soc_on", "<", "soc_off"))
-    compiled_code = 4
+    compiled_code = decision_code("follower_decide")
 
     def __init__(self, min_power_w=None, max_power_w=None, soc_gain_w=2.0e5, soc_target=None,
                  soc_on=None, soc_off=None, ramp_w_per_s=5000.0, on_power_w=None):
@@ -342,7 +342,7 @@ class MicrocabRule:
     )
     PARAMETER_RULES = (("idle_power_w", "<=", "power_w"),
                        ("restart_voltage_v", "<", "voltage_limit_v"))
-    compiled_code = 7
+    compiled_code = decision_code("microcab_decide")
 
     def __init__(self, power_w=3000.0, voltage_limit_v=87.0, idle_power_w=300.0,
                  idle_timeout_s=1800.0, wake_power_w=10000.0, restart_voltage_v=0.0):

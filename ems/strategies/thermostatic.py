@@ -22,7 +22,7 @@ import numpy as np
 from numba import njit
 
 
-from ems.strategies.base import register
+from ems.strategies.base import decision_code, register
 from ems.strategies.parameters import Param
 from ems.strategies.control import set_control
 
@@ -99,7 +99,7 @@ class Thermostatic:
               0.0, low_open=True),
         Param("hold_until_s", "float", "s", "commands are zero until this time", 1.0, 0.0),
     )
-    compiled_code = 1
+    compiled_code = decision_code("latch_decide")
 
     def __init__(self, threshold_fraction=0.9, ramp_rad_s_per_s=5.0, target_speed_rad_s=480.0,
                  target_torque_nm=25.0, hold_until_s=1.0):

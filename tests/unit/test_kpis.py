@@ -125,4 +125,4 @@ def test_the_two_dispatch_chains_name_the_same_decisions():
                                  and isinstance(n.func, ast.Name)
                                  and n.func.id.endswith("_decide")}
     assert called["decide"] == called["run_steps"]
-    assert called["decide"] == set(DISPATCHED.values()) - {"apu off"}
+    assert called["decide"] == set(DISPATCHED.values()) - {"apu_off"}

@@ -92,8 +92,8 @@ def test_converter_modes_are_an_enum():
 
 # Raw offsets into the packed arrays: the patterns a slot name replaces.
 _RAW = re.compile(r"\b(?:dc|offs|shp)\[\d|_v\(pack|_m\(pack|\.arrays\[\d|\.tables\[\d")
-#: Left for issue 13 (ems/diagnosis is reworked there): it swaps the battery tables.
-_KNOWN = {"diagnosis/replay.py"}
+#: Modules allowed an exception (none left).
+_KNOWN: set = set()
 
 
 def test_no_module_outside_the_layout_indexes_packed_arrays_by_number():

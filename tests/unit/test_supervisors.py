@@ -10,7 +10,7 @@ from ems.errors import EmsInputError
 from ems.powertrains.plant import build_plant
 from ems.presets import load_vehicle
 from ems.simulate import run, simulate
-from ems.strategies.base import CompiledSupervisor, Supervisor
+from ems.strategies.base import CompiledSupervisor, Supervisor, decision_code
 from ems.strategies.dispatch import SOC_BAND, check_compiled
 from ems.strategies.imposed import Imposed
 from ems.strategies.rules import SB_POWER, SB_RAMP, SB_SOC_OFF, SB_SOC_ON, soc_band_decide
@@ -20,12 +20,13 @@ class CentredBand:
     """A user's compiled supervisor: the built-in SOC-band decision on its own parameters.
 
     An SOC band centred on the initial SOC, at half the APU's power: ``params`` and
-    ``memory`` are what the decision reads and changes, ``compiled_code`` names the
-    decision, and ``step`` calls the same numba function for the Python loop.
+    ``memory`` are what the decision reads and changes, ``compiled_code`` is the code
+    registered for the decision (by its name), and ``step`` calls the same numba
+    function for the Python loop.
     """
 
     name = "centred_band"
-    compiled_code = SOC_BAND
+    compiled_code = decision_code("soc_band_decide")
 
     def __init__(self, half_width=0.02):
         self.half_width = half_width
@@ -71,6 +72,16 @@ def test_a_broken_compiled_supervisor_is_refused_by_name():
         bad = CentredBand()
         bad.reset = lambda plant, soc: setattr(bad, "memory", np.zeros(2, dtype=int))
         simulate("series_phev", "NEDC", bad)
+
+
+def test_codes_are_the_places_of_the_registered_decisions():
+    from ems.strategies.base import COMPILED_DECISIONS
+    from ems.strategies.rules import SocBand
+    assert CentredBand.compiled_code == SocBand.compiled_code == SOC_BAND
+    assert COMPILED_DECISIONS[SOC_BAND] == "soc_band_decide" == soc_band_decide.__name__
+    assert len(set(COMPILED_DECISIONS)) == len(COMPILED_DECISIONS)
+    with pytest.raises(EmsInputError, match="unknown compiled decision 'my_decide'"):
+        decision_code("my_decide")
 
 
 class _Recorder:
