@@ -152,6 +152,39 @@ def electrical_power_w(machine: MachineMap, speed_rad_s, torque_nm):
     return power.reshape(w.shape), feasible.reshape(w.shape)[()]
 
 
+def efficiency_scaled(machine: MachineMap, scale: float) -> MachineMap:
+    """The machine with its efficiency times ``scale``: P_el / s motoring, P_el s generating.
+
+    A factor map (P = w T k) gets k / s on its positive-torque columns and k s
+    on its negative ones; where the torque axis crosses zero, two knots just
+    either side of zero (within 1e-9 of the largest torque, inside the
+    smallest nonzero knot) carry the map's own interpolated factor there, so
+    that every torque beyond them is scaled exactly. A power map gets its positive entries divided and its negative ones
+    multiplied: exact at its grid points, blended between them where the power
+    changes sign.
+    """
+    if not scale > 0:
+        raise EmsInputError(f"efficiency scale must be > 0, got {scale}",
+                            parameter="motor_efficiency_scale")
+    t = np.asarray(machine.torque_grid_nm, float)
+    table = np.asarray(machine.table, float)
+    if machine.kind != FACTOR:
+        table = np.where(table > 0, table / scale, table * scale)
+        return replace(machine, table=table, name=f"{machine.name} efficiency x{scale:g}")
+    if t[0] < 0 < t[-1]:
+        # Knots at -eps and +eps with the map's factor there (a zero-torque column
+        # lies between them and is dropped): the map is unchanged outside (-eps, eps).
+        eps = min(1e-9 * float(np.max(np.abs(t))), 0.5 * float(np.min(np.abs(t[t != 0]))))
+        left = np.array([np.interp(-eps, t, row) for row in table])
+        right = np.array([np.interp(eps, t, row) for row in table])
+        neg, pos = t < -eps, t > eps
+        t = np.concatenate((t[neg], [-eps, eps], t[pos]))
+        table = np.column_stack((table[:, neg], left, right, table[:, pos]))
+    table = table * np.where(t > 0, 1.0 / scale, np.where(t < 0, scale, 1.0))[None, :]
+    return replace(machine, torque_grid_nm=t, table=table,
+                   name=f"{machine.name} efficiency x{scale:g}")
+
+
 def constant_efficiency_machine(efficiency: float, max_power_w: float, max_torque_nm: float,
                                 max_speed_rad_s: float, inertia_kg_m2: float = 0.0,
                                 name: str = "constant efficiency") -> MachineMap:

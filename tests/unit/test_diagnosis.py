@@ -172,6 +172,28 @@ def test_extended_toml_reproduces_the_fitted_knobs(tmp_path, bev):
     assert simulate(path, "NEDC").feasible
 
 
+@pytest.mark.parametrize("name, cycle, rel", [
+    ("series_phev", "NEDC", 1e-12), ("bev", "US06", 1e-12), ("microcab_h2ev", "ECE15", 1e-12),
+    # A loss-model (power) map is scaled at its grid points; between them the
+    # interpolation blends where the power changes sign (observed 0.22 %).
+    ("series_phev@fit", "UDDS", 5e-3)])
+def test_the_extended_vehicle_is_the_fitted_one(name, cycle, rel):
+    """Knobs applied once: the written vehicle's bus demand is the replay's (which scales
+    the motor's electrical power on the demand), its battery the replay's battery."""
+    from ems.diagnosis.extend import extended_vehicle
+    from ems.diagnosis.replay import bus_power_w
+    from ems.powertrains.plant import build_plant
+    vehicle = load_vehicle(name)
+    knobs = Knobs(r0_scale=1.3, motor_efficiency_scale=0.95, mass_scale=1.05)
+    cyc = load_cycle(cycle)
+    replayed = bus_power_w(build_plant(modified_vehicle(vehicle, knobs), cyc).demand, knobs)
+    ext = extended_vehicle(vehicle, knobs)
+    written = build_plant(ext, cyc).demand.bus_power_w
+    np.testing.assert_allclose(written, replayed, rtol=0, atol=rel * np.max(np.abs(replayed)))
+    np.testing.assert_array_equal(ext.battery.r_discharge_ohm,
+                                  modified_vehicle(vehicle, knobs).battery.r_discharge_ohm)
+
+
 def test_every_candidate_has_bounds_around_its_realistic_range(bev):
     class M:
         vehicle = bev
