@@ -101,7 +101,7 @@ def input_torque_nm(out_torque_nm, out_speed_rad_s, ratio, efficiency, idle_loss
 
     Traction (T_out >= 0): (T_out + P0 / w_out) / (e gamma); braking:
     (e T_out + P0 / w_out) / gamma. The point kernel of :func:`input_side`,
-    called by the forward model's chain (:mod:`ems.forward.drivetrain`) too.
+    called by the drivetrain chain (:mod:`ems.powertrains.drivetrain`) too.
     """
     if not ratio > 0:
         return 0.0
