@@ -150,11 +150,10 @@ def cycle_demand(vehicle, cycle: DriveCycle) -> Demand:
     motor = vehicle.motor
     tr = vehicle.transmission
     packed = pack_drivetrain(vehicle)
-    grade_steps = np.zeros(n) if cycle.grade_rad is None else grade
 
     def evaluate(g):
         # The one wheel -> transmission -> motor chain, at every step (ems.powertrains.drivetrain).
-        return drivetrain_over_steps(packed, v, a, grade_steps, g)
+        return drivetrain_over_steps(packed, v, a, grade, g)
 
     if choose:
         options = [evaluate(np.full(n, g)) for g in range(1, len(tr.gear_ratios) + 1)]
@@ -168,7 +167,9 @@ def cycle_demand(vehicle, cycle: DriveCycle) -> Demand:
     reason = ["" if f else _motor_reason(motor, w[k], t_act[k])
               for k, f in enumerate(feasible)]
     aux = auxiliary_power_w(vehicle.auxiliary, cycle.time_s[1:])
-    column = (lambda slot: np.ascontiguousarray(out[:, slot]))
+    def column(slot):
+        return np.ascontiguousarray(out[:, slot])
+
     return Demand(cycle.name, cycle.time_s[1:], dt, v, a, gear, column(DRIVE_OUT_WHEEL_POWER),
                   column(DRIVE_OUT_SPEED), column(DRIVE_OUT_TORQUE),
                   column(DRIVE_OUT_TRANSMISSION_LOSS), column(DRIVE_OUT_ROTOR),
