@@ -97,9 +97,37 @@ def machine_power_point_w(speed_rad_s, torque_nm, speed_grid, torque_grid, table
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def _interp_held(x, xp, fp):
+    """``np.interp(x, xp, fp)`` for one x, operation for operation (so bit for bit, tested):
+    numba's own ``np.interp`` builds arrays for a scalar and costs three times more."""
+    n = xp.size
+    if x >= xp[n - 1]:
+        return fp[n - 1]
+    if x < xp[0]:
+        return fp[0]
+    j, hi = 0, n - 1  # xp[j] <= x < xp[hi]
+    while hi - j > 1:
+        mid = (j + hi) >> 1
+        if xp[mid] <= x:
+            j = mid
+        else:
+            hi = mid
+    if xp[j] == x:
+        return fp[j]
+    slope = (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j])
+    value = slope * (x - xp[j]) + fp[j]
+    if np.isnan(value):  # NumPy's fallbacks for an infinite slope
+        value = slope * (x - xp[j + 1]) + fp[j + 1]
+        if np.isnan(value) and fp[j] == fp[j + 1]:
+            value = fp[j]
+    return value
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def machine_torque_limit_nm(speed_rad_s, limit_speed, limit_torque):
-    """Torque limit [N m] at one speed: linear in the limit curve, held beyond it."""
-    return np.interp(speed_rad_s, limit_speed, limit_torque)
+    """Torque limit [N m] at one speed: linear in the limit curve, held beyond it
+    (``MachineMap.max_torque_nm`` at one point)."""
+    return _interp_held(speed_rad_s, limit_speed, limit_torque)
 
 
 @njit(cache=True, error_model="numpy", inline="always")

@@ -29,7 +29,8 @@ from ems.layout import (DRIVE_OUT_ELECTRICAL_POWER, DRIVE_OUT_FEASIBLE, DRIVE_OU
                         DRIVE_OUT_MACHINE_LOSS, DRIVE_OUT_ROTOR, DRIVE_OUT_SPEED,
                         DRIVE_OUT_TORQUE, DRIVE_OUT_TRANSMISSION_LOSS, DRIVE_OUT_UNTRANSMITTED,
                         DRIVE_OUT_WHEEL_POWER)
-from ems.powertrains.drivetrain import drivetrain_over_steps, pack_drivetrain
+from ems.powertrains.drivetrain import (drivetrain_in_every_gear, drivetrain_over_steps,
+                                        pack_drivetrain)
 
 
 @dataclass(frozen=True, eq=False)
@@ -148,34 +149,27 @@ def cycle_demand(vehicle, cycle: DriveCycle) -> Demand:
                              p_wheel, moving)
 
     motor = vehicle.motor
-    tr = vehicle.transmission
     packed = pack_drivetrain(vehicle)
-
-    def evaluate(g):
-        # The one wheel -> transmission -> motor chain, at every step (ems.powertrains.drivetrain).
-        return drivetrain_over_steps(packed, v, a, grade, g)
-
+    # The one wheel -> transmission -> motor chain, at every step (ems.powertrains.drivetrain).
     if choose:
-        options = [evaluate(np.full(n, g)) for g in range(1, len(tr.gear_ratios) + 1)]
-        power = np.array([o[:, DRIVE_OUT_ELECTRICAL_POWER] for o in options])
-        ok = np.array([o[:, DRIVE_OUT_FEASIBLE] > 0.5 for o in options])
+        every = drivetrain_in_every_gear(packed, v, a, grade)
+        power = every[1:, DRIVE_OUT_ELECTRICAL_POWER]
+        ok = every[1:, DRIVE_OUT_FEASIBLE] > 0.5
         gear = select_gear_least_loss(power, ok, moving)
-    out = evaluate(gear)
-    w, t_act = out[:, DRIVE_OUT_SPEED], out[:, DRIVE_OUT_TORQUE]
-    p_el = out[:, DRIVE_OUT_ELECTRICAL_POWER]
-    feasible = out[:, DRIVE_OUT_FEASIBLE] > 0.5
+        out = np.take_along_axis(every, gear[None, None, :], axis=0)[0]
+    else:
+        out = drivetrain_over_steps(packed, v, a, grade, gear)
+    w, t_act = out[DRIVE_OUT_SPEED], out[DRIVE_OUT_TORQUE]
+    p_el = out[DRIVE_OUT_ELECTRICAL_POWER]
+    feasible = out[DRIVE_OUT_FEASIBLE] > 0.5
     reason = ["" if f else _motor_reason(motor, w[k], t_act[k])
               for k, f in enumerate(feasible)]
     aux = auxiliary_power_w(vehicle.auxiliary, cycle.time_s[1:])
-    def column(slot):
-        return np.ascontiguousarray(out[:, slot])
-
-    return Demand(cycle.name, cycle.time_s[1:], dt, v, a, gear, column(DRIVE_OUT_WHEEL_POWER),
-                  column(DRIVE_OUT_SPEED), column(DRIVE_OUT_TORQUE),
-                  column(DRIVE_OUT_TRANSMISSION_LOSS), column(DRIVE_OUT_ROTOR),
-                  column(DRIVE_OUT_FRICTION), column(DRIVE_OUT_MACHINE_LOSS),
-                  column(DRIVE_OUT_UNTRANSMITTED), column(DRIVE_OUT_ELECTRICAL_POWER), aux,
-                  p_el + aux, np.zeros(n), ~feasible, reason, cycle.distance_m)
+    return Demand(cycle.name, cycle.time_s[1:], dt, v, a, gear, out[DRIVE_OUT_WHEEL_POWER], w,
+                  t_act, out[DRIVE_OUT_TRANSMISSION_LOSS], out[DRIVE_OUT_ROTOR],
+                  out[DRIVE_OUT_FRICTION], out[DRIVE_OUT_MACHINE_LOSS],
+                  out[DRIVE_OUT_UNTRANSMITTED], p_el, aux, p_el + aux, np.zeros(n), ~feasible,
+                  reason, cycle.distance_m)
 
 
 def _motor_reason(motor, w, t):

@@ -113,31 +113,19 @@ def wheel_force_n(v_mean, a, grade, s):
     return tractive_force_point_n(v_mean, a, grade, v_mean > 0, s)
 
 
-@njit(cache=True, error_model="numpy")
-def drivetrain_point(v_mean, a, grade, gear, s, ratios, mw, mt, mtab, mlw, mlt, out):
-    """Wheel -> transmission -> motor (or engine) at one point; fills ``out``.
-
-    Parameters
-    ----------
-    v_mean : float
-        Mean vehicle speed over the step [m/s].
-    a : float
-        Acceleration over the step [m/s^2].
-    grade : float
-        Road grade [rad].
-    gear : int
-        Gear (1-based, 0 neutral).
-    s, ratios, mw, mt, mtab, mlw, mlt : ndarray
-        :func:`pack_drivetrain`.
-    out : ndarray (N_DRIVE_OUT,)
-        The row ``DRIVE_OUT`` of :mod:`ems.layout`.
-    """
+@njit(cache=True, error_model="numpy", inline="always")
+def wheel_point(v_mean, a, grade, s):
+    """The wheel side of one point: force [N], speed [rad/s], angular acceleration
+    [rad/s^2], torque [N m] and power [W] (independent of the gear)."""
     force = wheel_force_n(v_mean, a, grade, s)
     r = s[BODY_RADIUS]
-    w_wheel = v_mean / r
-    dw_wheel = a / r
-    t_wheel = force * r
-    p_wheel = force * v_mean
+    return force, v_mean / r, a / r, force * r, force * v_mean
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def shaft_point(v_mean, force, w_wheel, dw_wheel, t_wheel, p_wheel, gear, s, ratios, mw, mt,
+                mtab, mlw, mlt, out):
+    """Transmission -> motor (or engine) at one point in ``gear``, from :func:`wheel_point`."""
     gamma = ratios[gear]
     engaged = gamma > 0
     t_in = input_torque_nm(t_wheel, w_wheel, gamma, s[DRIVE_EFFICIENCY], s[DRIVE_IDLE_LOSS],
@@ -179,19 +167,74 @@ def drivetrain_point(v_mean, a, grade, gear, s, ratios, mw, mt, mtab, mlw, mlt, 
 
 
 @njit(cache=True, error_model="numpy")
+def drivetrain_point(v_mean, a, grade, gear, s, ratios, mw, mt, mtab, mlw, mlt, out):
+    """Wheel -> transmission -> motor (or engine) at one point; fills ``out``.
+
+    Parameters
+    ----------
+    v_mean : float
+        Mean vehicle speed over the step [m/s].
+    a : float
+        Acceleration over the step [m/s^2].
+    grade : float
+        Road grade [rad].
+    gear : int
+        Gear (1-based, 0 neutral).
+    s, ratios, mw, mt, mtab, mlw, mlt : ndarray
+        :func:`pack_drivetrain`.
+    out : ndarray (N_DRIVE_OUT,)
+        The row ``DRIVE_OUT`` of :mod:`ems.layout`.
+    """
+    force, w_wheel, dw_wheel, t_wheel, p_wheel = wheel_point(v_mean, a, grade, s)
+    shaft_point(v_mean, force, w_wheel, dw_wheel, t_wheel, p_wheel, gear, s, ratios, mw, mt,
+                mtab, mlw, mlt, out)
+
+
+@njit(cache=True, error_model="numpy")
 def drivetrain_points(v_mean, a, grade, gear, s, ratios, mw, mt, mtab, mlw, mlt, out):
-    """:func:`drivetrain_point` at every step: ``out[k]`` is step k's ``DRIVE_OUT`` row."""
+    """:func:`drivetrain_point` at every step k in ``gear[k]``: ``out[:, k]`` its row."""
+    row = np.empty(N_DRIVE_OUT)
     for k in range(v_mean.size):
         drivetrain_point(v_mean[k], a[k], grade[k], gear[k], s, ratios, mw, mt, mtab, mlw, mlt,
-                         out[k])
+                         row)
+        for j in range(N_DRIVE_OUT):
+            out[j, k] = row[j]
+
+
+@njit(cache=True, error_model="numpy")
+def drivetrain_every_gear(v_mean, a, grade, s, ratios, mw, mt, mtab, mlw, mlt, out):
+    """The chain at every step in every gear (0: neutral): ``out[g, :, k]``; the wheel
+    side once per step."""
+    row = np.empty(N_DRIVE_OUT)
+    for k in range(v_mean.size):
+        force, w_wheel, dw_wheel, t_wheel, p_wheel = wheel_point(v_mean[k], a[k], grade[k], s)
+        for g in range(ratios.size):
+            shaft_point(v_mean[k], force, w_wheel, dw_wheel, t_wheel, p_wheel, g, s, ratios,
+                        mw, mt, mtab, mlw, mlt, row)
+            for j in range(N_DRIVE_OUT):
+                out[g, j, k] = row[j]
+
+
+def _steps(v_mean, a, grade):
+    v_mean = np.ascontiguousarray(v_mean, dtype=float)
+    grade = np.ascontiguousarray(np.broadcast_to(np.asarray(grade, float), v_mean.shape))
+    return v_mean, np.ascontiguousarray(a, dtype=float), grade
 
 
 def drivetrain_over_steps(packed, v_mean, a, grade, gear):
-    """:func:`drivetrain_points` on arrays of n steps; returns the (n, N_DRIVE_OUT) rows."""
-    v_mean = np.ascontiguousarray(v_mean, dtype=float)
-    n = v_mean.size
-    grade = np.ascontiguousarray(np.broadcast_to(np.asarray(grade, float), (n,)))
-    gear = np.ascontiguousarray(np.broadcast_to(np.asarray(gear, np.int64), (n,)))
-    out = np.empty((n, N_DRIVE_OUT))
-    drivetrain_points(v_mean, np.ascontiguousarray(a, dtype=float), grade, gear, *packed, out)
+    """:func:`drivetrain_points` on arrays of n steps; returns the (N_DRIVE_OUT, n) rows
+    (each output a contiguous row, ``out[DRIVE_OUT_SPEED]``)."""
+    v_mean, a, grade = _steps(v_mean, a, grade)
+    gear = np.ascontiguousarray(np.broadcast_to(np.asarray(gear, np.int64), v_mean.shape))
+    out = np.empty((N_DRIVE_OUT, v_mean.size))
+    drivetrain_points(v_mean, a, grade, gear, *packed, out)
+    return out
+
+
+def drivetrain_in_every_gear(packed, v_mean, a, grade):
+    """:func:`drivetrain_every_gear` on arrays of n steps: (gears + 1, N_DRIVE_OUT, n),
+    index 0 neutral."""
+    v_mean, a, grade = _steps(v_mean, a, grade)
+    out = np.empty((packed[1].size, N_DRIVE_OUT, v_mean.size))
+    drivetrain_every_gear(v_mean, a, grade, *packed, out)
     return out
