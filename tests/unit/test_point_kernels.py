@@ -78,6 +78,17 @@ def test_machine_point_kernels_give_the_constant_efficiency():
     assert p[0] == machine_power_point_w(300.0, 100.0, grid_w, grid_t, table, factor)
 
 
+@pytest.mark.parametrize("name", ["series_phev", "bev", "microcab_h2ev", "series_phev@fit"])
+def test_torque_limit_point_is_numpys_interp_bit_for_bit(name):
+    motor = load_vehicle(name).motor
+    rng = np.random.default_rng(4)
+    w = np.concatenate((rng.uniform(-10.0, 1.2 * motor.max_speed_rad_s, 3000),
+                        motor.limit_speed_rad_s))                   # the knots themselves
+    lw, lt = machine_tables(motor)[4:6]
+    by_point = [machine_torque_limit_nm(x, lw, lt) for x in w]
+    np.testing.assert_array_equal(by_point, motor.max_torque_nm(w))
+
+
 def test_drivetrain_names_match_their_slots():
     s, ratios, *_ = pack_drivetrain(load_vehicle("series_phev"))
     assert s.size == N_DRIVE_SCALARS and len(DRIVE_SCALARS) < N_DRIVE_SCALARS
