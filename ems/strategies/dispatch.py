@@ -29,7 +29,7 @@ import numpy as np
 from numba import njit
 
 from ems.errors import EmsInputError
-from ems.powertrains.plant import S_UBATT, plant_step
+from ems.powertrains.plant import S_UBATT, SOC, plant_step
 
 from ems.strategies.base import COMPILED_DECISIONS, decision_code
 from ems.strategies.ecms import ecms_decide
@@ -116,9 +116,9 @@ def decide(code, t_end, x, p_bus, dt, u_batt, pack, offs, shp, dc, params, memor
         Receives the control.
     """
     if code == LATCH:
-        latch_decide(t_end, x[0], params, memory, u)
+        latch_decide(t_end, x[SOC], params, memory, u)
     elif code == FIXED_POWER:
-        fixed_power_decide(t_end, x[0], params, memory, u)
+        fixed_power_decide(t_end, x[SOC], params, memory, u)
     elif code == SOC_BAND:
         soc_band_decide(t_end, x, p_bus, u_batt, params, memory, u)
     elif code == FOLLOWER:
@@ -153,9 +153,9 @@ def run_steps(code, params, memory, x0, p_bus, dt, t_end, pack, offs, shp, dc, s
     work = np.empty((2, 8))
     for k in range(n):
         if code == LATCH:
-            latch_decide(t_end[k], x[0], params, memory, u)
+            latch_decide(t_end[k], x[SOC], params, memory, u)
         elif code == FIXED_POWER:
-            fixed_power_decide(t_end[k], x[0], params, memory, u)
+            fixed_power_decide(t_end[k], x[SOC], params, memory, u)
         elif code == SOC_BAND:
             soc_band_decide(t_end[k], x, p_bus[k], u_batt, params, memory, u)
         elif code == FOLLOWER:
