@@ -16,6 +16,9 @@ that knows where anything sits in them:
   (:meth:`ems.components.engine.EngineMap.packed`), ``FUEL_CELL_*``;
 * the slots of ``dc`` (``DC_*``) and of the component kernels' output rows
   (``BATTERY_OUT_*``, ``GENSET_OUT_*``);
+* the DP's battery bounds (``BOUND_*``, :func:`dp_bounds`);
+* the drivetrain chain's scalars and output row (``BODY_*``, ``DRIVE_*``,
+  ``DRIVE_OUT_*``: :mod:`ems.powertrains.drivetrain`);
 * :class:`ApuKind` and :class:`ConverterMode`: the codes behind ``dc``.
   Compiled code compares the plain integers (``APU_GENSET``,
   ``CONVERTER_ABSENT``, ...), which numba freezes as constants; Python code
@@ -153,6 +156,61 @@ FUEL_CELL_SCALARS = ("n_cells", "cell_area_m2", "bop_constant_w", "bop_per_amper
 N_FUEL_CELL_SCALARS = len(FUEL_CELL_SCALARS)
 
 
+#: Glider scalars (:func:`ems.components.road_load.pack_body`): equivalent
+#: mass [kg], aerodynamic constant 1/2 rho c_d A_f [N s^2/m^2], rolling force
+#: m g c_r [N], weight m g [N], 1 for the coast-down form, its A [N], B
+#: [N s/m], C [N s^2/m^2], the added force A' [N] and C' [N s^2/m^2], wheel
+#: radius [m], mass [kg]. They open the drivetrain scalars below, so the
+#: road-load kernel reads either array.
+BODY_SCALARS = ("equivalent_mass_kg", "aero_n_per_mps2", "rolling_n", "weight_n", "coastdown",
+                "coastdown_a_n", "coastdown_b_n_per_mps", "coastdown_c_n_per_mps2",
+                "extra_force_n", "extra_force_per_mps2", "wheel_radius_m", "mass_kg")
+(BODY_EQUIVALENT_MASS, BODY_AERO, BODY_ROLLING, BODY_WEIGHT, BODY_COASTDOWN, BODY_A, BODY_B,
+ BODY_C, BODY_EXTRA_A, BODY_EXTRA_C, BODY_RADIUS, BODY_MASS) = range(12)
+N_BODY_SCALARS = len(BODY_SCALARS)
+
+#: Drivetrain scalars (:func:`ems.powertrains.drivetrain.pack_drivetrain`): the
+#: body's, then transmission efficiency [-], idle loss [W], minimum output
+#: speed [rad/s], shaft inertia (motor or engine) [kg m^2], regenerative
+#: braking fraction [-], minimum speed [m/s] and power bound [W], 1 when the
+#: motor map is a QSS power factor, machine top speed [rad/s], 1 when an engine
+#: drives the wheels; its packed scalars (``ENGINE_*``) follow at
+#: ``DRIVE_ENGINE_SCALARS``.
+DRIVE_SCALARS = BODY_SCALARS + (
+    "transmission_efficiency", "transmission_idle_loss_w", "transmission_min_output_speed_rad_s",
+    "shaft_inertia_kg_m2", "regen_fraction", "regen_min_speed_mps", "regen_max_power_w",
+    "machine_factor_map", "machine_max_speed_rad_s", "engine_drive")
+(DRIVE_EFFICIENCY, DRIVE_IDLE_LOSS, DRIVE_MIN_OUTPUT_SPEED, DRIVE_INERTIA, DRIVE_REGEN_FRACTION,
+ DRIVE_REGEN_MIN_SPEED, DRIVE_REGEN_MAX_POWER, DRIVE_FACTOR_MAP, DRIVE_MAX_SPEED,
+ DRIVE_ENGINE) = range(N_BODY_SCALARS, N_BODY_SCALARS + 10)
+DRIVE_ENGINE_SCALARS = len(DRIVE_SCALARS)
+N_DRIVE_SCALARS = DRIVE_ENGINE_SCALARS + N_ENGINE_SCALARS
+
+#: Outputs of ``drivetrain_point`` (its ``out`` row): wheel power [W], shaft
+#: speed [rad/s] and delivered torque [N m], transmission loss, rotor power,
+#: friction-brake power, machine loss, untransmitted wheel power, machine
+#: electrical power [W], the torque the shaft was asked for [N m], feasibility
+#: (1/0), the torque limit at that speed [N m], the tractive force [N], the
+#: engine's fuel power [W].
+DRIVE_OUT = ("wheel_power_w", "shaft_speed_rad_s", "shaft_torque_nm", "transmission_loss_w",
+             "rotor_kinetic_w", "friction_brake_w", "machine_loss_w", "untransmitted_wheel_w",
+             "electrical_power_w", "requested_torque_nm", "feasible", "torque_limit_nm",
+             "tractive_force_n", "engine_fuel_power_w")
+(DRIVE_OUT_WHEEL_POWER, DRIVE_OUT_SPEED, DRIVE_OUT_TORQUE, DRIVE_OUT_TRANSMISSION_LOSS,
+ DRIVE_OUT_ROTOR, DRIVE_OUT_FRICTION, DRIVE_OUT_MACHINE_LOSS, DRIVE_OUT_UNTRANSMITTED,
+ DRIVE_OUT_ELECTRICAL_POWER, DRIVE_OUT_TORQUE_REQUEST, DRIVE_OUT_FEASIBLE, DRIVE_OUT_LIMIT,
+ DRIVE_OUT_FORCE, DRIVE_OUT_FUEL) = range(14)
+N_DRIVE_OUT = len(DRIVE_OUT)
+
+#: The DP's battery bounds (``DPProblem.bounds``, read by :mod:`ems.dp.kernels`):
+#: capacity [C], SOC band [-], current limits (discharge, charge) [A],
+#: terminal-voltage limits [V], and a spare slot (0).
+DP_BOUNDS = ("capacity_c", "soc_min", "soc_max", "max_discharge_current_a",
+             "max_charge_current_a", "min_voltage_v", "max_voltage_v", "spare")
+(BOUND_CAPACITY_C, BOUND_SOC_MIN, BOUND_SOC_MAX, BOUND_I_DISCHARGE_MAX, BOUND_I_CHARGE_MAX,
+ BOUND_V_MIN, BOUND_V_MAX, BOUND_SPARE) = range(8)
+N_DP_BOUNDS = len(DP_BOUNDS)
+
 @njit(cache=True, error_model="numpy", inline="always")
 def table(pack, offs, slot):
     """The packed 1-D table ``slot`` (a ``T_*`` name), as a view."""
@@ -214,3 +272,17 @@ def named_tables(pack, offs, shp) -> dict:
         view = pack[offs[i]:offs[i + 1]]
         out[name] = view.reshape(shp[i, 0], shp[i, 1]) if shp[i, 1] > 1 else view
     return out
+
+
+def dp_bounds(capacity_c, soc_min, soc_max, max_discharge_current_a, max_charge_current_a,
+              min_voltage_v=0.0, max_voltage_v=np.inf) -> np.ndarray:
+    """The DP's battery bounds (slots :data:`DP_BOUNDS`; units there)."""
+    bounds = np.zeros(N_DP_BOUNDS)
+    bounds[BOUND_CAPACITY_C] = capacity_c
+    bounds[BOUND_SOC_MIN] = soc_min
+    bounds[BOUND_SOC_MAX] = soc_max
+    bounds[BOUND_I_DISCHARGE_MAX] = max_discharge_current_a
+    bounds[BOUND_I_CHARGE_MAX] = max_charge_current_a
+    bounds[BOUND_V_MIN] = min_voltage_v
+    bounds[BOUND_V_MAX] = max_voltage_v
+    return bounds

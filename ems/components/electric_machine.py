@@ -20,8 +20,9 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
+from numba import njit
 
-from ems.components.interpolation import interp2_array
+from ems.components.interpolation import interp2
 from ems.errors import EmsInputError
 
 FACTOR = "factor"
@@ -81,12 +82,87 @@ class MachineMap:
         return float(np.max(w * self.max_torque_nm(w)))
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def machine_power_point_w(speed_rad_s, torque_nm, speed_grid, torque_grid, table, factor_map):
+    """Electrical power [W] of a machine map at one point (the map's one equation).
+
+    ``factor_map``: the table is the QSS power factor k and P_el = w T k
+    (0 at zero speed or torque); otherwise the table is P_el itself. The
+    map is interpolated bilinearly, extrapolating (QSS Lookup blocks).
+    """
+    value = interp2(speed_rad_s, torque_nm, speed_grid, torque_grid, table)
+    if factor_map:
+        return 0.0 if (speed_rad_s == 0 or torque_nm == 0) else speed_rad_s * torque_nm * value
+    return value
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _interp_held(x, xp, fp):
+    """``np.interp(x, xp, fp)`` for one x, operation for operation (so bit for bit, tested):
+    numba's own ``np.interp`` builds arrays for a scalar and costs three times more."""
+    n = xp.size
+    if x >= xp[n - 1]:
+        return fp[n - 1]
+    if x < xp[0]:
+        return fp[0]
+    j, hi = 0, n - 1  # xp[j] <= x < xp[hi]
+    while hi - j > 1:
+        mid = (j + hi) >> 1
+        if xp[mid] <= x:
+            j = mid
+        else:
+            hi = mid
+    if xp[j] == x:
+        return fp[j]
+    slope = (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j])
+    value = slope * (x - xp[j]) + fp[j]
+    if np.isnan(value):  # NumPy's fallbacks for an infinite slope
+        value = slope * (x - xp[j + 1]) + fp[j + 1]
+        if np.isnan(value) and fp[j] == fp[j + 1]:
+            value = fp[j]
+    return value
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def machine_torque_limit_nm(speed_rad_s, limit_speed, limit_torque):
+    """Torque limit [N m] at one speed: linear in the limit curve, held beyond it
+    (``MachineMap.max_torque_nm`` at one point)."""
+    return _interp_held(speed_rad_s, limit_speed, limit_torque)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def machine_feasible(speed_rad_s, torque_nm, limit_nm, max_speed_rad_s):
+    """Within the torque limit and the speed limit (1e-9 relative slack), one point."""
+    return abs(torque_nm) <= limit_nm * (1 + 1e-9) + 1e-9 and \
+        speed_rad_s <= max_speed_rad_s * (1 + 1e-9)
+
+
+@njit(cache=True, error_model="numpy")
+def _machine_points(w, t, speed_grid, torque_grid, table, factor_map, limit_speed, limit_torque,
+                    max_speed, power, feasible):
+    for i in range(w.size):
+        power[i] = machine_power_point_w(w[i], t[i], speed_grid, torque_grid, table, factor_map)
+        limit = machine_torque_limit_nm(w[i], limit_speed, limit_torque)
+        feasible[i] = machine_feasible(w[i], t[i], limit, max_speed)
+
+
+def machine_tables(machine: MachineMap):
+    """The map as the point kernels take it: (speed grid, torque grid, table, factor map,
+    limit speeds, limit torques, top speed)."""
+    return (np.asarray(machine.speed_grid_rad_s, float), np.asarray(machine.torque_grid_nm, float),
+            np.ascontiguousarray(machine.table, dtype=float), machine.kind == FACTOR,
+            np.asarray(machine.limit_speed_rad_s, float),
+            np.asarray(machine.limit_torque_nm, float), float(machine.max_speed_rad_s))
+
+
 def electrical_power_w(machine: MachineMap, speed_rad_s, torque_nm):
     """Electrical power of the machine at given shaft speed and torque.
 
     Positive torque (motoring) draws electrical power, negative torque
     (generating) returns it; for a generator map the torque is the
-    absorbed torque and the result is the electrical output.
+    absorbed torque and the result is the electrical output. The point
+    kernels (:func:`machine_power_point_w`, :func:`machine_feasible`) at
+    every point.
 
     Returns
     -------
@@ -95,14 +171,46 @@ def electrical_power_w(machine: MachineMap, speed_rad_s, torque_nm):
     feasible : ndarray of bool
         Within the torque limit (1e-9 relative slack) and the speed limit.
     """
-    w = np.asarray(speed_rad_s, float)
-    t = np.asarray(torque_nm, float)
-    value = interp2_array(w, t, machine.speed_grid_rad_s, machine.torque_grid_nm, machine.table)
-    power = w * t * value if machine.kind == FACTOR else value
-    power = np.where((w == 0) | (t == 0), 0.0, power) if machine.kind == FACTOR else power
-    limit = machine.max_torque_nm(w)
-    feasible = (np.abs(t) <= limit * (1 + 1e-9) + 1e-9) & (w <= machine.max_speed_rad_s * (1 + 1e-9))
-    return power, feasible
+    w, t = np.broadcast_arrays(np.asarray(speed_rad_s, float), np.asarray(torque_nm, float))
+    power = np.empty(w.size)
+    feasible = np.empty(w.size, dtype=np.bool_)
+    _machine_points(np.ascontiguousarray(w).ravel(), np.ascontiguousarray(t).ravel(),
+                    *machine_tables(machine), power, feasible)
+    # ([()] : a NumPy bool for scalar input, as the comparisons of arrays give)
+    return power.reshape(w.shape), feasible.reshape(w.shape)[()]
+
+
+def efficiency_scaled(machine: MachineMap, scale: float) -> MachineMap:
+    """The machine with its efficiency times ``scale``: P_el / s motoring, P_el s generating.
+
+    A factor map (P = w T k) gets k / s on its positive-torque columns and k s
+    on its negative ones; where the torque axis crosses zero, two knots just
+    either side of zero (within 1e-9 of the largest torque, inside the
+    smallest nonzero knot) carry the map's own interpolated factor there, so
+    that every torque beyond them is scaled exactly. A power map gets its positive entries divided and its negative ones
+    multiplied: exact at its grid points, blended between them where the power
+    changes sign.
+    """
+    if not scale > 0:
+        raise EmsInputError(f"efficiency scale must be > 0, got {scale}",
+                            parameter="motor_efficiency_scale")
+    t = np.asarray(machine.torque_grid_nm, float)
+    table = np.asarray(machine.table, float)
+    if machine.kind != FACTOR:
+        table = np.where(table > 0, table / scale, table * scale)
+        return replace(machine, table=table, name=f"{machine.name} efficiency x{scale:g}")
+    if t[0] < 0 < t[-1]:
+        # Knots at -eps and +eps with the map's factor there (a zero-torque column
+        # lies between them and is dropped): the map is unchanged outside (-eps, eps).
+        eps = min(1e-9 * float(np.max(np.abs(t))), 0.5 * float(np.min(np.abs(t[t != 0]))))
+        left = np.array([np.interp(-eps, t, row) for row in table])
+        right = np.array([np.interp(eps, t, row) for row in table])
+        neg, pos = t < -eps, t > eps
+        t = np.concatenate((t[neg], [-eps, eps], t[pos]))
+        table = np.column_stack((table[:, neg], left, right, table[:, pos]))
+    table = table * np.where(t > 0, 1.0 / scale, np.where(t < 0, scale, 1.0))[None, :]
+    return replace(machine, torque_grid_nm=t, table=table,
+                   name=f"{machine.name} efficiency x{scale:g}")
 
 
 def constant_efficiency_machine(efficiency: float, max_power_w: float, max_torque_nm: float,

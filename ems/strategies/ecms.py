@@ -42,7 +42,7 @@ from ems.components.ageing import (battery_life_fraction_packed, fuel_cell_event
 from ems.errors import EmsInputError
 from ems.powertrains.plant import (APU_ON, N_SIGNALS, N_STATE, S_IBATT, S_OCV, S_PFUEL, SOC,
                                    TEMP, plant_step)
-from ems.strategies.base import register
+from ems.strategies.base import decision_code, register
 from ems.strategies.parameters import Param
 from ems.strategies.control import set_control
 
@@ -152,7 +152,7 @@ class ECMS:
         Param("ageing_weight", "float", "-", "w of fuel + w x ageing as equivalent fuel "
               "(ems.ageing; 0: fuel only)", 0.0, 0.0),
     )
-    compiled_code = 5
+    compiled_code = decision_code("ecms_decide")
     adaptive = False
 
     def __init__(self, equivalence_factor=3.0, soc_ref=None, penalty_gain=1.0,
@@ -216,7 +216,7 @@ class AdaptiveECMS(ECMS):
         Param("ageing_weight", "float", "-", "w of fuel + w x ageing as equivalent fuel "
               "(ems.ageing; 0: fuel only)", 0.0, 0.0),
     )
-    compiled_code = 5
+    compiled_code = decision_code("ecms_decide")
     adaptive = True
 
     def __init__(self, equivalence_factor=3.0, soc_ref=None, penalty_gain=0.0,

@@ -16,16 +16,20 @@ import numpy as np
 from numba import njit
 
 
-from ems.strategies.base import register
+from ems.strategies.base import decision_code, register
 from ems.strategies.parameters import Param
 from ems.strategies.control import set_control
+
+
+#: Parameter slots: net power [W], start time [s].
+FP_POWER, FP_START = range(2)
 
 
 @njit(cache=True, error_model="numpy")
 def fixed_power_decide(time_s, soc, params, memory, u):
     """Fill ``u`` = (1, power, 1) from ``params`` = (net power [W], start time [s])."""
-    if time_s > params[1]:
-        set_control(u, 1.0, params[0], 1.0)
+    if time_s > params[FP_START]:
+        set_control(u, 1.0, params[FP_POWER], 1.0)
     else:
         set_control(u, 0.0, 0.0, 0.0)
 
@@ -50,13 +54,14 @@ class FixedPower:
         Param("power_w", "float", "W", "net fuel-cell system power", 3000.0, 0.0),
         Param("start_s", "float", "s", "the fuel cell runs after this time", 0.0, 0.0),
     )
-    compiled_code = 2
+    compiled_code = decision_code("fixed_power_decide")
 
     def __init__(self, power_w=3000.0, start_s=0.0):
         if power_w < 0:
             from ems.errors import EmsInputError
             raise EmsInputError(f"power_w must be >= 0, got {power_w}", parameter="power_w")
-        self.params = np.array([float(power_w), float(start_s)])
+        self.params = np.zeros(2)
+        self.params[FP_POWER], self.params[FP_START] = float(power_w), float(start_s)
         self.memory = np.zeros(1)
 
     def reset(self, plant, initial_soc):
