@@ -138,6 +138,8 @@ SCHEMA = {
                "inertia_kg_m2": (NUM, False, NONNEG), "map_file": (STR, False, ANY),
                "limits_file": (STR, False, ANY), "scaling_factor": (NUM, False, POSITIVE),
                "fuel_scales_with_displacement": (BOOL, False, ANY),
+               "map_axis": (STR, False, lambda v: None if v in ("pme", "torque") else
+                            "must be pme (Otto map on mean effective pressure) or torque"),
                # The engine on a vehicle (conventional kind only; ems.components.engine.
                # EngineOnVehicle and ems.components.warmup.WarmUp).
                "idle_at_standstill": (BOOL, False, ANY),
@@ -473,6 +475,14 @@ def _engine(sec, source, base):
                          np.asarray(_need(sec, "limit_speed_rad_s", source, "engine"), float),
                          np.asarray(_need(sec, "limit_torque_nm", source, "engine"), float),
                          name=sec.get("name", ""), **common)
+    if sec["model"] == "qss_map" and sec.get("map_axis", "pme") == "torque":
+        from ems.components.engine import engine_from_qss_torque_csv
+        return _qss_build(engine_from_qss_torque_csv, "engine", source,
+                          _path(base, _need(sec, "map_file", source, "engine"),
+                                "engine.map_file", source),
+                          _path(base, _need(sec, "limits_file", source, "engine"),
+                                "engine.limits_file", source),
+                          scaling_factor=sec.get("scaling_factor", 1.0), **common)
     _need(sec, "displacement_l", source, "engine")
     if sec["model"] == "qss_map":
         return _qss_build(engine_from_qss_csv, "engine", source,

@@ -514,3 +514,27 @@ def optimal_operating_line(genset: Genset, n_speed=121, n_torque=121, n_power=10
     # Each level gets the fuel of the cheapest grid point delivering at least
     # that power: slightly conservative, by at most one grid cell of power.
     return OperatingLine(levels, flat_f[pick], flat_w[pick], flat_t[pick])
+
+
+def engine_from_qss_torque_csv(fuel_map_path, limits_path, *, scaling_factor=1.0,
+                               **kwargs) -> EngineMap:
+    """Read a QSS-Toolbox engine map on speed x torque (the Seminar OM 622 diesel map).
+
+    Unlike :func:`engine_from_qss_csv` (Otto map on speed x mean effective
+    pressure), the axes are already shaft speed [rad/s] and torque [N m], so no
+    displacement enters; the QSS engine scaling factor multiplies the fuel
+    flow [kg/s], as the toolbox's block does.
+
+    Parameters
+    ----------
+    fuel_map_path, limits_path : path-like
+        ``ce_fuel_map_*_torque.csv`` and its full-load curve (speed [rad/s],
+        torque [N m]).
+    scaling_factor : float
+        QSS engine scaling factor (fuel flow).
+    **kwargs
+        :class:`EngineMap` fields (idle speed and power, cut-off torque, fuel data).
+    """
+    w, t, fuel, lw, lt = read_qss_map_pair(fuel_map_path, limits_path)
+    return EngineMap(w, t, fuel * scaling_factor, lw, lt, name=f"QSS {Path(fuel_map_path).stem}",
+                     **kwargs)

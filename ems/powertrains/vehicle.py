@@ -8,6 +8,9 @@ Architectures (``kind``):
   DC bus, motor traction.
 * ``"fuel_cell"``: fuel-cell system (through a DC/DC converter) and battery
   on the DC bus, motor traction.
+* ``"parallel"``: P2 parallel hybrid, engine -> clutch -> motor on the
+  gearbox input shaft -> gearbox -> wheels (its plant:
+  :mod:`ems.powertrains.parallel`).
 """
 
 from __future__ import annotations
@@ -27,7 +30,7 @@ from ems.components.transmission import Transmission
 from ems.errors import EmsInputError
 from ems.powertrains.serialise import dumps_toml, vehicle_to_dict
 
-KINDS = ("bev", "conventional", "series", "fuel_cell")
+KINDS = ("bev", "conventional", "series", "fuel_cell", "parallel")
 
 
 @dataclass(frozen=True)
@@ -58,7 +61,7 @@ class Vehicle:
     ----------
     name : str
     kind : str
-        One of ``bev``, ``conventional``, ``series``, ``fuel_cell``.
+        One of ``bev``, ``conventional``, ``series``, ``fuel_cell``, ``parallel``.
     body : VehicleBody
     transmission : Transmission
         Wheels to motor (or to engine for ``conventional``).
@@ -68,7 +71,7 @@ class Vehicle:
     genset : Genset, optional
         Series hybrids.
     engine : EngineMap, optional
-        Conventional vehicles.
+        Conventional and parallel vehicles.
     fuel_cell : FuelCellSystem, optional
     dcdc : DcDcConverter, optional
         Fuel-cell hybrids.
@@ -106,7 +109,8 @@ class Vehicle:
                                 parameter="vehicle.kind")
         needs = {"bev": ("motor", "battery"), "conventional": ("engine",),
                  "series": ("motor", "battery", "genset"),
-                 "fuel_cell": ("motor", "battery", "fuel_cell")}[self.kind]
+                 "fuel_cell": ("motor", "battery", "fuel_cell"),
+                 "parallel": ("engine", "motor", "battery")}[self.kind]
         for part in needs:
             if getattr(self, part) is None:
                 raise EmsInputError(f"a {self.kind} vehicle needs a [{part}] section",
@@ -140,8 +144,9 @@ class Vehicle:
     @property
     def fuel(self) -> str:
         """``"gasoline"``, ``"hydrogen"`` or ``"electricity"``."""
+        # "gasoline" stands for any liquid fuel (litres; density and LHV from the engine).
         return {"series": "gasoline", "conventional": "gasoline", "fuel_cell": "hydrogen",
-                "bev": "electricity"}[self.kind]
+                "bev": "electricity", "parallel": "gasoline"}[self.kind]
 
     @property
     def has_apu(self) -> bool:
