@@ -7,7 +7,7 @@ The same split as the series plant (:mod:`ems.powertrains.plant`):
   gear the gearbox input speed, acceleration and torque and the gearbox loss
   (:func:`ems.components.transmission.input_side`);
 * the state/control part, :func:`parallel_step`, one compiled point function:
-  the control ``u = (gear, engine torque [N m], engine on)`` gives the motor
+  the control ``u = (gear, engine torque [N m], mode)`` gives the motor
   torque from the torque balance of the input shaft, the engine's fuel power
   from its map (:func:`ems.components.engine.engine_fuel_power_w`), the
   motor's electrical power from its map
@@ -20,8 +20,10 @@ Torque balance of the input shaft (clutch closed when the engine is on):
 
 with T_in the gearbox input torque (QSS manual gearbox, traction or braking).
 With the engine off the clutch is open and the engine stands (electric
-drive). Braking (T_in + J dw_in < 0): the motor recovers what the
-regenerative-braking rules allow (:class:`ems.powertrains.vehicle.RegenerativeBraking`:
+drive). Modes (``u[2]``, :data:`MODE_OFF`, :data:`MODE_ON`, :data:`MODE_NO_REGEN`):
+engine off, engine on, engine off without regeneration (braking on the
+friction brakes alone: what a full battery needs). Braking (T_in + J dw_in < 0):
+the motor recovers what the regenerative-braking rules allow (:class:`ems.powertrains.vehicle.RegenerativeBraking`:
 share, minimum speed, power cap, and its own torque limit), the friction
 brakes take the rest. A closed clutch needs the input shaft between the
 engine's idle and top speeds (no slipping clutch is modelled, so the car
@@ -68,9 +70,12 @@ DRIVE_OUT = ("fuel_power_w", "engine_speed_rad_s", "engine_torque_nm", "motor_to
  O_ROTOR, O_SHAFT_TORQUE) = range(8)
 N_DRIVE_OUT = len(DRIVE_OUT)
 
-#: Control slots: gear (1-based), engine torque [N m], engine on (0/1).
-U_GEAR, U_ENGINE_TORQUE, U_ENGINE_ON = range(3)
+#: Control slots: gear (1-based), engine torque [N m], mode.
+U_GEAR, U_ENGINE_TORQUE, U_MODE = range(3)
 N_CONTROL = 3
+#: Modes: engine off (clutch open), engine on (clutch closed), engine off and no
+#: regeneration (a braking step's friction brakes take all).
+MODE_OFF, MODE_ON, MODE_NO_REGEN = 0, 1, 2
 
 #: State: SOC [-], RC voltage [V], battery temperature [K], engine on (0/1).
 SOC, V_RC, TEMP, ENGINE_ON = range(4)
@@ -170,7 +175,7 @@ def parallel_demand(vehicle, cycle: DriveCycle) -> ParallelDemand:
 
 # ------------------------------------------------------------ point kernels
 @njit(cache=True, error_model="numpy")
-def drive_point(w, dw, t_in, v, t_engine, on, ds, es, ew, et, efuel, elw, elt, mw, mt, mtab,
+def drive_point(w, dw, t_in, v, t_engine, mode, ds, es, ew, et, efuel, elw, elt, mw, mt, mtab,
                 mlw, mlt, out):
     """Engine, clutch and motor at one step and control; fills ``out`` (``O_*``), returns a code.
 
@@ -183,8 +188,8 @@ def drive_point(w, dw, t_in, v, t_engine, on, ds, es, ew, et, efuel, elw, elt, m
         Mean vehicle speed [m/s] (regenerative-braking threshold).
     t_engine : float
         Commanded engine torque [N m] (ignored with the engine off).
-    on : bool
-        Engine on, clutch closed.
+    mode : int
+        ``MODE_OFF``, ``MODE_ON`` (clutch closed) or ``MODE_NO_REGEN``.
     ds : ndarray
         Drive scalars (``D_*``).
     es, ew, et, efuel, elw, elt : ndarray
@@ -193,6 +198,7 @@ def drive_point(w, dw, t_in, v, t_engine, on, ds, es, ew, et, efuel, elw, elt, m
         Motor grids, table and torque-limit curve.
     """
     code = 0
+    on = mode == MODE_ON
     inertia = ds[D_J_MOTOR] + (ds[D_J_ENGINE] if on else 0.0)
     t_req = t_in + inertia * dw
     te = t_engine if on else 0.0
@@ -209,7 +215,7 @@ def drive_point(w, dw, t_in, v, t_engine, on, ds, es, ew, et, efuel, elw, elt, m
         cap = t_req * ds[D_REGEN_FRACTION]
         if ds[D_REGEN_MAX_POWER] < np.inf and w > 0.0:
             cap = max(cap, -ds[D_REGEN_MAX_POWER] / w)
-        if v < ds[D_REGEN_MIN_SPEED]:
+        if v < ds[D_REGEN_MIN_SPEED] or mode == MODE_NO_REGEN:
             cap = 0.0
         tm = max(cap - te, -limit)
     p_el, ok = machine_point_w(w, tm, mw, mt, mtab, ds[D_MOTOR_FACTOR] > 0.5, mlw, mlt,
@@ -234,7 +240,7 @@ def parallel_step(x, u, k, dt_s, speed, shaft_w, shaft_dw, shaft_t, aux, ds, es,
                   elw, elt, mw, mt, mtab, mlw, mlt, b0, b1, b2, b3, b4, sig, x_next, work):
     """Advance the P2 plant by step ``k`` under control ``u``; fill ``sig``, ``x_next``; return a code.
 
-    ``u`` = (gear, engine torque [N m], engine on); the arrays after ``k``
+    ``u`` = (gear, engine torque [N m], mode); the arrays after ``k``
     are :attr:`ParallelPlant.arrays`; ``work`` is scratch of length
     ``max(N_DRIVE_OUT, N_BATTERY_OUT)`` x 2 (rows: drive, battery).
     """
@@ -244,11 +250,12 @@ def parallel_step(x, u, k, dt_s, speed, shaft_w, shaft_dw, shaft_t, aux, ds, es,
     if gear < 1 or gear > n_gears:
         code = GEAR_RANGE
         gear = 1
-    on = u[U_ENGINE_ON] > 0.5
+    mode = int(u[U_MODE])
+    on = mode == MODE_ON
     drv = work[0]
     g = gear - 1
     dcode = drive_point(shaft_w[g, k], shaft_dw[g, k], shaft_t[g, k], speed[k],
-                        u[U_ENGINE_TORQUE], on, ds, es, ew, et, efuel, elw, elt, mw, mt, mtab,
+                        u[U_ENGINE_TORQUE], mode, ds, es, ew, et, efuel, elw, elt, mw, mt, mtab,
                         mlw, mlt, drv)
     if code == 0:
         code = dcode
@@ -280,6 +287,73 @@ def parallel_step(x, u, k, dt_s, speed, shaft_w, shaft_dw, shaft_t, aux, ds, es,
     return code
 
 
+# ------------------------------------------------------------ candidate controls
+@njit(cache=True, error_model="numpy", inline="always")
+def level_control(j, n_levels, w, t_req, elw, elt):
+    """Engine torque [N m] and mode of candidate level ``j`` of ``n_levels`` (>= 3).
+
+    The candidate set the ECMS and the DP search over, per gear: level 0 is
+    the engine off (electric drive or regeneration), level 1 the engine alone
+    (T_e = T_req, the motor idle; at a braking step the friction brakes alone,
+    ``MODE_NO_REGEN``), levels 2 .. n_levels - 1 the engine at (j - 1) / (n_levels - 2) of its
+    full-load torque at the gearbox input speed ``w`` (the motor makes up the
+    difference: assist below T_req, load-point shifting above it).
+    """
+    if j == 0:
+        return 0.0, MODE_OFF
+    if j == 1:
+        if t_req <= 0.0:
+            return 0.0, MODE_NO_REGEN
+        return t_req, MODE_ON
+    return (j - 1) / (n_levels - 2) * interp1_clamped(w, elw, elt), MODE_ON
+
+
+@njit(cache=True, error_model="numpy")
+def candidate_table(n_levels, dt_s, speed, shaft_w, shaft_dw, shaft_t, aux, ds, es, ew, et, efuel,
+                    elw, elt, mw, mt, mtab, mlw, mlt, fuel_w, battery_w, torque, modes, code):
+    """Every (step, gear, level) candidate through :func:`drive_point`: its state-free part.
+
+    Fills arrays of shape (n, n_gears, n_levels): fuel power [W], battery
+    terminal power (motor plus auxiliaries) [W], engine torque [N m] and the
+    drive's code (0 feasible; the battery's limits depend on the state and are
+    checked by whoever uses the table). Computed once per plant: the ECMS
+    and the DP read it instead of evaluating the maps at every step.
+    """
+    n = dt_s.size
+    n_gears = shaft_w.shape[0]
+    out = np.empty(N_DRIVE_OUT)
+    for k in range(n):
+        for g in range(n_gears):
+            w = shaft_w[g, k]
+            t_on = shaft_t[g, k] + (ds[D_J_MOTOR] + ds[D_J_ENGINE]) * shaft_dw[g, k]
+            for j in range(n_levels):
+                te, mode = level_control(j, n_levels, w, t_on, elw, elt)
+                c = drive_point(w, shaft_dw[g, k], shaft_t[g, k], speed[k], te, mode, ds, es, ew,
+                                et, efuel, elw, elt, mw, mt, mtab, mlw, mlt, out)
+                fuel_w[k, g, j] = out[O_FUEL_W]
+                battery_w[k, g, j] = out[O_MOTOR_POWER] + aux[k]
+                torque[k, g, j] = te
+                modes[k, g, j] = mode
+                code[k, g, j] = c
+
+
+@dataclass(frozen=True, eq=False)
+class CandidateTable:
+    """The state-free part of every candidate control (:func:`candidate_table`).
+
+    Arrays (n, n_gears, n_levels): ``fuel_power_w``, ``battery_power_w``,
+    ``engine_torque_nm``, ``mode`` and ``code``; level 0 is the engine off
+    (:func:`level_control`).
+    """
+
+    n_levels: int
+    fuel_power_w: np.ndarray
+    battery_power_w: np.ndarray
+    engine_torque_nm: np.ndarray
+    mode: np.ndarray
+    code: np.ndarray
+
+
 # ------------------------------------------------------------ the plant
 @dataclass(frozen=True, eq=False)
 class ParallelPlant:
@@ -290,16 +364,24 @@ class ParallelPlant:
     vehicle : Vehicle
     cycle : DriveCycle
     demand : ParallelDemand
-    arrays : tuple
+    drive_arrays : tuple
         ``(dt_s, speed_mps, shaft_w, shaft_dw, shaft_t, aux, drive scalars,
-        engine packed (6), motor grids/table/limits (5), battery packed (5))``,
-        the arguments of :func:`parallel_step` after ``k``.
+        engine packed (6), motor grids/table/limits (5))``: the arguments of
+        :func:`candidate_table` after ``n_levels``.
+    battery_arrays : tuple
+        :meth:`ems.components.battery.BatteryParams.packed`.
     """
 
     vehicle: object
     cycle: DriveCycle
     demand: ParallelDemand
-    arrays: tuple
+    drive_arrays: tuple
+    battery_arrays: tuple
+
+    @property
+    def arrays(self) -> tuple:
+        """The arguments of :func:`parallel_step` after ``k``: drive, then battery arrays."""
+        return self.drive_arrays + self.battery_arrays
 
     @property
     def n_gears(self) -> int:
@@ -312,6 +394,22 @@ class ParallelPlant:
         x[SOC] = self.vehicle.initial_soc if soc is None else soc
         x[TEMP] = self.vehicle.battery.ambient_temp_k
         return x
+
+    def candidates(self, n_levels: int = 21) -> CandidateTable:
+        """The :class:`CandidateTable` of ``n_levels`` per gear (computed once, kept)."""
+        n_levels = int(n_levels)
+        if n_levels < 3:
+            raise EmsInputError(f"need at least 3 engine-torque levels, got {n_levels}",
+                                parameter="levels")
+        cache = self.__dict__.setdefault("_candidates", {})
+        if n_levels not in cache:
+            shape = (self.demand.n_steps, self.n_gears, n_levels)
+            fuel, batt, torque = np.empty(shape), np.empty(shape), np.empty(shape)
+            code = np.empty(shape, dtype=np.int64)
+            mode = np.empty(shape, dtype=np.int64)
+            candidate_table(n_levels, *self.drive_arrays, fuel, batt, torque, mode, code)
+            cache[n_levels] = CandidateTable(n_levels, fuel, batt, torque, mode, code)
+        return cache[n_levels]
 
     def engine_max_torque_nm(self, speed_rad_s):
         """Full-load torque of the engine at a speed [N m] (held beyond the curve's ends)."""
@@ -358,12 +456,11 @@ def build_parallel_plant(vehicle, cycle: DriveCycle) -> ParallelPlant:
     motor = (np.asarray(m.speed_grid_rad_s, float), np.asarray(m.torque_grid_nm, float),
              np.ascontiguousarray(m.table, dtype=float), np.asarray(m.limit_speed_rad_s, float),
              np.asarray(m.limit_torque_nm, float))
-    arrays = (d.dt_s, d.speed_mps, d.shaft_speed_rad_s, d.shaft_accel_rad_s2, d.shaft_torque_nm,
-              d.auxiliary_power_w, drive_scalars(vehicle), *vehicle.engine.packed(), *motor,
-              *vehicle.battery.packed())
-    return ParallelPlant(vehicle, cycle, d, arrays)
+    drive = (d.dt_s, d.speed_mps, d.shaft_speed_rad_s, d.shaft_accel_rad_s2, d.shaft_torque_nm,
+             d.auxiliary_power_w, drive_scalars(vehicle), *vehicle.engine.packed(), *motor)
+    return ParallelPlant(vehicle, cycle, d, drive, tuple(vehicle.battery.packed()))
 
 
-__all__ = ["CODE_TEXT", "DRIVE_OUT", "DRIVE_SCALARS", "N_SIGNALS", "N_STATE", "ParallelDemand",
-           "ParallelPlant", "SIGNALS", "build_parallel_plant", "drive_point", "parallel_demand",
-           "parallel_step"]
+__all__ = ["CODE_TEXT", "CandidateTable", "candidate_table", "DRIVE_OUT", "DRIVE_SCALARS", "N_SIGNALS", "N_STATE", "ParallelDemand",
+           "ParallelPlant", "SIGNALS", "build_parallel_plant", "drive_point", "level_control",
+           "parallel_demand", "parallel_step"]

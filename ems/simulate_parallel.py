@@ -1,0 +1,234 @@
+"""The simulation loop of the parallel (P2) hybrid, its KPIs and the ECMS tuning.
+
+``simulate_parallel(vehicle, cycle, "p2_ecms", equivalence_factor=2.6)``
+builds the P2 plant (:func:`ems.powertrains.parallel.build_parallel_plant`,
+cycle-only part once), runs the supervisor in one compiled loop
+(:func:`run_parallel_steps`: the decision of the supervisor's
+``compiled_code``, then :func:`~ems.powertrains.parallel.parallel_step`) and
+returns an :class:`ems.simulate.Result` with the P2 signals and KPIs.
+
+Supervisors (``PARALLEL_STRATEGIES``): ``p2_rules``
+(:mod:`ems.strategies.parallel_rules`), ``p2_ecms`` and ``p2_aecms``
+(:mod:`ems.strategies.parallel_ecms`), and the imposed plan of the DP's
+forward pass (code 3, :class:`ImposedParallel`).
+"""
+
+from __future__ import annotations
+
+from types import MappingProxyType
+
+import numpy as np
+from numba import njit
+
+from ems.cycles import DriveCycle, load as load_cycle
+from ems.errors import EmsInputError
+from ems.kpis import charge_energy_j, fuel_kpis
+from ems.layout import N_BATTERY_OUT
+from ems.powertrains.parallel import (CODE_TEXT, N_DRIVE_OUT, N_SIGNALS, N_STATE, S_ENGINE_ON,
+                                      S_FUEL, S_GEAR, S_PWHEEL, S_TLOSS, SIGNALS, SOC,
+                                      ParallelPlant, build_parallel_plant, parallel_step)
+from ems.simulate import Result, resolve_vehicle
+from ems.strategies.parallel_ecms import ParallelAECMS, ParallelECMS, p2_ecms_decide
+from ems.strategies.parallel_rules import ParallelRules, p2_rules_decide
+
+RULES, ECMS, IMPOSED = 1, 2, 3
+
+#: The P2 supervisors by name.
+PARALLEL_STRATEGIES = {cls.name: cls for cls in (ParallelRules, ParallelECMS, ParallelAECMS)}
+
+
+class ImposedParallel:
+    """Replay a plan of controls (n, 3): gear, engine torque [N m], mode (code 3)."""
+
+    name = "imposed"
+    compiled_code = IMPOSED
+    applies_to = ("parallel",)
+
+    def __init__(self, controls, name="imposed"):
+        self.controls = np.ascontiguousarray(controls, dtype=float)
+        if self.controls.ndim != 2 or self.controls.shape[1] != 3:
+            raise EmsInputError("an imposed P2 plan is (n, 3): gear, engine torque, mode",
+                                parameter="controls")
+        self.name = name
+        self.params = np.zeros(1)
+        self.memory = np.zeros(1)
+
+    def reset(self, plant, initial_soc):
+        """Check the plan's length against the cycle."""
+        if self.controls.shape[0] != plant.demand.n_steps:
+            raise EmsInputError(f"the plan has {self.controls.shape[0]} steps, the cycle "
+                                f"{plant.demand.n_steps}", parameter="controls")
+
+
+@njit(cache=True, error_model="numpy")
+def run_parallel_steps(code, params, memory, controls, fuel_w, battery_w, torque, modes,
+                       drive_code, time_s, x0, dt_s, speed, shaft_w, shaft_dw, shaft_t, aux, ds, es, ew, et,
+                       efuel, elw, elt, mw, mt, mtab, mlw, mlt, b0, b1, b2, b3, b4, sig_out,
+                       states, codes):
+    """The compiled loop: decide (by ``code``), step the plant, log; every step of the cycle."""
+    n = dt_s.size
+    x = x0.copy()
+    states[0] = x
+    u = np.zeros(3)
+    xn = np.empty(x.size)
+    work = np.empty((2, max(N_DRIVE_OUT, N_BATTERY_OUT)))
+    dwork = np.empty((2, max(N_DRIVE_OUT, N_BATTERY_OUT)))
+    for k in range(n):
+        if code == RULES:
+            p2_rules_decide(k, x, speed, shaft_w, shaft_dw, shaft_t, ds, es, ew, et, efuel, elw,
+                            elt, mw, mt, mtab, mlw, mlt, params, u, dwork)
+        elif code == ECMS:
+            p2_ecms_decide(k, time_s[k], x, dt_s, fuel_w, battery_w, torque, modes, drive_code,
+                           b0, b1, b2, b3, b4, params, memory, u, dwork[1])
+        else:
+            u[0] = controls[k, 0]
+            u[1] = controls[k, 1]
+            u[2] = controls[k, 2]
+        codes[k] = parallel_step(x, u, k, dt_s, speed, shaft_w, shaft_dw, shaft_t, aux, ds, es,
+                                 ew, et, efuel, elw, elt, mw, mt, mtab, mlw, mlt, b0, b1, b2, b3,
+                                 b4, sig_out[k], xn, work)
+        x[:] = xn
+        states[k + 1] = x
+
+
+def run_parallel(plant: ParallelPlant, supervisor, initial_soc: float) -> Result:
+    """Run a P2 ``supervisor`` on a built plant; the :class:`~ems.simulate.Result` of the run."""
+    d = plant.demand
+    n = d.n_steps
+    supervisor.reset(plant, initial_soc)
+    code = int(supervisor.compiled_code)
+    controls = supervisor.controls if code == IMPOSED else np.zeros((1, 3))
+    sig = np.zeros((n, N_SIGNALS))
+    states = np.empty((n + 1, N_STATE))
+    codes = np.zeros(n, dtype=np.int64)
+    x0 = plant.initial_state(initial_soc)
+    if code not in (RULES, ECMS, IMPOSED):
+        raise EmsInputError(f"supervisor '{supervisor.name}' has no P2 decision (compiled_code "
+                            f"{code})", parameter="strategy")
+    if code == ECMS:
+        t = plant.candidates(supervisor.levels)
+        tables = (t.fuel_power_w, t.battery_power_w, t.engine_torque_nm, t.mode, t.code)
+    else:
+        z = np.zeros((1, 1, 1))
+        zi = np.zeros((1, 1, 1), dtype=np.int64)
+        tables = (z, z, z, zi, zi)
+    run_parallel_steps(code, supervisor.params, supervisor.memory, controls, *tables, d.time_s,
+                       x0, *plant.arrays, sig, states, codes)
+    gear = sig[:, S_GEAR].astype(np.int64) - 1
+    sig[:, S_TLOSS] = d.transmission_loss_w[gear, np.arange(n)]
+    sig[:, S_PWHEEL] = d.wheel_power_w
+    return parallel_result(plant, supervisor.name, sig, states, codes)
+
+
+def parallel_kpis(plant: ParallelPlant, signals, states, codes) -> dict:
+    """Fuel, SOC, engine use and feasibility of a P2 run (units in the keys)."""
+    d = plant.demand
+    v = plant.vehicle
+    fuel_kg = float(np.sum(signals["fuel_rate_kg_s"] * d.dt_s))
+    km = d.distance_m / 1000.0
+    on = signals["engine_on"] > 0.5
+    bad = np.flatnonzero(codes != 0)
+    first = None
+    if bad.size:
+        k = int(bad[0])
+        first = (f"step {k + 1} (t = {d.time_s[k]:g} s): {CODE_TEXT.get(int(codes[k]), '?')}; "
+                 f"{bad.size} infeasible steps")
+    out = {"distance_km": km, "initial_soc": float(states[0, SOC]),
+           "final_soc": float(states[-1, SOC]), "feasible": not bad.size,
+           "infeasible_steps": int(bad.size), "first_infeasible": first,
+           "engine_on_fraction": float(np.mean(on)) if on.size else 0.0,
+           "engine_starts": int(np.sum(on[1:] & ~on[:-1]) + (1 if on.size and on[0] else 0)),
+           "battery_charge_change_j": -charge_energy_j(v.battery, states[0, SOC],
+                                                       states[-1, SOC])}
+    out.update(fuel_kpis(v, fuel_kg, km))
+    return out
+
+
+def parallel_result(plant: ParallelPlant, strategy_name: str, sig, states, codes) -> Result:
+    """The :class:`~ems.simulate.Result` of a P2 run from its arrays."""
+    signals = {name: sig[:, i].copy() for i, name in enumerate(SIGNALS)}
+    signals["speed_mps"] = plant.demand.speed_mps.copy()
+    for a in signals.values():
+        a.setflags(write=False)
+    kpis = parallel_kpis(plant, signals, states, codes)
+    return Result(plant.vehicle.name, plant.cycle.name, strategy_name,
+                  plant.cycle.time_s.copy(), states[:, SOC].copy(), states,
+                  MappingProxyType(signals), codes, MappingProxyType(kpis))
+
+
+def get_parallel_strategy(strategy, **params):
+    """A P2 supervisor from its name (with parameters) or an object with ``compiled_code``."""
+    if not isinstance(strategy, str):
+        return strategy
+    if strategy not in PARALLEL_STRATEGIES:
+        raise EmsInputError(f"unknown P2 strategy '{strategy}'; available: "
+                            f"{', '.join(sorted(PARALLEL_STRATEGIES))}", parameter="strategy")
+    try:
+        return PARALLEL_STRATEGIES[strategy](**params)
+    except TypeError as exc:
+        raise EmsInputError(f"strategy '{strategy}': {exc}", parameter="strategy") from None
+
+
+def simulate_parallel(vehicle, cycle, strategy="p2_rules", *, initial_soc=None,
+                      plant: ParallelPlant | None = None, **params) -> Result:
+    """Simulate a P2 vehicle on a cycle under a P2 supervisor (module docstring)."""
+    if plant is None:
+        vehicle = resolve_vehicle(vehicle)
+        cycle = cycle if isinstance(cycle, DriveCycle) else load_cycle(cycle)
+        plant = build_parallel_plant(vehicle, cycle)
+    soc0 = plant.vehicle.initial_soc if initial_soc is None else float(initial_soc)
+    if not 0 <= soc0 <= 1:
+        raise EmsInputError(f"initial SOC must be in [0, 1], got {soc0}", parameter="initial_soc")
+    return run_parallel(plant, get_parallel_strategy(strategy, **params), soc0)
+
+
+def tune_parallel_ecms(plant: ParallelPlant, initial_soc=None, *, low=1.0, high=6.0,
+                       tolerance=2e-4, max_iterations=40, **params) -> dict:
+    """The constant equivalence factor that ends the cycle at its initial SOC (bisection).
+
+    As :func:`ems.tuning.tune_equivalence_factor` for the series ECMS (the
+    final SOC rises with s); without the SOC penalty unless ``penalty_gain``
+    is given. Returns ``equivalence_factor``, ``final_soc``, ``iterations``,
+    ``result``.
+    """
+    params.setdefault("penalty_gain", 0.0)
+    soc0 = plant.vehicle.initial_soc if initial_soc is None else float(initial_soc)
+
+    def final(s):
+        r = simulate_parallel(None, None, "p2_ecms", initial_soc=soc0, plant=plant,
+                              equivalence_factor=s, **params)
+        return r.kpis["final_soc"] if r.kpis["feasible"] else np.nan, r
+
+    lo_soc, _ = final(low)
+    hi_soc, r = final(high)
+    # A large s charges the battery to its top, where braking has nowhere to go:
+    # move the upper end down until the run is feasible.
+    while not np.isfinite(hi_soc) and high - low > 1e-3:
+        high = 0.5 * (low + high)
+        hi_soc, r = final(high)
+    if not lo_soc <= soc0 <= hi_soc:
+        raise EmsInputError(f"no equivalence factor in [{low}, {high}] makes the cycle charge "
+                            f"sustaining (final SOC {lo_soc:.4f} .. {hi_soc:.4f}, target "
+                            f"{soc0:.4f})", parameter="equivalence_factor")
+    best = (abs(hi_soc - soc0), high, hi_soc, r)
+    it = 0
+    for it in range(max_iterations):
+        mid = 0.5 * (low + high)
+        soc, r = final(mid)
+        if not np.isfinite(soc):
+            raise EmsInputError(f"ECMS at s = {mid:g} is infeasible: {r.kpis['first_infeasible']}",
+                                parameter="equivalence_factor")
+        if abs(soc - soc0) < best[0]:
+            best = (abs(soc - soc0), mid, soc, r)
+        if abs(soc - soc0) <= tolerance or high - low < 1e-7:
+            break
+        if soc < soc0:
+            low = mid
+        else:
+            high = mid
+    return {"equivalence_factor": best[1], "final_soc": best[2], "iterations": it + 1,
+            "result": best[3]}
+
+
+__all__ = ["ImposedParallel", "PARALLEL_STRATEGIES", "parallel_kpis", "parallel_result",
+           "run_parallel", "run_parallel_steps", "simulate_parallel", "tune_parallel_ecms"]

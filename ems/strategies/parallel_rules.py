@@ -1,0 +1,131 @@
+"""Rule-based supervisor of the parallel (P2) hybrid.
+
+* **Shift schedule**: the highest gear that turns the gearbox input at least
+  ``shift_speed_rad_s`` (first gear below it), the same with the engine on or off.
+* **Electric launch**: the engine stays off (clutch open) below
+  ``electric_speed_mps`` and ``electric_power_w`` of gearbox input power, while
+  the SOC is above ``soc_low``; it also stays off while braking or standing.
+* **Engine on** above either threshold (when the input shaft turns at least
+  at idle speed), at the demanded torque plus a **load-point shift** by SOC:
+  T_e = T_req + T_lps clip((SOC_ref - SOC) / width, -1, 1), so the motor
+  charges below the reference and assists above it.
+* A command the motor or engine cannot follow falls back to the engine alone,
+  then to electric drive (the plant step flags what still fails).
+
+The decision is one numba function, run by the compiled loop of
+:mod:`ems.simulate_parallel`; the logic follows the QSS-Toolbox Seminar
+controller (``Functions/controller.m``: regeneration, load-point shifting
+above a torque threshold, engine only otherwise), with the engine stop of
+``supervision_engine_stop.m`` (clutch open in electric drive).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from ems.powertrains.parallel import (D_J_ENGINE, D_J_MOTOR, MODE_ON, SOC, U_ENGINE_TORQUE,
+                                      U_GEAR, U_MODE, drive_point)
+from ems.components.interpolation import interp1_clamped
+from ems.layout import ENGINE_IDLE_SPEED
+
+(P_V_ELECTRIC, P_P_ELECTRIC, P_SOC_REF, P_SOC_LOW, P_LPS_TORQUE, P_LPS_WIDTH,
+ P_SHIFT_SPEED) = range(7)
+N_PARAMS = 7
+
+
+@njit(cache=True, error_model="numpy")
+def p2_rules_decide(k, x, speed, shaft_w, shaft_dw, shaft_t, ds, es, ew, et, efuel, elw, elt,
+                    mw, mt, mtab, mlw, mlt, params, u, work):
+    """Fill ``u`` (gear, engine torque, on) by the rules of the module docstring."""
+    n_gears = shaft_w.shape[0]
+    g = 0
+    for i in range(n_gears):
+        if shaft_w[i, k] >= params[P_SHIFT_SPEED]:
+            g = i
+    w = shaft_w[g, k]
+    dw = shaft_dw[g, k]
+    t_in = shaft_t[g, k]
+    t_on = t_in + (ds[D_J_MOTOR] + ds[D_J_ENGINE]) * dw
+    u[U_GEAR] = g + 1
+    u[U_ENGINE_TORQUE] = 0.0
+    u[U_MODE] = 0.0
+    drv = work[0]
+    electric = (speed[k] < params[P_V_ELECTRIC] and t_in * w < params[P_P_ELECTRIC]
+                and x[SOC] > params[P_SOC_LOW])
+    if t_on <= 0.0 or electric or w < es[ENGINE_IDLE_SPEED]:
+        return
+    err = (params[P_SOC_REF] - x[SOC]) / params[P_LPS_WIDTH]
+    shift = params[P_LPS_TORQUE] * min(max(err, -1.0), 1.0)
+    t_max = interp1_clamped(w, elw, elt)
+    te = min(max(t_on + shift, 0.0), t_max)
+    # The motor's limit bounds the shift (charge or assist).
+    limit = interp1_clamped(w, mlw, mlt)
+    te = min(max(te, t_on - limit), t_on + limit)
+    for attempt in range(2):
+        if drive_point(w, dw, t_in, speed[k], te, MODE_ON, ds, es, ew, et, efuel, elw, elt, mw, mt,
+                       mtab, mlw, mlt, drv) == 0:
+            u[U_ENGINE_TORQUE] = te
+            u[U_MODE] = MODE_ON
+            return
+        te = min(t_on, t_max)
+    # Neither: electric drive (the plant flags it if the motor cannot either).
+
+
+class ParallelRules:
+    """Rule-based P2 supervisor (``p2_rules``; module docstring).
+
+    Parameters
+    ----------
+    electric_speed_mps : float
+        Electric drive below this speed [m/s].
+    electric_power_w : float
+        ... and below this gearbox input power [W].
+    soc_ref : float, optional
+        SOC of the load-point shift's zero [-]; default the initial SOC.
+    soc_low : float, optional
+        No electric drive below this SOC [-]; default soc_ref - 0.1.
+    lps_torque_nm : float
+        Largest load-point shift [N m].
+    lps_width : float
+        SOC error of the largest shift [-].
+    shift_speed_rad_s : float
+        Shift schedule: least gearbox input speed of the gear chosen [rad/s].
+    """
+
+    name = "p2_rules"
+    compiled_code = 1
+    applies_to = ("parallel",)
+
+    def __init__(self, electric_speed_mps=6.0, electric_power_w=4000.0, soc_ref=None,
+                 soc_low=None, lps_torque_nm=30.0, lps_width=0.1, shift_speed_rad_s=130.0):
+        from ems.errors import EmsInputError
+        for name, value in (("electric_speed_mps", electric_speed_mps),
+                            ("electric_power_w", electric_power_w),
+                            ("lps_torque_nm", lps_torque_nm),
+                            ("shift_speed_rad_s", shift_speed_rad_s)):
+            if not value >= 0:
+                raise EmsInputError(f"{name} must be >= 0, got {value}", parameter=name)
+        if not lps_width > 0:
+            raise EmsInputError(f"lps_width must be > 0, got {lps_width}", parameter="lps_width")
+        self.electric_speed_mps = float(electric_speed_mps)
+        self.electric_power_w = float(electric_power_w)
+        self.soc_ref = soc_ref
+        self.soc_low = soc_low
+        self.lps_torque_nm = float(lps_torque_nm)
+        self.lps_width = float(lps_width)
+        self.shift_speed_rad_s = float(shift_speed_rad_s)
+        self.params = np.zeros(N_PARAMS)
+        self.memory = np.zeros(1)
+
+    def reset(self, plant, initial_soc):
+        """Set the parameters for a run."""
+        p = self.params
+        ref = initial_soc if self.soc_ref is None else float(self.soc_ref)
+        p[P_V_ELECTRIC] = self.electric_speed_mps
+        p[P_P_ELECTRIC] = self.electric_power_w
+        p[P_SOC_REF] = ref
+        p[P_SOC_LOW] = ref - 0.1 if self.soc_low is None else float(self.soc_low)
+        p[P_LPS_TORQUE] = self.lps_torque_nm
+        p[P_LPS_WIDTH] = self.lps_width
+        p[P_SHIFT_SPEED] = self.shift_speed_rad_s
