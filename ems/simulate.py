@@ -195,6 +195,10 @@ def simulate(vehicle, cycle, strategy=None, *, initial_soc=None, loop="auto",
     """
     vehicle = resolve_vehicle(vehicle)
     cycle = cycle if isinstance(cycle, DriveCycle) else load_cycle(cycle)
+    if vehicle.kind == "parallel":  # the P2 plant has its own loop and supervisors
+        from ems.simulate_parallel import simulate_parallel
+        return simulate_parallel(vehicle, cycle, strategy or "p2_rules",
+                                 initial_soc=initial_soc, **strategy_params)
     plant = build_plant(vehicle, cycle)
     soc0 = vehicle.initial_soc if initial_soc is None else float(initial_soc)
     if not 0 <= soc0 <= 1:

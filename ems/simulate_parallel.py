@@ -139,7 +139,12 @@ def parallel_kpis(plant: ParallelPlant, signals, states, codes) -> dict:
            "engine_on_fraction": float(np.mean(on)) if on.size else 0.0,
            "engine_starts": int(np.sum(on[1:] & ~on[:-1]) + (1 if on.size and on[0] else 0)),
            "battery_charge_change_j": -charge_energy_j(v.battery, states[0, SOC],
-                                                       states[-1, SOC])}
+                                                       states[-1, SOC]),
+           "fuel_energy_j": float(np.sum(signals["fuel_power_w"] * d.dt_s)),
+           "battery_energy_j": float(np.sum(signals["battery_power_w"] * d.dt_s)),
+           "motor_loss_j": float(np.sum((signals["motor_power_w"] - signals["motor_speed_rad_s"]
+                                         * signals["motor_torque_nm"]) * d.dt_s)),
+           "friction_brake_j": float(np.sum(signals["friction_brake_w"] * d.dt_s))}
     out.update(fuel_kpis(v, fuel_kg, km))
     return out
 

@@ -47,7 +47,6 @@ from ems.dp.kernels import cost_to_go, cost_to_go_cells, next_soc
 from ems.dp.problem import DPProblem
 from ems.dp.solver import FINAL_TOLERANCE, backward
 from ems.errors import EmsInputError
-from ems.layout import ENGINE_FUEL_LHV
 from ems.powertrains.parallel import MODE_OFF, MODE_ON, ParallelPlant, build_parallel_plant
 from ems.simulate import Result, resolve_vehicle
 
@@ -217,7 +216,7 @@ def build_parallel_problem(plant: ParallelPlant, *, nx: int = 1001, levels: int 
     torque = np.zeros((n, width))
     mode = np.zeros((n, width), dtype=np.int64)
     counts = np.empty(n, dtype=np.int64)
-    lhv = float(plant.vehicle.engine.packed()[0][ENGINE_FUEL_LHV])
+    lhv = float(plant.vehicle.engine.fuel_lhv_j_per_kg)
     _compact(table.battery_power_w, table.fuel_power_w, table.engine_torque_nm, table.mode,
              table.code, plant.demand.dt_s, lhv, width, bool(prune), power, fuel, bad, gear,
              torque, mode, counts)

@@ -85,10 +85,10 @@ SIGNALS = ("gear", "engine_on", "engine_speed_rad_s", "engine_torque_nm", "fuel_
            "fuel_rate_kg_s", "motor_torque_nm", "motor_power_w", "battery_power_w",
            "battery_current_a", "battery_voltage_v", "battery_ocv_v", "battery_loss_w",
            "friction_brake_w", "rotor_kinetic_w", "transmission_loss_w", "auxiliary_power_w",
-           "wheel_power_w")
+           "wheel_power_w", "motor_speed_rad_s")
 (S_GEAR, S_ENGINE_ON, S_ENGINE_SPEED, S_ENGINE_TORQUE, S_PFUEL, S_FUEL, S_MOTOR_TORQUE,
  S_PMOTOR, S_PBATT, S_IBATT, S_UBATT, S_OCV, S_BLOSS, S_FRICTION, S_ROTOR, S_TLOSS, S_AUX,
- S_PWHEEL) = range(len(SIGNALS))
+ S_PWHEEL, S_MOTOR_SPEED) = range(len(SIGNALS))
 N_SIGNALS = len(SIGNALS)
 
 ENGINE_TORQUE_LIMIT = 20
@@ -275,6 +275,7 @@ def parallel_step(x, u, k, dt_s, speed, shaft_w, shaft_dw, shaft_t, aux, ds, es,
     sig[S_PFUEL] = drv[O_FUEL_W]
     sig[S_FUEL] = drv[O_FUEL_W] / es[ENGINE_FUEL_LHV]
     sig[S_MOTOR_TORQUE] = drv[O_MOTOR_TORQUE]
+    sig[S_MOTOR_SPEED] = shaft_w[g, k]
     sig[S_PMOTOR] = drv[O_MOTOR_POWER]
     sig[S_PBATT] = p_batt
     sig[S_IBATT] = bout[BATTERY_OUT_CURRENT]
