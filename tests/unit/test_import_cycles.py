@@ -30,6 +30,8 @@ ALLOWED = {
     frozenset({"ems.diagnosis.candidates", "ems.diagnosis.fitting"}),
     # The reader runs the whole-column checks, which report in the reader's Issue type.
     frozenset({"ems.diagnosis.data_checks", "ems.diagnosis.measured"}),
+    # simulate() hands the parallel kind to its own loop, which returns simulate's Result.
+    frozenset({"ems.simulate", "ems.simulate_parallel"}),
 }
 
 
