@@ -36,6 +36,7 @@ DEFAULT_MATRIX = {
     "series_phev": ("NEDC", "WLTC3b", "FTP75", "HWFET"),
     "microcab_h2ev": ("8xUDC", "ARTEMIS_URBAN"),
     "han_agv": ("AGV",),
+    "parallel_p2": ("NEDC", "WLTC3b", "UDDS"),
 }
 #: Longest cycle [steps] on which the two-state DP is re-solved at each strategy's final SOC
 #: (all default cycles; the AGV's 2268 steps have 18 distinct demands, so its solve runs
@@ -113,6 +114,9 @@ def run_pair(vehicle_name, cycle_name, strategies, initial_soc=None, nx=None, nu
     nx = DEFAULT_NX if nx is None else nx
     nu = DEFAULT_NU if nu is None else nu
     vehicle = load_vehicle(vehicle_name)
+    if vehicle.kind == "parallel":  # its own plant, strategies and DP
+        from ems.bench_parallel import run_pair_parallel
+        return run_pair_parallel(vehicle, cycle_name, strategies, initial_soc, nx, nu)
     cycle = cycles.load(cycle_name)
     base = {"vehicle": vehicle.name, "cycle": cycle.name}
     plant = build_plant(vehicle, cycle)

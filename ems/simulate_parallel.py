@@ -4,7 +4,7 @@
 builds the P2 plant (:func:`ems.powertrains.parallel.build_parallel_plant`,
 cycle-only part once), runs the supervisor in one compiled loop
 (:func:`run_parallel_steps`: the decision of the supervisor's
-``compiled_code``, then :func:`~ems.powertrains.parallel.parallel_step`) and
+``p2_code``, then :func:`~ems.powertrains.parallel.parallel_step`) and
 returns an :class:`ems.simulate.Result` with the P2 signals and KPIs.
 
 Supervisors (``PARALLEL_STRATEGIES``): ``p2_rules``
@@ -41,7 +41,7 @@ class ImposedParallel:
     """Replay a plan of controls (n, 3): gear, engine torque [N m], mode (code 3)."""
 
     name = "imposed"
-    compiled_code = IMPOSED
+    p2_code = IMPOSED
     applies_to = ("parallel",)
 
     def __init__(self, controls, name="imposed"):
@@ -96,15 +96,16 @@ def run_parallel(plant: ParallelPlant, supervisor, initial_soc: float) -> Result
     d = plant.demand
     n = d.n_steps
     supervisor.reset(plant, initial_soc)
-    code = int(supervisor.compiled_code)
+    code = int(getattr(supervisor, "p2_code", 0))
     controls = supervisor.controls if code == IMPOSED else np.zeros((1, 3))
     sig = np.zeros((n, N_SIGNALS))
     states = np.empty((n + 1, N_STATE))
     codes = np.zeros(n, dtype=np.int64)
     x0 = plant.initial_state(initial_soc)
     if code not in (RULES, ECMS, IMPOSED):
-        raise EmsInputError(f"supervisor '{supervisor.name}' has no P2 decision (compiled_code "
-                            f"{code})", parameter="strategy")
+        raise EmsInputError(f"strategy '{supervisor.name}' does not drive a parallel hybrid (P2 "
+                            f"strategies: {', '.join(sorted(PARALLEL_STRATEGIES))})",
+                            parameter="strategy")
     if code == ECMS:
         t = plant.candidates(supervisor.levels)
         tables = (t.fuel_power_w, t.battery_power_w, t.engine_torque_nm, t.mode, t.code)
@@ -162,16 +163,16 @@ def parallel_result(plant: ParallelPlant, strategy_name: str, sig, states, codes
 
 
 def get_parallel_strategy(strategy, **params):
-    """A P2 supervisor from its name (with parameters) or an object with ``compiled_code``."""
+    """A P2 supervisor from its registered name (parameters checked) or an object with ``p2_code``."""
     if not isinstance(strategy, str):
         return strategy
-    if strategy not in PARALLEL_STRATEGIES:
-        raise EmsInputError(f"unknown P2 strategy '{strategy}'; available: "
-                            f"{', '.join(sorted(PARALLEL_STRATEGIES))}", parameter="strategy")
-    try:
-        return PARALLEL_STRATEGIES[strategy](**params)
-    except TypeError as exc:
-        raise EmsInputError(f"strategy '{strategy}': {exc}", parameter="strategy") from None
+    from ems.strategies import get_strategy
+    supervisor = get_strategy(strategy, **params)
+    if "parallel" not in getattr(supervisor, "applies_to", ()):
+        raise EmsInputError(f"strategy '{strategy}' does not drive a parallel hybrid (P2 "
+                            f"strategies: {', '.join(sorted(PARALLEL_STRATEGIES))})",
+                            parameter="strategy")
+    return supervisor
 
 
 def simulate_parallel(vehicle, cycle, strategy="p2_rules", *, initial_soc=None,

@@ -538,3 +538,22 @@ def engine_from_qss_torque_csv(fuel_map_path, limits_path, *, scaling_factor=1.0
     w, t, fuel, lw, lt = read_qss_map_pair(fuel_map_path, limits_path)
     return EngineMap(w, t, fuel * scaling_factor, lw, lt, name=f"QSS {Path(fuel_map_path).stem}",
                      **kwargs)
+
+
+@njit(cache=True, error_model="numpy")
+def delivering_fuel_power_w(speed, torque, s, w_grid, t_grid, fuel):
+    """Fuel power [W] of an engine delivering ``torque`` at ``speed``: never below its map.
+
+    :func:`engine_fuel_power_w` charges only the idle fuel for any torque up
+    to P_idle / w_idle at idle speed (the QSS block: right for an idling
+    engine, 8 kW for up to 76 N m on the QSS Seminar diesel); an engine that
+    drives (a P2 hybrid's, launching through a slipping clutch at idle speed)
+    burns at least what its map says, as :func:`genset_point` holds for the
+    genset. Below the cut-off torque the QSS logic stands (fuel cut-off).
+    """
+    base = engine_fuel_power_w(speed, torque, s, w_grid, t_grid, fuel)
+    if torque < s[ENGINE_CUTOFF_TORQUE] + 0.01:
+        return base
+    w_sat = max(speed, s[ENGINE_IDLE_SPEED])
+    return max(base, s[ENGINE_FUEL_LHV] * max(interp2(w_sat, torque, w_grid, t_grid, fuel), 0.0)
+               + s[ENGINE_AUXILIARY_POWER])

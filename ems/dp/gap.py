@@ -45,6 +45,11 @@ def solve_bound(vehicle, cycle, *, nx=None, nu=None, **options):
     vehicle that needs it is refused rather than ignored.
     """
     vehicle = resolve_vehicle(vehicle)
+    if vehicle.kind == "parallel":  # the P2 DP (nu: engine-torque levels per gear)
+        from ems.dp.parallel import solve_parallel
+        options.pop("max_memory_bytes", None)
+        return solve_parallel(vehicle, cycle, nx=DEFAULT_NX if nx is None else nx,
+                              levels=21 if nu is None else nu, **options)
     if needs_two_states(vehicle):
         for key in ("start_cost_kg", "stop_cost_kg"):
             if options.pop(key, None) is not None:

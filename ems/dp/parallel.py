@@ -315,11 +315,11 @@ def solve_parallel(vehicle, cycle=None, *, plant: ParallelPlant | None = None, n
         Final SOC: the initial one (within ``final_tolerance``), free, a value
         (within ``final_tolerance``) or a window.
     final_tolerance : float, optional
-        Half-width of the final window [-]; default the larger of
-        :data:`ems.dp.solver.FINAL_TOLERANCE` and one SOC grid spacing. Narrower
-        than a grid spacing, the window can fall between the landing points of
-        the last braking steps (whose few controls all regenerate the same), and
-        no grid state reaches it.
+        Half-width of the final window [-] (default
+        :data:`ems.dp.solver.FINAL_TOLERANCE`), widened to one SOC grid spacing
+        when narrower: narrower than a spacing, the window can fall between the
+        landing points of the last braking steps (whose few controls all
+        regenerate the same), and no grid state reaches it.
     implementation : {"numba", "numpy"}
         The compiled backward kernel or its NumPy reference (same recursion).
     start_cost_kg : float, optional
@@ -336,7 +336,7 @@ def solve_parallel(vehicle, cycle=None, *, plant: ParallelPlant | None = None, n
     pp = build_parallel_problem(plant, nx=nx, levels=levels)
     prob = pp.problem
     spacing = float(prob.soc_grid[1] - prob.soc_grid[0])
-    tol = max(FINAL_TOLERANCE, spacing) if final_tolerance is None else float(final_tolerance)
+    tol = max(FINAL_TOLERANCE if final_tolerance is None else float(final_tolerance), spacing)
     window = _window(final_soc, soc0, b, tol)
     n, nx_, nu = prob.shape
     t0 = time.perf_counter()

@@ -9,7 +9,7 @@ The same split as the series plant (:mod:`ems.powertrains.plant`):
 * the state/control part, :func:`parallel_step`, one compiled point function:
   the control ``u = (gear, engine torque [N m], mode)`` gives the motor
   torque from the torque balance of the input shaft, the engine's fuel power
-  from its map (:func:`ems.components.engine.engine_fuel_power_w`), the
+  from its map (:func:`ems.components.engine.delivering_fuel_power_w`), the
   motor's electrical power from its map
   (:func:`ems.components.electric_machine.machine_point_w`) and the battery
   step (:func:`ems.components.battery.battery_step`).
@@ -26,9 +26,12 @@ friction brakes alone: what a full battery needs). Braking (T_in + J dw_in < 0):
 the motor recovers what the regenerative-braking rules allow (:class:`ems.powertrains.vehicle.RegenerativeBraking`:
 share, minimum speed, power cap, and its own torque limit), the friction
 brakes take the rest. A closed clutch needs the input shaft between the
-engine's idle and top speeds (no slipping clutch is modelled, so the car
-launches electrically). The engine torque is >= 0 (no engine braking: at
-torque below the cut-off the engine is in fuel cut-off, as the QSS block).
+engine's idle and top speeds; below idle speed the clutch slips while
+the engine drives (launch): the engine turns at idle speed, passes its torque
+on, and the slip power T_e (w_idle - w_in) is lost in the clutch (as the
+conventional kind's torque converter, :mod:`ems.powertrains.demand`). The
+engine torque is >= 0 (no engine braking: at torque below the cut-off the
+engine is in fuel cut-off, as the QSS block).
 
 Every limit returns a code that names the component (:data:`CODE_TEXT`); the
 battery codes are the battery kernel's own (1-4).
@@ -44,15 +47,16 @@ from numba import njit
 from ems.components.auxiliaries import auxiliary_power_w
 from ems.components.battery import battery_step
 from ems.components.electric_machine import FACTOR, machine_point_w
-from ems.components.engine import engine_feasible, engine_fuel_power_w
+from ems.components.engine import delivering_fuel_power_w, engine_feasible
 from ems.components.interpolation import interp1_clamped
 from ems.components.road_load import interval_kinematics, wheel_quantities
 from ems.components.transmission import input_side
 from ems.cycles import DriveCycle
 from ems.errors import EmsInputError
 from ems.layout import (BATTERY_OUT_CURRENT, BATTERY_OUT_LOSS, BATTERY_OUT_OCV, BATTERY_OUT_SOC,
-                        BATTERY_OUT_TEMP, BATTERY_OUT_V_RC, BATTERY_OUT_VOLTAGE, ENGINE_FUEL_LHV,
-                        ENGINE_IDLE_SPEED, ENGINE_MAX_SPEED, N_BATTERY_OUT)
+                        BATTERY_OUT_TEMP, BATTERY_OUT_V_RC, BATTERY_OUT_VOLTAGE,
+                        ENGINE_CUTOFF_TORQUE, ENGINE_FUEL_LHV, ENGINE_IDLE_SPEED,
+                        ENGINE_MAX_SPEED, N_BATTERY_OUT)
 
 # ------------------------------------------------------------------ slots
 #: Scalars of the drive (``ParallelPlant.drive_scalars``).
@@ -65,9 +69,10 @@ N_DRIVE_SCALARS = len(DRIVE_SCALARS)
 
 #: Outputs of :func:`drive_point` (its ``out`` row).
 DRIVE_OUT = ("fuel_power_w", "engine_speed_rad_s", "engine_torque_nm", "motor_torque_nm",
-             "motor_power_w", "friction_brake_w", "rotor_kinetic_w", "shaft_torque_nm")
+             "motor_power_w", "friction_brake_w", "rotor_kinetic_w", "shaft_torque_nm",
+             "clutch_slip_w")
 (O_FUEL_W, O_ENGINE_SPEED, O_ENGINE_TORQUE, O_MOTOR_TORQUE, O_MOTOR_POWER, O_FRICTION,
- O_ROTOR, O_SHAFT_TORQUE) = range(8)
+ O_ROTOR, O_SHAFT_TORQUE, O_CLUTCH) = range(9)
 N_DRIVE_OUT = len(DRIVE_OUT)
 
 #: Control slots: gear (1-based), engine torque [N m], mode.
@@ -85,10 +90,10 @@ SIGNALS = ("gear", "engine_on", "engine_speed_rad_s", "engine_torque_nm", "fuel_
            "fuel_rate_kg_s", "motor_torque_nm", "motor_power_w", "battery_power_w",
            "battery_current_a", "battery_voltage_v", "battery_ocv_v", "battery_loss_w",
            "friction_brake_w", "rotor_kinetic_w", "transmission_loss_w", "auxiliary_power_w",
-           "wheel_power_w", "motor_speed_rad_s")
+           "wheel_power_w", "motor_speed_rad_s", "clutch_slip_w")
 (S_GEAR, S_ENGINE_ON, S_ENGINE_SPEED, S_ENGINE_TORQUE, S_PFUEL, S_FUEL, S_MOTOR_TORQUE,
  S_PMOTOR, S_PBATT, S_IBATT, S_UBATT, S_OCV, S_BLOSS, S_FRICTION, S_ROTOR, S_TLOSS, S_AUX,
- S_PWHEEL, S_MOTOR_SPEED) = range(len(SIGNALS))
+ S_PWHEEL, S_MOTOR_SPEED, S_CLUTCH) = range(len(SIGNALS))
 N_SIGNALS = len(SIGNALS)
 
 ENGINE_TORQUE_LIMIT = 20
@@ -199,13 +204,19 @@ def drive_point(w, dw, t_in, v, t_engine, mode, ds, es, ew, et, efuel, elw, elt,
     """
     code = 0
     on = mode == MODE_ON
-    inertia = ds[D_J_MOTOR] + (ds[D_J_ENGINE] if on else 0.0)
+    idle = es[ENGINE_IDLE_SPEED]
+    # Launch: below idle speed the clutch slips, the engine turns at idle speed and
+    # passes its torque on; only to drive (a fuelled engine, traction demanded).
+    slipping = on and w < idle * (1 - 1e-9)
+    w_engine = idle if slipping else w
+    inertia = ds[D_J_MOTOR] + (ds[D_J_ENGINE] if on and not slipping else 0.0)
     t_req = t_in + inertia * dw
     te = t_engine if on else 0.0
     if on:
-        if w < es[ENGINE_IDLE_SPEED] * (1 - 1e-9) or w > es[ENGINE_MAX_SPEED] * (1 + 1e-9):
+        if w > es[ENGINE_MAX_SPEED] * (1 + 1e-9) or (slipping and (
+                t_req <= 0.0 or te < es[ENGINE_CUTOFF_TORQUE] + 0.01)):
             code = ENGINE_SPEED_RANGE
-        elif te < 0.0 or not engine_feasible(w, te, es, elw, elt):
+        elif te < 0.0 or not engine_feasible(w_engine, te, es, elw, elt):
             code = ENGINE_TORQUE_LIMIT
     tm = t_req - te
     limit = interp1_clamped(w, mlw, mlt)
@@ -223,9 +234,10 @@ def drive_point(w, dw, t_in, v, t_engine, mode, ds, es, ew, et, efuel, elw, elt,
     if code == 0 and not ok:
         code = MOTOR_SPEED_LIMIT if w > ds[D_MOTOR_MAX_SPEED] * (1 + 1e-9) else \
             MOTOR_TORQUE_LIMIT
-    fuel = engine_fuel_power_w(w, te, es, ew, et, efuel) if on else 0.0
+    fuel = delivering_fuel_power_w(w_engine, te, es, ew, et, efuel) if on else 0.0
     out[O_FUEL_W] = fuel
-    out[O_ENGINE_SPEED] = w if on else 0.0
+    out[O_ENGINE_SPEED] = w_engine if on else 0.0
+    out[O_CLUTCH] = te * (w_engine - w) if on else 0.0
     out[O_ENGINE_TORQUE] = te
     out[O_MOTOR_TORQUE] = tm
     out[O_MOTOR_POWER] = p_el
@@ -276,6 +288,7 @@ def parallel_step(x, u, k, dt_s, speed, shaft_w, shaft_dw, shaft_t, aux, ds, es,
     sig[S_FUEL] = drv[O_FUEL_W] / es[ENGINE_FUEL_LHV]
     sig[S_MOTOR_TORQUE] = drv[O_MOTOR_TORQUE]
     sig[S_MOTOR_SPEED] = shaft_w[g, k]
+    sig[S_CLUTCH] = drv[O_CLUTCH]
     sig[S_PMOTOR] = drv[O_MOTOR_POWER]
     sig[S_PBATT] = p_batt
     sig[S_IBATT] = bout[BATTERY_OUT_CURRENT]
@@ -297,7 +310,7 @@ def level_control(j, n_levels, w, t_req, elw, elt):
     the engine off (electric drive or regeneration), level 1 the engine alone
     (T_e = T_req, the motor idle; at a braking step the friction brakes alone,
     ``MODE_NO_REGEN``), levels 2 .. n_levels - 1 the engine at (j - 1) / (n_levels - 2) of its
-    full-load torque at the gearbox input speed ``w`` (the motor makes up the
+    full-load torque at its speed ``w`` (the motor makes up the
     difference: assist below T_req, load-point shifting above it).
     """
     if j == 0:
@@ -327,8 +340,10 @@ def candidate_table(n_levels, dt_s, speed, shaft_w, shaft_dw, shaft_t, aux, ds, 
         for g in range(n_gears):
             w = shaft_w[g, k]
             t_on = shaft_t[g, k] + (ds[D_J_MOTOR] + ds[D_J_ENGINE]) * shaft_dw[g, k]
+            # Full load at the engine's speed (idle while the clutch slips).
+            w_engine = max(w, es[ENGINE_IDLE_SPEED])
             for j in range(n_levels):
-                te, mode = level_control(j, n_levels, w, t_on, elw, elt)
+                te, mode = level_control(j, n_levels, w_engine, t_on, elw, elt)
                 c = drive_point(w, shaft_dw[g, k], shaft_t[g, k], speed[k], te, mode, ds, es, ew,
                                 et, efuel, elw, elt, mw, mt, mtab, mlw, mlt, out)
                 fuel_w[k, g, j] = out[O_FUEL_W]

@@ -11,11 +11,14 @@ from ems.strategies.ecms import ECMS, AdaptiveECMS
 from ems.strategies.fixed_power import FixedPower
 from ems.strategies.mpc import MPC, CausalMPC
 from ems.strategies.mpc_qp import MpcQp
+from ems.strategies.parallel_ecms import ParallelAECMS, ParallelECMS
+from ems.strategies.parallel_rules import ParallelRules
 from ems.strategies.rules import LoadFollower, MicrocabRule, PowerFollower, SocBand
 from ems.strategies.thermostatic import Thermostatic
 
 __all__ = ["REGISTRY", "AdaptiveECMS", "BatteryOnly", "CausalMPC", "ECMS", "FixedPower",
-           "LoadFollower", "MicrocabRule", "MPC", "MpcQp", "Observation", "PowerFollower",
+           "LoadFollower", "MicrocabRule", "MPC", "MpcQp", "Observation", "ParallelAECMS",
+           "ParallelECMS", "ParallelRules", "PowerFollower",
            "SocBand", "Supervisor",
            "Thermostatic", "check_applies", "get_strategy"]
 

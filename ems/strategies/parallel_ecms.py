@@ -29,8 +29,10 @@ import numpy as np
 from numba import njit
 
 from ems.components.battery import battery_step
-from ems.layout import BATTERY_OUT_CURRENT, BATTERY_OUT_OCV
+from ems.layout import BATTERY_LEVEL, BATTERY_OUT_CURRENT, BATTERY_OUT_OCV
 from ems.powertrains.parallel import SOC, TEMP, U_ENGINE_TORQUE, U_GEAR, U_MODE, V_RC
+from ems.strategies.base import register
+from ems.strategies.parameters import Param
 
 #: Parameter slots.
 P_S, P_SOC_REF, P_GAIN, P_WIDTH, P_ADAPTIVE, P_KP, P_PERIOD, P_LEVELS = range(8)
@@ -59,6 +61,7 @@ def p2_ecms_decide(k, time_s, x, dt_s, fuel_w, battery_w, torque, modes, drive_c
         memory[M_UPDATED] = time_s
     err = (x[SOC] - params[P_SOC_REF]) / params[P_WIDTH]
     s_eff = memory[M_S] * (1.0 - params[P_GAIN] * err * err * err)
+    rint = s_eff >= 0.0 and int(b0[BATTERY_LEVEL]) == 0
     n_gears = fuel_w.shape[1]
     n_levels = fuel_w.shape[2]
     best = np.inf
@@ -68,6 +71,11 @@ def p2_ecms_decide(k, time_s, x, dt_s, fuel_w, battery_w, torque, modes, drive_c
     for g in range(n_gears):
         for j in range(n_levels):
             if drive_code[k, g, j] != 0:
+                continue
+            # An internal-resistance battery's chemical power is never below its
+            # terminal power (U_oc I = P + R I^2): a candidate whose bound is not
+            # below the best needs no battery step.
+            if rint and fuel_w[k, g, j] + s_eff * battery_w[k, g, j] >= best:
                 continue
             if battery_step(battery_w[k, g, j], x[SOC], x[V_RC], x[TEMP], dt_s[k], b0, b1, b2,
                             b3, b4, bout) != 0:
@@ -80,6 +88,7 @@ def p2_ecms_decide(k, time_s, x, dt_s, fuel_w, battery_w, torque, modes, drive_c
                 u[U_MODE] = modes[k, g, j]
 
 
+@register
 class ParallelECMS:
     """ECMS over (gear x engine-torque level) for the P2 hybrid (``p2_ecms``).
 
@@ -98,9 +107,25 @@ class ParallelECMS:
     """
 
     name = "p2_ecms"
-    compiled_code = 2
+    #: Its decision in the P2 loop (:func:`ems.simulate_parallel.run_parallel_steps`).
+    p2_code = 2
     applies_to = ("parallel",)
     adaptive = False
+    PARAMETERS = (
+        Param("equivalence_factor", "float", "-", "s: fuel power per unit of battery chemical "
+              "power", 2.5, 0.0),
+        Param("soc_ref", "float", "-", "SOC reference (default the initial SOC)", None, 0.0,
+              1.0),
+        Param("penalty_gain", "float", "-", "k of the cubic SOC penalty (0: constant s)", 0.0,
+              0.0),
+        Param("penalty_width", "float", "-", "SOC deviation at which the penalty changes s by "
+              "penalty_gain", 0.1, 0.0, 1.0, low_open=True),
+        Param("levels", "int", "-", "engine-torque candidates per gear, engine off included",
+              21, 3, 1000),
+        Param("adaptation_gain", "float", "1/-", "k_p of the adaptation of s (p2_aecms)", 0.0,
+              0.0),
+        Param("period_s", "float", "s", "adaptation period", 60.0, 0.0, low_open=True),
+    )
 
     def __init__(self, equivalence_factor=2.5, soc_ref=None, penalty_gain=0.0,
                  penalty_width=0.1, levels=21, adaptation_gain=0.0, period_s=60.0):
@@ -138,6 +163,7 @@ class ParallelECMS:
         self.memory[:] = (self.equivalence_factor, self.equivalence_factor, 0.0)
 
 
+@register
 class ParallelAECMS(ParallelECMS):
     """Adaptive ECMS (Musardo et al. 2005) over (gear x level) for the P2 hybrid (``p2_aecms``).
 
@@ -147,6 +173,9 @@ class ParallelAECMS(ParallelECMS):
 
     name = "p2_aecms"
     adaptive = True
+    PARAMETERS = tuple(p if p.name != "adaptation_gain" else
+                       Param("adaptation_gain", "float", "1/-", "k_p of the adaptation of s",
+                             2.0, 0.0) for p in ParallelECMS.PARAMETERS)
 
     def __init__(self, equivalence_factor=2.5, soc_ref=None, penalty_gain=0.0,
                  penalty_width=0.1, levels=21, adaptation_gain=2.0, period_s=60.0):

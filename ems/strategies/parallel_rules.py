@@ -4,7 +4,9 @@
   ``shift_speed_rad_s`` (first gear below it), the same with the engine on or off.
 * **Electric launch**: the engine stays off (clutch open) below
   ``electric_speed_mps`` and ``electric_power_w`` of gearbox input power, while
-  the SOC is above ``soc_low``; it also stays off while braking or standing.
+  the SOC is above ``soc_low``; it also stays off while braking or standing,
+  and below idle speed unless the motor alone cannot follow (then the engine
+  helps through the slipping clutch).
 * **Engine on** above either threshold (when the input shaft turns at least
   at idle speed), at the demanded torque plus a **load-point shift** by SOC:
   T_e = T_req + T_lps clip((SOC_ref - SOC) / width, -1, 1), so the motor
@@ -24,10 +26,12 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ems.powertrains.parallel import (D_J_ENGINE, D_J_MOTOR, MODE_ON, SOC, U_ENGINE_TORQUE,
-                                      U_GEAR, U_MODE, drive_point)
+from ems.powertrains.parallel import (D_J_ENGINE, D_J_MOTOR, MODE_OFF, MODE_ON, SOC,
+                                      U_ENGINE_TORQUE, U_GEAR, U_MODE, drive_point)
 from ems.components.interpolation import interp1_clamped
 from ems.layout import ENGINE_IDLE_SPEED
+from ems.strategies.base import register
+from ems.strategies.parameters import Param
 
 (P_V_ELECTRIC, P_P_ELECTRIC, P_SOC_REF, P_SOC_LOW, P_LPS_TORQUE, P_LPS_WIDTH,
  P_SHIFT_SPEED) = range(7)
@@ -53,11 +57,17 @@ def p2_rules_decide(k, x, speed, shaft_w, shaft_dw, shaft_t, ds, es, ew, et, efu
     drv = work[0]
     electric = (speed[k] < params[P_V_ELECTRIC] and t_in * w < params[P_P_ELECTRIC]
                 and x[SOC] > params[P_SOC_LOW])
-    if t_on <= 0.0 or electric or w < es[ENGINE_IDLE_SPEED]:
+    if t_on <= 0.0:
         return
+    if electric or w < es[ENGINE_IDLE_SPEED]:
+        # Electric drive, unless the motor cannot (a hard launch): then the engine
+        # helps through the slipping clutch.
+        if drive_point(w, dw, t_in, speed[k], 0.0, MODE_OFF, ds, es, ew, et, efuel, elw, elt,
+                       mw, mt, mtab, mlw, mlt, drv) == 0:
+            return
     err = (params[P_SOC_REF] - x[SOC]) / params[P_LPS_WIDTH]
     shift = params[P_LPS_TORQUE] * min(max(err, -1.0), 1.0)
-    t_max = interp1_clamped(w, elw, elt)
+    t_max = interp1_clamped(max(w, es[ENGINE_IDLE_SPEED]), elw, elt)
     te = min(max(t_on + shift, 0.0), t_max)
     # The motor's limit bounds the shift (charge or assist).
     limit = interp1_clamped(w, mlw, mlt)
@@ -72,6 +82,7 @@ def p2_rules_decide(k, x, speed, shaft_w, shaft_dw, shaft_t, ds, es, ew, et, efu
     # Neither: electric drive (the plant flags it if the motor cannot either).
 
 
+@register
 class ParallelRules:
     """Rule-based P2 supervisor (``p2_rules``; module docstring).
 
@@ -94,8 +105,24 @@ class ParallelRules:
     """
 
     name = "p2_rules"
-    compiled_code = 1
+    #: Its decision in the P2 loop (:func:`ems.simulate_parallel.run_parallel_steps`).
+    p2_code = 1
     applies_to = ("parallel",)
+    PARAMETERS = (
+        Param("electric_speed_mps", "float", "m/s", "electric drive below this speed", 6.0,
+              0.0),
+        Param("electric_power_w", "float", "W", "... and below this gearbox input power",
+              4000.0, 0.0),
+        Param("soc_ref", "float", "-", "SOC of no load-point shift (default the initial SOC)",
+              None, 0.0, 1.0),
+        Param("soc_low", "float", "-", "no electric drive below this SOC (default soc_ref - "
+              "0.1)", None, 0.0, 1.0),
+        Param("lps_torque_nm", "float", "N m", "largest load-point shift", 30.0, 0.0),
+        Param("lps_width", "float", "-", "SOC error of the largest shift", 0.1, 0.0, 1.0,
+              low_open=True),
+        Param("shift_speed_rad_s", "float", "rad/s", "shift schedule: least gearbox input "
+              "speed of the gear chosen", 130.0, 0.0),
+    )
 
     def __init__(self, electric_speed_mps=6.0, electric_power_w=4000.0, soc_ref=None,
                  soc_low=None, lps_torque_nm=30.0, lps_width=0.1, shift_speed_rad_s=130.0):

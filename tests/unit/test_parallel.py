@@ -82,7 +82,7 @@ def test_every_limit_returns_a_code_naming_its_component(nedc):
     k_fast = int(np.argmax(d.speed_mps))
     k_acc = int(np.argmax(d.shaft_torque_nm[0] * (d.speed_mps > 3)))
     k_run = int(np.flatnonzero(d.shaft_speed_rad_s[1] > 150.0)[0])
-    cases = [((1, 50.0, p2.MODE_ON), k_stand, p2.ENGINE_SPEED_RANGE),
+    cases = [((1, 50.0, p2.MODE_ON), k_stand, p2.ENGINE_SPEED_RANGE),  # no slip at rest
              ((2, 500.0, p2.MODE_ON), k_run, p2.ENGINE_TORQUE_LIMIT),
              ((1, 0.0, p2.MODE_OFF), k_fast, p2.MOTOR_SPEED_LIMIT),
              ((5, 0.0, p2.MODE_OFF), k_acc, p2.MOTOR_TORQUE_LIMIT),
@@ -135,8 +135,12 @@ def test_energy_balance_closes_every_step(nedc, strategy, params):
     assert t.efficiency == 0.98 and t.idle_loss_w == 100.0
     mech = s["engine_speed_rad_s"] * s["engine_torque_nm"] + \
         s["motor_speed_rad_s"] * s["motor_torque_nm"]
-    np.testing.assert_allclose(mech, input_power + s["rotor_kinetic_w"] + s["friction_brake_w"],
-                               rtol=1e-9, atol=1e-6)
+    # The clutch slips below idle speed (launch): T_e (w_idle - w_in).
+    slip = s["engine_torque_nm"] * np.where(s["engine_on"] > 0.5,
+                                            np.maximum(105.0 - s["motor_speed_rad_s"], 0.0), 0.0)
+    np.testing.assert_allclose(s["clutch_slip_w"], slip, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(mech, input_power + s["rotor_kinetic_w"] + s["friction_brake_w"]
+                               + slip, rtol=1e-9, atol=1e-6)
     assert np.all(s["friction_brake_w"] >= -1e-9)
     np.testing.assert_allclose(s["battery_power_w"], s["motor_power_w"] + s["auxiliary_power_w"],
                                rtol=1e-12, atol=1e-9)

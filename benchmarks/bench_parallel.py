@@ -1,0 +1,137 @@
+"""Benchmark: the parallel (P2) hybrid, parallel_p2 on the QSS Seminar maps.
+
+* the compiled loop of a NEDC run under ECMS over (gear x level) and under
+  the rules, plant and candidate table prebuilt (median of repeats);
+* the candidate table (once per cycle: every gear x level through the drive point);
+* the DP backward pass on NEDC at 1001 SOC points x (gears x 21 levels),
+  numba kernel against its NumPy reference (the same recursion vectorised over
+  states x controls, :func:`ems.dp.kernels.backward_stage_numpy`) in the same
+  run; the preset's 5 gears, and a 6-gear variant (a 0.58 sixth gear, an
+  estimate for the benchmark only) for the issue's 6 x 21 grid; with the
+  engine on/off state (start cost) too;
+* the gap at equal final SOC of every P2 strategy to the DP on NEDC, WLTC 3b
+  and UDDS (ECMS with its constant s tuned to charge sustaining per cycle).
+
+Run: ``python benchmarks/bench_parallel.py [--quick]``.
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import sys
+from dataclasses import replace
+
+import numpy as np
+
+from timing import median_time  # benchmarks/timing.py, beside this script
+
+
+def loop_time(plant, supervisor, repeats):
+    from ems.simulate_parallel import ECMS, run_parallel_steps
+    d = plant.demand
+    n = d.n_steps
+    supervisor.reset(plant, 0.5)
+    if supervisor.p2_code == ECMS:
+        t = plant.candidates(supervisor.levels)
+        tables = (t.fuel_power_w, t.battery_power_w, t.engine_torque_nm, t.mode, t.code)
+    else:
+        z, zi = np.zeros((1, 1, 1)), np.zeros((1, 1, 1), dtype=np.int64)
+        tables = (z, z, z, zi, zi)
+    from ems.powertrains.parallel import N_SIGNALS, N_STATE
+    sig = np.zeros((n, N_SIGNALS))
+    states = np.empty((n + 1, N_STATE))
+    codes = np.zeros(n, dtype=np.int64)
+    x0 = plant.initial_state(0.5)
+
+    def run():
+        supervisor.reset(plant, 0.5)
+        run_parallel_steps(supervisor.p2_code, supervisor.params, supervisor.memory,
+                           np.zeros((1, 3)), *tables, d.time_s, x0, *plant.arrays, sig, states,
+                           codes)
+        return states[-1, 0]
+    run()
+    return median_time(run, repeats)
+
+
+def main() -> int:
+    from ems import cycles
+    from ems.dp.parallel import build_parallel_problem, solve_parallel
+    from ems.dp.solver import backward
+    from ems.powertrains.parallel import build_parallel_plant
+    from ems.presets import load_vehicle, with_changes
+    from ems.simulate_parallel import simulate_parallel, tune_parallel_ecms
+    from ems.strategies.parallel_ecms import ParallelECMS
+    from ems.strategies.parallel_rules import ParallelRules
+
+    quick = "--quick" in sys.argv
+    print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Python "
+          f"{platform.python_version()}, load average {os.getloadavg()[0]:.1f}")
+    vehicle = load_vehicle("parallel_p2")
+    nedc = cycles.load("NEDC")
+    plant = build_parallel_plant(vehicle, nedc)
+    fresh = build_parallel_plant(vehicle, nedc)
+    fresh.candidates(21)
+    t_table, _ = median_time(lambda: build_parallel_plant(vehicle, nedc).candidates(21),
+                             3 if quick else 7)
+    print(f"candidate table, NEDC x 5 gears x 21 levels : {t_table * 1e3:8.2f} ms (once per cycle)")
+    for name, sup in (("ECMS (gear x level)", ParallelECMS(equivalence_factor=2.77)),
+                      ("rules", ParallelRules())):
+        t, _ = loop_time(plant, sup, 20 if quick else 100)
+        print(f"compiled loop, NEDC, {name:20s}: {t * 1e3:8.3f} ms (target ECMS <= 5 ms)")
+
+    window = (0.5 - 8e-4, 0.5 + 8e-4)
+    six = with_changes(vehicle, transmission=replace(vehicle.transmission, gear_ratios=(
+        3.27, 1.92, 1.26, 0.88, 0.7, 0.58)))
+    for label, v in (("5 gears (preset)", vehicle), ("6 gears (variant)", six)):
+        p = build_parallel_plant(v, nedc)
+        for prune in (False, True):
+            prob = build_parallel_problem(p, nx=1001, levels=21, prune=prune).problem
+            n, nx, nu = prob.shape
+            backward(prob, window)                                  # warm-up
+            t_nb, (v_nb, pol_nb, _, _) = median_time(lambda: backward(prob, window),
+                                                     2 if quick else 5)
+            t_np, (v_np, pol_np, _, _) = median_time(
+                lambda: backward(prob, window, implementation="numpy"), 1)
+            same = np.array_equal(pol_nb, pol_np)
+            g = v.transmission.gear_ratios
+            print(f"DP NEDC, {label}, {'Pareto-pruned' if prune else 'all candidates'}: "
+                  f"{n} x {nx} x {nu} controls (of 1 + {len(g)} x 20)")
+            print(f"   numba {t_nb:7.3f} s ({t_nb / (n * nx * nu) * 1e9:5.2f} ns/eval, target "
+                  f"<= 1.5 s), NumPy reference {t_np:7.3f} s, speed-up {t_np / t_nb:5.1f} x "
+                  f"(target >= 20 x), same policy: {same}")
+        prob = build_parallel_problem(p, nx=1001, levels=21).problem
+        backward(prob, window, start_cost_kg=1e-3)
+        t_on, _ = median_time(lambda: backward(prob, window, start_cost_kg=1e-3),
+                              2 if quick else 3)
+        print(f"   with the engine on/off state (start cost 1 g): numba {t_on:7.3f} s")
+
+    print("\ngap at equal final SOC to the DP (1001 SOC points, window +- one spacing "
+          "= 0.0008):")
+    print(f"{'cycle':8s} {'strategy':10s} {'s':>6s} {'final SOC':>9s} {'fuel g':>8s} "
+          f"{'DP g':>8s} {'DP SOC':>7s} {'gap %':>7s}")
+    for name in (("NEDC",) if quick else ("NEDC", "WLTC3b", "UDDS")):
+        c = cycles.load(name)
+        p = build_parallel_plant(vehicle, c)
+        tuned = tune_parallel_ecms(p)
+        runs = [("p2_ecms", tuned["equivalence_factor"], tuned["result"])]
+        runs.append(("p2_aecms", tuned["equivalence_factor"],
+                     simulate_parallel(None, None, "p2_aecms", plant=p,
+                                       equivalence_factor=tuned["equivalence_factor"])))
+        runs.append(("p2_rules", float("nan"), simulate_parallel(None, None, "p2_rules",
+                                                                  plant=p)))
+        for strategy, s, r in runs:
+            k = r.kpis
+            if not k["feasible"]:
+                print(f"{name:8s} {strategy:10s} infeasible: {k['first_infeasible']}")
+                continue
+            sol = solve_parallel(None, plant=p, nx=1001, final_soc=k["final_soc"])
+            dp = sol.kpis["fuel_kg"]
+            print(f"{name:8s} {strategy:10s} {s:6.3f} {k['final_soc']:9.4f} "
+                  f"{k['fuel_kg'] * 1e3:8.2f} {dp * 1e3:8.2f} {sol.kpis['final_soc']:7.4f} "
+                  f"{(k['fuel_kg'] / dp - 1) * 100:7.2f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,95 @@
+"""The ``ems bench`` rows of a parallel (P2) hybrid: P2 strategies, gaps at equal final SOC, DP.
+
+:func:`ems.bench.run_pair` hands a ``parallel`` vehicle here. The rows have
+the benchmark's fields: the P2 strategies (``p2_ecms`` with its constant s
+tuned to charge sustaining on the cycle, ``p2_aecms`` started from that s,
+``p2_rules``), each with the DP re-solved at its final SOC
+(:func:`ems.dp.parallel.solve_parallel`) and the gap, then the
+charge-sustaining DP bound. The APU columns hold the engine's on-time and
+starts. No SOC-corrected consumption (the series correction prices charge at
+the genset's best efficiency; the P2 engine has no such single figure): the
+gap at equal final SOC is the fair comparison.
+"""
+
+from __future__ import annotations
+
+import time
+
+from ems.errors import EmsInputError
+from ems.kpis import consumption, fuel_mass_kg
+
+#: The P2 strategies benchmarked when the requested list names none.
+P2_STRATEGIES = ("p2_ecms", "p2_aecms", "p2_rules")
+
+
+def run_pair_parallel(vehicle, cycle_name, strategies, initial_soc=None, nx=None, nu=None):
+    """All rows of one (P2 vehicle, cycle): strategies, then the DP bound."""
+    from ems import cycles
+    from ems.dp.parallel import solve_parallel
+    from ems.powertrains.parallel import build_parallel_plant
+    from ems.simulate_parallel import run_parallel, tune_parallel_ecms
+    from ems.strategies import REGISTRY, get_strategy
+
+    nx = 1001 if nx is None else nx
+    levels = 21 if nu is None else nu
+    cycle = cycles.load(cycle_name)
+    base = {"vehicle": vehicle.name, "cycle": cycle.name}
+    plant = build_parallel_plant(vehicle, cycle)
+    soc0 = vehicle.initial_soc if initial_soc is None else initial_soc
+    names = [s for s in strategies if "parallel" in getattr(REGISTRY.get(s), "applies_to", ())]
+    names = names or list(P2_STRATEGIES)
+    spacing = (vehicle.battery.soc_max - vehicle.battery.soc_min) / (nx - 1)
+    # The DP's grid error on this small pack: one grid spacing of final SOC and the
+    # level spacing; the gap is reported with the band of the series DP's default grid.
+    from ems.dp.gap import SOC_GRID_ERROR_PERCENT
+    band = SOC_GRID_ERROR_PERCENT
+    rows = []
+    tuned_s = None
+    for name in names:
+        params = {}
+        t0 = time.perf_counter()
+        try:
+            if name in ("p2_ecms", "p2_aecms"):
+                if tuned_s is None:
+                    tuned_s = tune_parallel_ecms(plant, soc0, levels=levels)["equivalence_factor"]
+                params = {"equivalence_factor": tuned_s, "levels": levels}
+            t0 = time.perf_counter()
+            result = run_parallel(plant, get_strategy(name, **params), soc0)
+        except EmsInputError as exc:
+            rows.append({**base, "strategy": name, "status": f"error: {exc}"})
+            continue
+        wall = time.perf_counter() - t0
+        k = result.kpis
+        value, unit = consumption(vehicle, k)
+        label = name + (f" (s={params['equivalence_factor']:.3f})" if params else "")
+        row = {**base, "strategy": label, "consumption": value, "unit": unit,
+               "final_soc": k["final_soc"], "apu_on_fraction": k["engine_on_fraction"],
+               "apu_starts": k["engine_starts"], "wall_time_s": wall,
+               "status": "ok" if result.feasible else "infeasible: " + k["first_infeasible"]}
+        if result.feasible:
+            try:
+                dp = solve_parallel(None, plant=plant, nx=nx, levels=levels,
+                                    final_soc=k["final_soc"], initial_soc=soc0)
+                row["dp_at_final_soc"] = consumption(vehicle, dp.kpis)[0]
+                d_kg = fuel_mass_kg(dp.kpis)
+                row["gap_percent"] = 100 * (fuel_mass_kg(k) / d_kg - 1) if d_kg > 0 else None
+                row["grid_error_percent"] = band
+                row["status"] += f"; DP final SOC {dp.kpis['final_soc']:.4f} (+-{spacing:.4f})"
+            except EmsInputError as exc:
+                row["status"] += f"; no DP at this final SOC: {exc}"
+        rows.append(row)
+    t0 = time.perf_counter()
+    try:
+        dp = solve_parallel(None, plant=plant, nx=nx, levels=levels, initial_soc=soc0)
+        k = dp.kpis
+        value, unit = consumption(vehicle, k)
+        grid = "x".join(str(g) for g in dp.grid)
+        rows.append({**base, "strategy": f"DP bound ({grid}, gear x level)", "consumption": value,
+                     "unit": unit, "final_soc": k["final_soc"],
+                     "apu_on_fraction": k["engine_on_fraction"], "apu_starts": k["engine_starts"],
+                     "dp_at_final_soc": value, "gap_percent": 0.0,
+                     "wall_time_s": time.perf_counter() - t0, "status": "ok",
+                     "_soc": dp.result.soc.tolist()})
+    except EmsInputError as exc:
+        rows.append({**base, "strategy": "DP bound", "status": f"error: {exc}"})
+    return rows
