@@ -12,7 +12,9 @@
 * the gap at equal final SOC of every P2 strategy to the DP on NEDC, WLTC 3b
   and UDDS (ECMS with its constant s tuned to charge sustaining per cycle).
 
-Run: ``python benchmarks/bench_parallel.py [--quick]``.
+Timings of the DP are the least of several runs (the machine is shared); the
+series hybrid's DP of ``bench_dp.py`` is timed in the same run as a measure of
+the load. Run: ``python benchmarks/bench_parallel.py [--quick] [--timing-only]``.
 """
 
 from __future__ import annotations
@@ -54,6 +56,17 @@ def loop_time(plant, supervisor, repeats):
     return median_time(run, repeats)
 
 
+def fastest(fn, repeats):
+    """Least wall time [s] of ``repeats`` calls: on a shared machine the least loaded run."""
+    import time
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
 def main() -> int:
     from ems import cycles
     from ems.dp.parallel import build_parallel_problem, solve_parallel
@@ -80,6 +93,18 @@ def main() -> int:
         t, _ = loop_time(plant, sup, 20 if quick else 100)
         print(f"compiled loop, NEDC, {name:20s}: {t * 1e3:8.3f} ms (target ECMS <= 5 ms)")
 
+    # The series DP of bench_dp.py in the same run: how loaded the machine is now.
+    from ems.dp import build_problem
+    from ems.dp.solver import _final_window
+    from ems.powertrains import build_plant
+    phev = load_vehicle("series_phev")
+    sprob = build_problem(build_plant(phev, nedc), nx=1001, nu=101, align_to=0.45)
+    swin = _final_window("initial", 0.45, phev.battery)
+    backward(sprob, swin)
+    t_s = fastest(lambda: backward(sprob, swin), 3 if quick else 7)
+    n, nx, nu = sprob.shape
+    print(f"reference: series_phev DP NEDC {n} x {nx} x {nu}: numba {t_s:7.3f} s "
+          f"({t_s / (n * nx * nu) * 1e9:5.2f} ns/eval; 0.143 s on a quiet machine)")
     window = (0.5 - 8e-4, 0.5 + 8e-4)
     six = with_changes(vehicle, transmission=replace(vehicle.transmission, gear_ratios=(
         3.27, 1.92, 1.26, 0.88, 0.7, 0.58)))
@@ -89,8 +114,8 @@ def main() -> int:
             prob = build_parallel_problem(p, nx=1001, levels=21, prune=prune).problem
             n, nx, nu = prob.shape
             backward(prob, window)                                  # warm-up
-            t_nb, (v_nb, pol_nb, _, _) = median_time(lambda: backward(prob, window),
-                                                     2 if quick else 5)
+            t_nb = fastest(lambda: backward(prob, window), 3 if quick else 7)
+            v_nb, pol_nb, _, _ = backward(prob, window)
             t_np, (v_np, pol_np, _, _) = median_time(
                 lambda: backward(prob, window, implementation="numpy"), 1)
             same = np.array_equal(pol_nb, pol_np)
@@ -102,10 +127,11 @@ def main() -> int:
                   f"(target >= 20 x), same policy: {same}")
         prob = build_parallel_problem(p, nx=1001, levels=21).problem
         backward(prob, window, start_cost_kg=1e-3)
-        t_on, _ = median_time(lambda: backward(prob, window, start_cost_kg=1e-3),
-                              2 if quick else 3)
+        t_on = fastest(lambda: backward(prob, window, start_cost_kg=1e-3), 3 if quick else 5)
         print(f"   with the engine on/off state (start cost 1 g): numba {t_on:7.3f} s")
 
+    if "--timing-only" in sys.argv:
+        return 0
     print("\ngap at equal final SOC to the DP (1001 SOC points, window +- one spacing "
           "= 0.0008):")
     print(f"{'cycle':8s} {'strategy':10s} {'s':>6s} {'final SOC':>9s} {'fuel g':>8s} "

@@ -19,8 +19,8 @@ OCV the battery's own table), is made up by the APU at its best efficiency
 (the highest DC-bus energy per fuel energy on its table,
 :attr:`ems.powertrains.apu.ApuTable.best_efficiency`), so that the correction
 is the same for every strategy and does not reward a strategy for its own
-efficiency. A battery-electric vehicle adds E / 3600 / km [Wh/km]. See
-``docs/kpis.md``.
+efficiency. A battery-electric vehicle adds E / 3600 / km [Wh/km]; a parallel
+hybrid prices E at its engine's best brake efficiency. See ``docs/kpis.md``.
 """
 
 from __future__ import annotations
@@ -104,7 +104,18 @@ def fuel_mass_kg(kpis) -> float:
 
 
 def best_apu_efficiency(vehicle, plant=None) -> float:
-    """Highest DC-bus energy per fuel energy of the vehicle's APU [-] (its plant table)."""
+    """Highest DC-bus energy per fuel energy of the vehicle's APU [-] (its plant table).
+
+    A parallel hybrid has no APU on the bus: its engine's highest brake
+    efficiency on its map (within the full-load curve) stands for it.
+    """
+    if vehicle.kind == "parallel":
+        from ems.components.engine import engine_fuel_power_array
+        e = vehicle.engine
+        w, t = np.meshgrid(e.speed_grid_rad_s, e.torque_grid_nm, indexing="ij")
+        fuel, ok = engine_fuel_power_array(e, w, t)
+        useful = ok & (fuel > 0) & (t > e.cutoff_torque_nm)
+        return float(np.max(np.where(useful, w * t / np.where(fuel > 0, fuel, 1.0), 0.0)))
     from ems.powertrains.apu import apu_table
     if plant is None:
         from ems.cycles.drive_cycle import DriveCycle
@@ -142,7 +153,8 @@ def soc_correction(vehicle, kpis, reference_soc=None, *, plant=None) -> float:
         return charge_energy_j(battery, kpis["final_soc"], reference) / 3600.0 / km
     kg = soc_correction_fuel_kg(vehicle, kpis["final_soc"], reference, plant=plant)
     if vehicle.fuel == "gasoline":
-        return kg / vehicle.genset.engine.fuel_density_kg_per_l / (km / 100)
+        engine = vehicle.engine if vehicle.genset is None else vehicle.genset.engine
+        return kg / engine.fuel_density_kg_per_l / (km / 100)
     return kg * 1000 / km
 
 
@@ -158,7 +170,8 @@ def soc_correction_fuel_kg(vehicle, soc_from, soc_to, *, plant=None) -> float:
     chem_j = charge_energy_j(vehicle.battery, soc_from, soc_to)
     kg = chem_j / best_apu_efficiency(vehicle, plant)
     if vehicle.fuel == "gasoline":
-        return kg / vehicle.genset.engine.fuel_lhv_j_per_kg
+        engine = vehicle.engine if vehicle.genset is None else vehicle.genset.engine
+        return kg / engine.fuel_lhv_j_per_kg
     from ems.components.fuel_cell import H2_LHV_J_PER_KG
     return kg / H2_LHV_J_PER_KG
 
