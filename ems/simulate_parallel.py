@@ -166,7 +166,7 @@ def get_parallel_strategy(strategy, **params):
     """A P2 supervisor from its registered name (parameters checked) or an object with ``p2_code``."""
     if not isinstance(strategy, str):
         return strategy
-    from ems.strategies import get_strategy
+    from ems.strategies.base import get_strategy
     supervisor = get_strategy(strategy, **params)
     if "parallel" not in getattr(supervisor, "applies_to", ()):
         raise EmsInputError(f"strategy '{strategy}' does not drive a parallel hybrid (P2 "
