@@ -111,12 +111,13 @@ def run_pair(vehicle_name, cycle_name, strategies, initial_soc=None, nx=None, nu
     from ems.strategies import REGISTRY, get_strategy
     from ems.tuning import tune_equivalence_factor
 
+    if load_vehicle(vehicle_name).kind == "parallel":  # its own plant, strategies and DP
+        from ems.bench_parallel import run_pair_parallel
+        return run_pair_parallel(load_vehicle(vehicle_name), cycle_name, strategies,
+                                 initial_soc, nx, nu)
     nx = DEFAULT_NX if nx is None else nx
     nu = DEFAULT_NU if nu is None else nu
     vehicle = load_vehicle(vehicle_name)
-    if vehicle.kind == "parallel":  # its own plant, strategies and DP
-        from ems.bench_parallel import run_pair_parallel
-        return run_pair_parallel(vehicle, cycle_name, strategies, initial_soc, nx, nu)
     cycle = cycles.load(cycle_name)
     base = {"vehicle": vehicle.name, "cycle": cycle.name}
     plant = build_plant(vehicle, cycle)

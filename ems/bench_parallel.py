@@ -88,8 +88,9 @@ def run_pair_parallel(vehicle, cycle_name, strategies, initial_soc=None, nx=None
                      "unit": unit, "final_soc": k["final_soc"],
                      "apu_on_fraction": k["engine_on_fraction"], "apu_starts": k["engine_starts"],
                      "dp_at_final_soc": value, "gap_percent": 0.0,
-                     "wall_time_s": time.perf_counter() - t0, "status": "ok",
-                     "_soc": dp.result.soc.tolist()})
+                     "wall_time_s": time.perf_counter() - t0, "status": "ok"})
+        # No "_soc" trace: the bench's SOC plot re-runs the strategies with the series
+        # plant's loop (ems.bench._plots); the gap plot covers these rows.
     except EmsInputError as exc:
         rows.append({**base, "strategy": "DP bound", "status": f"error: {exc}"})
     return rows

@@ -549,10 +549,13 @@ def delivering_fuel_power_w(speed, torque, s, w_grid, t_grid, fuel):
     engine, 8 kW for up to 76 N m on the QSS Seminar diesel); an engine that
     drives (a P2 hybrid's, launching through a slipping clutch at idle speed)
     burns at least what its map says, as :func:`genset_point` holds for the
-    genset. Below the cut-off torque the QSS logic stands (fuel cut-off).
+    genset. Likewise the QSS fuel cut-off below ``cutoff_torque_nm`` is for an
+    engine dragged by the wheels: one that delivers a positive torque, however
+    small, is fuelled (its map at that torque). At zero torque the QSS logic
+    stands (fuel cut-off).
     """
     base = engine_fuel_power_w(speed, torque, s, w_grid, t_grid, fuel)
-    if torque < s[ENGINE_CUTOFF_TORQUE] + 0.01:
+    if torque <= 0.0:
         return base
     w_sat = max(speed, s[ENGINE_IDLE_SPEED])
     return max(base, s[ENGINE_FUEL_LHV] * max(interp2(w_sat, torque, w_grid, t_grid, fuel), 0.0)
