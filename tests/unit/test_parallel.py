@@ -335,3 +335,39 @@ def test_start_cost_lowers_the_number_of_starts(nedc):
     costly = solve_parallel(None, plant=nedc, nx=201, start_cost_kg=2e-3)
     assert costly.kpis["feasible"]
     assert costly.kpis["engine_starts"] < free.kpis["engine_starts"]
+
+
+def test_bench_and_dp_front_ends_hand_the_kind_over():
+    """ems bench's run_pair and ems dp's solve_bound take a P2 vehicle to its own DP."""
+    from ems.bench import DEFAULT_STRATEGIES, run_pair
+    from ems.dp.gap import solve_bound
+    from ems.dp.parallel import ParallelDPSolution
+    rows = run_pair("parallel_p2", "ECE15", DEFAULT_STRATEGIES, nx=201)
+    names = [r["strategy"].split(" ")[0] for r in rows]
+    assert names == ["p2_ecms", "p2_aecms", "p2_rules", "DP"]
+    assert all(r["status"].startswith("ok") for r in rows), [r["status"] for r in rows]
+    assert all(r["unit"] == "L/100km" for r in rows)
+    for r in rows[:3]:
+        # Not below the DP beyond its grid error at this coarse grid.
+        assert r["gap_percent"] > -0.5, r
+    assert rows[2]["gap_percent"] > rows[0]["gap_percent"]  # the rules are further away
+    sol = solve_bound("parallel_p2", cycles.load("ECE15"), nx=201)
+    assert isinstance(sol, ParallelDPSolution) and sol.grid[0] == 201
+
+
+def test_soc_correction_prices_charge_at_the_engines_best_efficiency():
+    from ems.kpis import best_apu_efficiency, soc_correction
+    eff = best_apu_efficiency(P2)
+    # The map's own best point, read from its table: w T / (fuel rate x LHV) within full load.
+    e = P2.engine
+    w, t = np.meshgrid(e.speed_grid_rad_s, e.torque_grid_nm, indexing="ij")
+    inside = (t <= np.interp(w, e.limit_speed_rad_s, e.limit_torque_nm) + 1e-9) & (t > 5.0)
+    best = np.max(np.where(inside, w * t / (e.fuel_rate_kg_s * e.fuel_lhv_j_per_kg), 0.0))
+    assert eff == pytest.approx(best, rel=1e-9) and 0.3 < eff < 0.45
+    r = simulate("parallel_p2", "ECE15", "p2_ecms", equivalence_factor=2.0)
+    k = r.kpis
+    assert k["final_soc"] < k["initial_soc"]
+    expected = (charge_energy_j(P2.battery, k["final_soc"], k["initial_soc"]) / eff
+                / P2.engine.fuel_lhv_j_per_kg / P2.engine.fuel_density_kg_per_l
+                / (k["distance_km"] / 100))
+    assert soc_correction(P2, k) == pytest.approx(expected, rel=1e-12) and expected > 0
