@@ -299,7 +299,7 @@ def _window(final_soc, soc0, battery, tol):
 def solve_parallel(vehicle, cycle=None, *, plant: ParallelPlant | None = None, nx: int = 1001,
                    levels: int = 21, final_soc="initial", initial_soc=None,
                    final_tolerance: float | None = None, implementation: str = "numba",
-                   start_cost_kg=None) -> ParallelDPSolution:
+                   start_cost_kg=None, prune: bool = True) -> ParallelDPSolution:
     """The DP bound of a P2 vehicle on a cycle (module docstring).
 
     Parameters
@@ -326,6 +326,11 @@ def solve_parallel(vehicle, cycle=None, *, plant: ParallelPlant | None = None, n
         Fuel of an engine start [kg]: the engine state becomes a second state
         (numba only); the forward pass then follows the stored policy at the
         nearest grid point of the present layer.
+    prune : bool
+        Keep the Pareto front of (battery power, fuel) per step
+        (:func:`build_parallel_problem`): 73 of the 101 NEDC candidates per step
+        become 33, the bound the same to round-off on NEDC, WLTC 3b and UDDS
+        (tested), 2e-8 relative with a start cost.
     """
     if plant is None:
         vehicle = resolve_vehicle(vehicle)
@@ -333,7 +338,7 @@ def solve_parallel(vehicle, cycle=None, *, plant: ParallelPlant | None = None, n
         plant = build_parallel_plant(vehicle, cycle)
     b = plant.vehicle.battery
     soc0 = plant.vehicle.initial_soc if initial_soc is None else float(initial_soc)
-    pp = build_parallel_problem(plant, nx=nx, levels=levels)
+    pp = build_parallel_problem(plant, nx=nx, levels=levels, prune=prune)
     prob = pp.problem
     spacing = float(prob.soc_grid[1] - prob.soc_grid[0])
     tol = max(FINAL_TOLERANCE if final_tolerance is None else float(final_tolerance), spacing)

@@ -249,6 +249,10 @@ def test_dp_equals_an_independent_numpy_recursion():
     window = (P2.battery.soc_min, P2.battery.soc_max)
     v_kernel = backward(problem, window)[0]
     v_ref = _reference_free_final(plant, sol_grid, 7)
+    # The Pareto-pruned problem (solve_parallel's default) gives the same values.
+    pruned = build_parallel_problem(plant, nx=81, levels=7, prune=True).problem
+    assert pruned.shape[2] < problem.shape[2]
+    np.testing.assert_allclose(backward(pruned, window)[0], v_kernel, rtol=1e-12, atol=1e-15)
     middle = (sol_grid > 0.68) & (sol_grid < 0.92)
     assert np.all(np.isfinite(v_ref[middle]))
     np.testing.assert_allclose(v_kernel[middle], v_ref[middle], rtol=1e-9, atol=1e-12)  # 1 ng
@@ -312,6 +316,18 @@ def test_dp_is_not_above_any_strategy_on_generated_trips(cycle, soc0):
         r = simulate_parallel(None, None, name, plant=plant, initial_soc=soc0, **params)
         if r.kpis["feasible"]:
             _dp_not_above(plant, r, nx=201)
+
+
+def test_pareto_pruning_keeps_the_charge_sustaining_bound(nedc):
+    from ems.dp.parallel import build_parallel_problem
+    from ems.dp.solver import backward
+    window = (0.5 - 8e-4, 0.5 + 8e-4)
+    full, pruned = (build_parallel_problem(nedc, nx=401, prune=p).problem for p in (False, True))
+    assert pruned.shape[2] < 0.6 * full.shape[2]
+    a, b = backward(full, window)[0], backward(pruned, window)[0]
+    assert np.array_equal(np.isfinite(a), np.isfinite(b))
+    finite = np.isfinite(a)
+    np.testing.assert_allclose(b[finite], a[finite], rtol=1e-12)
 
 
 def test_dp_trajectory_is_real_and_close_to_its_bound(nedc):
