@@ -62,9 +62,9 @@ class ImposedParallel:
 
 @njit(cache=True, error_model="numpy")
 def run_parallel_steps(code, params, memory, controls, fuel_w, battery_w, torque, modes,
-                       drive_code, time_s, x0, dt_s, speed, shaft_w, shaft_dw, shaft_t, aux, ds, es, ew, et,
-                       efuel, elw, elt, mw, mt, mtab, mlw, mlt, b0, b1, b2, b3, b4, sig_out,
-                       states, codes):
+                       drive_code, time_s, x0, dt_s, speed, shaft_w, shaft_dw, shaft_t, aux, ds,
+                       es, ew, et, efuel, elw, elt, mw, mt, mtab, mlw, mlt, b0, b1, b2, b3, b4,
+                       sig_out, states, codes):
     """The compiled loop: decide (by ``code``), step the plant, log; every step of the cycle."""
     n = dt_s.size
     x = x0.copy()
@@ -163,7 +163,7 @@ def parallel_result(plant: ParallelPlant, strategy_name: str, sig, states, codes
 
 
 def get_parallel_strategy(strategy, **params):
-    """A P2 supervisor from its registered name (parameters checked) or an object with ``p2_code``."""
+    """A P2 supervisor from its registered name (parameters checked), or an object as given."""
     if not isinstance(strategy, str):
         return strategy
     from ems.strategies.base import get_strategy

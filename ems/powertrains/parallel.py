@@ -23,7 +23,8 @@ With the engine off the clutch is open and the engine stands (electric
 drive). Modes (``u[2]``, :data:`MODE_OFF`, :data:`MODE_ON`, :data:`MODE_NO_REGEN`):
 engine off, engine on, engine off without regeneration (braking on the
 friction brakes alone: what a full battery needs). Braking (T_in + J dw_in < 0):
-the motor recovers what the regenerative-braking rules allow (:class:`ems.powertrains.vehicle.RegenerativeBraking`:
+the motor recovers what the regenerative-braking rules allow
+(:class:`ems.powertrains.vehicle.RegenerativeBraking`:
 share, minimum speed, power cap, and its own torque limit), the friction
 brakes take the rest. A closed clutch needs the input shaft between the
 engine's idle and top speeds; below idle speed the clutch slips while
@@ -250,7 +251,7 @@ def drive_point(w, dw, t_in, v, t_engine, mode, ds, es, ew, et, efuel, elw, elt,
 @njit(cache=True, error_model="numpy")
 def parallel_step(x, u, k, dt_s, speed, shaft_w, shaft_dw, shaft_t, aux, ds, es, ew, et, efuel,
                   elw, elt, mw, mt, mtab, mlw, mlt, b0, b1, b2, b3, b4, sig, x_next, work):
-    """Advance the P2 plant by step ``k`` under control ``u``; fill ``sig``, ``x_next``; return a code.
+    """Advance the P2 plant by step ``k`` under ``u``; fill ``sig``, ``x_next``; return a code.
 
     ``u`` = (gear, engine torque [N m], mode); the arrays after ``k``
     are :attr:`ParallelPlant.arrays`; ``work`` is scratch of length
@@ -405,7 +406,7 @@ class ParallelPlant:
         return self.demand.n_gears
 
     def initial_state(self, soc=None) -> np.ndarray:
-        """State at the start: SOC (default the vehicle's), RC voltage 0, ambient temperature, off."""
+        """State at the start: SOC (default the vehicle's), RC voltage 0, ambient, engine off."""
         x = np.zeros(N_STATE)
         x[SOC] = self.vehicle.initial_soc if soc is None else soc
         x[TEMP] = self.vehicle.battery.ambient_temp_k
@@ -477,6 +478,6 @@ def build_parallel_plant(vehicle, cycle: DriveCycle) -> ParallelPlant:
     return ParallelPlant(vehicle, cycle, d, drive, tuple(vehicle.battery.packed()))
 
 
-__all__ = ["CODE_TEXT", "CandidateTable", "candidate_table", "DRIVE_OUT", "DRIVE_SCALARS", "N_SIGNALS", "N_STATE", "ParallelDemand",
-           "ParallelPlant", "SIGNALS", "build_parallel_plant", "drive_point", "level_control",
-           "parallel_demand", "parallel_step"]
+__all__ = ["CODE_TEXT", "CandidateTable", "DRIVE_OUT", "DRIVE_SCALARS", "N_SIGNALS", "N_STATE",
+           "ParallelDemand", "ParallelPlant", "SIGNALS", "build_parallel_plant", "candidate_table",
+           "drive_point", "level_control", "parallel_demand", "parallel_step"]
