@@ -514,3 +514,49 @@ def optimal_operating_line(genset: Genset, n_speed=121, n_torque=121, n_power=10
     # Each level gets the fuel of the cheapest grid point delivering at least
     # that power: slightly conservative, by at most one grid cell of power.
     return OperatingLine(levels, flat_f[pick], flat_w[pick], flat_t[pick])
+
+
+def engine_from_qss_torque_csv(fuel_map_path, limits_path, *, scaling_factor=1.0,
+                               **kwargs) -> EngineMap:
+    """Read a QSS-Toolbox engine map on speed x torque (the Seminar OM 622 diesel map).
+
+    Unlike :func:`engine_from_qss_csv` (Otto map on speed x mean effective
+    pressure), the axes are already shaft speed [rad/s] and torque [N m], so no
+    displacement enters; the QSS engine scaling factor multiplies the fuel
+    flow [kg/s], as the toolbox's block does.
+
+    Parameters
+    ----------
+    fuel_map_path, limits_path : path-like
+        ``ce_fuel_map_*_torque.csv`` and its full-load curve (speed [rad/s],
+        torque [N m]).
+    scaling_factor : float
+        QSS engine scaling factor (fuel flow).
+    **kwargs
+        :class:`EngineMap` fields (idle speed and power, cut-off torque, fuel data).
+    """
+    w, t, fuel, lw, lt = read_qss_map_pair(fuel_map_path, limits_path)
+    return EngineMap(w, t, fuel * scaling_factor, lw, lt, name=f"QSS {Path(fuel_map_path).stem}",
+                     **kwargs)
+
+
+@njit(cache=True, error_model="numpy")
+def delivering_fuel_power_w(speed, torque, s, w_grid, t_grid, fuel):
+    """Fuel power [W] of an engine delivering ``torque`` at ``speed``: never below its map.
+
+    :func:`engine_fuel_power_w` charges only the idle fuel for any torque up
+    to P_idle / w_idle at idle speed (the QSS block: right for an idling
+    engine, 8 kW for up to 76 N m on the QSS Seminar diesel); an engine that
+    drives (a P2 hybrid's, launching through a slipping clutch at idle speed)
+    burns at least what its map says, as :func:`genset_point` holds for the
+    genset. Likewise the QSS fuel cut-off below ``cutoff_torque_nm`` is for an
+    engine dragged by the wheels: one that delivers a positive torque, however
+    small, is fuelled (its map at that torque). At zero torque the QSS logic
+    stands (fuel cut-off).
+    """
+    base = engine_fuel_power_w(speed, torque, s, w_grid, t_grid, fuel)
+    if torque <= 0.0:
+        return base
+    w_sat = max(speed, s[ENGINE_IDLE_SPEED])
+    return max(base, s[ENGINE_FUEL_LHV] * max(interp2(w_sat, torque, w_grid, t_grid, fuel), 0.0)
+               + s[ENGINE_AUXILIARY_POWER])
