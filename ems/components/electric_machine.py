@@ -366,23 +366,14 @@ def machine_from_qss_mat(*paths, scaling_factor: float = 1.0, inertia_kg_m2: flo
 
 
 # ------------------------------------------------------- one operating point (compiled)
-# Imported here, at the end, so that this addition stays one block of its own.
-from numba import njit as _njit  # noqa: E402
-
-from ems.components.interpolation import interp1_clamped as _interp1_clamped  # noqa: E402
-from ems.components.interpolation import interp2 as _interp2  # noqa: E402
-
-
-@_njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def machine_point_w(speed_rad_s, torque_nm, speed_grid, torque_grid, table, is_factor,
                     limit_speed, limit_torque, max_speed_rad_s):
     """Electrical power [W] of a machine at one point, and whether it is within its limits.
 
-    The point kernel of :func:`electrical_power_w` for compiled callers (the
-    parallel hybrid's plant step): a ``"factor"`` map gives P = w T k(w, T)
-    (0 at zero speed or torque), a ``"power"`` map P = table(w, T). The
-    limits are |T| <= T_max(w) (linear in the limit curve, 1e-9 relative
-    slack) and w <= the top speed.
+    The three point kernels above in one call, for compiled callers that
+    want both (the parallel hybrid's plant step): :func:`machine_power_point_w`,
+    :func:`machine_torque_limit_nm` and :func:`machine_feasible`.
 
     Parameters
     ----------
@@ -403,14 +394,7 @@ def machine_point_w(speed_rad_s, torque_nm, speed_grid, torque_grid, table, is_f
         Positive when drawn from the bus.
     feasible : bool
     """
-    value = _interp2(speed_rad_s, torque_nm, speed_grid, torque_grid, table)
-    if is_factor:
-        power = 0.0 if (speed_rad_s == 0.0 or torque_nm == 0.0) else \
-            speed_rad_s * torque_nm * value
-    else:
-        power = value
-    # Held beyond the curve's ends, as MachineMap.max_torque_nm (np.interp).
-    limit = _interp1_clamped(speed_rad_s, limit_speed, limit_torque)
-    feasible = abs(torque_nm) <= limit * (1 + 1e-9) + 1e-9 and \
-        speed_rad_s <= max_speed_rad_s * (1 + 1e-9)
-    return power, feasible
+    power = machine_power_point_w(speed_rad_s, torque_nm, speed_grid, torque_grid, table,
+                                  is_factor)
+    limit = machine_torque_limit_nm(speed_rad_s, limit_speed, limit_torque)
+    return power, machine_feasible(speed_rad_s, torque_nm, limit, max_speed_rad_s)
