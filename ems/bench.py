@@ -144,13 +144,17 @@ def run_pair(vehicle_name, cycle_name, strategies, initial_soc=None, nx=None, nu
     from ems.strategies import REGISTRY, get_strategy
     from ems.tuning import tune_equivalence_factor
 
-    if load_vehicle(vehicle_name).kind == "parallel":  # its own plant, strategies and DP
+    vehicle = _vehicle(vehicle_name, vehicle_changes)
+    if vehicle.kind == "parallel":  # its own plant, strategies and DP
         from ems.bench_parallel import run_pair_parallel
-        return run_pair_parallel(load_vehicle(vehicle_name), cycle_name, strategies,
-                                 initial_soc, nx, nu)
+        if parse_objective(objective).ageing_weight > 0.0:
+            raise EmsInputError(f"'{vehicle_name}' is a parallel hybrid: its strategies and DP "
+                                "minimise fuel only (no ageing objective yet); use --objective "
+                                "fuel", parameter="--objective")
+        return run_pair_parallel(vehicle, cycle_name, strategies, initial_soc, nx, nu,
+                                 dp_bound=DP_BOUND)
     nx = DEFAULT_NX if nx is None else nx
     nu = DEFAULT_NU if nu is None else nu
-    vehicle = _vehicle(vehicle_name, vehicle_changes)
     cycle = cycles.load(cycle_name)
     base = {"vehicle": vehicle.name, "cycle": cycle.name}
     plant = build_plant(vehicle, cycle)

@@ -22,18 +22,19 @@ from ems.kpis import consumption, fuel_mass_kg
 P2_STRATEGIES = ("p2_ecms", "p2_aecms", "p2_rules")
 
 
-def _names(name, label):
-    """The row's ``strategy`` and ``label``: the registry name and the text where the bench
-    has both (tidy rows, ``ems.bench.DP_BOUND``), else the text as the strategy."""
-    from ems import bench
-    tidy = hasattr(bench, "DP_BOUND")
-    if name is None:  # the DP row
-        return {"strategy": bench.DP_BOUND if tidy else label, "label": label}
-    return {"strategy": name if tidy else label, "label": label}
+def _names(name, label, dp_bound):
+    """The row's ``strategy`` (the registry name, or ``dp_bound`` for the DP row) and
+    ``label`` (the table's text)."""
+    return {"strategy": dp_bound if name is None else name, "label": label}
 
 
-def run_pair_parallel(vehicle, cycle_name, strategies, initial_soc=None, nx=None, nu=None):
-    """All rows of one (P2 vehicle, cycle): strategies, then the DP bound."""
+def run_pair_parallel(vehicle, cycle_name, strategies, initial_soc=None, nx=None, nu=None, *,
+                      dp_bound="dp_bound"):
+    """All rows of one (P2 vehicle, cycle): strategies, then the DP bound.
+
+    ``dp_bound``: the DP row's ``strategy`` (``ems.bench.DP_BOUND``, passed in so that
+    this module does not import the bench that calls it).
+    """
     from ems import cycles
     from ems.dp.parallel import solve_parallel
     from ems.powertrains.parallel import build_parallel_plant
@@ -66,13 +67,14 @@ def run_pair_parallel(vehicle, cycle_name, strategies, initial_soc=None, nx=None
             t0 = time.perf_counter()
             result = run_parallel(plant, get_strategy(name, **params), soc0)
         except EmsInputError as exc:
-            rows.append({**base, **_names(name, name), "status": f"error: {exc}"})
+            rows.append({**base, **_names(name, name, dp_bound), "status": f"error: {exc}"})
             continue
         wall = time.perf_counter() - t0
         k = result.kpis
         value, unit = consumption(vehicle, k)
         label = name + (f" (s={params['equivalence_factor']:.3f})" if params else "")
-        row = {**base, **_names(name, label), **params, "consumption": value, "unit": unit,
+        row = {**base, **_names(name, label, dp_bound), **params, "consumption": value,
+               "unit": unit,
                "final_soc": k["final_soc"], "apu_on_fraction": k["engine_on_fraction"],
                "apu_starts": k["engine_starts"], "wall_time_s": wall,
                "status": "ok" if result.feasible else "infeasible: " + k["first_infeasible"]}
@@ -94,7 +96,7 @@ def run_pair_parallel(vehicle, cycle_name, strategies, initial_soc=None, nx=None
         k = dp.kpis
         value, unit = consumption(vehicle, k)
         grid = "x".join(str(g) for g in dp.grid)
-        rows.append({**base, **_names(None, f"DP bound ({grid}, gear x level)"),
+        rows.append({**base, **_names(None, f"DP bound ({grid}, gear x level)", dp_bound),
                      "dp_grid": grid, "consumption": value, "unit": unit,
                      "final_soc": k["final_soc"],
                      "apu_on_fraction": k["engine_on_fraction"], "apu_starts": k["engine_starts"],
@@ -103,5 +105,5 @@ def run_pair_parallel(vehicle, cycle_name, strategies, initial_soc=None, nx=None
         # No "_soc" trace: the bench's SOC plot re-runs the strategies with the series
         # plant's loop (ems.bench._plots); the gap plot covers these rows.
     except EmsInputError as exc:
-        rows.append({**base, **_names(None, "DP bound"), "status": f"error: {exc}"})
+        rows.append({**base, **_names(None, "DP bound", dp_bound), "status": f"error: {exc}"})
     return rows
