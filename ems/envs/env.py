@@ -14,8 +14,9 @@ it). With ``charge_weight = 1`` the return is minus the SOC-corrected fuel.
 With ``ageing_weight`` w > 0, each step also costs w times its ageing as
 equivalent fuel [g] (battery life and fuel-cell voltage decay priced as in
 :func:`ems.ageing.ageing_cost_kg`; :mod:`ems.envs.ageing_reward`). The DP
-bound of :meth:`EmsEnv.optimum` stays fuel-only until the DP has an ageing
-objective.
+bound of :meth:`EmsEnv.optimum` stays fuel-only: the DP's ageing objective
+(:func:`ems.dp.solve` ``ageing_weight``) prices ageing per (step, state,
+control) differently from this reward (docs/learning.md, "Not yet").
 """
 
 from __future__ import annotations
