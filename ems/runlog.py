@@ -98,7 +98,7 @@ class RowLog:
     def interrupted(self, total: int, unit: str) -> None:
         """Mark the run interrupted and say on stderr where its finished work is."""
         self.close("interrupted")
-        print(f"\nkept {len(self.done)} of {total} finished {unit} in {self.path}; rerun the "
+        print(f"\nkept the {len(self.done)} finished of {total} {unit} in {self.path}; rerun the "
               "same command with --resume to finish", file=sys.stderr)
 
 

@@ -100,7 +100,7 @@ def test_sweep_streams_rows_and_resumes(tmp_path, capsys, monkeypatch):
     monkeypatch.setattr(ems.sweep, "run_batch", second_fails)
     assert main(argv) == 130
     err = capsys.readouterr().err
-    assert "kept 1 of 2 finished batches" in err and "Traceback" not in err
+    assert "kept the 1 finished of 2 batches" in err and "Traceback" not in err
     assert json.loads((out / "manifest.json").read_text())["status"] == "interrupted"
     monkeypatch.setattr(ems.sweep, "run_batch", real)
     assert main([*argv, "--resume"]) == 0
