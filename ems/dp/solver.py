@@ -54,20 +54,21 @@ def policy_dtype(n_controls: int):
 
 
 def check_grid(n_steps: int, nx: int, nu: int, max_memory_bytes: float | None = None) -> None:
-    """Refuse a grid below 2 points or one whose memory estimate passes the limit.
+    """Refuse a grid too small to solve or one whose memory estimate passes the limit.
 
     Raises
     ------
     EmsInputError
-        For ``nx`` or ``nu`` below 2.
+        For ``nx`` below 3 or ``nu`` below 2 (:func:`ems.dp.problem.build_problem`
+        needs them).
     EmsResourceError
         When :func:`ems.limits.dp_memory_bytes` is above ``max_memory_bytes``
         (default :data:`ems.limits.DP_MEMORY_BYTES`).
     """
     from ems import limits
-    for name, value in (("nx", nx), ("nu", nu)):
-        if int(value) != value or value < 2:
-            raise EmsInputError(f"{name} must be an integer >= 2, got {value}",
+    for name, value, low in (("nx", nx, 3), ("nu", nu, 2)):
+        if int(value) != value or value < low:
+            raise EmsInputError(f"{name} must be an integer >= {low}, got {value}",
                                 parameter=f"--{name}")
     limits.check(limits.dp_memory_bytes(n_steps, nx, nu),
                  limits.DP_MEMORY_BYTES if max_memory_bytes is None else max_memory_bytes,
