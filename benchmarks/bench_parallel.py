@@ -73,7 +73,8 @@ def main() -> int:
     from ems.dp.solver import backward
     from ems.powertrains.parallel import build_parallel_plant
     from ems.presets import load_vehicle, with_changes
-    from ems.simulate_parallel import simulate_parallel, tune_parallel_ecms
+    from ems.simulate_parallel import simulate_parallel
+    from ems.tuning import tune_parallel_ecms
     from ems.strategies.parallel_ecms import ParallelECMS
     from ems.strategies.parallel_rules import ParallelRules
 

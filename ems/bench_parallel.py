@@ -38,7 +38,8 @@ def run_pair_parallel(vehicle, cycle_name, strategies, initial_soc=None, nx=None
     from ems import cycles
     from ems.dp.parallel import solve_parallel
     from ems.powertrains.parallel import build_parallel_plant
-    from ems.simulate_parallel import run_parallel, tune_parallel_ecms
+    from ems.simulate_parallel import run_parallel
+    from ems.tuning import tune_parallel_ecms
     from ems.strategies import REGISTRY, get_strategy
 
     nx = 1001 if nx is None else nx

@@ -188,53 +188,5 @@ def simulate_parallel(vehicle, cycle, strategy="p2_rules", *, initial_soc=None,
     return run_parallel(plant, get_parallel_strategy(strategy, **params), soc0)
 
 
-def tune_parallel_ecms(plant: ParallelPlant, initial_soc=None, *, low=1.0, high=6.0,
-                       tolerance=2e-4, max_iterations=40, **params) -> dict:
-    """The constant equivalence factor that ends the cycle at its initial SOC (bisection).
-
-    As :func:`ems.tuning.tune_equivalence_factor` for the series ECMS (the
-    final SOC rises with s); without the SOC penalty unless ``penalty_gain``
-    is given. Returns ``equivalence_factor``, ``final_soc``, ``iterations``,
-    ``result``.
-    """
-    params.setdefault("penalty_gain", 0.0)
-    soc0 = plant.vehicle.initial_soc if initial_soc is None else float(initial_soc)
-
-    def final(s):
-        r = simulate_parallel(None, None, "p2_ecms", initial_soc=soc0, plant=plant,
-                              equivalence_factor=s, **params)
-        return r.kpis["final_soc"] if r.kpis["feasible"] else np.nan, r
-
-    lo_soc, _ = final(low)
-    hi_soc, r = final(high)
-    # A large s charges the battery to its top, where braking has nowhere to go:
-    # move the upper end down until the run is feasible.
-    while not np.isfinite(hi_soc) and high - low > 1e-3:
-        high = 0.5 * (low + high)
-        hi_soc, r = final(high)
-    if not lo_soc <= soc0 <= hi_soc:
-        raise EmsInputError(f"no equivalence factor in [{low}, {high}] makes the cycle charge "
-                            f"sustaining (final SOC {lo_soc:.4f} .. {hi_soc:.4f}, target "
-                            f"{soc0:.4f})", parameter="equivalence_factor")
-    best = (abs(hi_soc - soc0), high, hi_soc, r)
-    it = 0
-    for it in range(max_iterations):
-        mid = 0.5 * (low + high)
-        soc, r = final(mid)
-        if not np.isfinite(soc):
-            raise EmsInputError(f"ECMS at s = {mid:g} is infeasible: {r.kpis['first_infeasible']}",
-                                parameter="equivalence_factor")
-        if abs(soc - soc0) < best[0]:
-            best = (abs(soc - soc0), mid, soc, r)
-        if abs(soc - soc0) <= tolerance or high - low < 1e-7:
-            break
-        if soc < soc0:
-            low = mid
-        else:
-            high = mid
-    return {"equivalence_factor": best[1], "final_soc": best[2], "iterations": it + 1,
-            "result": best[3]}
-
-
 __all__ = ["ImposedParallel", "PARALLEL_STRATEGIES", "parallel_kpis", "parallel_result",
-           "run_parallel", "run_parallel_steps", "simulate_parallel", "tune_parallel_ecms"]
+           "run_parallel", "run_parallel_steps", "simulate_parallel"]

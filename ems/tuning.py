@@ -1,12 +1,15 @@
 """Tuning a supervisor on a cycle: runs the simulation, so it lives above the strategies.
 
-``tune_equivalence_factor`` finds the ECMS equivalence factor that ends a
-cycle charge sustaining (bisection on the final SOC). It calls
-:func:`ems.simulate.simulate`, which dispatches the strategies; placed in
-``ems.strategies`` it made strategies and simulation import each other.
+``tune_equivalence_factor`` (series ECMS) and ``tune_parallel_ecms`` (P2
+ECMS) find the equivalence factor that ends a cycle charge sustaining: one
+bisection on the final SOC (``_bisect_final_soc``). They run the simulation,
+which dispatches the strategies; placed in ``ems.strategies`` they made
+strategies and simulation import each other.
 """
 
 from __future__ import annotations
+
+import numpy as np
 
 from ems.errors import EmsInputError
 from ems.simulate import simulate
@@ -32,23 +35,62 @@ def tune_equivalence_factor(vehicle, cycle, *, initial_soc=None, low=0.5, high=1
                      **ecms_params)
         return r.kpis["final_soc"], r
 
-    soc0 = None
     lo_soc, _ = final(low)
     hi_soc, r = final(high)
-    soc0 = r.kpis["initial_soc"]
+    return _bisect_final_soc(final, r.kpis["initial_soc"], low, high, lo_soc, hi_soc, r,
+                             tolerance, max_iterations, min_width=1e-6)
+
+
+def tune_parallel_ecms(plant, initial_soc=None, *, low=1.0, high=6.0, tolerance=2e-4,
+                       max_iterations=40, **params) -> dict:
+    """The constant P2 ECMS equivalence factor that ends the cycle at its initial SOC.
+
+    As :func:`tune_equivalence_factor`, on a prebuilt
+    :class:`ems.powertrains.parallel.ParallelPlant`; an infeasible run counts
+    as no final SOC, and the upper end moves down until its run is feasible
+    (a large s charges the battery to its top, where braking has nowhere to go).
+    """
+    from ems.simulate_parallel import simulate_parallel
+    params.setdefault("penalty_gain", 0.0)
+    soc0 = plant.vehicle.initial_soc if initial_soc is None else float(initial_soc)
+
+    def final(s):
+        r = simulate_parallel(None, None, "p2_ecms", initial_soc=soc0, plant=plant,
+                              equivalence_factor=s, **params)
+        return r.kpis["final_soc"] if r.kpis["feasible"] else np.nan, r
+
+    lo_soc, _ = final(low)
+    hi_soc, r = final(high)
+    while not np.isfinite(hi_soc) and high - low > 1e-3:
+        high = 0.5 * (low + high)
+        hi_soc, r = final(high)
+    return _bisect_final_soc(final, soc0, low, high, lo_soc, hi_soc, r, tolerance,
+                             max_iterations, min_width=1e-7)
+
+
+def _bisect_final_soc(final, soc0, low, high, lo_soc, hi_soc, r, tolerance, max_iterations,
+                      min_width):
+    """Bisection on s for ``final(s) -> (final SOC, result)`` rising with s, from a bracket.
+
+    The final SOC moves in small steps with s (the candidates are discrete), so
+    the closest run seen is kept; a NaN final SOC (an infeasible run) inside the
+    bracket is an error.
+    """
     if not lo_soc <= soc0 <= hi_soc:
         raise EmsInputError(f"no equivalence factor in [{low}, {high}] makes the cycle charge "
                             f"sustaining (final SOC {lo_soc:.4f} .. {hi_soc:.4f}, target "
                             f"{soc0:.4f})", parameter="equivalence_factor")
-    # The final SOC moves in small steps with s (the candidates are discrete):
-    # keep the closest run seen.
     best = (abs(hi_soc - soc0), high, hi_soc, r)
+    it = 0
     for it in range(max_iterations):
         mid = 0.5 * (low + high)
         soc, r = final(mid)
+        if not np.isfinite(soc):
+            raise EmsInputError(f"ECMS at s = {mid:g} is infeasible: {r.kpis['first_infeasible']}",
+                                parameter="equivalence_factor")
         if abs(soc - soc0) < best[0]:
             best = (abs(soc - soc0), mid, soc, r)
-        if abs(soc - soc0) <= tolerance or high - low < 1e-6:
+        if abs(soc - soc0) <= tolerance or high - low < min_width:
             break
         if soc < soc0:
             low = mid

@@ -23,7 +23,8 @@ from ems.kpis import charge_energy_j
 from ems.powertrains import parallel as p2
 from ems.presets import bundled_data_path, load_vehicle
 from ems.simulate import simulate
-from ems.simulate_parallel import simulate_parallel, tune_parallel_ecms
+from ems.simulate_parallel import simulate_parallel
+from ems.tuning import tune_parallel_ecms
 
 P2 = load_vehicle("parallel_p2")
 
