@@ -97,6 +97,22 @@ def machine_power_point_w(speed_rad_s, torque_nm, speed_grid, torque_grid, table
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def generator_output_power_w(speed_rad_s, torque_nm, speed_grid, torque_grid, table, factor_map):
+    """Electrical output [W] of a generator map at one point, torque absorbed >= 0.
+
+    A genset's generator map is indexed by the torque it absorbs (positive),
+    not by the motor convention of :func:`machine_power_point_w`. With a
+    ``factor`` map the table is the efficiency, P_el = w T eta; extrapolating
+    a QSS efficiency map below its first torque column can leave [0, 1], so
+    eta is held inside it. Otherwise the table is P_el itself.
+    """
+    value = interp2(speed_rad_s, torque_nm, speed_grid, torque_grid, table)
+    if factor_map:
+        return speed_rad_s * torque_nm * min(max(value, 0.0), 1.0)
+    return value
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def _interp_held(x, xp, fp):
     """``np.interp(x, xp, fp)`` for one x, operation for operation (so bit for bit, tested):
     numba's own ``np.interp`` builds arrays for a scalar and costs three times more."""

@@ -32,7 +32,8 @@ from pathlib import Path
 import numpy as np
 from numba import njit
 
-from ems.components.electric_machine import FACTOR, MachineMap, read_qss_map_pair
+from ems.components.electric_machine import (FACTOR, MachineMap, generator_output_power_w,
+                                             read_qss_map_pair)
 from ems.components.interpolation import interp1, interp2
 from ems.components.transmission import Transmission, traction_input_torque_nm
 from ems.errors import EmsInputError
@@ -402,13 +403,7 @@ def genset_point(speed, gen_torque, trans, gw, gt, gtab, glw, glt, es, ew, et, e
     ratio, eff, p0 = trans[GENSET_RATIO], trans[GENSET_EFFICIENCY], trans[GENSET_IDLE_LOSS]
     wmin, factor_kind = trans[GENSET_MIN_OUTPUT_SPEED], trans[GENSET_FACTOR_MAP]
     gmax = trans[GENSET_GENERATOR_MAX_SPEED]
-    value = interp2(speed, gen_torque, gw, gt, gtab)
-    if factor_kind > 0.5:
-        # Extrapolating a QSS efficiency map below its first torque column
-        # can leave [0, 1]; a generator efficiency is held inside it.
-        p_el = speed * gen_torque * min(max(value, 0.0), 1.0)
-    else:
-        p_el = value
+    p_el = generator_output_power_w(speed, gen_torque, gw, gt, gtab, factor_kind > 0.5)
     # The genset's drive (generator side driven by the engine): the transmission's own kernel.
     engine_torque = traction_input_torque_nm(gen_torque, speed, ratio, eff, p0, wmin)
     engine_speed = ratio * speed
