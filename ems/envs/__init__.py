@@ -13,7 +13,8 @@ not import it.
   trajectories of training cycles).
 """
 
-from ems.envs.env import EmsEnv, EpisodeSet, VectorEmsEnv
+from ems.envs.env import EmsEnv, VectorEmsEnv
+from ems.envs.episodes import EpisodeSet
 from ems.envs.policy import PolicySupervisor, policy_gap, register_policy
 from ems.envs.reference import TablePolicy, fit_table_policy
 

@@ -1,16 +1,25 @@
 """Gymnasium environments on the shared compiled plant.
 
 :class:`EmsEnv` is one episode at a time through the plain Gymnasium API;
-:class:`VectorEmsEnv` steps many episodes in one compiled call. Both use
-:func:`ems.envs.kernel.step_batch`, so their physics is the plant step of
-the simulator and the DP, and a policy's return is comparable with the DP
-bound of the same cycle (:meth:`EmsEnv.optimum`).
+:class:`VectorEmsEnv` steps many episodes in one compiled call. Both step
+the vehicle kind's compiled plant step (:mod:`ems.envs.episodes`: the
+series and fuel-cell kinds through :func:`ems.envs.kernel.step_batch`, the
+P2 and power-split kinds through :mod:`ems.envs.engine_kernel`), so their
+physics is the step of the simulator and the DP, and a policy's return is
+comparable with the DP bound of the same cycle (:meth:`EmsEnv.optimum`).
+
+Action: one power [W], continuous or one of ``n_levels`` levels: the APU's
+electrical power (series, fuel cell) or the engine's power (P2, with the
+gear chosen inside the environment as the fuel-best feasible gear at that
+power; power split, with the engine on its e-CVT line). Battery-electric and
+conventional vehicles have no decision and are refused.
 
 Reward, per step: minus the fuel of the step [g] (hydrogen for fuel-cell
 vehicles). At the end of a cycle, a charge-sustaining term: minus
 ``charge_weight`` times the fuel [g] that makes up the SOC difference to the
-initial SOC at the APU's best efficiency (a credit when the SOC ends above
-it). With ``charge_weight = 1`` the return is minus the SOC-corrected fuel.
+initial SOC at the APU's best efficiency (the engine's best brake efficiency
+for the P2 and power split; a credit when the SOC ends above it). With
+``charge_weight = 1`` the return is minus the SOC-corrected fuel.
 With ``ageing_weight`` w > 0, each step also costs w times its ageing as
 equivalent fuel [g] (battery life and fuel-cell voltage decay priced as in
 :func:`ems.ageing.ageing_cost_kg`; :mod:`ems.envs.ageing_reward`), and
@@ -29,71 +38,10 @@ try:
 except ImportError as exc:  # pragma: no cover - depends on the installed extras
     raise ImportError("ems.envs needs Gymnasium: pip install 'ems[rl]'") from exc
 
-from ems.cycles import DriveCycle, load as load_cycle
-from ems.envs.kernel import N_BASE_OBS, OBSERVATION_NAMES, step_batch, fill_observation
+from ems.envs.episodes import Batch, EpisodeSet, solver_takes_ageing
+from ems.envs.kernel import N_BASE_OBS
 from ems.errors import EmsInputError
-from ems.kpis import soc_correction_fuel_kg
-from ems.powertrains.plant import CODE_TEXT, N_STATE, SOC, build_plant
-
-
-class EpisodeSet:
-    """A vehicle on a set of cycles: the concatenated demand the kernel reads.
-
-    Parameters
-    ----------
-    vehicle : str or Vehicle
-        Preset name (``NAME@VARIANT`` allowed) or vehicle object; it needs an
-        APU (series or fuel-cell powertrain).
-    cycles : str, DriveCycle or sequence of them
-        The episodes' cycles.
-    """
-
-    def __init__(self, vehicle, cycles):
-        from ems.simulate import resolve_vehicle
-        self.vehicle = resolve_vehicle(vehicle)
-        if self.vehicle.kind not in ("series", "fuel_cell"):
-            raise EmsInputError(f"a learning environment needs a vehicle with an APU (series or "
-                                f"fuel_cell); '{self.vehicle.name}' is {self.vehicle.kind}",
-                                parameter="vehicle")
-        if isinstance(cycles, (str, DriveCycle)):
-            cycles = [cycles]
-        cycles = [load_cycle(c) if isinstance(c, str) else c for c in cycles]
-        if not cycles:
-            raise EmsInputError("give at least one cycle", parameter="cycles")
-        self.plants = [build_plant(self.vehicle, c) for c in cycles]
-        self.cycles = cycles
-        self.arrays = self.plants[0].arrays
-        self.p_max_w = float(self.plants[0].apu_max_power_w)
-        lengths = np.array([p.demand.n_steps for p in self.plants], dtype=np.int64)
-        self.start = np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int64)
-        self.stop = self.start + lengths
-        d = [p.demand for p in self.plants]
-        self.p_bus = np.concatenate([x.bus_power_w for x in d]).astype(float)
-        self.dt = np.concatenate([x.dt_s for x in d]).astype(float)
-        self.speed = np.concatenate([x.speed_mps for x in d]).astype(float)
-        self.accel = np.concatenate([x.acceleration_mps2 for x in d]).astype(float)
-
-    def index(self, cycle) -> int:
-        """Index of a cycle by position or name."""
-        if isinstance(cycle, (int, np.integer)):
-            if not 0 <= cycle < len(self.cycles):
-                raise EmsInputError(f"cycle index {cycle} outside 0..{len(self.cycles) - 1}",
-                                    parameter="cycle")
-            return int(cycle)
-        names = [c.name for c in self.cycles]
-        if cycle not in names:
-            raise EmsInputError(f"unknown cycle {cycle!r}; this environment has "
-                                f"{', '.join(names)}", parameter="cycle")
-        return names.index(cycle)
-
-    def charge_fuel_g(self, soc_from, soc_to) -> float:
-        """Fuel [g] worth the charge from ``soc_from`` to ``soc_to`` at the APU's best efficiency.
-
-        The benchmark's SOC correction (:func:`ems.kpis.soc_correction_fuel_kg`);
-        negative when ``soc_to`` < ``soc_from``.
-        """
-        return 1e3 * soc_correction_fuel_kg(self.vehicle, soc_from, soc_to,
-                                            plant=self.plants[0])
+from ems.powertrains.plant import SOC
 
 
 def _ageing_reward(vehicle, weight, params):
@@ -137,15 +85,16 @@ class EmsEnv(gym.Env):
     Parameters
     ----------
     vehicle : str or Vehicle
-        A series or fuel-cell vehicle.
+        A vehicle with a decision: series, fuel cell, parallel (P2) or power
+        split (module docstring).
     cycles : str, DriveCycle or sequence
         The cycle set; ``reset`` draws one uniformly (or takes
         ``options={"cycle": name_or_index}``).
     n_levels : int, optional
-        Discrete actions: ``n_levels`` APU powers from 0 (off) to the APU's
-        largest [W]. Default: a continuous APU power [W].
+        Discrete actions: ``n_levels`` powers from 0 (off) to the APU's or
+        the engine's largest [W]. Default: a continuous power [W].
     preview : int
-        Number of future steps of bus power [W] in the observation.
+        Number of future steps of the demand [W] in the observation.
     charge_weight : float
         Weight of the terminal charge-sustaining term (1: the return is minus
         the SOC-corrected fuel [g]).
@@ -161,10 +110,13 @@ class EmsEnv(gym.Env):
     Notes
     -----
     Observation (``observation_names``): SOC [-], speed [m/s], acceleration
-    [m/s^2], bus power [W] of the coming step, APU on at the previous step
-    (0/1), then the preview. ``info`` of a step: ``fuel_g``, ``applied_power_w``
-    (after projection onto the feasible set), ``code`` (the plant's code for
-    the requested action, 0 = feasible), ``code_text`` and ``projected``.
+    [m/s^2], the demand of the coming step [W] (bus power; wheel power for the
+    P2 and power split), APU or engine on at the previous step (0/1), then the
+    preview. ``info`` of a step: ``fuel_g``, ``applied_power_w`` (after
+    projection onto the feasible set), ``code`` (the plant's code for the
+    requested action, 0 = feasible), ``code_text`` and ``projected``; for
+    the P2 also ``gear`` (the one chosen), for the power split
+    ``engine_speed_rad_s``.
     """
 
     metadata = {"render_modes": []}
@@ -185,10 +137,13 @@ class EmsEnv(gym.Env):
         self.levels_w = _levels(self.episodes.p_max_w, n_levels)
         self.observation_space, self.action_space = _spaces(self.episodes.p_max_w, self.preview,
                                                             self.levels_w)
-        self.observation_names = OBSERVATION_NAMES + tuple(
-            f"bus_power_w_plus_{h + 1}" for h in range(self.preview))
+        kind = self.episodes.kind
+        self.kind = self.episodes.vehicle.kind
+        self.observation_names = kind.observation_names + tuple(
+            f"{kind.demand_name}_plus_{h + 1}" for h in range(self.preview))
+        self._code_text = kind.code_text
         self._soc_range = _soc_range(initial_soc, self.episodes.vehicle)
-        self._one = _Batch(self.episodes, 1, self.preview)
+        self._one = Batch(self.episodes, 1, self.preview)
         self.cycle_index = 0
         self.initial_soc = float(self._soc_range[0])
 
@@ -205,7 +160,6 @@ class EmsEnv(gym.Env):
             soc = lo if lo == hi else float(self.np_random.uniform(lo, hi))
         self.initial_soc = float(soc)
         self._one.reset(0, self.cycle_index, self.initial_soc)
-        self._one.previous_apu_w[0] = 0.0
         return self._one.obs[0].copy(), {"cycle": self.episodes.cycles[self.cycle_index].name}
 
     def step(self, action):
@@ -223,8 +177,14 @@ class EmsEnv(gym.Env):
                                                                        self.initial_soc)
         code = int(b.codes[0])
         info = {"fuel_g": 1e3 * b.fuel_kg[0], "applied_power_w": float(b.applied_w[0]),
-                "code": code, "code_text": CODE_TEXT.get(code, str(code)),
+                "code": code, "code_text": self._code_text.get(code, str(code)),
                 "projected": code != 0 and int(b.final_codes[0]) == 0}
+        if self.kind == "parallel":
+            from ems.powertrains.parallel import U_GEAR
+            info["gear"] = int(b.controls[0, U_GEAR])
+        elif self.kind == "power_split":
+            from ems.powertrains.power_split import U_ENGINE_SPEED
+            info["engine_speed_rad_s"] = float(b.controls[0, U_ENGINE_SPEED])
         if ageing_g is not None:
             info["ageing_g"] = float(ageing_g[0])
         return b.obs[0].copy(), float(reward), terminated, False, info
@@ -244,14 +204,21 @@ class EmsEnv(gym.Env):
         initial_soc : float, optional
             Default: the running episode's initial SOC.
         **dp_options
-            Passed to :func:`ems.dp.gap.solve_bound` (``nx``, ``nu``, ...).
+            Passed to the kind's DP: :func:`ems.dp.gap.solve_bound` (``nx``,
+            ``nu``, ...) for the series and fuel cell,
+            :func:`ems.dp.parallel.solve_parallel` and
+            :func:`ems.dp.power_split.solve_power_split` (``nx``, ``levels``;
+            ``nu`` is taken as ``levels``) on the episode's own plant.
 
         The DP minimises the environment's own objective: fuel, plus with
         ``ageing_weight`` w > 0 w x the ageing of the same models and prices
         as the reward (``ageing_params``): the battery's life per step (both
         DPs), and for a fuel cell its load changes, starts, idle and
         high-power time (the two-state DP with the previous APU level as a
-        state). What differs: the SOC-only DP (genset with an
+        state). The P2 and power-split DPs are given ``ageing_weight`` (and
+        the models and prices where they take them) only at w > 0, so at
+        w = 0 they are called as before it existed; a DP without the argument
+        is refused at w > 0 (:class:`~ems.errors.EmsInputError`). What differs: the SOC-only DP (genset with an
         internal-resistance battery) holds the battery at the ambient
         temperature, as that battery level does; the two-state DP prices the
         stack's events at its commanded levels, as the reward does, but
@@ -269,17 +236,17 @@ class EmsEnv(gym.Env):
             ``solution``.
         """
         from ems.ageing import ageing_fuel_kg_per_life, ageing_kpis
-        from ems.dp.gap import fuel_kg, solve_bound
+        from ems.dp.gap import fuel_kg
         from ems.objective import Objective
         i = self.cycle_index if cycle is None else self.episodes.index(cycle)
         soc0 = self.initial_soc if initial_soc is None else float(initial_soc)
         vehicle = self.episodes.vehicle
+        kind = self.episodes.kind
         w = self.ageing_weight
         if w > 0.0:
-            dp_options = {"ageing_weight": w, "ageing_params": self.ageing.params,
-                          "ageing_prices": self.ageing.prices, **dp_options}
-        sol = solve_bound(vehicle, self.episodes.cycles[i], initial_soc=soc0,
-                          final_soc="initial", **dp_options)
+            dp_options = {**self._ageing_options(kind), **dp_options}
+        sol = kind.solve(vehicle, self.episodes.cycles[i], self.episodes.plants[i], soc0,
+                         dp_options)
         fuel_g = 1e3 * fuel_kg(sol.result)
         ageing_g = 0.0
         if w > 0.0:
@@ -293,6 +260,20 @@ class EmsEnv(gym.Env):
                 "return_g": -fuel_g - ageing_g
                 - self.charge_weight * self.episodes.charge_fuel_g(final, soc0),
                 "objective": Objective(w).name, "solution": sol}
+
+    def _ageing_options(self, kind):
+        """The DP's ageing arguments at w > 0: all three where the DP takes them."""
+        opts = {"ageing_weight": self.ageing_weight, "ageing_params": self.ageing.params,
+                "ageing_prices": self.ageing.prices}
+        if not hasattr(kind, "solver"):  # solve_bound: the series DPs take all three
+            return opts
+        import inspect
+        taken = inspect.signature(kind.solver()).parameters
+        if not solver_takes_ageing(kind):
+            raise EmsInputError(f"the {self.kind} DP ({kind.solver_name}) has no ageing "
+                                f"objective in this version: optimum() needs ageing_weight=0",
+                                parameter="ageing_weight")
+        return {k: v for k, v in opts.items() if k in taken}
 
 
 def _soc_range(initial_soc, vehicle):
@@ -309,58 +290,6 @@ def _soc_range(initial_soc, vehicle):
         raise EmsInputError(f"initial_soc range ({lo}, {hi}) is reversed",
                             parameter="initial_soc")
     return (float(lo), float(hi))
-
-
-class _Batch:
-    """The arrays of ``n`` episodes that the kernel advances together."""
-
-    def __init__(self, episodes: EpisodeSet, n: int, preview: int):
-        self.e = episodes
-        self.preview = preview
-        self.x = np.zeros((n, N_STATE))
-        self.k = np.zeros(n, dtype=np.int64)
-        self.start = np.zeros(n, dtype=np.int64)
-        self.stop = np.ones(n, dtype=np.int64)
-        self.obs = np.zeros((n, N_BASE_OBS + preview))
-        self.actions = np.zeros(n)
-        self.fuel_kg = np.zeros(n)
-        self.applied_w = np.zeros(n)
-        self.current_a = np.zeros(n)
-        self.codes = np.zeros(n, dtype=np.int64)
-        self.final_codes = np.zeros(n, dtype=np.int64)
-        self.done = np.zeros(n, dtype=np.bool_)
-        self.cycle = np.zeros(n, dtype=np.int64)
-        self.initial_soc = np.zeros(n)
-        self.previous_apu_w = np.zeros(n)
-
-    def reset(self, j, cycle_index, soc):
-        e = self.e
-        self.x[j] = e.plants[cycle_index].initial_state(soc)
-        self.k[j] = 0
-        self.start[j] = e.start[cycle_index]
-        self.stop[j] = e.stop[cycle_index]
-        self.cycle[j] = cycle_index
-        self.initial_soc[j] = soc
-        self.done[j] = False
-        fill_observation(self.obs[j], self.x[j], self.start[j], self.stop[j], e.speed, e.accel,
-                         e.p_bus, self.preview)
-
-    def step(self, ageing=None):
-        """Advance every episode; with an active ``ageing`` reward, its cost [g] per episode."""
-        e = self.e
-        active = ageing is not None and ageing.weight > 0.0
-        if active:
-            x_before = self.x.copy()
-            dt = e.dt[self.start + self.k]
-        step_batch(self.x, self.actions, self.k, self.start, self.stop, e.p_bus, e.dt, e.speed,
-                   e.accel, *e.arrays, e.p_max_w, self.preview, self.obs, self.fuel_kg,
-                   self.applied_w, self.current_a, self.codes, self.final_codes, self.done)
-        if not active:
-            return None
-        cost = ageing.step_g(x_before, self.x, self.current_a, dt, self.applied_w,
-                             self.previous_apu_w)
-        self.previous_apu_w[:] = self.applied_w
-        return cost
 
 
 class VectorEmsEnv(VectorEnv):
@@ -394,13 +323,12 @@ class VectorEmsEnv(VectorEnv):
         self.levels_w = single.levels_w
         self.charge_weight = single.charge_weight
         self.ageing = single.ageing
-        self._batch = _Batch(self.episodes, self.num_envs, single.preview)
+        self._batch = Batch(self.episodes, self.num_envs, single.preview)
 
     def _draw(self, j):
         lo, hi = self.single._soc_range
         soc = lo if lo == hi else float(self.np_random.uniform(lo, hi))
         self._batch.reset(j, int(self.np_random.integers(len(self.episodes.cycles))), soc)
-        self._batch.previous_apu_w[j] = 0.0
 
     def reset(self, *, seed=None, options=None):
         super().reset(seed=seed)

@@ -75,7 +75,7 @@ def fit_table_policy(vehicle, cycles, *, n_bins=16, gains_w=(0.0, 2e4, 5e4, 1e5,
         ``gain_w``, ``training_return_g`` per gain (summed over the cycles).
     """
     from ems.dp.gap import solve_bound
-    from ems.envs.env import EpisodeSet
+    from ems.envs.episodes import EpisodeSet
     from ems.envs.policy import PolicySupervisor
     from ems.simulate import simulate
     if int(n_bins) != n_bins or n_bins < 1:

@@ -1,0 +1,323 @@
+"""Compiled stepping of learning episodes of the kinds whose decision is the engine's power.
+
+The parallel (P2) and power-split hybrids have no APU on a bus: their
+decision is the engine's (brake) power [W]. This module turns that one
+number into each plant's own control and steps the plant's own compiled
+step (:func:`ems.powertrains.parallel.parallel_step`,
+:func:`ems.powertrains.power_split.power_split_step`); it adds no physics.
+
+* P2: the engine at power P turns at the gearbox input speed of the gear
+  (idle speed while the clutch slips at launch), at torque P / speed. The
+  gear is chosen inside the environment: every gear is stepped and the
+  feasible one of least fuel kept (at P = 0, engine off: the one of least
+  battery power, the motor's losses being all that differs). P = 0 is the
+  engine off with the clutch open.
+* Power split: P > 0 is the engine on its optimal (e-CVT) line at power P
+  (:func:`ems.powertrains.power_split.line_point`: the line's speed, moved
+  into the range MG1 allows at the ring speed); P = 0 is the engine off.
+
+Infeasible requests are projected onto the feasible set as the series
+environment does (:func:`ems.envs.kernel.project_and_step`): clipped to
+[0, P_max]; if the plant still refuses the step, the feasible power nearest
+to the request is searched on a grid of candidate powers (nearest first) and
+refined by bisection toward the request. When no power is feasible, the
+engine off without regeneration (friction brakes alone: what a full battery
+needs at a braking step) is tried, else the clipped request is applied and
+its code stands.
+
+Episodes of several cycles read the cycles' per-step arrays concatenated
+(the demand part of the plant's ``arrays``), row ``start[e] + k[e]``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from ems.envs.kernel import fill_observation
+from ems.layout import ENGINE_IDLE_SPEED, N_BATTERY_OUT
+from ems.powertrains import parallel as p2
+from ems.powertrains import power_split as ps
+from ems.powertrains import plant as series
+
+#: Code of a requested engine power outside [0, P_max] (free in both kinds' code tables).
+ENGINE_POWER_RANGE = 10
+#: Candidate powers tried when a request is infeasible (then refined by bisection).
+N_CANDIDATES = 33
+#: Bisection steps toward the request (P_max / 32 / 2**20: below 0.01 W on these engines).
+N_BISECTION = 20
+
+# The observation (ems.envs.kernel.fill_observation) reads the series state's SOC and
+# on/off slots; these plants keep the same slots (asserted, so a change is caught here).
+assert (p2.SOC, p2.ENGINE_ON) == (series.SOC, series.APU_ON)
+assert (ps.SOC, ps.ENGINE_ON) == (series.SOC, series.APU_ON)
+assert ENGINE_POWER_RANGE not in p2.CODE_TEXT and ENGINE_POWER_RANGE not in ps.CODE_TEXT
+#: Width of the plants' scratch rows (drive, battery).
+P2_WORK = max(p2.N_DRIVE_OUT, N_BATTERY_OUT)
+PS_WORK = max(ps.N_DRIVE_OUT, N_BATTERY_OUT)
+
+
+# ------------------------------------------------------------------ P2
+@njit(cache=True, error_model="numpy")
+def p2_try(x, p, k, mode_off, u, sig, xn, work, sig_b, xn_b, dt_s, speed, shaft_w, shaft_dw,
+           shaft_t, aux, ds, es, ew, et, efuel, elw, elt, mw, mt, mtab, mlw, mlt, b0, b1, b2, b3,
+           b4):
+    """Step every gear at engine power ``p`` [W]; keep the feasible one of least fuel.
+
+    ``p`` = 0 is the engine off in mode ``mode_off`` (``MODE_OFF`` or
+    ``MODE_NO_REGEN``). Fills ``sig_b``, ``xn_b`` and ``u`` with the chosen
+    gear's step (with no feasible gear: the gear of the smallest code).
+    Returns (code, gear): (0, gear) when a gear is feasible.
+    """
+    n_gears = shaft_w.shape[0]
+    best_fuel = np.inf
+    best_batt = np.inf
+    gear = 0
+    fallback = 0
+    code_min = 1 << 30
+    on = p > 0.0
+    for g in range(n_gears):
+        u[p2.U_GEAR] = g + 1
+        if on:
+            u[p2.U_ENGINE_TORQUE] = p / max(shaft_w[g, k], es[ENGINE_IDLE_SPEED])
+            u[p2.U_MODE] = p2.MODE_ON
+        else:
+            u[p2.U_ENGINE_TORQUE] = 0.0
+            u[p2.U_MODE] = mode_off
+        c = p2.parallel_step(x, u, k, dt_s, speed, shaft_w, shaft_dw, shaft_t, aux, ds, es, ew,
+                             et, efuel, elw, elt, mw, mt, mtab, mlw, mlt, b0, b1, b2, b3, b4, sig,
+                             xn, work)
+        if c != 0:
+            if gear == 0 and c < code_min:
+                code_min = c
+                fallback = g + 1
+                sig_b[:] = sig
+                xn_b[:] = xn
+            continue
+        f = sig[p2.S_FUEL]
+        pb = sig[p2.S_PBATT]
+        if f < best_fuel or (f == best_fuel and pb < best_batt):
+            best_fuel = f
+            best_batt = pb
+            gear = g + 1
+            sig_b[:] = sig
+            xn_b[:] = xn
+    chosen = gear if gear > 0 else fallback
+    u[p2.U_GEAR] = chosen
+    if on:
+        u[p2.U_ENGINE_TORQUE] = p / max(shaft_w[chosen - 1, k], es[ENGINE_IDLE_SPEED])
+    if gear > 0:
+        return 0, gear
+    return code_min, fallback
+
+
+@njit(cache=True, error_model="numpy")
+def p2_project_and_step(x, action_w, p_max, k, u, sig, xn, work, sig_b, xn_b, dt_s, speed,
+                        shaft_w, shaft_dw, shaft_t, aux, ds, es, ew, et, efuel, elw, elt, mw, mt,
+                        mtab, mlw, mlt, b0, b1, b2, b3, b4):
+    """Step the P2 plant at the feasible engine power nearest to ``action_w`` (module docstring).
+
+    Returns (applied power [W], code of the request, code of the step taken);
+    ``sig_b``, ``xn_b`` and ``u`` hold the step taken (its signals, next
+    state and control: gear, engine torque, mode).
+    """
+    p = min(max(action_w, 0.0), p_max)
+    code, _ = p2_try(x, p, k, p2.MODE_OFF, u, sig, xn, work, sig_b, xn_b, dt_s, speed, shaft_w,
+                     shaft_dw, shaft_t, aux, ds, es, ew, et, efuel, elw, elt, mw, mt, mtab, mlw,
+                     mlt, b0, b1, b2, b3, b4)
+    requested = ENGINE_POWER_RANGE if (action_w < 0.0 or action_w > p_max * (1.0 + 1e-9)) \
+        else code
+    if code == 0:
+        return p, requested, 0
+    step = p_max / (N_CANDIDATES - 1)
+    # Candidates nearest to the request first: the first feasible one is the nearest.
+    hi_i = min(int(np.ceil(p / step)), N_CANDIDATES - 1)
+    lo_i = hi_i - 1
+    best = -1.0
+    while lo_i >= 0 or hi_i < N_CANDIDATES:
+        if hi_i < N_CANDIDATES and (lo_i < 0 or hi_i * step - p <= p - lo_i * step):
+            c = hi_i * step
+            hi_i += 1
+        else:
+            c = lo_i * step
+            lo_i -= 1
+        if c == p:
+            continue
+        cc, _ = p2_try(x, c, k, p2.MODE_OFF, u, sig, xn, work, sig_b, xn_b, dt_s, speed,
+                       shaft_w, shaft_dw, shaft_t, aux, ds, es, ew, et, efuel, elw, elt, mw, mt,
+                       mtab, mlw, mlt, b0, b1, b2, b3, b4)
+        if cc == 0:
+            best = c
+            break
+    if best < 0.0:
+        # Nothing feasible: the friction brakes alone (a full battery), else the request.
+        fc, _ = p2_try(x, 0.0, k, p2.MODE_NO_REGEN, u, sig, xn, work, sig_b, xn_b, dt_s, speed,
+                       shaft_w, shaft_dw, shaft_t, aux, ds, es, ew, et, efuel, elw, elt, mw, mt,
+                       mtab, mlw, mlt, b0, b1, b2, b3, b4)
+        if fc == 0:
+            return 0.0, requested, 0
+        fc, _ = p2_try(x, p, k, p2.MODE_OFF, u, sig, xn, work, sig_b, xn_b, dt_s, speed,
+                       shaft_w, shaft_dw, shaft_t, aux, ds, es, ew, et, efuel, elw, elt, mw, mt,
+                       mtab, mlw, mlt, b0, b1, b2, b3, b4)
+        return p, requested, fc
+    lo, hi = best, p
+    for _ in range(N_BISECTION):
+        mid = 0.5 * (lo + hi)
+        cm, _ = p2_try(x, mid, k, p2.MODE_OFF, u, sig, xn, work, sig_b, xn_b, dt_s, speed,
+                       shaft_w, shaft_dw, shaft_t, aux, ds, es, ew, et, efuel, elw, elt, mw, mt,
+                       mtab, mlw, mlt, b0, b1, b2, b3, b4)
+        if cm == 0:
+            lo = mid
+        else:
+            hi = mid
+    p2_try(x, lo, k, p2.MODE_OFF, u, sig, xn, work, sig_b, xn_b, dt_s, speed, shaft_w, shaft_dw,
+           shaft_t, aux, ds, es, ew, et, efuel, elw, elt, mw, mt, mtab, mlw, mlt, b0, b1, b2, b3,
+           b4)
+    return lo, requested, 0
+
+
+@njit(cache=True, error_model="numpy")
+def p2_step_batch(x, actions_w, k, start, stop, demand_w, speed_obs, accel_obs, p_max, preview,
+                  obs, fuel_kg, applied_w, current_a, codes, final_codes, done, controls, dt_s,
+                  speed, shaft_w, shaft_dw, shaft_t, aux, ds, es, ew, et, efuel, elw, elt, mw, mt,
+                  mtab, mlw, mlt, b0, b1, b2, b3, b4):
+    """Advance every P2 episode of a batch by one step (in place).
+
+    As :func:`ems.envs.kernel.step_batch`, with ``actions_w`` the requested
+    engine powers [W], ``demand_w`` the concatenated wheel power [W] the
+    observation shows, ``controls`` (n_env, 3) receiving the applied control
+    (gear, engine torque [N m], mode) and the plant's per-step arrays
+    (``dt_s`` ... ``aux``) concatenated over the cycles.
+    """
+    sig = np.empty(p2.N_SIGNALS)
+    sig_b = np.empty(p2.N_SIGNALS)
+    xn = np.empty(p2.N_STATE)
+    xn_b = np.empty(p2.N_STATE)
+    work = np.empty((2, P2_WORK))
+    u = np.zeros(p2.N_CONTROL)
+    for e in range(x.shape[0]):
+        idx = start[e] + k[e]
+        a, c, fc = p2_project_and_step(x[e], actions_w[e], p_max, idx, u, sig, xn, work, sig_b,
+                                       xn_b, dt_s, speed, shaft_w, shaft_dw, shaft_t, aux, ds, es,
+                                       ew, et, efuel, elw, elt, mw, mt, mtab, mlw, mlt, b0, b1,
+                                       b2, b3, b4)
+        fuel_kg[e] = sig_b[p2.S_FUEL] * dt_s[idx]
+        applied_w[e] = a
+        current_a[e] = sig_b[p2.S_IBATT]
+        codes[e] = c
+        final_codes[e] = fc
+        controls[e, :] = u
+        x[e, :] = xn_b
+        k[e] += 1
+        done[e] = start[e] + k[e] >= stop[e]
+        fill_observation(obs[e], x[e], start[e] + k[e], stop[e], speed_obs, accel_obs, demand_w,
+                         preview)
+
+
+# ------------------------------------------------------------------ power split
+@njit(cache=True, error_model="numpy")
+def ps_try(x, p, k, mode_off, u, sig, xn, work, line_p, line_w, dt_s, speed, ring_w, ring_dw,
+           ring_t, aux, ds, es, ew, et, efuel, elw, elt, m1w, m1t, m1tab, m1lw, m1lt, m2w, m2t,
+           m2tab, m2lw, m2lt, b0, b1, b2, b3, b4):
+    """One power-split step at engine power ``p`` [W] on the e-CVT line (0: off, ``mode_off``)."""
+    if p > 0.0:
+        w_e, t_e = ps.line_point(p, ring_w[k], line_p, line_w, ds, es)
+        u[ps.U_MODE] = ps.MODE_ON
+        u[ps.U_ENGINE_SPEED] = w_e
+        u[ps.U_ENGINE_TORQUE] = t_e
+    else:
+        u[ps.U_MODE] = mode_off
+        u[ps.U_ENGINE_SPEED] = 0.0
+        u[ps.U_ENGINE_TORQUE] = 0.0
+    return ps.power_split_step(x, u, k, dt_s, speed, ring_w, ring_dw, ring_t, aux, ds, es, ew, et,
+                               efuel, elw, elt, m1w, m1t, m1tab, m1lw, m1lt, m2w, m2t, m2tab,
+                               m2lw, m2lt, b0, b1, b2, b3, b4, sig, xn, work)
+
+
+@njit(cache=True, error_model="numpy")
+def ps_project_and_step(x, action_w, p_max, k, u, sig, xn, work, line_p, line_w, dt_s, speed,
+                        ring_w, ring_dw, ring_t, aux, ds, es, ew, et, efuel, elw, elt, m1w, m1t,
+                        m1tab, m1lw, m1lt, m2w, m2t, m2tab, m2lw, m2lt, b0, b1, b2, b3, b4):
+    """Step the power-split plant at the feasible engine power nearest to ``action_w``.
+
+    As :func:`p2_project_and_step`; ``sig``, ``xn`` and ``u`` hold the step taken.
+    """
+    p = min(max(action_w, 0.0), p_max)
+    code = ps_try(x, p, k, ps.MODE_OFF, u, sig, xn, work, line_p, line_w, dt_s, speed, ring_w,
+                  ring_dw, ring_t, aux, ds, es, ew, et, efuel, elw, elt, m1w, m1t, m1tab, m1lw,
+                  m1lt, m2w, m2t, m2tab, m2lw, m2lt, b0, b1, b2, b3, b4)
+    requested = ENGINE_POWER_RANGE if (action_w < 0.0 or action_w > p_max * (1.0 + 1e-9)) \
+        else code
+    if code == 0:
+        return p, requested, 0
+    step = p_max / (N_CANDIDATES - 1)
+    hi_i = min(int(np.ceil(p / step)), N_CANDIDATES - 1)
+    lo_i = hi_i - 1
+    best = -1.0
+    while lo_i >= 0 or hi_i < N_CANDIDATES:
+        if hi_i < N_CANDIDATES and (lo_i < 0 or hi_i * step - p <= p - lo_i * step):
+            c = hi_i * step
+            hi_i += 1
+        else:
+            c = lo_i * step
+            lo_i -= 1
+        if c == p:
+            continue
+        if ps_try(x, c, k, ps.MODE_OFF, u, sig, xn, work, line_p, line_w, dt_s, speed, ring_w,
+                  ring_dw, ring_t, aux, ds, es, ew, et, efuel, elw, elt, m1w, m1t, m1tab, m1lw,
+                  m1lt, m2w, m2t, m2tab, m2lw, m2lt, b0, b1, b2, b3, b4) == 0:
+            best = c
+            break
+    if best < 0.0:
+        if ps_try(x, 0.0, k, ps.MODE_NO_REGEN, u, sig, xn, work, line_p, line_w, dt_s, speed,
+                  ring_w, ring_dw, ring_t, aux, ds, es, ew, et, efuel, elw, elt, m1w, m1t, m1tab,
+                  m1lw, m1lt, m2w, m2t, m2tab, m2lw, m2lt, b0, b1, b2, b3, b4) == 0:
+            return 0.0, requested, 0
+        fc = ps_try(x, p, k, ps.MODE_OFF, u, sig, xn, work, line_p, line_w, dt_s, speed, ring_w,
+                    ring_dw, ring_t, aux, ds, es, ew, et, efuel, elw, elt, m1w, m1t, m1tab, m1lw,
+                    m1lt, m2w, m2t, m2tab, m2lw, m2lt, b0, b1, b2, b3, b4)
+        return p, requested, fc
+    lo, hi = best, p
+    for _ in range(N_BISECTION):
+        mid = 0.5 * (lo + hi)
+        if ps_try(x, mid, k, ps.MODE_OFF, u, sig, xn, work, line_p, line_w, dt_s, speed, ring_w,
+                  ring_dw, ring_t, aux, ds, es, ew, et, efuel, elw, elt, m1w, m1t, m1tab, m1lw,
+                  m1lt, m2w, m2t, m2tab, m2lw, m2lt, b0, b1, b2, b3, b4) == 0:
+            lo = mid
+        else:
+            hi = mid
+    ps_try(x, lo, k, ps.MODE_OFF, u, sig, xn, work, line_p, line_w, dt_s, speed, ring_w, ring_dw,
+           ring_t, aux, ds, es, ew, et, efuel, elw, elt, m1w, m1t, m1tab, m1lw, m1lt, m2w, m2t,
+           m2tab, m2lw, m2lt, b0, b1, b2, b3, b4)
+    return lo, requested, 0
+
+
+@njit(cache=True, error_model="numpy")
+def ps_step_batch(x, actions_w, k, start, stop, demand_w, speed_obs, accel_obs, p_max, preview,
+                  obs, fuel_kg, applied_w, current_a, codes, final_codes, done, controls, line_p,
+                  line_w, dt_s, speed, ring_w, ring_dw, ring_t, aux, ds, es, ew, et, efuel, elw,
+                  elt, m1w, m1t, m1tab, m1lw, m1lt, m2w, m2t, m2tab, m2lw, m2lt, b0, b1, b2, b3,
+                  b4):
+    """Advance every power-split episode of a batch by one step (as :func:`p2_step_batch`;
+    ``controls`` receives mode, engine speed [rad/s], engine torque [N m])."""
+    sig = np.empty(ps.N_SIGNALS)
+    xn = np.empty(ps.N_STATE)
+    work = np.empty((2, PS_WORK))
+    u = np.zeros(ps.N_CONTROL)
+    for e in range(x.shape[0]):
+        idx = start[e] + k[e]
+        a, c, fc = ps_project_and_step(x[e], actions_w[e], p_max, idx, u, sig, xn, work, line_p,
+                                       line_w, dt_s, speed, ring_w, ring_dw, ring_t, aux, ds, es,
+                                       ew, et, efuel, elw, elt, m1w, m1t, m1tab, m1lw, m1lt, m2w,
+                                       m2t, m2tab, m2lw, m2lt, b0, b1, b2, b3, b4)
+        fuel_kg[e] = sig[ps.S_FUEL] * dt_s[idx]
+        applied_w[e] = a
+        current_a[e] = sig[ps.S_IBATT]
+        codes[e] = c
+        final_codes[e] = fc
+        controls[e, :] = u
+        x[e, :] = xn
+        k[e] += 1
+        done[e] = start[e] + k[e] >= stop[e]
+        fill_observation(obs[e], x[e], start[e] + k[e], stop[e], speed_obs, accel_obs, demand_w,
+                         preview)
