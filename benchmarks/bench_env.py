@@ -1,19 +1,24 @@
-"""Benchmark: stepping rate of the learning environments (series_phev on NEDC).
+"""Benchmark: stepping rate of the learning environments, per kind, on NEDC.
 
-Figures, all in one run, JIT warm-up excluded:
+For each vehicle (``series_phev``, ``parallel_p2``, ``power_split``), all in
+one run, JIT warm-up excluded:
 
-* baseline: a plain Python environment step written on ``Plant.step`` (the
-  Python convenience around the same compiled plant step), as a user would
-  write one without ``ems.envs``;
-* ``EmsEnv.step`` through the plain Gymnasium API (one compiled call per
-  step, observation and info built in Python);
+* baseline: a plain Python environment step written on the plant's Python
+  convenience ``Plant.step`` (the same compiled plant step), as a user
+  would write one without ``ems.envs``: for the P2 one call per gear (the
+  fuel-best feasible gear, as the environment chooses it), for the power
+  split one call with the engine on its line;
+* ``EmsEnv.step`` through the plain Gymnasium API;
 * ``VectorEmsEnv.step`` with 1024 episodes (one compiled call per batch);
-* the compiled batch kernel alone (``ems.envs.kernel.step_batch``), one thread;
-* the simulator's compiled closed loop (``ems.simulate.run`` with the SOC
-  band rule), the floor: the same plant step without an environment.
+* the compiled batch kernel alone, one thread.
 
-Targets (issue 21): >= 50,000 steps/s through the plain API and >= 1 million
-steps/s per core vectorised. Run: ``python benchmarks/bench_env.py``.
+Actions: a feasible pattern (APU at 12 kW for the series; for the P2 and
+power split the engine off at standstill and at 15 kW while moving), and for
+the vectorised rows also uniformly random powers in [0, P_max] (many
+infeasible requests: the projection's cost). Targets (issue 21): >= 50,000
+steps/s through the plain API and >= 1 million steps/s per core vectorised.
+Run: ``python benchmarks/bench_env.py [--quick]`` (``--quick``: 128
+episodes, for a loaded machine).
 """
 
 from __future__ import annotations
@@ -24,6 +29,8 @@ import sys
 import time
 
 import numpy as np
+
+VEHICLES = ("series_phev", "parallel_p2", "power_split")
 
 
 def rate(fn, steps, repeat=3):
@@ -36,81 +43,139 @@ def rate(fn, steps, repeat=3):
     return steps / best
 
 
-def main():
-    from ems import cycles
-    from ems.envs import EmsEnv, VectorEmsEnv
-    from ems.envs.kernel import step_batch
-    from ems.powertrains import build_plant
-    from ems.presets import load_vehicle
-    from ems.simulate import run
+def feasible_actions(vehicle_name, plant):
+    """The feasible action pattern per step [W] (module docstring)."""
+    if vehicle_name == "series_phev":
+        return np.full(plant.demand.n_steps, 12000.0)
+    return np.where(plant.demand.speed_mps > 0.5, 15000.0, 0.0)
 
-    vehicle = load_vehicle("series_phev")
-    cycle = cycles.load("NEDC")
-    plant = build_plant(vehicle, cycle)
-    n = plant.demand.n_steps
-    p = 12000.0
 
-    def python_env():
+def python_baseline(vehicle_name, plant, actions):
+    """A Python environment written on ``Plant.step``: one episode (module docstring)."""
+    d = plant.demand
+    n = d.n_steps
+    if vehicle_name == "series_phev":
+        def episode():
+            x = plant.initial_state()
+            total = 0.0
+            for k in range(n):
+                p = actions[k]
+                x, sig, code = plant.step(x, [1.0, p, 1.0], k)
+                total -= sig["fuel_rate_kg_s"] * d.dt_s[k]
+                obs = np.array([x[0], d.speed_mps[k], d.acceleration_mps2[k],
+                                d.bus_power_w[k], x[3]])
+            return total, obs
+        return episode
+    if vehicle_name == "parallel_p2":
+        from ems.powertrains.parallel import MODE_OFF, MODE_ON
+        idle = plant.vehicle.engine.idle_speed_rad_s
+
+        def episode():
+            x = plant.initial_state()
+            total = 0.0
+            for k in range(n):
+                p = actions[k]
+                best = None
+                for g in range(1, plant.n_gears + 1):
+                    w = max(d.shaft_speed_rad_s[g - 1, k], idle)
+                    u = [g, p / w, MODE_ON] if p > 0 else [g, 0.0, MODE_OFF]
+                    xn, sig, code = plant.step(x, u, k)
+                    if code == 0 and (best is None or sig["fuel_rate_kg_s"] < best[1]):
+                        best = (xn, sig["fuel_rate_kg_s"])
+                x = best[0] if best is not None else xn
+                total -= (best[1] if best is not None else 0.0) * d.dt_s[k]
+                obs = np.array([x[0], d.speed_mps[k], d.acceleration_mps2[k],
+                                d.wheel_power_w[k], x[3]])
+            return total, obs
+        return episode
+    from ems.powertrains.power_split import MODE_OFF, MODE_ON
+    line = plant.line
+
+    def episode():
         x = plant.initial_state()
         total = 0.0
         for k in range(n):
-            x, sig, code = plant.step(x, [1.0, p, 1.0], k)
-            total -= sig["fuel_rate_kg_s"] * plant.demand.dt_s[k]
-            obs = np.array([x[0], plant.demand.speed_mps[k], plant.demand.acceleration_mps2[k],
-                            plant.demand.bus_power_w[k], x[3]])
+            p = actions[k]
+            w = float(np.interp(p, line.power_w, line.speed_rad_s))
+            x, sig, code = plant.step(x, [MODE_ON, w, p / w] if p > 0 else [MODE_OFF, 0, 0], k)
+            total -= sig["fuel_rate_kg_s"] * d.dt_s[k]
+            obs = np.array([x[0], d.speed_mps[k], d.acceleration_mps2[k], d.wheel_power_w[k],
+                            x[3]])
         return total, obs
+    return episode
 
-    env = EmsEnv(vehicle, cycle)
-    action = np.array([p], dtype=np.float32)
+
+def kind_rows(vehicle_name, cycle, m):
+    from ems.envs import EmsEnv, VectorEmsEnv
+    env = EmsEnv(vehicle_name, cycle)
+    plant = env.episodes.plants[0]
+    n = plant.demand.n_steps
+    actions = feasible_actions(vehicle_name, plant)
+    baseline = python_baseline(vehicle_name, plant, actions)
+    single = actions.astype(np.float32).reshape(-1, 1)
 
     def gym_env():
         env.reset(seed=0)
-        for _ in range(n):
-            env.step(action)
+        for k in range(n):
+            env.step(single[k])
 
-    m = 1024
-    venv = VectorEmsEnv(vehicle, cycle, num_envs=m)
-    actions = np.full(m, p)
+    venv = VectorEmsEnv(vehicle_name, cycle, num_envs=m)
+    batch = np.repeat(actions[:, None], m, axis=1)
+    rng = np.random.default_rng(0)
+    random = rng.uniform(0.0, venv.episodes.p_max_w, (n, m))
 
-    def vector_env():
-        venv.reset(seed=0)
-        for _ in range(n):
-            venv.step(actions)
+    def vector_env(table):
+        def run():
+            venv.reset(seed=0)
+            for k in range(n):
+                venv.step(table[k])
+        return run
 
     b, e = venv._batch, venv.episodes  # noqa: SLF001 - the benchmark times the kernel alone
 
     def kernel():
         b.k[:] = 0
-        for _ in range(n):
-            step_batch(b.x, actions, b.k, b.start, b.stop, e.p_bus, e.dt, e.speed, e.accel,
-                       *e.arrays, e.p_max_w, 0, b.obs, b.fuel_kg, b.applied_w, b.current_a,
-                       b.codes, b.final_codes, b.done)
+        for k in range(n):
+            b.actions[:] = batch[k]
+            e.kind.step(b, e)
 
-    from ems.strategies import get_strategy
-
-    def simulator():
-        run(plant, get_strategy("soc_band"), vehicle.initial_soc, summary=True)
-
-    for f in (python_env, gym_env, vector_env, kernel, simulator):  # warm-up (JIT, caches)
+    fns = (baseline, gym_env, vector_env(batch), vector_env(random), kernel)
+    for f in fns:  # warm-up (JIT, caches)
         f()
-    import numba
-    numba.set_num_threads(1)
-    rows = [("baseline: Python step on Plant.step", rate(python_env, n, 2)),
+    return [("baseline: Python step on Plant.step", rate(baseline, n, 2)),
             ("EmsEnv.step (Gymnasium API)", rate(gym_env, n)),
-            (f"VectorEmsEnv.step, {m} episodes", rate(vector_env, n * m)),
-            (f"step_batch kernel alone, {m} episodes", rate(kernel, n * m)),
-            ("simulate.run compiled loop (floor)", rate(simulator, n, 20))]
+            (f"VectorEmsEnv.step, {m} episodes", rate(vector_env(batch), n * m)),
+            (f"VectorEmsEnv.step, {m} episodes, random actions",
+             rate(vector_env(random), n * m, 1)),
+            (f"kernel alone, {m} episodes", rate(kernel, n * m))]
+
+
+def main(argv=None):
+    import numba
+    from ems import cycles
+    argv = sys.argv[1:] if argv is None else argv
+    m = 128 if "--quick" in argv else 1024
+    numba.set_num_threads(1)
+    cycle = cycles.load("NEDC")
     load = os.getloadavg()[0]
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Python "
           f"{sys.version.split()[0]}; load average {load:.1f}")
-    print(f"series_phev on NEDC ({n} steps), APU at {p:.0f} W")
-    print(f"{'variant':<46}{'steps/s':>14}{'x baseline':>12}")
-    base = rows[0][1]
-    for name, r in rows:
-        print(f"{name:<46}{r:>14,.0f}{r / base:>12.1f}")
-    print(f"targets: Gymnasium API >= 50,000 steps/s: {'met' if rows[1][1] >= 5e4 else 'not met'}"
-          f"; vectorised >= 1,000,000 steps/s per core: "
-          f"{'met' if rows[2][1] >= 1e6 else 'not met'}")
+    print(f"NEDC ({cycle.time_s.size - 1} steps); feasible actions: series APU at 12 kW, "
+          f"P2 / power split engine at 15 kW while moving, off at standstill")
+    met = []
+    for name in VEHICLES:
+        rows = kind_rows(name, cycle, m)
+        print(f"\n{name}")
+        print(f"{'variant':<54}{'steps/s':>14}{'x baseline':>12}")
+        base = rows[0][1]
+        for label, r in rows:
+            print(f"{label:<54}{r:>14,.0f}{r / base:>12.1f}")
+        met.append((name, rows[1][1] >= 5e4, rows[2][1] >= 1e6))
+    print("\ntargets: Gymnasium API >= 50,000 steps/s; vectorised >= 1,000,000 steps/s per "
+          "core (feasible actions)")
+    for name, api, vec in met:
+        print(f"  {name:<14} API {'met' if api else 'not met'}; vectorised "
+              f"{'met' if vec else 'not met'}")
 
 
 if __name__ == "__main__":

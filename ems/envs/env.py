@@ -194,6 +194,11 @@ class EmsEnv(gym.Env):
         """SOC of the running episode [-]."""
         return float(self._one.x[0, SOC])
 
+    @property
+    def state(self):
+        """Plant state of the running episode (a copy; the kind's state layout)."""
+        return self._one.x[0].copy()
+
     def optimum(self, cycle=None, initial_soc=None, **dp_options):
         """The DP bound and trajectory of an episode's cycle, charge sustaining.
 

@@ -169,7 +169,7 @@ def test_supervisor_projects_like_the_environment():
 
 
 @pytest.mark.parametrize("kwargs, match", [
-    ({"vehicle": "bev"}, "needs a vehicle with an APU"),
+    ({"vehicle": "bev"}, "no learning environment for .bev.: a battery-electric"),
     ({"n_levels": 1}, "n_levels"),
     ({"initial_soc": 1.5}, "initial_soc"),
     ({"initial_soc": (0.6, 0.4)}, "reversed"),
