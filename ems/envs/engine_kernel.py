@@ -20,7 +20,10 @@ Infeasible requests are projected onto the feasible set as the series
 environment does (:func:`ems.envs.kernel.project_and_step`): clipped to
 [0, P_max]; if the plant still refuses the step, the feasible power nearest
 to the request is searched on a grid of candidate powers (nearest first) and
-refined by bisection toward the request. When no power is feasible, the
+refined by bisection toward the request. For the P2 the grid spans only the
+powers some gear's engine can take at that step (:func:`p2_top_power`): at
+standstill none (the clutch has no traction to launch with), so the
+projection is the engine off at once. When no power is feasible, the
 engine off without regeneration (friction brakes alone: what a full battery
 needs at a braking step) is tried, else the clipped request is applied and
 its code stands.
@@ -35,6 +38,7 @@ import numpy as np
 from numba import njit
 
 from ems.envs.kernel import fill_observation
+from ems.components.interpolation import interp1
 from ems.layout import ENGINE_IDLE_SPEED, N_BATTERY_OUT
 from ems.powertrains import parallel as p2
 from ems.powertrains import power_split as ps
@@ -44,8 +48,9 @@ from ems.powertrains import plant as series
 ENGINE_POWER_RANGE = 10
 #: Candidate powers tried when a request is infeasible (then refined by bisection).
 N_CANDIDATES = 33
-#: Bisection steps toward the request (P_max / 32 / 2**20: below 0.01 W on these engines).
-N_BISECTION = 20
+#: Bisection steps between a feasible candidate and the next one toward the request
+#: (P_max / 32 / 2**12: below 1 W on these engines).
+N_BISECTION = 12
 
 # The observation (ems.envs.kernel.fill_observation) reads the series state's SOC and
 # on/off slots; these plants keep the same slots (asserted, so a change is caught here).
@@ -59,120 +64,162 @@ PS_WORK = max(ps.N_DRIVE_OUT, N_BATTERY_OUT)
 
 # ------------------------------------------------------------------ P2
 @njit(cache=True, error_model="numpy")
-def p2_try(x, p, k, mode_off, u, sig, xn, work, sig_b, xn_b, dt_s, speed, shaft_w, shaft_dw,
-           shaft_t, aux, ds, es, ew, et, efuel, elw, elt, mw, mt, mtab, mlw, mlt, b0, b1, b2, b3,
-           b4):
-    """Step every gear at engine power ``p`` [W]; keep the feasible one of least fuel.
+def p2_try(x, p, k, mode_off, u, sig, xn, work, fuel, batt, gear_code, dt_s, speed, shaft_w,
+           shaft_dw, shaft_t, aux, ds, es, ew, et, efuel, elw, elt, mw, mt, mtab, mlw, mlt, b0,
+           b1, b2, b3, b4):
+    """Step the P2 plant at engine power ``p`` [W] in the feasible gear of least fuel.
 
     ``p`` = 0 is the engine off in mode ``mode_off`` (``MODE_OFF`` or
-    ``MODE_NO_REGEN``). Fills ``sig_b``, ``xn_b`` and ``u`` with the chosen
-    gear's step (with no feasible gear: the gear of the smallest code).
-    Returns (code, gear): (0, gear) when a gear is feasible.
+    ``MODE_NO_REGEN``). The gears are ranked by the plant's own
+    :func:`~ems.powertrains.parallel.drive_point` (fuel, then battery power:
+    the state-free part), then stepped with
+    :func:`~ems.powertrains.parallel.parallel_step` in that order until the
+    battery takes one. ``fuel``, ``batt``, ``gear_code`` are scratch of one
+    entry per gear. ``sig``, ``xn`` and ``u`` hold the step taken (with no
+    feasible gear: the gear of the smallest code). Returns the code.
     """
     n_gears = shaft_w.shape[0]
-    best_fuel = np.inf
-    best_batt = np.inf
-    gear = 0
-    fallback = 0
-    code_min = 1 << 30
     on = p > 0.0
+    mode = p2.MODE_ON if on else mode_off
+    drv = work[0]
     for g in range(n_gears):
-        u[p2.U_GEAR] = g + 1
-        if on:
-            u[p2.U_ENGINE_TORQUE] = p / max(shaft_w[g, k], es[ENGINE_IDLE_SPEED])
-            u[p2.U_MODE] = p2.MODE_ON
-        else:
-            u[p2.U_ENGINE_TORQUE] = 0.0
-            u[p2.U_MODE] = mode_off
+        te = p / max(shaft_w[g, k], es[ENGINE_IDLE_SPEED]) if on else 0.0
+        gear_code[g] = p2.drive_point(shaft_w[g, k], shaft_dw[g, k], shaft_t[g, k], speed[k], te,
+                                      mode, ds, es, ew, et, efuel, elw, elt, mw, mt, mtab, mlw,
+                                      mlt, drv)
+        fuel[g] = drv[p2.O_FUEL_W]
+        batt[g] = drv[p2.O_MOTOR_POWER]
+    u[p2.U_MODE] = mode
+    for _ in range(n_gears):
+        best = -1
+        for g in range(n_gears):
+            if gear_code[g] == 0 and (best < 0 or fuel[g] < fuel[best] or (
+                    fuel[g] == fuel[best] and batt[g] < batt[best])):
+                best = g
+        if best < 0:
+            break
+        u[p2.U_GEAR] = best + 1
+        u[p2.U_ENGINE_TORQUE] = p / max(shaft_w[best, k], es[ENGINE_IDLE_SPEED]) if on else 0.0
         c = p2.parallel_step(x, u, k, dt_s, speed, shaft_w, shaft_dw, shaft_t, aux, ds, es, ew,
                              et, efuel, elw, elt, mw, mt, mtab, mlw, mlt, b0, b1, b2, b3, b4, sig,
                              xn, work)
-        if c != 0:
-            if gear == 0 and c < code_min:
-                code_min = c
-                fallback = g + 1
-                sig_b[:] = sig
-                xn_b[:] = xn
-            continue
-        f = sig[p2.S_FUEL]
-        pb = sig[p2.S_PBATT]
-        if f < best_fuel or (f == best_fuel and pb < best_batt):
-            best_fuel = f
-            best_batt = pb
-            gear = g + 1
-            sig_b[:] = sig
-            xn_b[:] = xn
-    chosen = gear if gear > 0 else fallback
-    u[p2.U_GEAR] = chosen
-    if on:
-        u[p2.U_ENGINE_TORQUE] = p / max(shaft_w[chosen - 1, k], es[ENGINE_IDLE_SPEED])
-    if gear > 0:
-        return 0, gear
-    return code_min, fallback
+        if c == 0:
+            return 0
+        gear_code[best] = c  # the battery refused it
+    g = 0
+    for j in range(1, n_gears):
+        if gear_code[j] < gear_code[g]:
+            g = j
+    u[p2.U_GEAR] = g + 1
+    u[p2.U_ENGINE_TORQUE] = p / max(shaft_w[g, k], es[ENGINE_IDLE_SPEED]) if on else 0.0
+    return p2.parallel_step(x, u, k, dt_s, speed, shaft_w, shaft_dw, shaft_t, aux, ds, es, ew, et,
+                            efuel, elw, elt, mw, mt, mtab, mlw, mlt, b0, b1, b2, b3, b4, sig, xn,
+                            work)
 
 
 @njit(cache=True, error_model="numpy")
-def p2_project_and_step(x, action_w, p_max, k, u, sig, xn, work, sig_b, xn_b, dt_s, speed,
-                        shaft_w, shaft_dw, shaft_t, aux, ds, es, ew, et, efuel, elw, elt, mw, mt,
-                        mtab, mlw, mlt, b0, b1, b2, b3, b4):
+def p2_top_power(k, work, shaft_w, shaft_dw, shaft_t, speed, ds, es, ew, et, efuel, elw, elt, mw,
+                 mt, mtab, mlw, mlt):
+    """Largest engine power [W] any gear can take at step ``k`` (0: no gear can run it).
+
+    Each gear's full load at its engine speed, kept where the plant's
+    :func:`~ems.powertrains.parallel.drive_point` does not refuse the engine
+    (speed range, launch without traction; a motor limit does not count: a
+    lower power may pass it). Above it every gear refuses the engine: the
+    projection searches below it.
+    """
+    top = 0.0
+    drv = work[0]
+    for g in range(shaft_w.shape[0]):
+        w_e = max(shaft_w[g, k], es[ENGINE_IDLE_SPEED])
+        t_full = interp1(w_e, elw, elt)
+        c = p2.drive_point(shaft_w[g, k], shaft_dw[g, k], shaft_t[g, k], speed[k], t_full,
+                           p2.MODE_ON, ds, es, ew, et, efuel, elw, elt, mw, mt, mtab, mlw, mlt,
+                           drv)
+        if c != p2.ENGINE_SPEED_RANGE and c != p2.ENGINE_TORQUE_LIMIT:
+            top = max(top, w_e * t_full)
+    return top
+
+
+@njit(cache=True, error_model="numpy")
+def p2_project_and_step(x, action_w, p_max, k, u, sig, xn, work, fuel, batt, gear_code, dt_s,
+                        speed, shaft_w, shaft_dw, shaft_t, aux, ds, es, ew, et, efuel, elw, elt,
+                        mw, mt, mtab, mlw, mlt, b0, b1, b2, b3, b4):
     """Step the P2 plant at the feasible engine power nearest to ``action_w`` (module docstring).
 
     Returns (applied power [W], code of the request, code of the step taken);
-    ``sig_b``, ``xn_b`` and ``u`` hold the step taken (its signals, next
-    state and control: gear, engine torque, mode).
+    ``sig``, ``xn`` and ``u`` hold the step taken (its signals, next state and
+    control: gear, engine torque, mode).
     """
     p = min(max(action_w, 0.0), p_max)
-    code, _ = p2_try(x, p, k, p2.MODE_OFF, u, sig, xn, work, sig_b, xn_b, dt_s, speed, shaft_w,
-                     shaft_dw, shaft_t, aux, ds, es, ew, et, efuel, elw, elt, mw, mt, mtab, mlw,
-                     mlt, b0, b1, b2, b3, b4)
+    code = p2_try(x, p, k, p2.MODE_OFF, u, sig, xn, work, fuel, batt, gear_code, dt_s, speed,
+                  shaft_w, shaft_dw, shaft_t, aux, ds, es, ew, et, efuel, elw, elt, mw, mt, mtab,
+                  mlw, mlt, b0, b1, b2, b3, b4)
     requested = ENGINE_POWER_RANGE if (action_w < 0.0 or action_w > p_max * (1.0 + 1e-9)) \
         else code
     if code == 0:
         return p, requested, 0
-    step = p_max / (N_CANDIDATES - 1)
-    # Candidates nearest to the request first: the first feasible one is the nearest.
-    hi_i = min(int(np.ceil(p / step)), N_CANDIDATES - 1)
-    lo_i = hi_i - 1
+    top = min(p2_top_power(k, work, shaft_w, shaft_dw, shaft_t, speed, ds, es, ew, et, efuel, elw,
+                           elt, mw, mt, mtab, mlw, mlt), p_max)
     best = -1.0
-    while lo_i >= 0 or hi_i < N_CANDIDATES:
-        if hi_i < N_CANDIDATES and (lo_i < 0 or hi_i * step - p <= p - lo_i * step):
-            c = hi_i * step
-            hi_i += 1
-        else:
-            c = lo_i * step
-            lo_i -= 1
-        if c == p:
-            continue
-        cc, _ = p2_try(x, c, k, p2.MODE_OFF, u, sig, xn, work, sig_b, xn_b, dt_s, speed,
-                       shaft_w, shaft_dw, shaft_t, aux, ds, es, ew, et, efuel, elw, elt, mw, mt,
-                       mtab, mlw, mlt, b0, b1, b2, b3, b4)
-        if cc == 0:
-            best = c
-            break
+    toward = p
+    if p > top:
+        # Nothing above ``top`` is feasible: the nearest feasible power is at most ``top``.
+        toward = top
+        if top > 0.0 and p2_try(x, top, k, p2.MODE_OFF, u, sig, xn, work, fuel, batt, gear_code,
+                                dt_s, speed, shaft_w, shaft_dw, shaft_t, aux, ds, es, ew, et,
+                                efuel, elw, elt, mw, mt, mtab, mlw, mlt, b0, b1, b2, b3,
+                                b4) == 0:
+            return top, requested, 0
+    if top > 0.0:
+        step = top / (N_CANDIDATES - 1)
+        hi_i = min(int(np.ceil(toward / step)), N_CANDIDATES - 1)
+        lo_i = hi_i - 1
+        while lo_i >= 0 or hi_i < N_CANDIDATES:
+            if hi_i < N_CANDIDATES and (lo_i < 0 or hi_i * step - toward <= toward - lo_i * step):
+                c = hi_i * step
+                hi_i += 1
+            else:
+                c = lo_i * step
+                lo_i -= 1
+            if c == toward:
+                continue
+            if p2_try(x, c, k, p2.MODE_OFF, u, sig, xn, work, fuel, batt, gear_code, dt_s, speed,
+                      shaft_w, shaft_dw, shaft_t, aux, ds, es, ew, et, efuel, elw, elt, mw, mt,
+                      mtab, mlw, mlt, b0, b1, b2, b3, b4) == 0:
+                best = c
+                break
+    elif p > 0.0 and p2_try(x, 0.0, k, p2.MODE_OFF, u, sig, xn, work, fuel, batt, gear_code,
+                            dt_s, speed, shaft_w, shaft_dw, shaft_t, aux, ds, es, ew, et, efuel,
+                            elw, elt, mw, mt, mtab, mlw, mlt, b0, b1, b2, b3, b4) == 0:
+        return 0.0, requested, 0  # no gear can run the engine: the engine off, if feasible
     if best < 0.0:
         # Nothing feasible: the friction brakes alone (a full battery), else the request.
-        fc, _ = p2_try(x, 0.0, k, p2.MODE_NO_REGEN, u, sig, xn, work, sig_b, xn_b, dt_s, speed,
-                       shaft_w, shaft_dw, shaft_t, aux, ds, es, ew, et, efuel, elw, elt, mw, mt,
-                       mtab, mlw, mlt, b0, b1, b2, b3, b4)
-        if fc == 0:
+        if p2_try(x, 0.0, k, p2.MODE_NO_REGEN, u, sig, xn, work, fuel, batt, gear_code, dt_s,
+                  speed, shaft_w, shaft_dw, shaft_t, aux, ds, es, ew, et, efuel, elw, elt, mw, mt,
+                  mtab, mlw, mlt, b0, b1, b2, b3, b4) == 0:
             return 0.0, requested, 0
-        fc, _ = p2_try(x, p, k, p2.MODE_OFF, u, sig, xn, work, sig_b, xn_b, dt_s, speed,
-                       shaft_w, shaft_dw, shaft_t, aux, ds, es, ew, et, efuel, elw, elt, mw, mt,
-                       mtab, mlw, mlt, b0, b1, b2, b3, b4)
+        fc = p2_try(x, p, k, p2.MODE_OFF, u, sig, xn, work, fuel, batt, gear_code, dt_s, speed,
+                    shaft_w, shaft_dw, shaft_t, aux, ds, es, ew, et, efuel, elw, elt, mw, mt,
+                    mtab, mlw, mlt, b0, b1, b2, b3, b4)
         return p, requested, fc
-    lo, hi = best, p
+    # Refine between the feasible candidate and the nearer infeasible point toward the
+    # request (the candidates nearer to it were all tried and refused).
+    step = top / (N_CANDIDATES - 1)
+    lo = best
+    hi = toward if abs(toward - best) <= step else (best + step if toward > best
+                                                     else best - step)
     for _ in range(N_BISECTION):
         mid = 0.5 * (lo + hi)
-        cm, _ = p2_try(x, mid, k, p2.MODE_OFF, u, sig, xn, work, sig_b, xn_b, dt_s, speed,
-                       shaft_w, shaft_dw, shaft_t, aux, ds, es, ew, et, efuel, elw, elt, mw, mt,
-                       mtab, mlw, mlt, b0, b1, b2, b3, b4)
-        if cm == 0:
+        if p2_try(x, mid, k, p2.MODE_OFF, u, sig, xn, work, fuel, batt, gear_code, dt_s, speed,
+                  shaft_w, shaft_dw, shaft_t, aux, ds, es, ew, et, efuel, elw, elt, mw, mt, mtab,
+                  mlw, mlt, b0, b1, b2, b3, b4) == 0:
             lo = mid
         else:
             hi = mid
-    p2_try(x, lo, k, p2.MODE_OFF, u, sig, xn, work, sig_b, xn_b, dt_s, speed, shaft_w, shaft_dw,
-           shaft_t, aux, ds, es, ew, et, efuel, elw, elt, mw, mt, mtab, mlw, mlt, b0, b1, b2, b3,
-           b4)
+    p2_try(x, lo, k, p2.MODE_OFF, u, sig, xn, work, fuel, batt, gear_code, dt_s, speed, shaft_w,
+           shaft_dw, shaft_t, aux, ds, es, ew, et, efuel, elw, elt, mw, mt, mtab, mlw, mlt, b0,
+           b1, b2, b3, b4)
     return lo, requested, 0
 
 
@@ -190,24 +237,26 @@ def p2_step_batch(x, actions_w, k, start, stop, demand_w, speed_obs, accel_obs, 
     (``dt_s`` ... ``aux``) concatenated over the cycles.
     """
     sig = np.empty(p2.N_SIGNALS)
-    sig_b = np.empty(p2.N_SIGNALS)
     xn = np.empty(p2.N_STATE)
-    xn_b = np.empty(p2.N_STATE)
     work = np.empty((2, P2_WORK))
     u = np.zeros(p2.N_CONTROL)
+    n_gears = shaft_w.shape[0]
+    fuel = np.empty(n_gears)
+    batt = np.empty(n_gears)
+    gear_code = np.empty(n_gears, dtype=np.int64)
     for e in range(x.shape[0]):
         idx = start[e] + k[e]
-        a, c, fc = p2_project_and_step(x[e], actions_w[e], p_max, idx, u, sig, xn, work, sig_b,
-                                       xn_b, dt_s, speed, shaft_w, shaft_dw, shaft_t, aux, ds, es,
-                                       ew, et, efuel, elw, elt, mw, mt, mtab, mlw, mlt, b0, b1,
-                                       b2, b3, b4)
-        fuel_kg[e] = sig_b[p2.S_FUEL] * dt_s[idx]
+        a, c, fc = p2_project_and_step(x[e], actions_w[e], p_max, idx, u, sig, xn, work, fuel,
+                                       batt, gear_code, dt_s, speed, shaft_w, shaft_dw, shaft_t,
+                                       aux, ds, es, ew, et, efuel, elw, elt, mw, mt, mtab, mlw,
+                                       mlt, b0, b1, b2, b3, b4)
+        fuel_kg[e] = sig[p2.S_FUEL] * dt_s[idx]
         applied_w[e] = a
-        current_a[e] = sig_b[p2.S_IBATT]
+        current_a[e] = sig[p2.S_IBATT]
         codes[e] = c
         final_codes[e] = fc
         controls[e, :] = u
-        x[e, :] = xn_b
+        x[e, :] = xn
         k[e] += 1
         done[e] = start[e] + k[e] >= stop[e]
         fill_observation(obs[e], x[e], start[e] + k[e], stop[e], speed_obs, accel_obs, demand_w,
@@ -277,7 +326,8 @@ def ps_project_and_step(x, action_w, p_max, k, u, sig, xn, work, line_p, line_w,
                     ring_dw, ring_t, aux, ds, es, ew, et, efuel, elw, elt, m1w, m1t, m1tab, m1lw,
                     m1lt, m2w, m2t, m2tab, m2lw, m2lt, b0, b1, b2, b3, b4)
         return p, requested, fc
-    lo, hi = best, p
+    lo = best
+    hi = p if abs(p - best) <= step else (best + step if p > best else best - step)
     for _ in range(N_BISECTION):
         mid = 0.5 * (lo + hi)
         if ps_try(x, mid, k, ps.MODE_OFF, u, sig, xn, work, line_p, line_w, dt_s, speed, ring_w,

@@ -44,7 +44,8 @@ def _concat(plants, n_per_step):
     for i in range(n_per_step):
         out.append(np.ascontiguousarray(np.concatenate([p.arrays[i] for p in plants], axis=-1),
                                         dtype=float))
-    return tuple(out) + tuple(plants[0].arrays[n_per_step:])
+    # the constant tables contiguous: the kernels index them fastest so
+    return tuple(out) + tuple(np.ascontiguousarray(a) for a in plants[0].arrays[n_per_step:])
 
 
 class Kind:

@@ -1,7 +1,9 @@
 """The reference learner: a table policy fitted to DP trajectories of training cycles.
 
 A small approximate-DP method that needs no learning framework: the DP's
-APU power on the training cycles is averaged per bin of bus demand, and a
+action (APU power; engine power for the P2 and power split) on the training
+cycles is averaged per bin of the observation's demand (bus power; wheel
+power for the P2 and power split), and a
 proportional SOC feedback (its gain chosen on the training cycles) keeps
 the charge. It is a baseline for learned supervisors, evaluated like them on
 cycles it was not fitted on (notebook 09).
@@ -18,20 +20,23 @@ from ems.errors import EmsInputError
 
 @dataclass(frozen=True)
 class TablePolicy:
-    """APU power [W] = table(bus demand) + gain x (SOC target - SOC), clipped to [0, max].
+    """Action [W] = table(demand) + gain x (SOC target - SOC), clipped to [0, max].
+
+    The action and the demand are the environment's (APU power and bus power,
+    or engine power and wheel power for the P2 and power split).
 
     Attributes
     ----------
     demand_edges_w : ndarray
-        Inner bin edges of the bus demand [W].
+        Inner bin edges of the demand [W].
     power_w : ndarray
-        APU power per demand bin [W] (one more entry than edges).
+        Action per demand bin [W] (one more entry than edges).
     soc_target : float
         SOC the feedback holds [-].
     gain_w : float
         Feedback gain [W per unit SOC].
     max_power_w : float
-        APU's largest power [W].
+        Largest action [W].
     """
 
     demand_edges_w: np.ndarray
@@ -55,7 +60,7 @@ def fit_table_policy(vehicle, cycles, *, n_bins=16, gains_w=(0.0, 2e4, 5e4, 1e5,
     Parameters
     ----------
     vehicle : str or Vehicle
-        Series or fuel-cell vehicle.
+        A vehicle with an environment (series, fuel cell, P2, power split).
     cycles : sequence of str or DriveCycle
         Training cycles.
     n_bins : int
@@ -87,10 +92,11 @@ def fit_table_policy(vehicle, cycles, *, n_bins=16, gains_w=(0.0, 2e4, 5e4, 1e5,
     v = episodes.vehicle
     soc0 = float(v.initial_soc if initial_soc is None else initial_soc)
     demand, power = [], []
+    kind = episodes.kind
     for c in episodes.cycles:
         sol = solve_bound(v, c, initial_soc=soc0, final_soc="initial", **dp_options)
-        demand.append(np.asarray(sol.result.signals["bus_power_w"]))
-        power.append(np.asarray(sol.result.signals["apu_power_w"]))
+        demand.append(np.asarray(sol.result.signals[kind.demand_name], float))
+        power.append(kind.applied_power_w(sol.result))
     demand, power = np.concatenate(demand), np.concatenate(power)
     edges = np.unique(np.quantile(demand, np.linspace(0, 1, int(n_bins) + 1)[1:-1]))
     which = np.searchsorted(edges, demand)
