@@ -57,6 +57,13 @@ def rule(obs, soc0, p_max):
                                              p_max), 0.0)
 
 
+def rule_one(obs, soc0, p_max):
+    """:func:`rule` on one observation, in plain Python (the single-episode rows)."""
+    if obs[1] <= 0.5:
+        return 0.0
+    return min(max(float(obs[3]) + GAIN_W * (soc0 - float(obs[0])), 0.0), p_max)
+
+
 def python_baseline(vehicle_name, plant, soc0, p_max):
     """A Python environment written on ``Plant.step``: one episode under the rule."""
     d = plant.demand
@@ -93,7 +100,7 @@ def python_baseline(vehicle_name, plant, soc0, p_max):
         total = 0.0
         obs = np.array([x[0], d.speed_mps[0], d.acceleration_mps2[0], demand[0], x[3]])
         for k in range(n):
-            x, sig = step(x, float(rule(obs, soc0, p_max)[0]), k)
+            x, sig = step(x, rule_one(obs, soc0, p_max), k)
             total -= sig["fuel_rate_kg_s"] * d.dt_s[k]
             j = min(k + 1, n - 1)
             obs = np.array([x[0], d.speed_mps[j], d.acceleration_mps2[j], demand[j], x[3]])
@@ -111,7 +118,7 @@ def simulator_floor(vehicle_name, env):
         from ems.simulate import run
         from ems.strategies import get_strategy
         return lambda: run(plant, get_strategy("soc_band"), soc0, summary=True)
-    sup = PolicySupervisor(lambda o: rule(o, soc0, p_max))
+    sup = PolicySupervisor(lambda o: rule_one(o, soc0, p_max))
     sup.reset(plant, soc0)  # the plan, made once
     if vehicle_name == "parallel_p2":
         from ems.simulate_parallel import ImposedParallel, run_parallel
@@ -134,7 +141,8 @@ def kind_rows(vehicle_name, cycle, m):
     def gym_env():
         obs, _ = env.reset(seed=0)
         for _ in range(n):
-            obs, _, _, _, info = env.step(rule(obs, soc0, p_max).astype(np.float32))
+            obs, _, _, _, info = env.step(np.array([rule_one(obs, soc0, p_max)],
+                                                   dtype=np.float32))
             infeasible[0] += info["code"] != 0
 
     venv = VectorEmsEnv(vehicle_name, cycle, num_envs=m)

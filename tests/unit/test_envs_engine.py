@@ -261,7 +261,7 @@ def test_registered_p2_policy_runs_in_simulate_and_bench():
     register_policy(name, rule(1.0), kinds="parallel")
     run = simulate(P2, SHORT, name)
     assert run.strategy == name and run.feasible and fuel_kg(run) > 0
-    rows = run_benchmark({"parallel_p2": ["ECE15"]}, [name], progress=False, **GRID)
+    rows = run_benchmark({"parallel_p2": ["ECE15"]}, [name], progress=False)  # its default grid
     mine = [r for r in rows if r.get("strategy") == name]
     assert mine and mine[0]["status"].startswith("ok")
     assert mine[0]["gap_percent"] > -1.0  # not below the DP beyond this grid's error
