@@ -3,6 +3,12 @@
 Optional: needs Gymnasium (``pip install 'ems[rl]'``); ``import ems`` does
 not import it.
 
+Every vehicle kind with a decision: series and fuel cell (action: the APU's
+power), parallel P2 (the engine's power, the gear chosen inside as the
+fuel-best feasible one) and power split (the engine's power on its e-CVT
+line); battery-electric and conventional vehicles are refused
+(:mod:`ems.envs.episodes`).
+
 * :class:`EmsEnv`: one episode at a time, the plain Gymnasium API;
   :meth:`EmsEnv.optimum` gives the DP bound of the episode's cycle.
 * :class:`VectorEmsEnv`: many episodes stepped in one compiled call.
