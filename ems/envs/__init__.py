@@ -3,6 +3,12 @@
 Optional: needs Gymnasium (``pip install 'ems[rl]'``); ``import ems`` does
 not import it.
 
+Every vehicle kind with a decision: series and fuel cell (action: the APU's
+power), parallel P2 (the engine's power, the gear chosen inside as the
+fuel-best feasible one) and power split (the engine's power on its e-CVT
+line); battery-electric and conventional vehicles are refused
+(:mod:`ems.envs.episodes`).
+
 * :class:`EmsEnv`: one episode at a time, the plain Gymnasium API;
   :meth:`EmsEnv.optimum` gives the DP bound of the episode's cycle.
 * :class:`VectorEmsEnv`: many episodes stepped in one compiled call.
@@ -13,7 +19,8 @@ not import it.
   trajectories of training cycles).
 """
 
-from ems.envs.env import EmsEnv, EpisodeSet, VectorEmsEnv
+from ems.envs.env import EmsEnv, VectorEmsEnv
+from ems.envs.episodes import EpisodeSet
 from ems.envs.policy import PolicySupervisor, policy_gap, register_policy
 from ems.envs.reference import TablePolicy, fit_table_policy
 
