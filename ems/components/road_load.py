@@ -158,6 +158,23 @@ def road_load_point_n(v_mean, grade, moving, body):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def road_load_slope_point(v_mean, moving, body):
+    """d F_road / d v of :func:`road_load_point_n` at one point [N s/m] (same forms).
+
+    Physical form: 2 (1/2 rho c_d A_f) v; coast-down form: B + 2 C v (B only
+    while moving); the added A' + C' v^2: 2 C' v while moving. The forward
+    model's Newton step for the acceleration at a given force uses it.
+    """
+    if body[BODY_COASTDOWN] > 0.5:
+        slope = (body[BODY_B] if moving else 0.0) + 2.0 * body[BODY_C] * v_mean
+    else:
+        slope = 2.0 * body[BODY_AERO] * v_mean
+    if moving:
+        slope = slope + 2.0 * body[BODY_EXTRA_C] * v_mean
+    return slope
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def tractive_force_point_n(v_mean, a, grade, moving, body):
     """Force at the wheels [N] at one point: m_eq a + F_road + m g sin(alpha)."""
     return (body[BODY_EQUIVALENT_MASS] * a + road_load_point_n(v_mean, grade, moving, body)

@@ -17,8 +17,9 @@ from __future__ import annotations
 
 from numba import njit
 
-from ems.layout import (BODY_AERO, BODY_EQUIVALENT_MASS, BODY_RADIUS, DRIVE_EFFICIENCY,
-                        DRIVE_INERTIA, DRIVE_OUT_LIMIT, DRIVE_OUT_TORQUE_REQUEST)
+from ems.components.road_load import road_load_slope_point
+from ems.layout import (BODY_EQUIVALENT_MASS, BODY_RADIUS, DRIVE_EFFICIENCY, DRIVE_INERTIA,
+                        DRIVE_OUT_LIMIT, DRIVE_OUT_TORQUE_REQUEST)
 from ems.powertrains.drivetrain import drivetrain_point, wheel_force_n
 
 
@@ -26,15 +27,17 @@ from ems.powertrains.drivetrain import drivetrain_point, wheel_force_n
 def accel_at_force(v, force_n, grade, dt, s):
     """Acceleration [m/s^2] at which the tractive force over a step from speed ``v`` is ``force_n``.
 
-    The step's mean speed is v + a dt / 2, so the drag term makes this a
-    quadratic in a; Newton from the explicit guess converges in a few
-    iterations.
+    The step's mean speed is v + a dt / 2, so the speed terms of the road
+    load (drag, or B v + C v^2 of the coast-down form) make this nonlinear
+    in a; Newton from the explicit guess, with the road load's own slope
+    (:func:`ems.components.road_load.road_load_slope_point`), converges in a
+    few iterations.
     """
     a = (force_n - wheel_force_n(v, 0.0, grade, s)) / s[BODY_EQUIVALENT_MASS]
     for _ in range(4):
         vm = v + 0.5 * a * dt
         g = wheel_force_n(vm, a, grade, s) - force_n
-        a -= g / (s[BODY_EQUIVALENT_MASS] + s[BODY_AERO] * vm * dt)
+        a -= g / (s[BODY_EQUIVALENT_MASS] + road_load_slope_point(vm, vm > 0, s) * 0.5 * dt)
     return a
 
 

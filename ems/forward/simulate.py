@@ -128,11 +128,8 @@ class ForwardResult:
 
 def _check_forward_supported(vehicle) -> None:
     """Refuse what the compiled drivetrain point does not model yet (never a silent difference)."""
-    b = vehicle.body
-    if b.has_coastdown or b.extra_force_n or b.extra_force_per_mps2:
-        raise EmsInputError(f"{vehicle.name}: the forward model's road load has no coast-down "
-                            "(A + B v + C v^2) form yet; use the quasi-static ems simulate",
-                            parameter="body.road_load_a_n")
+    # The road load (physical or coast-down form, plus A' + C' v^2) is the one equation of
+    # ems.components.road_load, which the drivetrain point and accel_at_force call.
     if vehicle.transmission.converter_slip_speed_rad_s > 0 or \
             vehicle.transmission.lockup_min_speed_mps > 0:
         raise EmsInputError(f"{vehicle.name}: the forward model has no torque converter yet; "
