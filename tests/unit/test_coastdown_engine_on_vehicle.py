@@ -48,10 +48,12 @@ def test_coastdown_given_twice_is_refused():
         vehicle_from_dict(data)
 
 
-def test_forward_model_refuses_a_coastdown_body():
+def test_forward_model_refuses_the_camrys_torque_converter():
+    # The coast-down body itself runs forward (tests/unit/test_forward_coastdown.py); the
+    # Camry's torque converter and engine on-vehicle keys do not yet.
     from ems.cycles import load
     from ems.forward import simulate_forward
-    with pytest.raises(EmsInputError, match="coast-down"):
+    with pytest.raises(EmsInputError, match="torque converter"):
         simulate_forward(load_vehicle("camry_2018"), load("UDDS"), dt_s=0.1)
 
 
