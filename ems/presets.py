@@ -123,7 +123,8 @@ SCHEMA = {
                 "ambient_temp_k": (NUM, False, POSITIVE),
                 "resistance_temp_coefficient_per_k": (NUM, False, NONNEG),
                 "reference_temp_k": (NUM, False, POSITIVE),
-                "min_voltage_v": (NUM, False, NONNEG), "max_voltage_v": (NUM, False, POSITIVE)},
+                "min_voltage_v": (NUM, False, NONNEG), "max_voltage_v": (NUM, False, POSITIVE),
+                "hysteresis_v": (NUM, False, NONNEG), "hysteresis_charge_ah": (NUM, False, POSITIVE)},
     "engine": {"model": (STR, True, lambda v: None if v in ("willans", "qss_map", "table") else
                          "must be willans, qss_map or table"),
                "displacement_l": (NUM, False, POSITIVE),
@@ -428,7 +429,8 @@ def _battery(sec, source) -> BatteryParams:
                                   "max_charge_current_a", "heat_capacity_j_per_k",
                                   "thermal_conductance_w_per_k", "ambient_temp_k",
                                   "resistance_temp_coefficient_per_k", "reference_temp_k",
-                                  "min_voltage_v", "max_voltage_v") if k in sec}
+                                  "min_voltage_v", "max_voltage_v", "hysteresis_v",
+                                  "hysteresis_charge_ah") if k in sec}
     common["level"] = sec["level"]
     model = sec["model"]
     if model == "qss":

@@ -87,6 +87,15 @@ class BatteryParams:
         Temperature at which the resistance tables hold [K].
     min_voltage_v, max_voltage_v : float
         Terminal voltage window [V]; 0 and inf mean no limit.
+    hysteresis_v, hysteresis_charge_ah : float
+        OCV hysteresis, Plett's one-state model: the largest offset M of the
+        open-circuit voltage from the curve (below it after discharging, above
+        it after charging) [V] (0: none), and the charge Q_h over which the
+        offset moves (1 - 1/e) of the way to its bound [A h]. The quasi-static
+        plant carries no hysteresis state (no supervisor or DP reads it): the
+        measured-data replay and its generators apply it
+        (:func:`ems.diagnosis.replay.with_hysteresis`), ``ems simulate`` runs
+        the pack without it.
     """
 
     level: str
@@ -108,6 +117,8 @@ class BatteryParams:
     reference_temp_k: float = 298.15
     min_voltage_v: float = 0.0
     max_voltage_v: float = np.inf
+    hysteresis_v: float = 0.0
+    hysteresis_charge_ah: float = 1.0
     description: str = field(default="", compare=False)
 
     def __post_init__(self):
@@ -134,6 +145,11 @@ class BatteryParams:
         if self.capacity_ah <= 0:
             raise EmsInputError(f"capacity must be positive, got {self.capacity_ah}",
                                 parameter="battery.capacity_ah")
+        if not (self.hysteresis_v >= 0 and self.hysteresis_charge_ah > 0):
+            raise EmsInputError(f"need hysteresis_v >= 0 and hysteresis_charge_ah > 0, got "
+                                f"{self.hysteresis_v}, {self.hysteresis_charge_ah}",
+                                parameter="battery.hysteresis_v" if not self.hysteresis_v >= 0
+                                else "battery.hysteresis_charge_ah")
         for name in ("r_discharge_ohm", "r_charge_ohm"):
             if np.any(getattr(self, name) <= 0):
                 raise EmsInputError(f"{name} must be positive (cell_{name} for a pack built "

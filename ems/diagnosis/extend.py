@@ -33,8 +33,9 @@ NOT_IN_TOML = {
                         "(the vehicle model is unchanged)",
     "current_gain": "current-sensor gain: a measurement error; recalibrate the sensor (the "
                     "vehicle model is unchanged)",
-    "hysteresis_v": "OCV hysteresis: the battery schema has no hysteresis state (the plant "
-                    "does not model it); the fitted values are in the report",
+    "hysteresis_v": "OCV hysteresis: written as battery.hysteresis_v / hysteresis_charge_ah; "
+                    "the diagnosis replay applies it, the quasi-static plant of ems simulate "
+                    "carries no hysteresis state and runs the pack without it",
     "cold_penalty": "engine warm-up fuel penalty: in the vehicle schema for conventional "
                     "vehicles only (engine.cold_fuel_factor); for a genset the fitted values "
                     "are in the report",

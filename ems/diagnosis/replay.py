@@ -189,6 +189,9 @@ def modified_vehicle(vehicle, knobs: Knobs, ambient_temp_k: float | None = None)
             bat["c1_f"] = (knobs.tau_s or 1.0) / max(knobs.r1_ohm, 1e-12)
             if b.level == "rint":
                 bat["level"] = "thevenin"
+        if knobs.hysteresis_v != 0.0:
+            bat["hysteresis_v"] = knobs.hysteresis_v
+            bat["hysteresis_charge_ah"] = knobs.hysteresis_charge_ah
         if knobs.temp_beta_per_k is not None:
             bat["level"] = "thermal"
             bat["resistance_temp_coefficient_per_k"] = knobs.temp_beta_per_k
@@ -322,8 +325,19 @@ def hysteresis_step(power_w, source_v, r0_ohm, dt_s, max_v, charge_c, current_ou
             h += (max_v - h) * g
 
 
-def with_hysteresis(sig, states, dt_s, knobs: Knobs):
-    """``(current, voltage)`` of a simulated run with the knobs' OCV hysteresis [A], [V].
+def hysteresis_of(knobs: Knobs, battery=None) -> tuple[float, float]:
+    """(M [V], Q_h [A h]) of the OCV hysteresis: the knobs' when set, else the battery's own
+    (``battery.hysteresis_v``: a vehicle file that carries one, an extended TOML)."""
+    if knobs.hysteresis_v != 0.0 or battery is None:
+        return float(knobs.hysteresis_v), float(knobs.hysteresis_charge_ah)
+    return float(battery.hysteresis_v), float(battery.hysteresis_charge_ah)
+
+
+def with_hysteresis(sig, states, dt_s, knobs: Knobs, battery=None):
+    """``(current, voltage)`` of a simulated run with the OCV hysteresis [A], [V].
+
+    The hysteresis is the knobs' or, without one, the battery's own
+    (:func:`hysteresis_of`).
 
     The one battery effect the plant has no state for, applied where every
     path (the replay and both generators) passes before its sensors: the
@@ -333,7 +347,8 @@ def with_hysteresis(sig, states, dt_s, knobs: Knobs):
     of a per cent; the BMS count uses the changed current).
     """
     current, voltage = sig[:, S_IBATT], sig[:, S_UBATT]
-    if knobs.hysteresis_v == 0.0:
+    max_v, charge_ah = hysteresis_of(knobs, battery)
+    if max_v == 0.0:
         return current, voltage
     source = sig[:, S_OCV] - states[:-1, V_RC]
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -348,8 +363,7 @@ def with_hysteresis(sig, states, dt_s, knobs: Knobs):
     r0 = r0[np.where(idx < 0, int(np.argmax(ok)), idx)]
     i_out, u_out = np.empty(current.size), np.empty(current.size)
     hysteresis_step(sig[:, S_PBATT].astype(float), source.astype(float), r0.astype(float),
-                    np.asarray(dt_s, float), float(knobs.hysteresis_v),
-                    float(knobs.hysteresis_charge_ah) * 3600.0, i_out, u_out)
+                    np.asarray(dt_s, float), max_v, charge_ah * 3600.0, i_out, u_out)
     return i_out, u_out
 
 
@@ -524,7 +538,7 @@ class ReplayModel:
         """Model values aligned with :attr:`targets` (same keys and lengths)."""
         sig, states, d = self.run(knobs)
         return sensor_outputs(sig, states, d, knobs, self.compared, self.soc_reported0,
-                              self.vehicle.battery.capacity_c)
+                              self.vehicle.battery.capacity_c, self.vehicle.battery)
 
 
 def _graded(cycle, grade_rad, knobs):
@@ -603,7 +617,8 @@ def simulate_knobs(vehicle, cycle, knobs: Knobs, control, initial_soc, initial_t
     return sig, states, d
 
 
-def sensor_outputs(sig, states, demand, knobs: Knobs, names, soc_reported0, rated_capacity_c):
+def sensor_outputs(sig, states, demand, knobs: Knobs, names, soc_reported0, rated_capacity_c,
+                   battery=None):
     """What the sensors would report: the named measured signals from a simulated run.
 
     The BMS SOC is a coulomb count of the (sensed) current at the rated
@@ -611,11 +626,12 @@ def sensor_outputs(sig, states, demand, knobs: Knobs, names, soc_reported0, rate
     offset, and the BMS counts that; the terminal voltage and a logged
     ``battery_power_w`` are the true ones (their own sensors: the power of a
     power analyser, not V times the sensed current); the cold-start penalty
-    multiplies the fuel flow.
+    multiplies the fuel flow. ``battery``: the model's pack, whose own OCV
+    hysteresis applies when the knobs set none (:func:`hysteresis_of`).
     """
     out = {}
     dt = demand.dt_s
-    true_current, voltage = with_hysteresis(sig, states, dt, knobs)
+    true_current, voltage = with_hysteresis(sig, states, dt, knobs, battery)
     current = true_current * (1.0 + knobs.current_gain) + knobs.current_offset_a
     fuel_g_s = sig[:, S_FUEL] * 1000.0
     if knobs.cold_penalty > 0.0:

@@ -162,7 +162,8 @@ def plant_generator(cycle, vehicle, knobs, control, initial_soc, initial_temp_k,
                                     ambient_temp_k, grade_rad)
     wanted = [n for n in names if n not in ("fc_command_w", "apu_command_w", "ambient_temp_c",
                                             "elevation_m")]
-    out = sensor_outputs(sig, states, d, knobs, wanted, initial_soc, rated_capacity_c)
+    out = sensor_outputs(sig, states, d, knobs, wanted, initial_soc, rated_capacity_c,
+                         vehicle.battery)
     out["_apu_on"] = sig[:, S_APU_ON]
     out["_infeasible_steps"], out["_infeasible_reason"] = plant_infeasibility(
         modified_vehicle(vehicle, knobs, ambient_temp_k), sig, states)
@@ -462,7 +463,8 @@ def forward_generator(cycle, vehicle, knobs, control, initial_soc, initial_temp_
                              auxiliary_power_w=np.asarray(fine["auxiliary_power_w"], float))
     wanted = [nm for nm in names if nm not in ("fc_command_w", "apu_command_w",
                                                "ambient_temp_c", "elevation_m")]
-    out = sensor_outputs(sig, states, demand, knobs, wanted, initial_soc, rated_capacity_c)
+    out = sensor_outputs(sig, states, demand, knobs, wanted, initial_soc, rated_capacity_c,
+                         vehicle.battery)
     out["_apu_on"] = sig[:, S_APU_ON]
     out["speed_mps"] = np.asarray(fine["speed_mps"], float)
     out["_infeasible_steps"] = int(np.count_nonzero(res.result.codes))
