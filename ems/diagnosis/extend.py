@@ -7,9 +7,11 @@ simulate`` and ``ems bench`` run exactly the fitted model like any preset:
 battery resistance, capacity, OCV, polarisation branch and electro-thermal
 level; body mass, rolling resistance and drag; auxiliaries; regenerative
 braking; the converter bypass; the fuel-cell curve; the motor efficiency;
-an engine's on-vehicle behaviour and the transmission. Effects that are not
-vehicle parameters (road grade, APU ramp, a genset's cold start, a current
-sensor's offset) are returned as notes: the grade goes into a cycle CSV, the
+the OCV hysteresis (``battery.hysteresis_v``: the replay applies it, the
+quasi-static plant has no state for it, and a note says so); an engine's
+on-vehicle behaviour and the transmission. Effects that are not vehicle
+parameters (road grade, APU ramp, a genset's cold start, a current sensor's
+offset and gain) are returned as notes: the grade goes into a cycle CSV, the
 others belong to the supervisor or the sensor.
 """
 
