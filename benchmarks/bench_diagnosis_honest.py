@@ -32,12 +32,16 @@ def main():
     ap.add_argument("--size", default="full", choices=["full", "test"])
     ap.add_argument("--json", help="write the rows here")
     ap.add_argument("--rescore", help="summarise rows written by --json instead of running")
+    ap.add_argument("--follow-up", action="store_true",
+                    help="drive the follow-up run an 'indistinguishable' verdict names and "
+                         "diagnose both runs together (ems.diagnosis.experiments)")
     args = ap.parse_args()
     t0 = time.perf_counter()
 
     def show(r):
         print(f"{r['score']:11s} {r['outcome']:17s} {r['label'][:48]:48s} {r['setting']:11s} "
               f"{r['generator']:7s} named={','.join(r['named']) or '-'} "
+              f"follow-up={','.join(r.get('follow_up_runs', [])) or '-'} "
               f"nominal={r['nominal_held_out_cost']:.3g} left={r['final_held_out_cost']:.3g}",
               flush=True)
     ap_rows = None
@@ -53,8 +57,17 @@ def main():
             r["score"] = score_outcome(set(r["expect"]), set(r["named"]), set(r["truth"]),
                                        r["outcome"], set(allowed))
     rows = ap_rows or run_honest_suite(honest_cases(seed=args.seed, size=args.size),
-                                       progress=show)
+                                       progress=show, follow_up=args.follow_up)
     s = honest_summary(rows)
+    if any(r.get("follow_up_runs") for r in rows):
+        # The same cases scored on the single run's answer (before any follow-up run).
+        single = [{**r, "score": r.get("single_run_score", r["score"]),
+                   "outcome": r.get("single_run_outcome", r["outcome"])} for r in rows]
+        s1 = honest_summary(single)
+        print(f"\nsingle run only: top-1 {_pct(s1['correct_top1'])}; wrong "
+              f"{_pct(s1['wrong_cause_named'])}; false alarms {_pct(s1['false_alarm_clean'])}")
+        print(f"with follow-up runs ({sum(bool(r.get('follow_up_runs')) for r in rows)} cases "
+              f"drove one):")
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(rows, fh, indent=1, default=str)
@@ -71,12 +84,31 @@ def main():
     print(f"| false alarms on clean runs <= 5 % | {_pct(s['false_alarm_clean'])} |")
     print(f"| identifiable parameters within 10 % | {_pct(s['parameters_within_10_percent'])} |")
     print()
-    print("| case | setting | truth | outcome | named | score |")
-    print("|---|---|---|---|---|---|")
+    print("| case | setting | truth | outcome | named | score | single run (follow-up) |")
+    print("|---|---|---|---|---|---|---|")
     for r in rows:
+        fu = (f"{r['single_run_outcome']}, {r['single_run_score']} "
+              f"(+ {', '.join(r['follow_up_runs'])})" if r.get("follow_up_runs") else "-")
         print(f"| {r['label']} | {r['setting']} ({r['generator']}) | "
               f"{', '.join(r['truth']) or '-'} | {r['outcome']} | "
-              f"{' + '.join(r['named']) or '-'} | {r['score']} |")
+              f"{' + '.join(r['named']) or '-'} | {r['score']} | {fu} |")
+    # Per effect: every case the effect is hidden in (alone or in a pair), top-1 counts.
+    print()
+    print("| hidden effect | cases | top-1, single run | top-1, with follow-up | wrong |")
+    print("|---|---|---|---|---|")
+    per = {}
+    for r in rows:
+        if not r["expect"] or r["expect"] == ["data_problem"]:
+            continue
+        for name in r["truth"]:
+            e = per.setdefault(name, [0, 0, 0, 0])
+            e[0] += 1
+            e[1] += r.get("single_run_score", r["score"]) in ("correct", "partial")
+            e[2] += r["score"] in ("correct", "partial")
+            e[3] += r["score"] == "wrong"
+    for name in sorted(per):
+        n, a, b, w = per[name]
+        print(f"| {name} | {n} | {a} | {b} | {w} |")
     print(f"\n{len(rows)} cases, {time.perf_counter() - t0:.0f} s wall (diagnosis "
           f"{s['wall_s']:.0f} s)")
 

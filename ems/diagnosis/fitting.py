@@ -41,6 +41,10 @@ BIC_CLIP = 30.0
 PARSIMONY = 0.03
 #: Joint fits tried per greedy step (the best of the conditional ranking).
 SECOND_EFFECT_TRIALS = 3
+#: Mean speed of a step above which the vehicle moves (the noise floor's samples) [m/s].
+MOVING_MPS = 0.1
+#: Fewest moving samples the noise floor is estimated on (else on every sample) [-].
+MIN_FLOOR_SAMPLES = 30
 
 
 def power_residual(model: ReplayModel):
@@ -104,15 +108,32 @@ class Objective:
         self.model = model
         n = model.data.n_samples - 1
         block = np.minimum((np.arange(n) * n_blocks) // n, n_blocks - 1)
+        # Several runs (ems.diagnosis.calibrate.MultiRunModel): blocks within each run,
+        # so that every run is fitted and judged over all of its regimes, and each
+        # run's start (a fuel cell starting from zero) falls into a fitting block.
+        for sl in getattr(model, "run_slices", ()):
+            m = sl.stop - sl.start
+            block[sl] = np.minimum((np.arange(m) * n_blocks) // max(m, 1), n_blocks - 1)
         self.train = (block % 2) == 0
         self.test = ~self.train
         self.everything = np.ones(n, bool)
         self.nominal = model.outputs(NOMINAL)
         model._nominal_cache = self.nominal
         self.scale = {}
+        # The floor is estimated where the vehicle moves: there the replay's step error
+        # adds to the sensor noise, at standstill the noise is the sensor's alone. A run
+        # with long rests (a follow-up run, ems.diagnosis.experiments) would otherwise
+        # take the quiet rests for the floor and the driving step error for a discrepancy.
+        v = np.asarray(model.data.speed_mps, float)
+        moving = 0.5 * (v[1:] + v[:-1]) > MOVING_MPS
         for name in model.compared:
-            r = (self.nominal[name] - model.targets[name])[model.masks[name]]
+            mk = model.masks[name]
+            r = (self.nominal[name] - model.targets[name])[mk]
             d2 = np.diff(r, 2) if r.size > 3 else r
+            if r.size > 3:
+                centre = moving[mk][1:-1]
+                if centre.sum() >= MIN_FLOOR_SAMPLES:
+                    d2 = d2[centre]
             sigma = 1.4826 * np.median(np.abs(d2 - np.median(d2))) / np.sqrt(6.0)
             floor = 1e-6 * (np.std(model.targets[name][model.masks[name]]) + 1e-9)
             # Below the logged resolution a residual is quantisation, not information.
@@ -301,6 +322,9 @@ class Diagnosis:
     partial: list = field(default_factory=list)
     #: Every pair of the leading candidates fitted jointly (:func:`joint_pairs`).
     pair_fits: list = field(default_factory=list)
+    #: Follow-up runs that would separate the look-alikes (outcome ``indistinguishable``;
+    #: names of :data:`ems.diagnosis.experiments.EXPERIMENTS`).
+    separating_runs: list = field(default_factory=list)
 
     @property
     def significant(self) -> bool:

@@ -96,9 +96,29 @@ SEPARATING = {
         "with the direction of the charge moved, an OCV offset keeps its sign",
     frozenset(("ocv_hysteresis", "capacity_fade")):
         "rest voltages at two SOCs reached in the same direction of charge would",
+    frozenset(("engine_efficiency", "engine_friction")):
+        "fuel against engine power at two loads and engine speeds (a friction torque costs "
+        "fuel in proportion to the engine speed at any load, an efficiency scale in "
+        "proportion to the power): a run with steady cruising at low and high load would",
     frozenset(("charge_resistance", "battery_resistance")):
         "the voltage against the current while charging and while discharging separately "
         "would",
+}
+#: The follow-up run (:mod:`ems.diagnosis.experiments`) that separates two look-alikes
+#: (unordered pair -> run name); pairs that need another *signal* rather than another
+#: run (the motor's DC power, aux_power_w, battery_temp_c) are not here.
+SEPARATING_RUN = {
+    **{frozenset(p): "steady_speeds" for p in (
+        ("vehicle_mass", "aero_drag"), ("vehicle_mass", "rolling_resistance"),
+        ("rolling_resistance", "aero_drag"), ("aero_drag", "aux_duty"),
+        ("aero_drag", "aux_constant"), ("rolling_resistance", "aux_constant"),
+        ("rolling_resistance", "aux_duty"), ("road_load_abc", "aux_constant"),
+        ("road_load_abc", "aux_duty"), ("road_load_abc", "vehicle_mass"))},
+    **{frozenset(p): "rest" for p in (
+        ("capacity_fade", "battery_rc"), ("ocv_hysteresis", "battery_rc"),
+        ("ocv_hysteresis", "capacity_fade"), ("ocv_hysteresis", "ocv_offset"),
+        ("ocv_hysteresis", "current_offset"), ("current_gain", "current_offset"),
+        ("capacity_fade", "ocv_offset"), ("battery_rc", "ocv_offset"))},
 }
 #: Explanations that are one physics in two parametrisations: not rivals, and the one
 #: named is not wrong when the truth has the other. On a flat road the coast-down
@@ -215,6 +235,25 @@ def separating_text(a: tuple, b: tuple) -> str:
     return "; ".join(texts) or "a run that excites them differently would"
 
 
+def separating_runs(best: tuple, alternatives) -> list:
+    """The follow-up runs (:data:`SEPARATING_RUN`) that would tell ``best`` from each rival.
+
+    A member both explanations share needs no separating; of the members that
+    differ, every pair with a known run contributes it. Empty when no run is
+    known to separate them (another signal is needed).
+    """
+    runs = []
+    for alt in alternatives:
+        names = getattr(alt, "names", alt)
+        a, b = set(best) - set(names), set(names) - set(best)
+        for x in sorted(a):
+            for y in sorted(b):
+                run = SEPARATING_RUN.get(frozenset((x, y)))
+                if run and run not in runs:
+                    runs.append(run)
+    return runs
+
+
 def judge(diag) -> None:
     """Set ``diag.outcome``, ``diag.discrepancy``, ``diag.alternatives``, ``diag.partial``
     and ``diag.verdict`` (see the module docstring). A partial or ambiguous
@@ -223,6 +262,7 @@ def judge(diag) -> None:
     diag.discrepancy = discrepancy(diag)
     diag.alternatives = []
     diag.partial = []
+    diag.separating_runs = []
     size = diag.discrepancy["held_out_cost"]
     if diag.selected:
         best = diag.selected[-1]
@@ -247,11 +287,16 @@ def judge(diag) -> None:
             diag.selected = []
             diag.final = None
             diag.outcome = "indistinguishable"
+            diag.separating_runs = separating_runs(best.names, alts)
             names = [" + ".join(best.names)] + [" + ".join(f.names) for f in alts]
             diag.verdict = (f"{' or '.join(names)}: these data cannot tell them apart "
                             f"(held-out cost {left:.3g} against "
                             f"{', '.join(f'{f.test_cost:.3g}' for f in alts)}); "
                             f"{separating_text(best.names, alts[0].names)}")
+            if diag.separating_runs:
+                from ems.diagnosis.experiments import EXPERIMENTS
+                diag.verdict += "; follow-up run: " + "; ".join(
+                    f"{r} ({EXPERIMENTS[r]})" for r in diag.separating_runs)
             return
         diag.outcome = "explained"
         dbic = nominal.bic - best.bic

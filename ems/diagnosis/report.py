@@ -52,6 +52,7 @@ def summarise(diag: Diagnosis) -> dict:
         "discrepancy": _discrepancy_json(diag.discrepancy),
         "partial_explanation": [_fit_json(diag, f) for f in diag.partial],
         "indistinguishable_from": [_fit_json(diag, f) for f in diag.alternatives],
+        "separating_runs": list(getattr(diag, "separating_runs", [])),
         "joint_pair_fits": [_fit_json(diag, f) for f in
                             sorted(diag.pair_fits, key=lambda f: f.test_cost)],
         "thresholds": {"min_held_out_gain": _fitting().MIN_HELD_OUT_GAIN,

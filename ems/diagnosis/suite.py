@@ -422,11 +422,11 @@ def honest_cases(seed: int = 2026, size: str = "full") -> list:
                                   ambient_temp_c=float(rng.uniform(-5.0, 35.0))))
     # Candidates added by issue 13 item 4 and road_load_abc on battery vehicles, after
     # the cases above (their seeds unchanged): single cases and look-alike pairs. The
-    # coast-down form has no forward-model counterpart (the forward road load refuses
-    # it): its truth is the plant's.
+    # coast-down form has the forward truth too since the forward model takes the
+    # coast-down road load (issue 13, fourth step; the plant's before).
     for effect, settings, gen in (("charge_resistance", ("bev_city", "bev_mixed"), "forward"),
                                   ("ocv_hysteresis", ("bev_mixed", "fc"), "forward"),
-                                  ("road_load_abc", ("bev_mixed", "fc"), "plant")):
+                                  ("road_load_abc", ("bev_mixed", "fc"), "forward")):
         for setting in settings:
             vehicle = load_vehicle(HONEST_SETTINGS[setting][0])
             params = {p.name: float(rng.uniform(*p.realistic))
@@ -445,7 +445,7 @@ def honest_cases(seed: int = 2026, size: str = "full") -> list:
                                           "hysteresis_charge_ah": 0.02 * cap},
                        "battery_rc": {"r1_ohm": 0.04, "tau_s": 300.0}}, "forward"),
         ("bev_mixed", {"road_load_abc": {"road_force_n": 80.0, "road_force_per_mps2": 0.06},
-                       "vehicle_mass": {"mass_scale": 1.2}}, "plant"),
+                       "vehicle_mass": {"mass_scale": 1.2}}, "forward"),
     ]
     for setting, effects, gen in new_pairs:
         out.append(HonestCase("pair: " + " + ".join(effects), setting, effects, {},
@@ -453,12 +453,19 @@ def honest_cases(seed: int = 2026, size: str = "full") -> list:
     return out
 
 
-def _honest_run(case: HonestCase):
+def _honest_run(case: HonestCase, follow_up: str | None = None):
+    """(vehicle, synthetic run) of a case; ``follow_up``: the follow-up run of that name
+    (:mod:`ems.diagnosis.experiments`) with the same truth, its own noise seed."""
     from ems.diagnosis.synth import GENERATORS
     name, cycle_name, start, stop, soc0, power = HONEST_SETTINGS[case.setting]
     vehicle = load_vehicle(name)
     cycle = load_cycle(cycle_name)
     cycle = cycle.slice(start, stop if stop is not None else cycle.duration_s)
+    seed = case.seed
+    if follow_up is not None:
+        from ems.diagnosis.experiments import follow_up_cycle
+        cycle, _ = follow_up_cycle(follow_up, cycle)
+        seed = case.seed + 1 + list(("rest", "steady_speeds")).index(follow_up)
     gen = GENERATORS[case.generator]
     if case.generator == "forward":
         from functools import partial
@@ -470,7 +477,7 @@ def _honest_run(case: HonestCase):
             compressor_limit="compressor_shutdown" in case.outside))
     if case.outside:
         gen = _outside_wrapper(gen, case.outside, 0.1)
-    run = synthesize(vehicle, cycle, case.effects, seed=case.seed, initial_soc=soc0,
+    run = synthesize(vehicle, cycle, case.effects, seed=seed, initial_soc=soc0,
                      apu_power_w=power, ambient_temp_c=case.ambient_temp_c,
                      signals=_signals(vehicle), generator=gen)
     return vehicle, run
@@ -500,8 +507,16 @@ def _corrupt(path: Path, how: str, seed: int) -> None:
     path.write_text("\n".join(head + [header] + rows) + "\n")
 
 
-def run_honest_case(case: HonestCase, workdir: Path, max_effects: int = 2) -> dict:
+def run_honest_case(case: HonestCase, workdir: Path, max_effects: int = 2,
+                    follow_up: bool = False) -> dict:
     """Generate, corrupt, read and diagnose one case; score the outcome against ``expect``.
+
+    ``follow_up``: where the run's verdict is ``indistinguishable`` and names the
+    follow-up runs that would separate the look-alikes (``diag.separating_runs``),
+    drive them on the same truth and diagnose the runs together
+    (:class:`ems.diagnosis.calibrate.MultiRunModel`, parameters shared), as a
+    calibration engineer would; the row is scored on that answer and keeps the
+    single run's as ``single_run_*``.
 
     ``score``: ``correct`` (the expected effects named, or the expected
     ``unexplained`` / ``agrees`` / ``data_problem`` outcome), ``partial`` (one
@@ -519,6 +534,19 @@ def run_honest_case(case: HonestCase, workdir: Path, max_effects: int = 2) -> di
     model = ReplayModel(vehicle, data)
     t0 = time.perf_counter()
     diag = diagnose(model, max_effects=max_effects)
+    single = {"single_run_outcome": diag.outcome, "single_run_named": sorted(diag.named),
+              "separating_runs": list(diag.separating_runs), "follow_up_runs": []}
+    if follow_up and diag.outcome == "indistinguishable" and diag.separating_runs:
+        from ems.diagnosis.calibrate import MultiRunModel
+        models = [model]
+        for exp in diag.separating_runs:
+            _, extra = _honest_run(case, exp)
+            p2 = workdir / f"honest_{case.seed}_{exp}.csv"
+            extra.write(p2)
+            models.append(ReplayModel(vehicle, read_measured(p2)))
+            single["follow_up_runs"].append(exp)
+        model = MultiRunModel(models)
+        diag = diagnose(model, max_effects=max_effects)
     wall = time.perf_counter() - t0
     named = set(diag.named)
     truth = set(case.effects)
@@ -539,7 +567,10 @@ def run_honest_case(case: HonestCase, workdir: Path, max_effects: int = 2) -> di
            "final_held_out_cost": (diag.selected[-1].test_cost if diag.selected else
                                    (diag.partial[-1].test_cost if diag.partial else
                                     diag.nominal.test_cost)),
-           "verdict": diag.verdict, "wall_s": wall}
+           "verdict": diag.verdict, "wall_s": wall, **single}
+    if single["follow_up_runs"]:
+        row["single_run_score"] = score_outcome(expect, set(single["single_run_named"]), truth,
+                                                single["single_run_outcome"], allowed)
     if ok and case.effects and diag.final is not None:
         fitted = diag.final.values_dict()
         errors = {}
@@ -597,13 +628,15 @@ def score_outcome(expect: set, named: set, truth: set, outcome: str,
     return "missed"
 
 
-def run_honest_suite(case_list=None, max_effects: int = 2, progress=None) -> list:
-    """Every case of :func:`honest_cases` (default the full set); one row each."""
+def run_honest_suite(case_list=None, max_effects: int = 2, progress=None,
+                     follow_up: bool = False) -> list:
+    """Every case of :func:`honest_cases` (default the full set); one row each
+    (``follow_up``: see :func:`run_honest_case`)."""
     case_list = honest_cases() if case_list is None else case_list
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for case in case_list:
-            rows.append(run_honest_case(case, Path(tmp), max_effects))
+            rows.append(run_honest_case(case, Path(tmp), max_effects, follow_up))
             if progress:
                 progress(rows[-1])
     return rows
