@@ -32,6 +32,10 @@ def main():
     ap.add_argument("--size", default="full", choices=["full", "test"])
     ap.add_argument("--json", help="write the rows here")
     ap.add_argument("--rescore", help="summarise rows written by --json instead of running")
+    ap.add_argument("--reuse", help="rows (--json) of an earlier run of the same seed: re-run "
+                    "only the cases whose row is 'indistinguishable' (a follow-up run may "
+                    "apply) or whose generator changed, take the other rows as they are "
+                    "(valid only when the code changes leave those cases' path unchanged)")
     ap.add_argument("--follow-up", action="store_true",
                     help="drive the follow-up run an 'indistinguishable' verdict names and "
                          "diagnose both runs together (ems.diagnosis.experiments)")
@@ -56,8 +60,27 @@ def main():
                     r["setting"].startswith("fc") else []
             r["score"] = score_outcome(set(r["expect"]), set(r["named"]), set(r["truth"]),
                                        r["outcome"], set(allowed))
-    rows = ap_rows or run_honest_suite(honest_cases(seed=args.seed, size=args.size),
-                                       progress=show, follow_up=args.follow_up)
+    case_list = honest_cases(seed=args.seed, size=args.size)
+    if args.reuse and not ap_rows:
+        import tempfile
+        from pathlib import Path
+
+        from ems.diagnosis.suite import run_honest_case
+        with open(args.reuse) as fh:
+            old = json.load(fh)
+        assert len(old) == len(case_list), "--reuse rows of another case list"
+        ap_rows, rerun = [], 0
+        with tempfile.TemporaryDirectory() as tmp:
+            for case, r in zip(case_list, old):
+                assert (r["label"], r["setting"]) == (case.label, case.setting), r["label"]
+                if r["outcome"] == "indistinguishable" or r["generator"] != case.generator:
+                    r = run_honest_case(case, Path(tmp), follow_up=args.follow_up)
+                    rerun += 1
+                r.setdefault("follow_up_runs", [])
+                ap_rows.append(r)
+                show(r)
+        print(f"re-ran {rerun} of {len(case_list)} cases; the others from {args.reuse}")
+    rows = ap_rows or run_honest_suite(case_list, progress=show, follow_up=args.follow_up)
     s = honest_summary(rows)
     if any(r.get("follow_up_runs") for r in rows):
         # The same cases scored on the single run's answer (before any follow-up run).

@@ -41,10 +41,35 @@ BIC_CLIP = 30.0
 PARSIMONY = 0.03
 #: Joint fits tried per greedy step (the best of the conditional ranking).
 SECOND_EFFECT_TRIALS = 3
-#: Mean speed of a step above which the vehicle moves (the noise floor's samples) [m/s].
-MOVING_MPS = 0.1
-#: Fewest moving samples the noise floor is estimated on (else on every sample) [-].
+#: Mean speed of a step below which the vehicle stands [m/s].
+STANDSTILL_MPS = 0.1
+#: A standstill longer than this is a rest, left out of the noise floor [s] (the
+#: standard cycles' stops are shorter: 68 s at most in WLTC class 3b, 252 s in the AGV
+#: cycle; a follow-up run's rests last 1200 s).
+REST_MIN_S = 300.0
+#: Fewest samples the noise floor is estimated on outside rests (else on every sample) [-].
 MIN_FLOOR_SAMPLES = 30
+
+
+def long_rests(time_s, speed_mps) -> np.ndarray:
+    """Per step: part of a standstill (mean speed below :data:`STANDSTILL_MPS`) that lasts
+    longer than :data:`REST_MIN_S`."""
+    t = np.asarray(time_s, float)
+    v = np.asarray(speed_mps, float)
+    still = 0.5 * (v[1:] + v[:-1]) < STANDSTILL_MPS
+    out = np.zeros(still.size, bool)
+    k = 0
+    while k < still.size:
+        if not still[k]:
+            k += 1
+            continue
+        j = k
+        while j < still.size and still[j]:
+            j += 1
+        if t[j] - t[k] > REST_MIN_S:
+            out[k:j] = True
+        k = j
+    return out
 
 
 def power_residual(model: ReplayModel):
@@ -120,12 +145,12 @@ class Objective:
         self.nominal = model.outputs(NOMINAL)
         model._nominal_cache = self.nominal
         self.scale = {}
-        # The floor is estimated where the vehicle moves: there the replay's step error
-        # adds to the sensor noise, at standstill the noise is the sensor's alone. A run
-        # with long rests (a follow-up run, ems.diagnosis.experiments) would otherwise
-        # take the quiet rests for the floor and the driving step error for a discrepancy.
-        v = np.asarray(model.data.speed_mps, float)
-        moving = 0.5 * (v[1:] + v[:-1]) > MOVING_MPS
+        # The floor is estimated outside long rests: while driving (and in a cycle's
+        # short stops) the replay's step error adds to the sensor noise, in a rest of
+        # minutes the noise is the sensor's alone. A run with long rests (a follow-up
+        # run, ems.diagnosis.experiments) would otherwise take the quiet rests for the
+        # floor and the driving step error for a discrepancy.
+        moving = ~long_rests(model.data.time_s, model.data.speed_mps)
         for name in model.compared:
             mk = model.masks[name]
             r = (self.nominal[name] - model.targets[name])[mk]

@@ -9,7 +9,7 @@ import pytest
 from ems.cycles import load as load_cycle
 from ems.diagnosis.calibrate import MultiRunModel
 from ems.diagnosis.experiments import EXPERIMENTS, HOLD_S, REST_S, follow_up_cycle
-from ems.diagnosis.fitting import Objective
+from ems.diagnosis.fitting import Objective, long_rests
 from ems.diagnosis.measured import read_measured
 from ems.diagnosis.outcome import SEPARATING, SEPARATING_RUN, separating_runs
 from ems.diagnosis.replay import ReplayModel
@@ -89,6 +89,23 @@ def test_blocks_of_several_runs_lie_within_each_run(two_runs):
         assert train[0] and train.any() and (~train).any()
         # Ten blocks per run: about half of each run is held out.
         assert 0.4 < np.mean(~train) < 0.6
+
+
+@pytest.mark.parametrize("setting", [("UDDS", 0, 900), ("WLTC3b", 300, 1200), ("AGV", 0, None),
+                                     ("NEDC", 0, 1180)])
+def test_the_standard_cycles_have_no_long_rest(setting):
+    # So the noise floor of a run on them is estimated on every sample, as before the
+    # follow-up runs existed; only a rest of minutes is left out.
+    name, a, b = setting
+    cycle = load_cycle(name)
+    cycle = cycle.slice(a, b if b is not None else cycle.duration_s)
+    assert not long_rests(cycle.time_s, cycle.speed_mps).any()
+    run, driving = follow_up_cycle("rest", cycle)
+    rests = long_rests(run.time_s, run.speed_mps)
+    # Both rests are found (with the cycle's own stop they join); nothing driven is a rest.
+    assert rests.sum() >= 2 * (REST_S - 2)
+    v = run.speed_mps
+    assert np.all(0.5 * (v[1:] + v[:-1])[rests] < 0.1)
 
 
 def test_the_noise_floor_of_a_run_with_rests_is_the_driving_floor(two_runs):
