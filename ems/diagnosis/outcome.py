@@ -113,7 +113,10 @@ SEPARATING_RUN = {
         ("rolling_resistance", "aero_drag"), ("aero_drag", "aux_duty"),
         ("aero_drag", "aux_constant"), ("rolling_resistance", "aux_constant"),
         ("rolling_resistance", "aux_duty"), ("road_load_abc", "aux_constant"),
-        ("road_load_abc", "aux_duty"), ("road_load_abc", "vehicle_mass"))},
+        ("road_load_abc", "aux_duty"), ("road_load_abc", "vehicle_mass"),
+        # Whether the coast-down correction has its C' v^2 part (or only A'): steady
+        # high-speed cruising shows it (added after the first seed 2026 / 7 runs).
+        ("road_load_abc", "rolling_resistance"), ("road_load_abc", "aero_drag"))},
     **{frozenset(p): "rest" for p in (
         ("capacity_fade", "battery_rc"), ("ocv_hysteresis", "battery_rc"),
         ("ocv_hysteresis", "capacity_fade"), ("ocv_hysteresis", "ocv_offset"),

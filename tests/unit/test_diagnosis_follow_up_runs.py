@@ -22,6 +22,9 @@ def test_the_battery_drifts_ask_for_rests_and_the_road_loads_for_steady_speeds()
     assert separating_runs(("capacity_fade",), [("battery_rc",), ("ocv_hysteresis",)]) == [
         "rest"]
     assert separating_runs(("aero_drag",), [("rolling_resistance",)]) == ["steady_speeds"]
+    # Whether a coast-down correction has a C' v^2 part: steady high speed shows it.
+    assert separating_runs(("road_load_abc", "vehicle_mass"),
+                           [("vehicle_mass", "rolling_resistance")]) == ["steady_speeds"]
     # A shared member needs no separating: (load + offset) against (load + hysteresis).
     assert separating_runs(("aux_constant", "current_offset"),
                            [SimpleNamespace(names=("aux_constant", "ocv_hysteresis"))]) == [
