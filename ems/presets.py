@@ -124,7 +124,8 @@ SCHEMA = {
                 "resistance_temp_coefficient_per_k": (NUM, False, NONNEG),
                 "reference_temp_k": (NUM, False, POSITIVE),
                 "min_voltage_v": (NUM, False, NONNEG), "max_voltage_v": (NUM, False, POSITIVE),
-                "hysteresis_v": (NUM, False, NONNEG), "hysteresis_charge_ah": (NUM, False, POSITIVE)},
+                "hysteresis_v": (NUM, False, NONNEG),
+                "hysteresis_charge_ah": (NUM, False, POSITIVE)},
     "engine": {"model": (STR, True, lambda v: None if v in ("willans", "qss_map", "table") else
                          "must be willans, qss_map or table"),
                "displacement_l": (NUM, False, POSITIVE),

@@ -49,7 +49,10 @@ EXPERIMENTS = {
 
 
 def _ramp(v_from: float, v_to: float) -> np.ndarray:
-    """Speeds [m/s] at 1 s steps from ``v_from`` to ``v_to`` at :data:`RAMP_MPS2` (ends excluded)."""
+    """Speeds [m/s] at 1 s steps from ``v_from`` to ``v_to`` at :data:`RAMP_MPS2`.
+
+    The ends are excluded (the caller holds them).
+    """
     n = int(np.ceil(abs(v_to - v_from) / RAMP_MPS2))
     return np.linspace(v_from, v_to, n + 1)[1:-1] if n > 1 else np.zeros(0)
 
