@@ -6,7 +6,8 @@ initial state (its initial SOC and battery temperature, read from its own
 file; an engine's warmth starts cold in each run when the warm-up candidate
 is fitted). Its residuals are the runs' residuals one after the other, so
 :func:`ems.diagnosis.fitting.diagnose` fits, ranks and selects on it exactly
-as on one run (its held-out blocks then cut across runs).
+as on one run (its held-out blocks lie within each run, ten per run:
+:class:`ems.diagnosis.fitting.Objective` reads :attr:`MultiRunModel.run_slices`).
 
 :func:`validation_rows` judges a calibration on whole runs the fit never
 saw: measured, model-as-given and calibrated fuel, fuel-rate RMSE, and the
