@@ -24,7 +24,7 @@ from numba import njit
 
 from ems.layout import (APU_MODE_OFF, CONTROL_KEEP_ON_OR_TORQUE, CONTROL_MODE,
                         CONTROL_POWER_OR_SPEED, N_CONTROL)
-from ems.powertrains.plant import S_APU_ON, S_FUEL, S_UBATT, SOC, N_SIGNALS, plant_step
+from ems.powertrains.plant import S_APU_ON, S_FUEL, S_UBATT, SOC, plant_step_values
 from ems.strategies.base import decision_code
 from ems.strategies.ecms import ecms_decide
 from ems.strategies.fixed_power import fixed_power_decide
@@ -161,7 +161,6 @@ def summary_runs(code, params, n_params, memory, n_memory, x0, p_bus, dt, t_end,
     x = np.empty(x0.shape[1])
     xn = np.empty(x0.shape[1])
     u = np.zeros(N_CONTROL)
-    sig = np.empty(N_SIGNALS)
     work = np.empty((2, 8))
     fuel = np.empty(max(n, 1))
     on_dt = np.empty(max(n, 1))
@@ -197,7 +196,9 @@ def summary_runs(code, params, n_params, memory, n_memory, x0, p_bus, dt, t_end,
                 u[CONTROL_MODE] = APU_MODE_OFF
                 u[CONTROL_POWER_OR_SPEED] = 0.0
                 u[CONTROL_KEEP_ON_OR_TORQUE] = 0.0
-            step_code = plant_step(x, u, p_bus[k], dt[k], pack, offs, shp, dc, sig, xn, work)
+            # The step without its signal row: only three signals are read.
+            step_code, sig = plant_step_values(x, u, p_bus[k], dt[k], pack, offs, shp, dc, xn,
+                                               work)
             u_batt = sig[S_UBATT]
             fuel[k] = sig[S_FUEL] * dt[k]
             on = sig[S_APU_ON] > 0.5

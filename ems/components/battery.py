@@ -246,6 +246,62 @@ def terminal_current(source_v, r0_ohm, power_w):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def battery_response(power_w, soc, v_rc, temp_k, dt_s, e, r0, s, s0):
+    """:func:`battery_step` from the table values at ``soc``, as scalars.
+
+    ``e`` is the open-circuit voltage [V] and ``r0`` the series resistance
+    [Ohm] (discharge or charge table by the sign of ``power_w``) at the
+    reference temperature; the packed scalars are ``s[s0:s0 + N_SCALARS]``
+    (``s0`` = 0 for :meth:`BatteryParams.packed`'s own array). Compiled step
+    loops call this with the plant's packed array, which makes no array
+    view per step (each is reference-counted).
+
+    Returns
+    -------
+    tuple
+        code, next SOC, next RC voltage [V], next temperature [K], current
+        [A], terminal voltage [V], loss [W], heat [W] (see :func:`battery_step`).
+    """
+    level = int(s[s0 + BATTERY_LEVEL])
+    r1 = s[s0 + BATTERY_R1]
+    if level == 2:
+        factor = np.exp(s[s0 + BATTERY_BETA] * (s[s0 + BATTERY_T_REFERENCE] - temp_k))
+        r0 *= factor
+        r1 *= factor
+    if level == 0:
+        v_rc = 0.0
+    source = e - v_rc
+    current = terminal_current(source, r0, power_w)
+    code = 0
+    if source * source - 4.0 * r0 * power_w < 0.0:
+        code = POWER_BEYOND_MAXIMUM
+    voltage = source - r0 * current
+    if code == 0:
+        if current > s[s0 + BATTERY_I_DISCHARGE_MAX] or -current > s[s0 + BATTERY_I_CHARGE_MAX]:
+            code = CURRENT_LIMIT
+        elif voltage < s[s0 + BATTERY_V_MIN] or voltage > s[s0 + BATTERY_V_MAX]:
+            code = VOLTAGE_LIMIT
+    soc_next = soc - current * dt_s / s[s0 + BATTERY_CAPACITY_C]
+    if code == 0 and (soc_next < s[s0 + BATTERY_SOC_MIN] - 1e-12
+                      or soc_next > s[s0 + BATTERY_SOC_MAX] + 1e-12):
+        code = SOC_WINDOW
+    loss = (e - voltage) * current
+    v_next = 0.0
+    if level >= 1:
+        tau = r1 * s[s0 + BATTERY_C1]
+        decay = np.exp(-dt_s / tau) if tau > 0.0 else 0.0
+        v_next = v_rc * decay + r1 * current * (1.0 - decay)
+    t_next = temp_k
+    if level == 2:
+        heat = r0 * current * current + v_rc * current
+        t_next = temp_k + dt_s * (heat - s[s0 + BATTERY_CONDUCTANCE]
+                                  * (temp_k - s[s0 + BATTERY_T_AMBIENT])) \
+            / s[s0 + BATTERY_HEAT_CAPACITY]
+    return (code, soc_next, v_next, t_next, current, voltage, loss,
+            r0 * current * current + v_rc * current)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def battery_step(power_w, soc, v_rc, temp_k, dt_s, s, soc_grid, ocv, r_dis, r_chg, out):
     """One step of the battery at terminal power ``power_w`` (positive = discharge).
 
@@ -270,43 +326,11 @@ def battery_step(power_w, soc, v_rc, temp_k, dt_s, s, soc_grid, ocv, r_dis, r_ch
         0 if feasible, else a code: 1 power beyond the maximum, 2 current
         limit, 3 SOC window, 4 voltage window.
     """
-    level = int(s[BATTERY_LEVEL])
     e = interp1_clamped(soc, soc_grid, ocv)
     r0 = interp1_clamped(soc, soc_grid, r_dis) if power_w >= 0.0 else \
         interp1_clamped(soc, soc_grid, r_chg)
-    r1 = s[BATTERY_R1]
-    if level == 2:
-        factor = np.exp(s[BATTERY_BETA] * (s[BATTERY_T_REFERENCE] - temp_k))
-        r0 *= factor
-        r1 *= factor
-    if level == 0:
-        v_rc = 0.0
-    source = e - v_rc
-    current = terminal_current(source, r0, power_w)
-    code = 0
-    if source * source - 4.0 * r0 * power_w < 0.0:
-        code = POWER_BEYOND_MAXIMUM
-    voltage = source - r0 * current
-    if code == 0:
-        if current > s[BATTERY_I_DISCHARGE_MAX] or -current > s[BATTERY_I_CHARGE_MAX]:
-            code = CURRENT_LIMIT
-        elif voltage < s[BATTERY_V_MIN] or voltage > s[BATTERY_V_MAX]:
-            code = VOLTAGE_LIMIT
-    soc_next = soc - current * dt_s / s[BATTERY_CAPACITY_C]
-    if code == 0 and (soc_next < s[BATTERY_SOC_MIN] - 1e-12
-                      or soc_next > s[BATTERY_SOC_MAX] + 1e-12):
-        code = SOC_WINDOW
-    loss = (e - voltage) * current
-    v_next = 0.0
-    if level >= 1:
-        tau = r1 * s[BATTERY_C1]
-        decay = np.exp(-dt_s / tau) if tau > 0.0 else 0.0
-        v_next = v_rc * decay + r1 * current * (1.0 - decay)
-    t_next = temp_k
-    if level == 2:
-        heat = r0 * current * current + v_rc * current
-        t_next = temp_k + dt_s * (heat - s[BATTERY_CONDUCTANCE] * (temp_k - s[BATTERY_T_AMBIENT])) \
-            / s[BATTERY_HEAT_CAPACITY]
+    code, soc_next, v_next, t_next, current, voltage, loss, heat = battery_response(
+        power_w, soc, v_rc, temp_k, dt_s, e, r0, s, 0)
     out[BATTERY_OUT_SOC] = soc_next
     out[BATTERY_OUT_V_RC] = v_next
     out[BATTERY_OUT_TEMP] = t_next
@@ -314,7 +338,7 @@ def battery_step(power_w, soc, v_rc, temp_k, dt_s, s, soc_grid, ocv, r_dis, r_ch
     out[BATTERY_OUT_VOLTAGE] = voltage
     out[BATTERY_OUT_OCV] = e
     out[BATTERY_OUT_LOSS] = loss
-    out[BATTERY_OUT_HEAT] = r0 * current * current + v_rc * current
+    out[BATTERY_OUT_HEAT] = heat
     return code
 
 

@@ -12,20 +12,40 @@ from numba import njit
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _segment(x, grid):
-    n = grid.size
-    if x <= grid[0]:
+def segment_in(x, a, lo, n):
+    """Segment ``i`` (0 .. n - 2) of the grid ``a[lo:lo + n]`` where ``x`` falls, clamped.
+
+    The ``*_in`` functions read a table inside a larger (packed) array by
+    its start and length: no view is made, which in a compiled step loop
+    costs more than the interpolation (each view is reference-counted).
+    """
+    if x <= a[lo]:
         return 0
-    if x >= grid[n - 1]:
+    if x >= a[lo + n - 1]:
         return n - 2
-    lo, hi = 0, n - 1
-    while hi - lo > 1:
-        mid = (lo + hi) >> 1
-        if grid[mid] <= x:
-            lo = mid
+    i, j = 0, n - 1
+    while j - i > 1:
+        mid = (i + j) >> 1
+        if a[lo + mid] <= x:
+            i = mid
         else:
-            hi = mid
-    return lo
+            j = mid
+    return i
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _segment(x, grid):
+    return segment_in(x, grid, 0, grid.size)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def interp1_in(x, a, grid_lo, values_lo, n):
+    """:func:`interp1` of the table at ``a[values_lo:]`` on the grid at ``a[grid_lo:]`` (n points)."""
+    i = segment_in(x, a, grid_lo, n)
+    g = grid_lo + i
+    v = values_lo + i
+    w = (x - a[g]) / (a[g + 1] - a[g])
+    return a[v] + w * (a[v + 1] - a[v])
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -34,6 +54,16 @@ def interp1(x, grid, values):
     i = _segment(x, grid)
     w = (x - grid[i]) / (grid[i + 1] - grid[i])
     return values[i] + w * (values[i + 1] - values[i])
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def interp1_clamped_in(x, a, grid_lo, values_lo, n):
+    """:func:`interp1_clamped` of the table at ``a[values_lo:]`` on the grid at ``a[grid_lo:]``."""
+    if x <= a[grid_lo]:
+        return a[values_lo]
+    if x >= a[grid_lo + n - 1]:
+        return a[values_lo + n - 1]
+    return interp1_in(x, a, grid_lo, values_lo, n)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -47,6 +77,18 @@ def interp1_clamped(x, grid, values):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def clamped_place_in(x, a, grid_lo, n):
+    """:func:`clamped_place` on the grid at ``a[grid_lo:grid_lo + n]``."""
+    if x <= a[grid_lo]:
+        return -1, 0.0
+    if x >= a[grid_lo + n - 1]:
+        return n - 1, 0.0
+    i = segment_in(x, a, grid_lo, n)
+    g = grid_lo + i
+    return i, (x - a[g]) / (a[g + 1] - a[g])
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def clamped_place(x, grid):
     """Where ``x`` falls on ``grid`` for :func:`interp1_clamped_at`: (segment, weight).
 
@@ -54,23 +96,25 @@ def clamped_place(x, grid):
     with one search; segment -1 stands for below the grid, ``grid.size - 1``
     for above it.
     """
-    if x <= grid[0]:
-        return -1, 0.0
-    if x >= grid[grid.size - 1]:
-        return grid.size - 1, 0.0
-    i = _segment(x, grid)
-    return i, (x - grid[i]) / (grid[i + 1] - grid[i])
+    return clamped_place_in(x, grid, 0, grid.size)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def interp1_clamped_at_in(place, a, values_lo, n):
+    """:func:`interp1_clamped_at` of the table at ``a[values_lo:values_lo + n]``."""
+    i, w = place
+    if i < 0:
+        return a[values_lo]
+    if i >= n - 1:
+        return a[values_lo + n - 1]
+    v = values_lo + i
+    return a[v] + w * (a[v + 1] - a[v])
 
 
 @njit(cache=True, error_model="numpy", inline="always")
 def interp1_clamped_at(place, values):
     """:func:`interp1_clamped` at a :func:`clamped_place` (the same value, bit for bit)."""
-    i, w = place
-    if i < 0:
-        return values[0]
-    if i >= values.size - 1:
-        return values[values.size - 1]
-    return values[i] + w * (values[i + 1] - values[i])
+    return interp1_clamped_at_in(place, values, 0, values.size)
 
 
 @njit(cache=True, error_model="numpy", inline="always")

@@ -27,11 +27,12 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from ems.components.battery import battery_step
+from ems.components.battery import battery_response
 from ems.components.converter import bypass_operating_point
 from ems.components.engine import genset_point, optimal_operating_line
 from ems.components.fuel_cell import H2_LHV_J_PER_KG
-from ems.components.interpolation import clamped_place, interp1_clamped, interp1_clamped_at
+from ems.components.interpolation import (clamped_place_in, interp1_clamped_at_in,
+                                          interp1_clamped_in)
 from ems.cycles import DriveCycle
 from ems.layout import (APU_MODE_AT_POINT, APU_MODE_AT_POWER, CONTROL_KEEP_ON, CONTROL_MODE,
                         CONTROL_POWER, CONTROL_SPEED, CONTROL_TORQUE)
@@ -85,7 +86,7 @@ CODE_TEXT = {
 # are re-exported from there.
 __all__ = ["APU_FUEL_CELL", "APU_GENSET", "APU_NONE", "CODE_TEXT", "N_SIGNALS", "N_STATE",
            "SIGNALS", "Plant", "build_plant", "genset_point_packed", "pack_arrays",
-           "plant_step"]
+           "plant_step", "plant_step_values"]
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -109,50 +110,164 @@ def genset_point_packed(speed, torque, pack, offs, shp, out):
                         table(pack, offs, T_ENGINE_LIMIT_TORQUE), out)
 
 
-# Scratch layout of the APU operating point (see _apu_point).
-_A_P, _A_FUEL_W, _A_FUEL_KG, _A_SPEED, _A_TORQUE, _A_ON, _A_VSTACK, _A_ISTACK = range(8)
+@njit(cache=True, error_model="numpy", inline="always")
+def _packed_table(offs, slot):
+    """Start and length of the packed table ``slot`` (read with the ``*_in`` interpolations)."""
+    lo = offs[slot]
+    return lo, offs[slot + 1] - lo
 
 
-@njit(cache=True, error_model="numpy")
-def _genset_on_line(p_apu, pack, offs, apu):
+# The APU branches return its operating point as scalars: power [W], fuel power [W], hydrogen
+# [kg/s], speed [rad/s], torque [N m], stack voltage [V] and current [A], and a code. A
+# scratch row or a table view per step would each be reference-counted, which costs more
+# than the physics of a step.
+@njit(cache=True, error_model="numpy", inline="always")
+def _genset_on_line(p_apu, pack, offs):
     """Genset at electrical power ``p_apu`` on its optimal operating line."""
-    grid = table(pack, offs, T_LINE_POWER_W)
-    top = grid[grid.size - 1]
+    lo, n = _packed_table(offs, T_LINE_POWER_W)
+    top = pack[lo + n - 1]
     # One search for the three tables of the line (they share its power grid).
-    place = clamped_place(p_apu, grid)
-    apu[_A_P] = p_apu
-    apu[_A_FUEL_W] = interp1_clamped_at(place, table(pack, offs, T_LINE_FUEL_POWER_W))
-    apu[_A_SPEED] = interp1_clamped_at(place, table(pack, offs, T_LINE_SPEED))
-    apu[_A_TORQUE] = interp1_clamped_at(place, table(pack, offs, T_LINE_TORQUE))
-    apu[_A_ON] = 1.0
-    return APU_POWER_RANGE if p_apu > top * (1 + 1e-9) else 0
+    place = clamped_place_in(p_apu, pack, lo, n)
+    fuel_w = interp1_clamped_at_in(place, pack, offs[T_LINE_FUEL_POWER_W], n)
+    speed = interp1_clamped_at_in(place, pack, offs[T_LINE_SPEED], n)
+    torque = interp1_clamped_at_in(place, pack, offs[T_LINE_TORQUE], n)
+    code = APU_POWER_RANGE if p_apu > top * (1 + 1e-9) else 0
+    return p_apu, fuel_w, 0.0, speed, torque, 0.0, 0.0, code
 
 
 @njit(cache=True, error_model="numpy")
-def _genset_at_point(speed, torque, pack, offs, shp, apu):
+def _genset_at_point(speed, torque, pack, offs, shp):
     """Genset at a commanded generator speed and torque."""
     tmp = np.empty(N_GENSET_OUT)
     ok = genset_point_packed(speed, torque, pack, offs, shp, tmp)
-    apu[_A_P] = tmp[GENSET_OUT_POWER]
-    apu[_A_FUEL_W] = tmp[GENSET_OUT_FUEL_POWER]
-    apu[_A_SPEED] = speed
-    apu[_A_TORQUE] = torque
-    apu[_A_ON] = 1.0
-    return 0 if ok else APU_OPERATING_LIMIT
+    return (tmp[GENSET_OUT_POWER], tmp[GENSET_OUT_FUEL_POWER], 0.0, speed, torque, 0.0, 0.0,
+            0 if ok else APU_OPERATING_LIMIT)
 
 
 @njit(cache=True, error_model="numpy")
-def _fuel_cell_at_power(p_request, pack, offs, apu):
+def _fuel_cell_at_power(p_request, pack, offs):
     """Fuel-cell system at a net power (its idle power when 0 is requested while on)."""
-    p = p_request if p_request > 0.0 else table(pack, offs, T_FC_SCALARS)[FUEL_CELL_IDLE_POWER]
-    grid = table(pack, offs, T_FC_NET_POWER_W)
-    top = grid[grid.size - 1]
-    apu[_A_P] = p
-    apu[_A_FUEL_KG] = interp1_clamped(p, grid, table(pack, offs, T_FC_HYDROGEN_KG_S))
-    apu[_A_VSTACK] = interp1_clamped(p, grid, table(pack, offs, T_FC_STACK_VOLTAGE))
-    apu[_A_ISTACK] = interp1_clamped(p, grid, table(pack, offs, T_FC_STACK_CURRENT))
-    apu[_A_ON] = 1.0
-    return APU_POWER_RANGE if (p > top * (1 + 1e-9) or p < 0.0) else 0
+    p = p_request if p_request > 0.0 else pack[offs[T_FC_SCALARS] + FUEL_CELL_IDLE_POWER]
+    lo, n = _packed_table(offs, T_FC_NET_POWER_W)
+    top = pack[lo + n - 1]
+    h2 = interp1_clamped_in(p, pack, lo, offs[T_FC_HYDROGEN_KG_S], n)
+    v_stack = interp1_clamped_in(p, pack, lo, offs[T_FC_STACK_VOLTAGE], n)
+    i_stack = interp1_clamped_in(p, pack, lo, offs[T_FC_STACK_CURRENT], n)
+    code = APU_POWER_RANGE if (p > top * (1 + 1e-9) or p < 0.0) else 0
+    return p, 0.0, h2, 0.0, 0.0, v_stack, i_stack, code
+
+
+@njit(cache=True, error_model="numpy")
+def _tied_fuel_cell(p_bus, soc, v_rc, temp_k, dt, pack, offs, work):
+    """The bypassed fuel cell's point (stack tied to the battery): (i_dens, net, code).
+
+    Leaves the battery outputs at that point in ``work[1]``; with four rows,
+    ``work`` memoises the point (see :func:`plant_step`).
+    """
+    bout = work[1]
+    if work.shape[0] >= 4 and work[2, 0] == p_bus and work[2, 1] == soc and \
+            work[2, 2] == v_rc and work[2, 3] == temp_k and work[2, 4] == dt:
+        # The tied point depends on the state and the demand only, not on
+        # the control: a DP stage finds it once per state.
+        bout[:] = work[3]
+        return work[2, 5], work[2, 6], int(work[2, 7])
+    fs = table(pack, offs, T_FC_SCALARS)
+    i_dens, net, bcode = bypass_operating_point(
+        p_bus, soc, v_rc, temp_k, dt, table(pack, offs, T_BATTERY_SCALARS),
+        table(pack, offs, T_BATTERY_SOC_GRID), table(pack, offs, T_BATTERY_OCV),
+        table(pack, offs, T_BATTERY_R_DISCHARGE), table(pack, offs, T_BATTERY_R_CHARGE),
+        table(pack, offs, T_FC_CURRENT_DENSITY), table(pack, offs, T_FC_CELL_VOLTAGE),
+        fs[FUEL_CELL_N_CELLS], fs[FUEL_CELL_CELL_AREA], fs[FUEL_CELL_BOP_CONSTANT],
+        fs[FUEL_CELL_BOP_PER_AMPERE], bout)
+    if work.shape[0] >= 4:
+        work[2, 0], work[2, 1], work[2, 2], work[2, 3], work[2, 4] = p_bus, soc, v_rc, temp_k, dt
+        work[2, 5], work[2, 6], work[2, 7] = i_dens, net, bcode
+        work[3] = bout
+    return i_dens, net, bcode
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def plant_step_values(x, u, p_bus, dt, pack, offs, shp, dc, x_next, work):
+    """:func:`plant_step` without its signal row: returns the code and the signals as scalars.
+
+    Writes ``x_next``; returns ``(code, signals)``, ``signals`` a tuple in
+    :data:`SIGNALS` order (the same values, bit for bit, as ``plant_step``
+    writes). Inlined into a compiled loop that reads a few signals (the
+    batched summaries), the others are never stored. ``work``: as for
+    :func:`plant_step` (rows 1-3 serve the tied fuel cell only).
+    """
+    kind = int(dc[DC_APU_KIND])
+    mode = int(u[CONTROL_MODE])
+    p_apu = fuel_w = fuel_kg_s = speed = torque = v_stack = i_stack = 0.0
+    code = 0
+    on = 0.0
+    # Genset or fuel-cell points at a commanded point live in their own functions: kept out
+    # of line, they cost nothing on the many steps with the APU off.
+    if kind == APU_GENSET and mode == APU_MODE_AT_POWER and u[CONTROL_POWER] > 0.0:
+        p_apu, fuel_w, fuel_kg_s, speed, torque, v_stack, i_stack, code = _genset_on_line(
+            u[CONTROL_POWER], pack, offs)
+        on = 1.0
+    elif kind == APU_GENSET and mode == APU_MODE_AT_POINT and u[CONTROL_SPEED] > 0.0:
+        p_apu, fuel_w, fuel_kg_s, speed, torque, v_stack, i_stack, code = _genset_at_point(
+            u[CONTROL_SPEED], u[CONTROL_TORQUE], pack, offs, shp)
+        on = 1.0
+    elif kind == APU_FUEL_CELL and mode == APU_MODE_AT_POWER and (
+            u[CONTROL_POWER] > 0.0 or u[CONTROL_KEEP_ON] > 0.5):
+        p_apu, fuel_w, fuel_kg_s, speed, torque, v_stack, i_stack, code = _fuel_cell_at_power(
+            u[CONTROL_POWER], pack, offs)
+        on = 1.0
+    dc_loss = 0.0
+    if kind == APU_GENSET:
+        fuel_kg_s = fuel_w / dc[DC_FUEL_LHV]
+        bus_in = p_apu
+    elif kind == APU_FUEL_CELL:
+        fuel_w = fuel_kg_s * H2_LHV_J_PER_KG
+        bus_in = dc[DC_EFFICIENCY] * p_apu
+        dc_loss = p_apu - bus_in
+    else:
+        fuel_w = 0.0
+        fuel_kg_s = 0.0
+        bus_in = 0.0
+    bypass = 0.0
+    p_batt = p_bus - bus_in
+    soc = x[SOC]
+    lo, n = _packed_table(offs, T_BATTERY_SOC_GRID)
+    e = interp1_clamped_in(soc, pack, lo, offs[T_BATTERY_OCV], n)
+    r0 = interp1_clamped_in(soc, pack, lo, offs[T_BATTERY_R_DISCHARGE], n) if p_batt >= 0.0 \
+        else interp1_clamped_in(soc, pack, lo, offs[T_BATTERY_R_CHARGE], n)
+    bcode, soc_next, v_next, t_next, current, voltage, loss, _heat = battery_response(
+        p_batt, soc, x[V_RC], x[TEMP], dt, e, r0, pack, offs[T_BATTERY_SCALARS])
+    converter = int(dc[DC_CONVERTER_MODE])
+    if kind == APU_FUEL_CELL and on > 0.0 and (
+            converter == CONVERTER_ABSENT or (converter == CONVERTER_STEP_UP_BYPASS
+                                              and voltage < v_stack)):
+        # No converter, or a step-up converter bypassed: the stack is tied
+        # to the battery.
+        i_dens, net, bcode = _tied_fuel_cell(p_bus, soc, x[V_RC], x[TEMP], dt, pack, offs,
+                                             work)
+        bout = work[1]
+        soc_next, v_next, t_next = (bout[BATTERY_OUT_SOC], bout[BATTERY_OUT_V_RC],
+                                    bout[BATTERY_OUT_TEMP])
+        current, voltage = bout[BATTERY_OUT_CURRENT], bout[BATTERY_OUT_VOLTAGE]
+        e, loss = bout[BATTERY_OUT_OCV], bout[BATTERY_OUT_LOSS]
+        bypass = 1.0
+        p_apu = net
+        bus_in = net
+        dc_loss = 0.0
+        i_stack = i_dens * pack[offs[T_FC_SCALARS] + FUEL_CELL_CELL_AREA]
+        v_stack = voltage
+        fuel_kg_s = pack[offs[T_FC_HYDROGEN_PER_AMPERE]] * i_stack
+        fuel_w = fuel_kg_s * H2_LHV_J_PER_KG
+        p_batt = p_bus - bus_in
+    if code == 0:
+        code = bcode
+    x_next[SOC] = soc_next
+    x_next[V_RC] = v_next
+    x_next[TEMP] = t_next
+    x_next[APU_ON] = on
+    return code, (p_batt, current, voltage, e, loss, p_apu, bus_in, fuel_w, fuel_kg_s,
+                  fuel_w - p_apu if on > 0.0 else 0.0, dc_loss, speed, torque, on, bypass,
+                  v_stack, i_stack)
 
 
 @njit(cache=True, error_model="numpy")
@@ -184,105 +299,11 @@ def plant_step(x, u, p_bus, dt, pack, offs, shp, dc, sig, x_next, work=None):
         control (a DP stage) solve it once; fill row 2 with NaN before the
         first call, and use such a ``work`` with one plant only.
     """
-    kind = int(dc[DC_APU_KIND])
-    mode = int(u[CONTROL_MODE])
-    code = 0
     if work is None:
         work = np.empty((2, 8))
-    apu = work[0]
-    apu[:] = 0.0
-    # The APU branches live in their own functions: kept out of line, they
-    # cost nothing on the many steps with the APU off.
-    if kind == APU_GENSET and mode == APU_MODE_AT_POWER and u[CONTROL_POWER] > 0.0:
-        code = _genset_on_line(u[CONTROL_POWER], pack, offs, apu)
-    elif kind == APU_GENSET and mode == APU_MODE_AT_POINT and u[CONTROL_SPEED] > 0.0:
-        code = _genset_at_point(u[CONTROL_SPEED], u[CONTROL_TORQUE], pack, offs, shp, apu)
-    elif kind == APU_FUEL_CELL and mode == APU_MODE_AT_POWER and (
-            u[CONTROL_POWER] > 0.0 or u[CONTROL_KEEP_ON] > 0.5):
-        code = _fuel_cell_at_power(u[CONTROL_POWER], pack, offs, apu)
-    p_apu = apu[_A_P]
-    on = apu[_A_ON]
-    dc_loss = 0.0
-    if kind == APU_GENSET:
-        fuel_w = apu[_A_FUEL_W]
-        fuel_kg_s = fuel_w / dc[DC_FUEL_LHV]
-        bus_in = p_apu
-    elif kind == APU_FUEL_CELL:
-        fuel_kg_s = apu[_A_FUEL_KG]
-        fuel_w = fuel_kg_s * H2_LHV_J_PER_KG
-        bus_in = dc[DC_EFFICIENCY] * p_apu
-        dc_loss = p_apu - bus_in
-    else:
-        fuel_w = 0.0
-        fuel_kg_s = 0.0
-        bus_in = 0.0
-    v_stack = apu[_A_VSTACK]
-    i_stack = apu[_A_ISTACK]
-    bypass = 0.0
-    p_batt = p_bus - bus_in
-    bout = work[1]
-    b0 = table(pack, offs, T_BATTERY_SCALARS)
-    b1 = table(pack, offs, T_BATTERY_SOC_GRID)
-    b2 = table(pack, offs, T_BATTERY_OCV)
-    b3 = table(pack, offs, T_BATTERY_R_DISCHARGE)
-    b4 = table(pack, offs, T_BATTERY_R_CHARGE)
-    bcode = battery_step(p_batt, x[SOC], x[V_RC], x[TEMP], dt, b0, b1, b2, b3, b4, bout)
-    converter = int(dc[DC_CONVERTER_MODE])
-    if kind == APU_FUEL_CELL and on > 0.0 and (
-            converter == CONVERTER_ABSENT or (converter == CONVERTER_STEP_UP_BYPASS
-                                              and bout[BATTERY_OUT_VOLTAGE] < v_stack)):
-        # No converter, or a step-up converter bypassed: the stack is tied
-        # to the battery.
-        fs = table(pack, offs, T_FC_SCALARS)
-        if work.shape[0] >= 4 and work[2, 0] == p_bus and work[2, 1] == x[SOC] and \
-                work[2, 2] == x[V_RC] and work[2, 3] == x[TEMP] and work[2, 4] == dt:
-            # The tied point depends on the state and the demand only, not on
-            # the control: a DP stage finds it once per state.
-            i_dens, net, bcode = work[2, 5], work[2, 6], int(work[2, 7])
-            bout[:] = work[3]
-        else:
-            i_dens, net, bcode = bypass_operating_point(
-                p_bus, x[SOC], x[V_RC], x[TEMP], dt, b0, b1, b2, b3, b4,
-                table(pack, offs, T_FC_CURRENT_DENSITY), table(pack, offs, T_FC_CELL_VOLTAGE),
-                fs[FUEL_CELL_N_CELLS], fs[FUEL_CELL_CELL_AREA], fs[FUEL_CELL_BOP_CONSTANT],
-                fs[FUEL_CELL_BOP_PER_AMPERE], bout)
-            if work.shape[0] >= 4:
-                work[2, 0], work[2, 1], work[2, 2], work[2, 3], work[2, 4] = p_bus, x[SOC], \
-                    x[V_RC], x[TEMP], dt
-                work[2, 5], work[2, 6], work[2, 7] = i_dens, net, bcode
-                work[3] = bout
-        bypass = 1.0
-        p_apu = net
-        bus_in = net
-        dc_loss = 0.0
-        i_stack = i_dens * fs[FUEL_CELL_CELL_AREA]
-        v_stack = bout[BATTERY_OUT_VOLTAGE]
-        fuel_kg_s = table(pack, offs, T_FC_HYDROGEN_PER_AMPERE)[0] * i_stack
-        fuel_w = fuel_kg_s * H2_LHV_J_PER_KG
-        p_batt = p_bus - bus_in
-    if code == 0:
-        code = bcode
-    x_next[SOC] = bout[BATTERY_OUT_SOC]
-    x_next[V_RC] = bout[BATTERY_OUT_V_RC]
-    x_next[TEMP] = bout[BATTERY_OUT_TEMP]
-    x_next[APU_ON] = on
-    sig[S_PBATT] = p_batt
-    sig[S_IBATT] = bout[BATTERY_OUT_CURRENT]
-    sig[S_UBATT] = bout[BATTERY_OUT_VOLTAGE]
-    sig[S_OCV] = bout[BATTERY_OUT_OCV]
-    sig[S_BLOSS] = bout[BATTERY_OUT_LOSS]
-    sig[S_PAPU] = p_apu
-    sig[S_PAPU_BUS] = bus_in
-    sig[S_PFUEL] = fuel_w
-    sig[S_FUEL] = fuel_kg_s
-    sig[S_APULOSS] = fuel_w - p_apu if on > 0.0 else 0.0
-    sig[S_DCLOSS] = dc_loss
-    sig[S_APU_SPEED] = apu[_A_SPEED]
-    sig[S_APU_TORQUE] = apu[_A_TORQUE]
-    sig[S_APU_ON] = on
-    sig[S_BYPASS] = bypass
-    sig[S_VSTACK] = v_stack
-    sig[S_ISTACK] = i_stack
+    code, values = plant_step_values(x, u, p_bus, dt, pack, offs, shp, dc, x_next, work)
+    for i in range(N_SIGNALS):
+        sig[i] = values[i]
     return code
 
 
