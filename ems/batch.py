@@ -24,7 +24,7 @@ from numba import njit
 
 from ems.layout import (APU_MODE_OFF, CONTROL_KEEP_ON_OR_TORQUE, CONTROL_MODE,
                         CONTROL_POWER_OR_SPEED, N_CONTROL)
-from ems.powertrains.plant import S_APU_ON, S_FUEL, S_UBATT, SOC, plant_step_values
+from ems.powertrains.plant import S_APU_ON, S_FUEL, S_UBATT, SOC, borrowed, plant_step_values
 from ems.strategies.base import decision_code
 from ems.strategies.ecms import ecms_decide
 from ems.strategies.fixed_power import fixed_power_decide
@@ -164,6 +164,9 @@ def summary_runs(code, params, n_params, memory, n_memory, x0, p_bus, dt, t_end,
     work = np.empty((2, 8))
     fuel = np.empty(max(n, 1))
     on_dt = np.empty(max(n, 1))
+    # Views without reference counts for the step (the arguments hold the data).
+    xb, xnb, ub, workb = borrowed(x), borrowed(xn), borrowed(u), borrowed(work)
+    packb, offsb, shpb, dcb = borrowed(pack), borrowed(offs), borrowed(shp), borrowed(dc)
     for r in range(params.shape[0]):
         p = params[r, :n_params[r]]
         m = memory[r, :n_memory[r]].copy()
@@ -197,8 +200,8 @@ def summary_runs(code, params, n_params, memory, n_memory, x0, p_bus, dt, t_end,
                 u[CONTROL_POWER_OR_SPEED] = 0.0
                 u[CONTROL_KEEP_ON_OR_TORQUE] = 0.0
             # The step without its signal row: only three signals are read.
-            step_code, sig = plant_step_values(x, u, p_bus[k], dt[k], pack, offs, shp, dc, xn,
-                                               work)
+            step_code, sig = plant_step_values(xb, ub, p_bus[k], dt[k], packb, offsb, shpb, dcb,
+                                               xnb, workb)
             u_batt = sig[S_UBATT]
             fuel[k] = sig[S_FUEL] * dt[k]
             on = sig[S_APU_ON] > 0.5
