@@ -24,13 +24,14 @@ from numba import njit
 
 from ems.layout import (APU_MODE_OFF, CONTROL_KEEP_ON_OR_TORQUE, CONTROL_MODE,
                         CONTROL_POWER_OR_SPEED, N_CONTROL)
-from ems.powertrains.plant import S_APU_ON, S_FUEL, S_UBATT, SOC, borrowed, plant_step_values
+from ems.powertrains.plant import S_APU_ON, S_FUEL, S_UBATT, SOC, plant_step_values
 from ems.strategies.base import decision_code
 from ems.strategies.ecms import ecms_decide
 from ems.strategies.fixed_power import fixed_power_decide
 from ems.strategies.imposed import imposed_decide
 from ems.strategies.rules import follower_decide, microcab_decide, soc_band_decide
 from ems.strategies.thermostatic import latch_decide
+from ems.views import borrowed
 
 # The decision codes (ems.strategies.base.COMPILED_DECISIONS), frozen as constants.
 _LATCH = decision_code("latch_decide")
@@ -132,7 +133,8 @@ def numpy_sum(a, n):
 
 @njit(cache=True, error_model="numpy")
 def summary_runs(code, params, n_params, memory, n_memory, x0, p_bus, dt, t_end,
-                 demand_infeasible, pack, offs, shp, dc, totals, counts):
+                 demand_infeasible, pack, offs, shp, dc, totals, counts, x, xn, u, work, fuel,
+                 on_dt):
     """Run every row of ``params`` with the compiled decision ``code`` on one plant.
 
     Parameters
@@ -156,15 +158,14 @@ def summary_runs(code, params, n_params, memory, n_memory, x0, p_bus, dt, t_end,
         (its sum of the steps with the APU on) and the final SOC.
     counts : ndarray of int (R, N_COUNTS)
         Receives APU starts, infeasible steps, the first of them and its code.
+    x, xn, u, work, fuel, on_dt : ndarray
+        Scratch: state and next state (4,), control (N_CONTROL,), the plant
+        step's work (2, 8), per-step fuel and on-times (n,). Given by the
+        caller, which keeps them alive: the loop borrows them (:mod:`ems.views`).
     """
     n = p_bus.size
-    x = np.empty(x0.shape[1])
-    xn = np.empty(x0.shape[1])
-    u = np.zeros(N_CONTROL)
-    work = np.empty((2, 8))
-    fuel = np.empty(max(n, 1))
-    on_dt = np.empty(max(n, 1))
-    # Views without reference counts for the step (the arguments hold the data).
+    # Views without reference counts for the plant step (ems.views): the arguments hold
+    # the data for the whole call.
     xb, xnb, ub, workb = borrowed(x), borrowed(xn), borrowed(u), borrowed(work)
     packb, offsb, shpb, dcb = borrowed(pack), borrowed(offs), borrowed(shp), borrowed(dc)
     for r in range(params.shape[0]):
@@ -280,9 +281,12 @@ def run_summaries(plant, supervisors, initial_soc) -> list[dict]:
     d = plant.demand
     totals = np.empty((len(supervisors), N_TOTALS))
     counts = np.empty((len(supervisors), N_COUNTS), dtype=np.int64)
+    n = d.n_steps
     summary_runs(code, params, n_params, memory, n_memory, x0, d.bus_power_w, d.dt_s,
                  d.time_s, np.ascontiguousarray(d.infeasible, dtype=np.bool_), *plant.arrays,
-                 totals, counts)
+                 totals, counts, np.empty(x0.shape[1]), np.empty(x0.shape[1]),
+                 np.zeros(N_CONTROL), np.empty((2, 8)), np.empty(max(n, 1)),
+                 np.empty(max(n, 1)))
     duration_s = float(np.sum(d.dt_s))
     out = []
     for r in range(len(supervisors)):

@@ -25,8 +25,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit, types
-from numba.extending import intrinsic
+from numba import njit
 
 from ems.components.battery import battery_response
 from ems.components.converter import bypass_operating_point
@@ -56,6 +55,7 @@ from ems.layout import (APU_FUEL_CELL, APU_GENSET, APU_NONE, BATTERY_OUT_CURRENT
                         T_GENSET_SCALARS, T_LINE_FUEL_POWER_W, T_LINE_POWER_W, T_LINE_SPEED,
                         T_LINE_TORQUE, ApuKind, dc_codes, matrix, pack_arrays, table)
 from ems.powertrains.demand import Demand, cycle_demand
+from ems.views import borrowed
 
 SOC, V_RC, TEMP, APU_ON = range(4)
 N_STATE = 4
@@ -87,7 +87,7 @@ CODE_TEXT = {
 # are re-exported from there.
 __all__ = ["APU_FUEL_CELL", "APU_GENSET", "APU_NONE", "CODE_TEXT", "N_SIGNALS", "N_STATE",
            "SIGNALS", "Plant", "build_plant", "genset_point_packed", "pack_arrays",
-           "borrowed", "plant_step", "plant_step_values"]
+           "plant_step", "plant_step_values"]
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -109,29 +109,6 @@ def genset_point_packed(speed, torque, pack, offs, shp, out):
                         matrix(pack, offs, shp, T_ENGINE_FUEL),
                         table(pack, offs, T_ENGINE_LIMIT_SPEED),
                         table(pack, offs, T_ENGINE_LIMIT_TORQUE), out)
-
-
-@intrinsic
-def borrowed(typingctx, arr):
-    """A view of ``arr`` that is not reference-counted (the caller keeps ``arr`` alive).
-
-    Every array variable of a compiled function, and every inlined helper's
-    array argument, costs an atomic increment and decrement of the array's
-    count (about 10 per plant step through the table helpers, more than the
-    step's physics); a view without a memory owner, like ``numba.carray``'s,
-    costs none. Only for use within one call whose arguments hold the data.
-    """
-    if not isinstance(arr, types.Array):
-        return None
-
-    def codegen(context, builder, signature, args):
-        src = context.make_array(arr)(context, builder, value=args[0])
-        out = context.make_array(arr)(context, builder)
-        context.populate_array(out, data=src.data, shape=src.shape, strides=src.strides,
-                               itemsize=src.itemsize, meminfo=None)
-        return out._getvalue()
-
-    return arr(arr), codegen
 
 
 @njit(cache=True, error_model="numpy", inline="always")

@@ -1,0 +1,35 @@
+"""Array views that are not reference-counted, for the hot loops of compiled kernels.
+
+numba counts the owners of every array: each array variable of a compiled
+function, and each array argument of an inlined helper, updates the count
+atomically when it is bound and when it dies. In a step loop that calls
+small helpers over tables (the plant step, a DP stage) these updates cost
+more than the arithmetic. :func:`borrowed` returns a view of the same data
+without an owner (like ``numba.carray``'s), whose count updates compile to
+nothing. It is only for use inside one call whose arguments keep the data
+alive: never return it, store it or let it outlive them.
+"""
+
+from __future__ import annotations
+
+from numba import types
+from numba.extending import intrinsic
+
+
+@intrinsic
+def borrowed(typingctx, arr):
+    """A view of ``arr`` (same data, shape and strides) that is not reference-counted."""
+    if not isinstance(arr, types.Array):
+        return None
+
+    def codegen(context, builder, signature, args):
+        src = context.make_array(arr)(context, builder, value=args[0])
+        out = context.make_array(arr)(context, builder)
+        context.populate_array(out, data=src.data, shape=src.shape, strides=src.strides,
+                               itemsize=src.itemsize, meminfo=None)
+        return out._getvalue()
+
+    return arr(arr), codegen
+
+
+__all__ = ["borrowed"]
