@@ -4,9 +4,10 @@ A sweep needs the headline KPIs of each run (``run(..., summary=True)``),
 not its time series. :func:`run_summaries` runs a batch of settings of one
 compiled supervisor on one plant (vehicle x cycle) in a single compiled
 loop (:func:`summary_runs`): each run calls the same decision and the same
-:func:`ems.powertrains.plant.plant_step` as the one-by-one loop, but
-records no signals or states; it keeps only what the summary reads, the
-fuel per step and the APU on-time per step, and sums them the way NumPy
+:func:`ems.powertrains.plant.plant_step_values` (the core of the one-by-one
+loop's ``plant_step``), but records no signals or states; it keeps only
+what the summary reads, the fuel per step and the APU on-time per step,
+and sums them the way NumPy
 does (:func:`numpy_sum`, NumPy's pairwise summation), so that each run's
 KPIs equal the one-by-one path's bit for bit
 (``tests/unit/test_batch.py``).
