@@ -4,9 +4,10 @@ A sweep needs the headline KPIs of each run (``run(..., summary=True)``),
 not its time series. :func:`run_summaries` runs a batch of settings of one
 compiled supervisor on one plant (vehicle x cycle) in a single compiled
 loop (:func:`summary_runs`): each run calls the same decision and the same
-:func:`ems.powertrains.plant.plant_step` as the one-by-one loop, but
-records no signals or states; it keeps only what the summary reads, the
-fuel per step and the APU on-time per step, and sums them the way NumPy
+:func:`ems.powertrains.plant.plant_step_values` (the core of the one-by-one
+loop's ``plant_step``), but records no signals or states; it keeps only
+what the summary reads, the fuel per step and the APU on-time per step,
+and sums them the way NumPy
 does (:func:`numpy_sum`, NumPy's pairwise summation), so that each run's
 KPIs equal the one-by-one path's bit for bit
 (``tests/unit/test_batch.py``).
@@ -24,13 +25,14 @@ from numba import njit
 
 from ems.layout import (APU_MODE_OFF, CONTROL_KEEP_ON_OR_TORQUE, CONTROL_MODE,
                         CONTROL_POWER_OR_SPEED, N_CONTROL)
-from ems.powertrains.plant import S_APU_ON, S_FUEL, S_UBATT, SOC, N_SIGNALS, plant_step
+from ems.powertrains.plant import S_APU_ON, S_FUEL, S_UBATT, SOC, plant_step_values
 from ems.strategies.base import decision_code
 from ems.strategies.ecms import ecms_decide
 from ems.strategies.fixed_power import fixed_power_decide
 from ems.strategies.imposed import imposed_decide
 from ems.strategies.rules import follower_decide, microcab_decide, soc_band_decide
 from ems.strategies.thermostatic import latch_decide
+from ems.views import borrowed
 
 # The decision codes (ems.strategies.base.COMPILED_DECISIONS), frozen as constants.
 _LATCH = decision_code("latch_decide")
@@ -132,7 +134,8 @@ def numpy_sum(a, n):
 
 @njit(cache=True, error_model="numpy")
 def summary_runs(code, params, n_params, memory, n_memory, x0, p_bus, dt, t_end,
-                 demand_infeasible, pack, offs, shp, dc, totals, counts):
+                 demand_infeasible, pack, offs, shp, dc, totals, counts, x, xn, u, work, fuel,
+                 on_dt):
     """Run every row of ``params`` with the compiled decision ``code`` on one plant.
 
     Parameters
@@ -156,15 +159,16 @@ def summary_runs(code, params, n_params, memory, n_memory, x0, p_bus, dt, t_end,
         (its sum of the steps with the APU on) and the final SOC.
     counts : ndarray of int (R, N_COUNTS)
         Receives APU starts, infeasible steps, the first of them and its code.
+    x, xn, u, work, fuel, on_dt : ndarray
+        Scratch: state and next state (4,), control (N_CONTROL,), the plant
+        step's work (2, 8), per-step fuel and on-times (n,). Given by the
+        caller, which keeps them alive: the loop borrows them (:mod:`ems.views`).
     """
     n = p_bus.size
-    x = np.empty(x0.shape[1])
-    xn = np.empty(x0.shape[1])
-    u = np.zeros(N_CONTROL)
-    sig = np.empty(N_SIGNALS)
-    work = np.empty((2, 8))
-    fuel = np.empty(max(n, 1))
-    on_dt = np.empty(max(n, 1))
+    # Views without reference counts for the plant step (ems.views): the arguments hold
+    # the data for the whole call.
+    xb, xnb, ub, workb = borrowed(x), borrowed(xn), borrowed(u), borrowed(work)
+    packb, offsb, shpb, dcb = borrowed(pack), borrowed(offs), borrowed(shp), borrowed(dc)
     for r in range(params.shape[0]):
         p = params[r, :n_params[r]]
         m = memory[r, :n_memory[r]].copy()
@@ -197,7 +201,9 @@ def summary_runs(code, params, n_params, memory, n_memory, x0, p_bus, dt, t_end,
                 u[CONTROL_MODE] = APU_MODE_OFF
                 u[CONTROL_POWER_OR_SPEED] = 0.0
                 u[CONTROL_KEEP_ON_OR_TORQUE] = 0.0
-            step_code = plant_step(x, u, p_bus[k], dt[k], pack, offs, shp, dc, sig, xn, work)
+            # The step without its signal row: only three signals are read.
+            step_code, sig = plant_step_values(xb, ub, p_bus[k], dt[k], packb, offsb, shpb, dcb,
+                                               xnb, workb)
             u_batt = sig[S_UBATT]
             fuel[k] = sig[S_FUEL] * dt[k]
             on = sig[S_APU_ON] > 0.5
@@ -276,9 +282,12 @@ def run_summaries(plant, supervisors, initial_soc) -> list[dict]:
     d = plant.demand
     totals = np.empty((len(supervisors), N_TOTALS))
     counts = np.empty((len(supervisors), N_COUNTS), dtype=np.int64)
+    n = d.n_steps
     summary_runs(code, params, n_params, memory, n_memory, x0, d.bus_power_w, d.dt_s,
                  d.time_s, np.ascontiguousarray(d.infeasible, dtype=np.bool_), *plant.arrays,
-                 totals, counts)
+                 totals, counts, np.empty(x0.shape[1]), np.empty(x0.shape[1]),
+                 np.zeros(N_CONTROL), np.empty((2, 8)), np.empty(max(n, 1)),
+                 np.empty(max(n, 1)))
     duration_s = float(np.sum(d.dt_s))
     out = []
     for r in range(len(supervisors)):
