@@ -19,27 +19,13 @@ own (``run_kpis``, the MPC), runs one by one through :func:`ems.simulate.run`.
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 from numba import njit
 
-from ems.layout import (APU_MODE_OFF, CONTROL_KEEP_ON_OR_TORQUE, CONTROL_MODE,
-                        CONTROL_POWER_OR_SPEED, N_CONTROL)
+from ems.layout import N_CONTROL
 from ems.powertrains.plant import S_APU_ON, S_FUEL, S_UBATT, SOC, N_SIGNALS, plant_step
-from ems.strategies.base import decision_code
-from ems.strategies.ecms import ecms_decide
-from ems.strategies.fixed_power import fixed_power_decide
-from ems.strategies.imposed import imposed_decide
-from ems.strategies.rules import follower_decide, microcab_decide, soc_band_decide
-from ems.strategies.thermostatic import latch_decide
-
-# The decision codes (ems.strategies.base.COMPILED_DECISIONS), frozen as constants.
-_LATCH = decision_code("latch_decide")
-_FIXED_POWER = decision_code("fixed_power_decide")
-_SOC_BAND = decision_code("soc_band_decide")
-_FOLLOWER = decision_code("follower_decide")
-_ECMS = decision_code("ecms_decide")
-_MICROCAB = decision_code("microcab_decide")
-_IMPOSED = decision_code("imposed_decide")
+from ems.strategies.dispatch import decide, literal_code
 
 #: Columns of the float totals of :func:`summary_runs`: fuel [kg], APU on-time [s], final SOC.
 TOTAL_FUEL_KG, TOTAL_APU_ON_S, TOTAL_FINAL_SOC = range(3)
@@ -137,7 +123,7 @@ def summary_runs(code, params, n_params, memory, n_memory, x0, p_bus, dt, t_end,
 
     Parameters
     ----------
-    code : int
+    code : int (literal)
         The supervisors' ``compiled_code`` (one decision for the batch).
     params, memory : ndarray (R, P), (R, M)
         Each run's parameters and initial memory in its first ``n_params[r]``,
@@ -156,7 +142,12 @@ def summary_runs(code, params, n_params, memory, n_memory, x0, p_bus, dt, t_end,
         (its sum of the steps with the APU on) and the final SOC.
     counts : ndarray of int (R, N_COUNTS)
         Receives APU starts, infeasible steps, the first of them and its code.
+
+    ``code`` is compiled as a literal, one specialisation per decision
+    (:func:`ems.strategies.dispatch.decide`; pass
+    :func:`~ems.strategies.dispatch.literal_code`).
     """
+    numba.literally(code)
     n = p_bus.size
     x = np.empty(x0.shape[1])
     xn = np.empty(x0.shape[1])
@@ -178,25 +169,7 @@ def summary_runs(code, params, n_params, memory, n_memory, x0, p_bus, dt, t_end,
         first_bad = -1
         first_code = 0
         for k in range(n):
-            # The branches of ems.strategies.dispatch.run_steps (inline for the same reason).
-            if code == _LATCH:
-                latch_decide(t_end[k], x[SOC], p, m, u)
-            elif code == _FIXED_POWER:
-                fixed_power_decide(t_end[k], x[SOC], p, m, u)
-            elif code == _SOC_BAND:
-                soc_band_decide(t_end[k], x, p_bus[k], u_batt, p, m, u)
-            elif code == _FOLLOWER:
-                follower_decide(t_end[k], x, p_bus[k], u_batt, p, m, u)
-            elif code == _ECMS:
-                ecms_decide(t_end[k], x, p_bus[k], dt[k], pack, offs, shp, dc, p, m, u)
-            elif code == _MICROCAB:
-                microcab_decide(t_end[k], x, p_bus[k], u_batt, p, m, u)
-            elif code == _IMPOSED:
-                imposed_decide(p, m, u)
-            else:
-                u[CONTROL_MODE] = APU_MODE_OFF
-                u[CONTROL_POWER_OR_SPEED] = 0.0
-                u[CONTROL_KEEP_ON_OR_TORQUE] = 0.0
+            decide(code, t_end[k], x, p_bus[k], dt[k], u_batt, pack, offs, shp, dc, p, m, u)
             step_code = plant_step(x, u, p_bus[k], dt[k], pack, offs, shp, dc, sig, xn, work)
             u_batt = sig[S_UBATT]
             fuel[k] = sig[S_FUEL] * dt[k]
@@ -276,9 +249,9 @@ def run_summaries(plant, supervisors, initial_soc) -> list[dict]:
     d = plant.demand
     totals = np.empty((len(supervisors), N_TOTALS))
     counts = np.empty((len(supervisors), N_COUNTS), dtype=np.int64)
-    summary_runs(code, params, n_params, memory, n_memory, x0, d.bus_power_w, d.dt_s,
-                 d.time_s, np.ascontiguousarray(d.infeasible, dtype=np.bool_), *plant.arrays,
-                 totals, counts)
+    summary_runs(literal_code(code), params, n_params, memory, n_memory, x0, d.bus_power_w,
+                 d.dt_s, d.time_s, np.ascontiguousarray(d.infeasible, dtype=np.bool_),
+                 *plant.arrays, totals, counts)
     duration_s = float(np.sum(d.dt_s))
     out = []
     for r in range(len(supervisors)):

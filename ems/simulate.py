@@ -23,7 +23,7 @@ from ems.powertrains.plant import (N_SIGNALS, N_STATE, S_UBATT, SIGNALS, Plant, 
                                    plant_step)
 from ems.result import Result, resolve_vehicle  # re-exported: ems.simulate.Result
 from ems.strategies.base import Observation, check_applies, get_strategy
-from ems.strategies.dispatch import check_compiled, run_steps
+from ems.strategies.dispatch import check_compiled, literal_code, run_steps
 
 #: Strategy used when none is named.
 DEFAULT_STRATEGY = {"series": "thermostatic", "fuel_cell": "fixed_power", "bev": "battery_only",
@@ -85,7 +85,7 @@ def loop_arrays(plant: Plant, supervisor, x0, code=None, *, bus_power_w=None):
     states = np.empty((n + 1, N_STATE))
     codes = np.zeros(n, dtype=np.int64)
     if code is not None:
-        _run_compiled(code, supervisor.params, supervisor.memory, x0, p_bus, d.dt_s,
+        _run_compiled(literal_code(code), supervisor.params, supervisor.memory, x0, p_bus, d.dt_s,
                       d.time_s, *plant.arrays, sig, states, codes)
     else:
         _run_python(supervisor, plant, x0, p_bus, sig, states, codes)

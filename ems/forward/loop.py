@@ -22,6 +22,7 @@ the same dispatch as the quasi-static loop (:func:`ems.strategies.dispatch.decid
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 from numba import njit
 
@@ -207,8 +208,12 @@ def forward_steps(i0, i1, code, params, memory, x, fs, u, t_f, vref, grade_f, au
     ``code`` < 0: the control ``u`` is held (the Python loop calls this per
     sample). ``acc`` accumulates the time integrals of the record and the
     plant signals per cycle step; ``x_cyc`` receives the state at the end
-    of each cycle step, ``codes`` the first non-zero code in it.
+    of each cycle step, ``codes`` the first non-zero code in it. ``code``
+    is compiled as a literal, one specialisation per decision
+    (:func:`ems.strategies.dispatch.decide`; pass
+    :func:`~ems.strategies.dispatch.literal_code`).
     """
+    numba.literally(code)
     kind = int(dc[DC_APU_KIND])
     out = np.empty(N_DRIVE_OUT)
     sig = np.empty(N_SIGNALS)

@@ -35,7 +35,7 @@ from ems.powertrains.plant import CODE_TEXT, N_SIGNALS, N_STATE, SIGNALS, build_
 from ems.kpis import compute_kpis
 from ems.simulate import DEFAULT_STRATEGY, Result, resolve_vehicle
 from ems.strategies.base import Observation, check_applies, decision_code, get_strategy
-from ems.strategies.dispatch import check_compiled
+from ems.strategies.dispatch import check_compiled, literal_code
 
 #: Fine steps above which the fine signals are not kept unless asked for.
 MAX_STORED_STEPS = 2_000_000
@@ -331,8 +331,8 @@ def simulate_forward(vehicle, cycle, strategy=None, *, dt_s: float = 0.01,
     u = np.zeros(N_CONTROL)
     began = _time.perf_counter()
     if loop != "python" and code is not None:
-        forward_steps(0, n_fine, int(code), supervisor.params, supervisor.memory, x, fs, u,
-                      *arrays)
+        forward_steps(0, n_fine, literal_code(code), supervisor.params, supervisor.memory, x, fs,
+                      u, *arrays)
     else:
         _python_loop(supervisor, plant, dynamics, x, fs, u, start, end, p_preview, arrays)
     wall = _time.perf_counter() - began
@@ -370,7 +370,7 @@ def _python_loop(supervisor, plant, dynamics, x, fs, u, start, end, p_preview, a
             raise EmsInputError(f"supervisor '{supervisor.name}' returned {got!r} at sample {k}; "
                                 "expected a finite (mode, a, b) control", parameter="strategy")
         u[:] = got
-        forward_steps(int(i0), int(i1), -1, dummy_p, dummy_m, x, fs, u, *arrays)
+        forward_steps(int(i0), int(i1), literal_code(-1), dummy_p, dummy_m, x, fs, u, *arrays)
 
 
 def _freeze(arrays: dict) -> Mapping:

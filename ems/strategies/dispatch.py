@@ -4,29 +4,36 @@ Each built-in supervisor writes its decision once, as a numba function in
 its own module. The decisions are registered by name, in a fixed order, in
 :data:`ems.strategies.base.COMPILED_DECISIONS`: a decision's code is its
 place there, and a class declares ``compiled_code = decision_code(name)``
-(no hand-kept numbers). :func:`decide` is the only place that maps a code
-to that function; the quasi-static loop
-(:func:`ems.simulate.run`) and the forward loop (:mod:`ems.forward.loop`)
-both call it, with one signature. Code 0 (and any unknown code) keeps the
-APU off. A supervisor without a compiled form runs in the Python loops.
+(no hand-kept numbers). :data:`DECISIONS` maps each code to the decision
+called with the one signature of :func:`decide`; it is the only place where
+a code meets a function. The three compiled loops, the quasi-static
+:func:`run_steps`, the batched :func:`ems.batch.summary_runs` and the
+forward :func:`ems.forward.loop.forward_steps`, all call :func:`decide`.
 
-The quasi-static loop (:func:`run_steps`) writes the same branches inline:
-called at every step, even an inlined ``decide`` cost 23 % of that loop
-(0.83 against 0.67 ms on NEDC, same run: numba keeps a reference count for
-each of its eight array arguments). Both chains are here, side by side, and
-``tests/unit/test_kpis.py`` checks that they name the same decisions; the
-forward loop, whose fine step costs far more, calls :func:`decide`.
+Each loop compiles once per code, with only that decision in it: the loops
+take the code as a numba literal (``numba.literally``), and :func:`decide`'s
+compiled form (an ``overload`` inlined into the loop's IR, so the call costs
+nothing) picks the one decision from the literal. A first ``ems simulate``
+thus compiles the loop with the default supervisor's decision only, and a
+new decision does not recompile the others. Python callers pass
+:func:`literal_code` (an object numba types as that literal, which its
+cache finds directly; a plain int also works but pays a failed lookup on
+every call). Code 0 (and any unknown code) keeps the APU off. A supervisor
+without a compiled form runs in the Python loops.
 
-The codes below are read from the registration; ``tests/unit/test_kpis.py``
-checks that every registered strategy with a ``compiled_code`` is dispatched
-here, and ``tests/unit/test_supervisors.py`` that the compiled runs equal the
-Python loop, where each class's ``step`` calls its decision.
+``tests/unit/test_kpis.py`` checks that every registered strategy with a
+``compiled_code`` is dispatched here, and ``tests/unit/test_supervisors.py``
+that the compiled runs equal the Python loop, where each class's ``step``
+calls its decision.
 """
 
 from __future__ import annotations
 
+import numba
 import numpy as np
-from numba import njit
+from numba import njit, types
+from numba.core.errors import TypingError
+from numba.extending import overload
 
 from ems.errors import EmsInputError
 from ems.layout import (APU_MODE_OFF, CONTROL_KEEP_ON_OR_TORQUE, CONTROL_MODE,
@@ -50,11 +57,93 @@ ECMS_CODE = decision_code("ecms_decide")
 MICROCAB = decision_code("microcab_decide")
 IMPOSED = decision_code("imposed_decide")
 
-#: Code -> the compiled decision's name (what :func:`decide` dispatches).
+
+# Each registered decision with decide's one signature (inlined where it is called).
+@njit(cache=True, inline="always")
+def _apu_off(t_end, x, p_bus, dt, u_batt, pack, offs, shp, dc, params, memory, u):
+    u[CONTROL_MODE] = APU_MODE_OFF
+    u[CONTROL_POWER_OR_SPEED] = 0.0
+    u[CONTROL_KEEP_ON_OR_TORQUE] = 0.0
+
+
+@njit(cache=True, inline="always")
+def _latch(t_end, x, p_bus, dt, u_batt, pack, offs, shp, dc, params, memory, u):
+    latch_decide(t_end, x[SOC], params, memory, u)
+
+
+@njit(cache=True, inline="always")
+def _fixed_power(t_end, x, p_bus, dt, u_batt, pack, offs, shp, dc, params, memory, u):
+    fixed_power_decide(t_end, x[SOC], params, memory, u)
+
+
+@njit(cache=True, inline="always")
+def _soc_band(t_end, x, p_bus, dt, u_batt, pack, offs, shp, dc, params, memory, u):
+    soc_band_decide(t_end, x, p_bus, u_batt, params, memory, u)
+
+
+@njit(cache=True, inline="always")
+def _follower(t_end, x, p_bus, dt, u_batt, pack, offs, shp, dc, params, memory, u):
+    follower_decide(t_end, x, p_bus, u_batt, params, memory, u)
+
+
+@njit(cache=True, inline="always")
+def _ecms(t_end, x, p_bus, dt, u_batt, pack, offs, shp, dc, params, memory, u):
+    ecms_decide(t_end, x, p_bus, dt, pack, offs, shp, dc, params, memory, u)
+
+
+@njit(cache=True, inline="always")
+def _microcab(t_end, x, p_bus, dt, u_batt, pack, offs, shp, dc, params, memory, u):
+    microcab_decide(t_end, x, p_bus, u_batt, params, memory, u)
+
+
+@njit(cache=True, inline="always")
+def _imposed(t_end, x, p_bus, dt, u_batt, pack, offs, shp, dc, params, memory, u):
+    imposed_decide(params, memory, u)
+
+
+#: Code -> the compiled decision :func:`decide` runs for it (the one dispatch table).
+DECISIONS = {APU_OFF: _apu_off, LATCH: _latch, FIXED_POWER: _fixed_power, SOC_BAND: _soc_band,
+             FOLLOWER: _follower, ECMS_CODE: _ecms, MICROCAB: _microcab, IMPOSED: _imposed}
+#: Code -> the compiled decision's registered name (``ems.strategies.base.COMPILED_DECISIONS``).
 DISPATCHED = dict(enumerate(COMPILED_DECISIONS))
-_missing = [name for name in COMPILED_DECISIONS[1:] if name not in globals()]
-if _missing:
-    raise RuntimeError(f"registered compiled decisions without a branch here: {_missing}")
+if sorted(DECISIONS) != sorted(DISPATCHED):
+    raise RuntimeError("registered compiled decisions without an entry in DECISIONS: "
+                       f"{[DISPATCHED[c] for c in sorted(set(DISPATCHED) - set(DECISIONS))]}")
+
+
+class LiteralCode:
+    """A decision code that numba types as a literal (``numba.types.IntegerLiteral``).
+
+    Passed to a compiled loop, it selects the loop's specialisation for that
+    code from the dispatcher (and numba's cache) as any argument type does;
+    a plain int would first miss the cache and raise numba's literal retry.
+    """
+
+    __slots__ = ("value", "_numba_type_")
+
+    def __init__(self, value: int):
+        self.value = int(value)
+        self._numba_type_ = types.literal(self.value)
+
+    def __int__(self) -> int:
+        return self.value
+
+    __index__ = __int__
+
+    def __repr__(self) -> str:
+        return f"LiteralCode({self.value})"
+
+
+_LITERALS: dict[int, LiteralCode] = {}
+
+
+def literal_code(code) -> LiteralCode:
+    """The argument a compiled loop takes for the decision ``code`` (one object per code)."""
+    code = int(code)
+    literal = _LITERALS.get(code)
+    if literal is None:
+        literal = _LITERALS[code] = LiteralCode(code)
+    return literal
 
 
 def check_compiled(supervisor):
@@ -92,7 +181,6 @@ def check_compiled(supervisor):
     return int(code)
 
 
-@njit(cache=True, error_model="numpy")
 def decide(code, t_end, x, p_bus, dt, u_batt, pack, offs, shp, dc, params, memory, u):
     """Fill the control ``u`` = (mode, a, b) of the compiled supervisor ``code``.
 
@@ -117,24 +205,21 @@ def decide(code, t_end, x, p_bus, dt, u_batt, pack, offs, shp, dc, params, memor
     u : ndarray (N_CONTROL,)
         Receives the control (slots ``ems.layout.CONTROL_*``).
     """
-    if code == LATCH:
-        latch_decide(t_end, x[SOC], params, memory, u)
-    elif code == FIXED_POWER:
-        fixed_power_decide(t_end, x[SOC], params, memory, u)
-    elif code == SOC_BAND:
-        soc_band_decide(t_end, x, p_bus, u_batt, params, memory, u)
-    elif code == FOLLOWER:
-        follower_decide(t_end, x, p_bus, u_batt, params, memory, u)
-    elif code == ECMS_CODE:
-        ecms_decide(t_end, x, p_bus, dt, pack, offs, shp, dc, params, memory, u)
-    elif code == MICROCAB:
-        microcab_decide(t_end, x, p_bus, u_batt, params, memory, u)
-    elif code == IMPOSED:
-        imposed_decide(params, memory, u)
-    else:
-        u[CONTROL_MODE] = APU_MODE_OFF
-        u[CONTROL_POWER_OR_SPEED] = 0.0
-        u[CONTROL_KEEP_ON_OR_TORQUE] = 0.0
+    DECISIONS.get(int(code), _apu_off)(t_end, x, p_bus, dt, u_batt, pack, offs, shp, dc, params,
+                                       memory, u)
+
+
+@overload(decide, inline="always")
+def _decide_compiled(code, t_end, x, p_bus, dt, u_batt, pack, offs, shp, dc, params, memory, u):
+    # Compiled code: the decision of a literal code, inlined; no chain of branches.
+    if not isinstance(code, types.IntegerLiteral):
+        raise TypingError("decide needs a literal code: mark it numba.literally(code) in the "
+                          "calling loop (ems.strategies.dispatch.run_steps does)")
+    decision = DECISIONS.get(code.literal_value, _apu_off)
+
+    def impl(code, t_end, x, p_bus, dt, u_batt, pack, offs, shp, dc, params, memory, u):
+        decision(t_end, x, p_bus, dt, u_batt, pack, offs, shp, dc, params, memory, u)
+    return impl
 
 
 @njit(cache=True, error_model="numpy")
@@ -142,9 +227,11 @@ def run_steps(code, params, memory, x0, p_bus, dt, t_end, pack, offs, shp, dc, s
               codes):
     """The quasi-static compiled loop: decide, then the plant step, for every step.
 
-    Fills ``sig_out`` (n, N_SIGNALS), ``x_out`` (n + 1, 4) and ``codes`` (n,);
-    the branches are :func:`decide`'s, inline (module docstring).
+    Fills ``sig_out`` (n, N_SIGNALS), ``x_out`` (n + 1, 4) and ``codes`` (n,).
+    ``code`` is compiled as a literal: one specialisation per decision
+    (pass :func:`literal_code`).
     """
+    numba.literally(code)
     n = p_bus.size
     x = x0.copy()
     u = np.zeros(N_CONTROL)
@@ -154,24 +241,7 @@ def run_steps(code, params, memory, x0, p_bus, dt, t_end, pack, offs, shp, dc, s
     u_batt = 0.0
     work = np.empty((2, 8))
     for k in range(n):
-        if code == LATCH:
-            latch_decide(t_end[k], x[SOC], params, memory, u)
-        elif code == FIXED_POWER:
-            fixed_power_decide(t_end[k], x[SOC], params, memory, u)
-        elif code == SOC_BAND:
-            soc_band_decide(t_end[k], x, p_bus[k], u_batt, params, memory, u)
-        elif code == FOLLOWER:
-            follower_decide(t_end[k], x, p_bus[k], u_batt, params, memory, u)
-        elif code == ECMS_CODE:
-            ecms_decide(t_end[k], x, p_bus[k], dt[k], pack, offs, shp, dc, params, memory, u)
-        elif code == MICROCAB:
-            microcab_decide(t_end[k], x, p_bus[k], u_batt, params, memory, u)
-        elif code == IMPOSED:
-            imposed_decide(params, memory, u)
-        else:
-            u[CONTROL_MODE] = APU_MODE_OFF
-            u[CONTROL_POWER_OR_SPEED] = 0.0
-            u[CONTROL_KEEP_ON_OR_TORQUE] = 0.0
+        decide(code, t_end[k], x, p_bus[k], dt[k], u_batt, pack, offs, shp, dc, params, memory, u)
         codes[k] = plant_step(x, u, p_bus[k], dt[k], pack, offs, shp, dc, sig, xn, work)
         u_batt = sig[S_UBATT]
         sig_out[k] = sig

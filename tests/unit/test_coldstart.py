@@ -87,3 +87,29 @@ def test_the_cli_says_what_compiles_before_the_command_runs(tmp_path, monkeypatc
     out = capsys.readouterr()
     assert "ems vehicles: compiling the tiny kernel once, about 3 s" in out.err
     assert "compiling" not in out.out
+
+
+_LOOP_STATS = textwrap.dedent("""
+    from numba import types
+    from ems.simulate import simulate
+    from ems.strategies.dispatch import run_steps
+    simulate("series_phev", "NEDC", "thermostatic")
+    stats = run_steps.stats
+    first = lambda counter: sorted(str(sig[0]) for sig in counter)
+    print(first(stats.cache_hits), first(stats.cache_misses),
+          all(isinstance(sig[0], types.IntegerLiteral) for sig in run_steps.signatures))
+""")
+
+
+def test_the_loop_compiles_the_used_decision_only_and_a_second_process_reuses_it():
+    """issue 18, compile only what a command uses: run_steps is specialised on the literal
+    code of the supervisor that runs (never a version with every decision), and a second
+    process loads that specialisation from the cache (no miss)."""
+    from ems.strategies.dispatch import LATCH
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_DISABLE_JIT"}
+    runs = [subprocess.run([sys.executable, "-c", _LOOP_STATS], env=env, capture_output=True,
+                           text=True, check=True).stdout.strip() for _ in range(2)]
+    literal = f"Literal[int]({LATCH})"
+    # The first process loads or compiles; either way only literal specialisations exist.
+    assert runs[0].endswith("True"), runs[0]
+    assert runs[1] == f"['{literal}'] [] True", runs[1]

@@ -111,20 +111,24 @@ def test_every_compiled_strategy_is_dispatched():
             (code, classes)
 
 
-def test_the_dispatch_chains_name_the_same_decisions():
-    """decide (forward loop), run_steps (quasi-static loop, inline for speed) and the batched
-    summary runs (ems.batch, inline for the same reason) agree."""
+def test_one_dispatch_every_loop_calls_decide():
+    """The three compiled loops call decide and no decision directly, and DECISIONS runs, for
+    each registered code, the decision registered under that code (ems.strategies.dispatch)."""
     import ast
     import inspect
 
     from ems import batch
+    from ems.forward import loop
     from ems.strategies import dispatch
-    called = {}
-    for module, names in ((dispatch, ("decide", "run_steps")), (batch, ("summary_runs",))):
-        for node in ast.parse(inspect.getsource(module)).body:
-            if isinstance(node, ast.FunctionDef) and node.name in names:
-                called[node.name] = {n.func.id for n in ast.walk(node)
-                                     if isinstance(n, ast.Call) and isinstance(n.func, ast.Name)
-                                     and n.func.id.endswith("_decide")}
-    assert called["decide"] == called["run_steps"] == called["summary_runs"]
-    assert called["decide"] == set(DISPATCHED.values()) - {"apu_off"}
+
+    def calls(function):
+        return {n.func.id for n in ast.walk(ast.parse(inspect.getsource(function.py_func)))
+                if isinstance(n, ast.Call) and isinstance(n.func, ast.Name)}
+
+    for kernel in (dispatch.run_steps, batch.summary_runs, loop.forward_steps):
+        called = calls(kernel)
+        assert "decide" in called, kernel
+        assert not {name for name in called if name.endswith("_decide")}, kernel
+    for code, name in DISPATCHED.items():
+        decisions = {c for c in calls(dispatch.DECISIONS[code]) if c.endswith("_decide")}
+        assert decisions == ({name} if name != "apu_off" else set()), (code, name, decisions)
