@@ -7,6 +7,8 @@ the estimate, the limit and the flag.
 
 from __future__ import annotations
 
+import numpy as np
+
 from ems.errors import EmsResourceError
 
 GIB = 1024 ** 3
@@ -76,6 +78,20 @@ def check(estimate: float, limit: float, *, what: str, unit: str, flag: str,
                            f"or lift the limit with {lift}", parameter=flag)
 
 
+#: Largest control count a uint16 policy can index.
+UINT16_CONTROLS = np.iinfo(np.uint16).max + 1
+
+
+def policy_dtype(n_controls: int):
+    """Integer type of the stored DP policy: uint16 up to 65536 controls, else uint32.
+
+    A uint16 policy indexing more controls would wrap around silently and
+    make the "optimal run" follow wrong controls. (Here, beside the memory
+    estimate that reads it; :mod:`ems.dp.solver` re-exports it.)
+    """
+    return np.uint16 if int(n_controls) <= UINT16_CONTROLS else np.uint32
+
+
 def dp_memory_bytes(n_steps: int, nx: int, nu: int, *, keep_cost_to_go: bool = True) -> int:
     """Estimated peak memory of an SOC-only DP solve [bytes].
 
@@ -83,8 +99,6 @@ def dp_memory_bytes(n_steps: int, nx: int, nu: int, *, keep_cost_to_go: bool = T
     the re-minimising forward pass) and the stage tables (N x Nu: battery
     power, fuel, infeasibility flags).
     """
-    from ems.dp.solver import policy_dtype
-    import numpy as np
     width = np.dtype(policy_dtype(nu)).itemsize
     per_step = nx * (width + (8 if keep_cost_to_go else 0)) + nu * 17
     return int(n_steps * per_step + 8 * nx * 8)

@@ -21,8 +21,8 @@ import time
 
 import numpy as np
 
-from ems.convex.program import (CLARABEL_OPTIONS, ConvexModel, ConvexSolution, _KW, _MJ,
-                                solve_inputs)
+from ems.convex.model import (CLARABEL_OPTIONS, KW_PER_W as _KW, MJ_PER_J as _MJ, ConvexModel,
+                              ConvexSolution, solve_inputs)
 from ems.errors import EmsInputError
 
 

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ems.convex.program import ConvexModel, _KW, _MJ
+from ems.convex.model import KW_PER_W as _KW, MJ_PER_J as _MJ, ConvexModel
 from ems.errors import EmsInputError
 
 

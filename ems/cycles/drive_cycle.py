@@ -8,7 +8,9 @@ new cycle.
 
 from __future__ import annotations
 
+import csv
 from dataclasses import dataclass, field
+from pathlib import Path
 from types import MappingProxyType
 from typing import Iterable, Mapping, Sequence
 
@@ -268,7 +270,6 @@ class DriveCycle:
 
     def to_csv(self, path) -> None:
         """Write the cycle as a CSV with its provenance header (see ``read_csv``)."""
-        from ems.cycles.io import write_csv
         write_csv(self, path)
 
 
@@ -340,3 +341,31 @@ def concatenate(cycles: Sequence[DriveCycle] | Iterable[DriveCycle], *,
         phase=np.concatenate(phases) if any_phase else None,
         provenance=merged,
     )
+
+
+def write_csv(cycle: DriveCycle, path) -> None:
+    """Write ``cycle`` in the CSV format of :func:`ems.cycles.io.read_csv` (speed in m/s).
+
+    Here, beside :class:`DriveCycle` (whose ``to_csv`` it is), so that the
+    readers in :mod:`ems.cycles.io` import this module and not the reverse.
+    """
+    path = Path(path)
+    header = ["time_s", "speed_mps"]
+    cols = [np.round(cycle.time_s, 6), np.round(cycle.speed_mps, 6)]
+    if cycle.grade_rad is not None:
+        header.append("grade_rad")
+        cols.append(cycle.grade_rad)
+    if cycle.gear is not None:
+        header.append("gear")
+        cols.append(cycle.gear)
+    if cycle.phase is not None:
+        header.append("phase")
+        cols.append(cycle.phase)
+    provenance = {"name": cycle.name, **{k: v for k, v in cycle.provenance.items() if k != "name"}}
+    with path.open("w", newline="") as fh:
+        for key, value in provenance.items():
+            fh.write(f"# {key}: {value}\n")
+        writer = csv.writer(fh, lineterminator="\n")
+        writer.writerow(header)
+        for row in zip(*cols):
+            writer.writerow([f"{x:.10g}" if isinstance(x, float) else x for x in row])

@@ -36,7 +36,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ems.cycles.drive_cycle import DriveCycle
+# write_csv lives beside DriveCycle (DriveCycle.to_csv calls it); importable from here.
+from ems.cycles.drive_cycle import DriveCycle, write_csv  # noqa: F401
 from ems.errors import (CycleFileError, header_for_message, looks_like_column_name,
                         refuse_special_file)
 
@@ -362,30 +363,6 @@ def check_speed_units(time_s, speed_mps, *, declared: str = "speed_mps",
             f"speed declared as km/h peaks at {v_max * 3.6:.1f} km/h with an acceleration "
             f"power v*a of only {p_max:.2f} W/kg; these look like m/s. Name the column "
             "speed_mps (or pass check_units=False)", source=source, column=declared)
-
-
-def write_csv(cycle: DriveCycle, path) -> None:
-    """Write ``cycle`` in the CSV format of :func:`read_csv` (speed in m/s)."""
-    path = Path(path)
-    header = ["time_s", "speed_mps"]
-    cols = [np.round(cycle.time_s, 6), np.round(cycle.speed_mps, 6)]
-    if cycle.grade_rad is not None:
-        header.append("grade_rad")
-        cols.append(cycle.grade_rad)
-    if cycle.gear is not None:
-        header.append("gear")
-        cols.append(cycle.gear)
-    if cycle.phase is not None:
-        header.append("phase")
-        cols.append(cycle.phase)
-    provenance = {"name": cycle.name, **{k: v for k, v in cycle.provenance.items() if k != "name"}}
-    with path.open("w", newline="") as fh:
-        for key, value in provenance.items():
-            fh.write(f"# {key}: {value}\n")
-        writer = csv.writer(fh, lineterminator="\n")
-        writer.writerow(header)
-        for row in zip(*cols):
-            writer.writerow([f"{x:.10g}" if isinstance(x, float) else x for x in row])
 
 
 def read_qss_mat(path, *, name: str | None = None, speed_unit: str = "mps") -> DriveCycle:

@@ -186,7 +186,7 @@ def _aux_duty_knobs(v):
 
 def _aux_duty_starts(m, params):
     """Square waves fitted to the model-to-measurement power residual (grid search)."""
-    from ems.diagnosis.fitting import power_residual
+    from ems.diagnosis.residual import power_residual
     r, t = power_residual(m)
     aux = m.vehicle.auxiliary
     if aux.high_power_w != aux.low_power_w:

@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ems.diagnosis.issue import Issue
 from ems.errors import EmsInputError
 
 #: The columns that may drive the APU (header ``impose``; ``none`` drives nothing).
@@ -84,7 +85,6 @@ def parse_sample_time(meta: dict, *, source: str = "<text>") -> float | None:
 
 
 def _issue(kind, column, count, first_time_s, message):
-    from ems.diagnosis.measured import Issue
     return Issue(kind, column, int(count), float(first_time_s), message)
 
 

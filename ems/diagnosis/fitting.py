@@ -33,6 +33,8 @@ from scipy.optimize import least_squares
 
 from ems.diagnosis.candidates import CANDIDATES, Candidate
 from ems.diagnosis.replay import NOMINAL, Knobs, ReplayModel
+# Candidates' start values read it too: it lives below both; importable here.
+from ems.diagnosis.residual import power_residual  # noqa: F401
 
 MIN_HELD_OUT_GAIN = 0.20
 MIN_DELTA_BIC = 10.0
@@ -41,23 +43,6 @@ BIC_CLIP = 30.0
 PARSIMONY = 0.03
 #: Joint fits tried per greedy step (the best of the conditional ranking).
 SECOND_EFFECT_TRIALS = 3
-
-
-def power_residual(model: ReplayModel):
-    """Measured minus modelled battery power [W] per step (None without V and I or P), and t [s]."""
-    t = model.data.time_s[1:]
-    out = model.outputs(NOMINAL) if not hasattr(model, "_nominal_cache") else \
-        model._nominal_cache
-    tg, mk = model.targets, model.masks
-    if "battery_power_w" in tg:
-        r = np.where(mk["battery_power_w"], tg["battery_power_w"] - out["battery_power_w"], 0.0)
-        return r, t
-    if "battery_voltage_v" in tg and "battery_current_a" in tg:
-        ok = mk["battery_voltage_v"] & mk["battery_current_a"]
-        p_meas = tg["battery_voltage_v"] * tg["battery_current_a"]
-        p_sim = out["battery_voltage_v"] * out["battery_current_a"]
-        return np.where(ok, p_meas - p_sim, 0.0), t
-    return None, t
 
 
 @dataclass

@@ -36,6 +36,8 @@ import numpy as np
 
 from ems.cycles.io import parse_comment_header
 import ems.diagnosis.data_checks as data_checks
+# A finding's type lives below the reader and its checks (both report in it); importable here.
+from ems.diagnosis.issue import Issue  # noqa: F401
 from ems.errors import EmsInputError, header_for_message
 
 #: Known measured columns: name -> (description with unit, physical range).
@@ -95,38 +97,6 @@ GAP_FACTOR = 2.5
 MIN_GAP_FACTOR = 1.5
 STUCK_SAMPLES = 60
 BROKEN_FRACTION = 0.5
-
-
-@dataclass(frozen=True)
-class Issue:
-    """One data-quality finding.
-
-    Attributes
-    ----------
-    kind : str
-        ``unsorted``, ``duplicate``, ``irregular``, ``gap``, ``non_numeric``,
-        ``missing``, ``out_of_range``, ``spike``, ``stuck``, ``broken_sensor``,
-        ``ignored_column``, ``negative_speed``.
-    column : str
-        Column concerned ('' for the whole file).
-    count : int
-        Samples (or rows) concerned.
-    first_time_s : float
-        Where it starts [s] (NaN if not applicable).
-    message : str
-        What was found and what the reader did about it.
-    """
-
-    kind: str
-    column: str
-    count: int
-    first_time_s: float
-    message: str
-
-    def as_dict(self) -> dict:
-        return {"kind": self.kind, "column": self.column, "count": self.count,
-                "first_time_s": None if not np.isfinite(self.first_time_s) else
-                self.first_time_s, "message": self.message}
 
 
 @dataclass(frozen=True, eq=False)

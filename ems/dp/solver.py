@@ -30,6 +30,8 @@ from ems.layout import (APU_MODE_AT_POWER, APU_MODE_OFF, CONTROL_KEEP_ON, CONTRO
 from ems.powertrains.plant import N_SIGNALS, N_STATE, Plant, build_plant, plant_step
 from ems.simulate import Result, resolve_vehicle, result_from_arrays, run
 from ems.workers import thread_chooser
+# The policy's integer type sizes the memory estimate: defined in ems.limits, importable here.
+from ems.limits import UINT16_CONTROLS, policy_dtype  # noqa: F401
 
 #: Half-width of the final SOC window for an exact target [-]: 0.02 % SOC,
 #: about 4 Wh on the 18 kWh seed 003 pack (about 1 g of fuel, 0.3 % of an
@@ -42,17 +44,6 @@ BAND_MIN_MARGIN = 0.02
 #: The band counts as active when the trajectory comes this close to an edge
 #: that is not the battery's own limit (fraction of the band's width).
 BAND_ACTIVE_FRACTION = 0.05
-#: Largest control count a uint16 policy can index.
-UINT16_CONTROLS = np.iinfo(np.uint16).max + 1
-
-
-def policy_dtype(n_controls: int):
-    """Integer type of the stored policy: uint16 up to 65536 controls, else uint32.
-
-    A uint16 policy indexing more controls would wrap around silently and
-    make the "optimal run" follow wrong controls.
-    """
-    return np.uint16 if int(n_controls) <= UINT16_CONTROLS else np.uint32
 
 
 def check_grid(n_steps: int, nx: int, nu: int, max_memory_bytes: float | None = None) -> None:

@@ -1,10 +1,9 @@
 """No import cycles between ems modules (an AST walk, every import counted).
 
 Function-level imports count too: they only hide a cycle from Python's
-import order, not from a reader. The allowed cycles below are each inside
-one package, where one module's method delegates to its neighbour; any other
-cycle, in particular one between packages (a front end and a library
-module, strategies and the simulation loop), fails this test with its path.
+import order, not from a reader. Any cycle, inside one package or between
+packages (a front end and a library module, strategies and the simulation
+loop), fails this test with its path.
 """
 
 from __future__ import annotations
@@ -16,21 +15,10 @@ import ems
 
 ROOT = Path(ems.__file__).resolve().parent
 
-#: Cycles inside one package, with the reason each is kept.
-ALLOWED = {
-    # DriveCycle.to_csv delegates to the writer, which builds DriveCycles.
-    frozenset({"ems.cycles.drive_cycle", "ems.cycles.io"}),
-    # The OSQP/Clarabel direct form reuses the cvxpy program's model; the program
-    # offers it as a solver option.
-    frozenset({"ems.convex.direct", "ems.convex.program"}),
-    # The memory estimate reads the DP's policy dtype; the DP checks the estimate
-    # (ems/dp is reworked in issue 18).
-    frozenset({"ems.dp.solver", "ems.limits"}),
-    # Candidate effects and their fitting (ems/diagnosis is reworked in issue 13).
-    frozenset({"ems.diagnosis.candidates", "ems.diagnosis.fitting"}),
-    # The reader runs the whole-column checks, which report in the reader's Issue type.
-    frozenset({"ems.diagnosis.data_checks", "ems.diagnosis.measured"}),
-}
+#: Cycles allowed: none. The last five (each inside one package) went when their shared
+#: piece moved to the lower module or a small new one (write_csv beside DriveCycle,
+#: ems.convex.model, policy_dtype in ems.limits, ems.diagnosis.residual, ems.diagnosis.issue).
+ALLOWED: set[frozenset[str]] = set()
 
 
 def _module_name(path: Path) -> str:
