@@ -14,8 +14,8 @@ how long compiling them takes on a quiet 2-core machine
 Numba's own index of each entry point, as Numba would when it loads it (the
 index must exist and belong to the current source), so the notice appears
 only when compilation will really happen. Nothing here compiles anything
-(and the module says "Numba", capitalised, so that :mod:`ems._jit_cache`,
-which looks for the lower-case name, does not count it as compiled code).
+(the module does not import Numba, so :mod:`ems._jit_cache` does not count
+it as a kernel module).
 """
 
 from __future__ import annotations
