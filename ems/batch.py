@@ -23,7 +23,7 @@ import numba
 import numpy as np
 from numba import njit
 
-from ems.layout import N_CONTROL
+from ems.layout import N_CONTROL, N_WORK_COLUMNS, N_WORK_ROWS
 from ems.powertrains.plant import S_APU_ON, S_FUEL, S_UBATT, SOC, N_SIGNALS, plant_step
 from ems.strategies.dispatch import decide, literal_code
 
@@ -153,7 +153,7 @@ def summary_runs(code, params, n_params, memory, n_memory, x0, p_bus, dt, t_end,
     xn = np.empty(x0.shape[1])
     u = np.zeros(N_CONTROL)
     sig = np.empty(N_SIGNALS)
-    work = np.empty((2, 8))
+    work = np.empty((N_WORK_ROWS, N_WORK_COLUMNS))
     fuel = np.empty(max(n, 1))
     on_dt = np.empty(max(n, 1))
     for r in range(params.shape[0]):

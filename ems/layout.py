@@ -145,6 +145,40 @@ DRIVER_SLOTS = ("perfect", "kp_per_s", "ki_per_s2", "feedforward_gain", "max_bra
  DRIVER_INTEGRAL_LIMIT) = range(6)
 N_DRIVER = len(DRIVER_SLOTS)
 
+#: Rows of the plant step's scratch ``work`` (``plant_step(..., work)``): the APU's
+#: operating point, the battery step's outputs (``BATTERY_OUT_*``); with
+#: ``N_WORK_MEMO_ROWS`` rows, two more memoise the tied (bypassed) fuel-cell point:
+#: its key and result (``WORK_TIED_*`` columns) and the battery outputs found there.
+WORK_ROWS = ("apu_point", "battery_out", "tied_point", "tied_battery_out")
+WORK_APU, WORK_BATTERY, WORK_TIED, WORK_TIED_BATTERY = range(4)
+N_WORK_ROWS = 2
+N_WORK_MEMO_ROWS = 4
+N_WORK_COLUMNS = 8
+#: Columns of the row ``WORK_TIED``: the demand [W], SOC [-], RC voltage [V],
+#: temperature [K] and step [s] it was found for, then the stack current density
+#: [A/cm^2], net power [W] and battery code found.
+WORK_TIED_SLOTS = ("bus_power_w", "soc", "v_rc_v", "temperature_k", "dt_s",
+                   "current_density_a_per_cm2", "net_power_w", "battery_code")
+(WORK_TIED_P_BUS, WORK_TIED_SOC, WORK_TIED_V_RC, WORK_TIED_TEMP, WORK_TIED_DT,
+ WORK_TIED_CURRENT_DENSITY, WORK_TIED_NET_POWER, WORK_TIED_CODE) = range(8)
+
+#: The forward loop's APU-dynamics additions to a fine step (``extra`` of
+#: ``ems.forward.loop``): start-up fuel power [W], the genset's inertia fuel
+#: power [W], 1 while the APU starts (counted on).
+APU_EXTRA_SLOTS = ("start_fuel_w", "inertia_fuel_w", "starting")
+APU_EXTRA_START_FUEL, APU_EXTRA_INERTIA_FUEL, APU_EXTRA_STARTING = range(3)
+N_APU_EXTRA = len(APU_EXTRA_SLOTS)
+
+#: The state of the reference forward model's ODE (``ems.forward.ivp``, ``solve_ivp``):
+#: speed [m/s], integral of the speed error [m], the plant's SOC [-], RC voltage [V]
+#: and temperature [K], then the integrals fuel [kg], bus energy [J], distance [m]
+#: and squared speed error [m^2/s].
+IVP_SLOTS = ("speed_mps", "speed_error_integral_m", "soc", "v_rc_v", "temperature_k",
+             "fuel_kg", "bus_energy_j", "distance_m", "speed_error_squared_m2_per_s")
+(IVP_SPEED, IVP_ERROR_INTEGRAL, IVP_SOC, IVP_V_RC, IVP_TEMP, IVP_FUEL, IVP_BUS_ENERGY,
+ IVP_DISTANCE, IVP_ERROR_SQUARED) = range(9)
+N_IVP = len(IVP_SLOTS)
+
 #: Slots of the code array ``dc``: APU kind, DC/DC efficiency [-], converter
 #: mode, fuel lower heating value [J/kg].
 DC_SLOTS = ("apu_kind", "dcdc_efficiency", "converter_mode", "fuel_lhv_j_per_kg")

@@ -39,6 +39,7 @@ from numba import get_num_threads, njit, prange, set_num_threads
 
 from ems.components.fuel_cell import H2_LHV_J_PER_KG
 from ems.cycles import DriveCycle, load as load_cycle
+from ems.layout import N_WORK_COLUMNS, N_WORK_MEMO_ROWS, N_WORK_ROWS, WORK_TIED
 from ems.layout import (APU_MODE_AT_POWER, APU_MODE_OFF, CONTROL_MODE, CONTROL_POWER,
                         N_CONTROL)
 from ems.dp.solver import (BAND_MIN_MARGIN, DPSolution, FINAL_TOLERANCE, _final_window,
@@ -112,7 +113,7 @@ def _evaluate(x, u, p_bus, dt, pack, offs, shp, dc, v_next, second, x0, dx, y0, 
     rate = sig[S_FUEL] if code != 0 else 0.0
     if code == 0:
         rate = _stage_rate(sig[S_FUEL], sig[S_IBATT], x, xn, dt, age)
-    return _pair_cost(code, rate, xn[0], xn[second], dt, v_next, x0, dx, y0, dy, final)
+    return _pair_cost(code, rate, xn[SOC], xn[second], dt, v_next, x0, dx, y0, dy, final)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -139,9 +140,9 @@ def _stage(v_next, soc_grid, y_grid, second, base_state, controls, p_bus, dt, pa
         j = flat % ny
         sig = np.empty(N_SIGNALS)
         xn = np.empty(N_STATE)
-        work = np.empty((2, 8))
+        work = np.empty((N_WORK_ROWS, N_WORK_COLUMNS))
         x = base_state.copy()
-        x[0] = soc_grid[i]
+        x[SOC] = soc_grid[i]
         x[second] = y_grid[j]
         u = np.zeros(N_CONTROL)
         best = np.inf
@@ -205,8 +206,8 @@ def _stage_fast(v_next, soc_grid, y_grid, second, base_state, controls, p_bus, d
     for b in prange(n_blocks):
         sig = np.empty(N_SIGNALS)
         xn = np.empty(N_STATE)
-        work = np.empty((4, 8))
-        work[2, :] = np.nan
+        work = np.empty((N_WORK_MEMO_ROWS, N_WORK_COLUMNS))
+        work[WORK_TIED, :] = np.nan
         x = base_state.copy()
         u = np.zeros(N_CONTROL)
         for flat in range(b * total // n_blocks, (b + 1) * total // n_blocks):
@@ -215,7 +216,7 @@ def _stage_fast(v_next, soc_grid, y_grid, second, base_state, controls, p_bus, d
             best = np.inf
             arg = 0
             if fill:
-                x[0] = soc_grid[i]
+                x[SOC] = soc_grid[i]
                 x[second] = y_grid[j]
             for c in range(controls.size):
                 if fill:
@@ -225,13 +226,13 @@ def _stage_fast(v_next, soc_grid, y_grid, second, base_state, controls, p_bus, d
                     rate = sig[S_FUEL] if code != 0 else _stage_rate(
                         sig[S_FUEL], sig[S_IBATT], x, xn, dt, age)
                     table_f[flat, c, 0] = rate * dt
-                    inside, ci, cj, wx, wy = _cell(xn[0], xn[second], x0, dx, y0, dy, nx, ny)
+                    inside, ci, cj, wx, wy = _cell(xn[SOC], xn[second], x0, dx, y0, dy, nx, ny)
                     table_i[flat, c, 0] = -1 if code != 0 else (ci if inside else -2)
                     table_i[flat, c, 1] = cj
                     table_f[flat, c, 1] = wx
                     table_f[flat, c, 2] = wy
                     if last:
-                        cost = _pair_cost(code, rate, xn[0], xn[second], dt, v_next,
+                        cost = _pair_cost(code, rate, xn[SOC], xn[second], dt, v_next,
                                           x0, dx, y0, dy, final)
                         if cost < best:
                             best = cost
@@ -317,8 +318,8 @@ def _stage_events(v_next, soc_grid, y_grid, second, base_state, controls, p_bus,
     for b in prange(n_blocks):
         sig = np.empty(N_SIGNALS)
         xn = np.empty(N_STATE)
-        work = np.empty((4, 8))
-        work[2, :] = np.nan
+        work = np.empty((N_WORK_MEMO_ROWS, N_WORK_COLUMNS))
+        work[WORK_TIED, :] = np.nan
         x = base_state.copy()
         u = np.zeros(3)
         pair = np.empty(nu)
@@ -326,7 +327,7 @@ def _stage_events(v_next, soc_grid, y_grid, second, base_state, controls, p_bus,
             i = flat // ny
             j = flat % ny
             if fill:
-                x[0] = soc_grid[i]
+                x[SOC] = soc_grid[i]
                 x[second] = y_grid[j]
             for c in range(nu):
                 if fill:
@@ -335,13 +336,13 @@ def _stage_events(v_next, soc_grid, y_grid, second, base_state, controls, p_bus,
                     rate = sig[S_FUEL] if code != 0 else _stage_rate(
                         sig[S_FUEL], sig[S_IBATT], x, xn, dt, age)
                     table_f[flat, c, 0] = rate * dt
-                    inside, ci, cj, wx, wy = _cell(xn[0], xn[second], x0, dx, y0, dy, nx, ny)
+                    inside, ci, cj, wx, wy = _cell(xn[SOC], xn[second], x0, dx, y0, dy, nx, ny)
                     table_i[flat, c, 0] = -1 if code != 0 else (ci if inside else -2)
                     table_i[flat, c, 1] = cj
                     table_f[flat, c, 1] = wx
                     table_f[flat, c, 2] = wy
                     if last:
-                        pair[c] = _pair_cost(code, rate, xn[0], xn[second], dt,
+                        pair[c] = _pair_cost(code, rate, xn[SOC], xn[second], dt,
                                              v_next[:, :, c], x0, dx, y0, dy, final)
                         continue
                 ci = table_i[flat, c, 0]
@@ -407,8 +408,8 @@ def _forward_events(x0_state, v_all, soc_grid, y_grid, second, controls, p_bus, 
     out = np.empty(n)
     sig = np.empty(N_SIGNALS)
     xn = np.empty(N_STATE)
-    work = np.empty((4, 8))
-    work[2, :] = np.nan
+    work = np.empty((N_WORK_MEMO_ROWS, N_WORK_COLUMNS))
+    work[WORK_TIED, :] = np.nan
     x = x0_state.copy()
     u = np.zeros(3)
     event_kg = np.empty((nu, nu))
@@ -487,8 +488,8 @@ def _forward_controls(x0_state, v_all, soc_grid, y_grid, second, controls, p_bus
     out = np.empty(n)
     sig = np.empty(N_SIGNALS)
     xn = np.empty(N_STATE)
-    work = np.empty((4, 8))
-    work[2, :] = np.nan
+    work = np.empty((N_WORK_MEMO_ROWS, N_WORK_COLUMNS))
+    work[WORK_TIED, :] = np.nan
     x = x0_state.copy()
     u = np.zeros(N_CONTROL)
     g, y = soc_grid, y_grid
@@ -536,8 +537,8 @@ class _Reminimiser:
             u = np.array([1.0 if c > 0 else 0.0, c, 0.0])
             cost = _evaluate(obs.state, u, float(d.bus_power_w[k]), float(d.dt_s[k]),
                              *self.plant.arrays, self.v_all[k + 1], self.second, g[0],
-                             g[1] - g[0], y[0], y[1] - y[0], sig, xn, np.empty((2, 8)),
-                             self.finals[k], self.age)
+                             g[1] - g[0], y[0], y[1] - y[0], sig, xn,
+                             np.empty((N_WORK_ROWS, N_WORK_COLUMNS)), self.finals[k], self.age)
             if cost < best:
                 best, arg = cost, c
         return np.array([1.0 if arg > 0 else 0.0, arg, 0.0])

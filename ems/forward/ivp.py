@@ -30,13 +30,25 @@ from ems.forward.params import DriverParams, ForwardDynamics, pack_driver
 from ems.layout import (DRIVE_OUT_ELECTRICAL_POWER, DRIVE_OUT_LIMIT, DRIVE_OUT_TORQUE_REQUEST,
                         DRIVER_BRAKE_FORCE, DRIVER_FEEDFORWARD, DRIVER_KI, DRIVER_KP,
                         DRIVER_PERFECT, N_CONTROL, N_DRIVE_OUT)
+from ems.layout import (IVP_BUS_ENERGY, IVP_DISTANCE, IVP_ERROR_INTEGRAL, IVP_ERROR_SQUARED,
+                        IVP_FUEL, IVP_SOC, IVP_SPEED, IVP_TEMP, IVP_V_RC, N_IVP, N_WORK_COLUMNS,
+                        N_WORK_ROWS)
 from ems.powertrains.drivetrain import drivetrain_point, pack_drivetrain, wheel_force_n
-from ems.powertrains.plant import N_SIGNALS, S_FUEL, S_UBATT, build_plant, plant_step
+from ems.powertrains.plant import (N_SIGNALS, N_STATE, S_FUEL, S_UBATT, SOC, TEMP, V_RC,
+                                   build_plant, plant_step)
 from ems.simulate import DEFAULT_STRATEGY, resolve_vehicle
 from ems.strategies.base import Observation, check_applies, get_strategy
 
 _H = 1e-6
 _UNSUPPORTED = ("genset_ramp", "genset_inertia", "apu_start", "fuel_cell_lag", "compressor_limit")
+
+
+def _plant_state(y):
+    """The plant state (``ems.powertrains.plant``: SOC, RC voltage, temperature; APU off) in
+    the ODE state ``y`` (slots ``ems.layout.IVP_*``)."""
+    x = np.zeros(N_STATE)
+    x[SOC], x[V_RC], x[TEMP] = y[IVP_SOC], y[IVP_V_RC], y[IVP_TEMP]
+    return x
 
 
 def simulate_forward_ivp(vehicle, cycle, strategy=None, *, driver=None, dynamics=None,
@@ -90,8 +102,8 @@ def simulate_forward_ivp(vehicle, cycle, strategy=None, *, driver=None, dynamics
     grade_c = np.zeros(t_c.size) if cycle.grade_rad is None else cycle.grade_rad
     out = np.empty(N_DRIVE_OUT)
     sig = np.empty(N_SIGNALS)
-    xn = np.empty(4)
-    work = np.empty((2, 8))
+    xn = np.empty(N_STATE)
+    work = np.empty((N_WORK_ROWS, N_WORK_COLUMNS))
     u = np.zeros(N_CONTROL)
     calls = [0]
     s, ratios, mw, mt, mtab, mlw, mlt = veh
@@ -106,9 +118,10 @@ def simulate_forward_ivp(vehicle, cycle, strategy=None, *, driver=None, dynamics
         if drv[DRIVER_PERFECT] > 0.5:
             v, a = v_ref, a_ref
         else:
-            v = y[0]
+            v = y[IVP_SPEED]
             err = v_ref - v
-            a = drv[DRIVER_FEEDFORWARD] * a_ref + drv[DRIVER_KP] * err + drv[DRIVER_KI] * y[1]
+            a = (drv[DRIVER_FEEDFORWARD] * a_ref + drv[DRIVER_KP] * err
+                 + drv[DRIVER_KI] * y[IVP_ERROR_INTEGRAL])
             saturated = False
             force = wheel_force_n(v, a, grade, s)
             if force > 0.0:
@@ -126,39 +139,45 @@ def simulate_forward_ivp(vehicle, cycle, strategy=None, *, driver=None, dynamics
                 saturated = True
             if v <= 0.0 and a < 0.0:
                 a = 0.0
-            dy[1] = 0.0 if saturated else err
-            dy[8] = err * err
+            dy[IVP_ERROR_INTEGRAL] = 0.0 if saturated else err
+            dy[IVP_ERROR_SQUARED] = err * err
         drivetrain_point(v, a, grade, gear, s, ratios, mw, mt, mtab, mlw, mlt, out)
         p_bus = out[DRIVE_OUT_ELECTRICAL_POWER] + float(auxiliary_power_w(vehicle.auxiliary, t))
-        x = np.array([y[2], y[3], y[4], 0.0])
+        x = _plant_state(y)
         plant_step(x, u, p_bus, _H, *plant.arrays, sig, xn, work)
-        dy[0] = a
-        dy[2:5] = (xn[:3] - x[:3]) / _H
-        dy[5] = sig[S_FUEL]
-        dy[6] = p_bus
-        dy[7] = v
+        dy[IVP_SPEED] = a
+        dy[IVP_SOC] = (xn[SOC] - x[SOC]) / _H
+        dy[IVP_V_RC] = (xn[V_RC] - x[V_RC]) / _H
+        dy[IVP_TEMP] = (xn[TEMP] - x[TEMP]) / _H
+        dy[IVP_FUEL] = sig[S_FUEL]
+        dy[IVP_BUS_ENERGY] = p_bus
+        dy[IVP_DISTANCE] = v
         return dy
 
     x0 = plant.initial_state(soc0)
-    y = np.array([v_c[0], 0.0, x0[0], x0[1], x0[2], 0.0, 0.0, 0.0, 0.0])
+    y = np.zeros(N_IVP)
+    y[IVP_SPEED] = v_c[0]
+    y[IVP_SOC], y[IVP_V_RC], y[IVP_TEMP] = x0[SOC], x0[V_RC], x0[TEMP]
     u_batt = 0.0
     p_measured = 0.0
     for k in range(d.n_steps):
         p_obs = float(d.bus_power_w[k]) if dynamics.supervisor_preview else p_measured
-        state = np.array([y[2], y[3], y[4], 0.0])
-        u[:] = np.asarray(supervisor.step(Observation(k, float(d.time_s[k]), float(y[2]), p_obs,
-                                                      state, u_batt)), dtype=float)
-        e_bus = y[6]
+        state = _plant_state(y)
+        obs = Observation(k, float(d.time_s[k]), float(y[IVP_SOC]), p_obs, state, u_batt)
+        u[:] = np.asarray(supervisor.step(obs), dtype=float)
+        e_bus = y[IVP_BUS_ENERGY]
         sol = solve_ivp(rhs, (t_c[k], t_c[k + 1]), y, method=method, rtol=rtol, atol=atol,
                         args=(k,))
         if not sol.success:
             raise RuntimeError(f"solve_ivp failed in step {k}: {sol.message}")
         y = sol.y[:, -1].copy()
-        p_measured = (y[6] - e_bus) / (t_c[k + 1] - t_c[k])
+        p_measured = (y[IVP_BUS_ENERGY] - e_bus) / (t_c[k + 1] - t_c[k])
         u_batt = float(sig[S_UBATT])
     duration = t_c[-1] - t_c[0]
-    return {"fuel_kg": float(y[5]), "final_soc": float(y[2]), "final_v_rc_v": float(y[3]),
-            "final_temp_k": float(y[4]),
-            "speed_error_rms_kmh": float(np.sqrt(max(y[8], 0.0) / duration) * 3.6),
-            "driven_distance_km": float(y[7] / 1000.0), "bus_energy_j": float(y[6]),
+    return {"fuel_kg": float(y[IVP_FUEL]), "final_soc": float(y[IVP_SOC]),
+            "final_v_rc_v": float(y[IVP_V_RC]), "final_temp_k": float(y[IVP_TEMP]),
+            "speed_error_rms_kmh": float(np.sqrt(max(y[IVP_ERROR_SQUARED], 0.0) / duration)
+                                         * 3.6),
+            "driven_distance_km": float(y[IVP_DISTANCE] / 1000.0),
+            "bus_energy_j": float(y[IVP_BUS_ENERGY]),
             "rhs_evaluations": calls[0]}

@@ -44,6 +44,8 @@ from ems.layout import (APU_MODE_AT_POINT, APU_MODE_AT_POWER, APU_MODE_OFF, CONT
                         CONTROL_POWER_OR_SPEED, CONTROL_SPEED, CONTROL_TORQUE, DRIVER_BRAKE_FORCE,
                         DRIVER_FEEDFORWARD, DRIVER_INTEGRAL_LIMIT, DRIVER_KI, DRIVER_KP,
                         DRIVER_PERFECT, N_CONTROL)
+from ems.layout import (APU_EXTRA_INERTIA_FUEL, APU_EXTRA_START_FUEL, APU_EXTRA_STARTING,
+                        N_APU_EXTRA, N_WORK_COLUMNS, N_WORK_ROWS)
 from ems.layout import (APU_FUEL_CELL, APU_GENSET, DC_APU_KIND, DC_FUEL_LHV,
                         ENGINE_AUXILIARY_POWER, ENGINE_IDLE_POWER, FUEL_CELL_IDLE_POWER,
                         GENSET_OUT_ENGINE_SPEED, GENSET_OUT_ENGINE_TORQUE, GENSET_RATIO,
@@ -111,8 +113,8 @@ def _genset_dynamics(u, fs, dt, dyn, pack, offs, shp, u_eff, extra, gtmp):
         u_eff[CONTROL_MODE] = APU_MODE_OFF
         u_eff[CONTROL_POWER_OR_SPEED] = 0.0
         u_eff[CONTROL_KEEP_ON_OR_TORQUE] = 0.0
-        extra[0] = idle_fuel
-        extra[2] = 1.0
+        extra[APU_EXTRA_START_FUEL] = idle_fuel
+        extra[APU_EXTRA_STARTING] = 1.0
         if dyn[D_RAMP] < 0.5:
             fs[F_WG] = 0.0
         return
@@ -138,8 +140,8 @@ def _genset_dynamics(u, fs, dt, dyn, pack, offs, shp, u_eff, extra, gtmp):
         u_eff[CONTROL_MODE] = APU_MODE_OFF
         u_eff[CONTROL_POWER_OR_SPEED] = 0.0
         u_eff[CONTROL_KEEP_ON_OR_TORQUE] = 0.0
-        extra[0] = idle_fuel
-        extra[2] = 1.0
+        extra[APU_EXTRA_START_FUEL] = idle_fuel
+        extra[APU_EXTRA_STARTING] = 1.0
         return
     if w0 == ws and w1 == ws:
         return  # at its command: the control as the supervisor gave it
@@ -154,9 +156,10 @@ def _genset_dynamics(u, fs, dt, dyn, pack, offs, shp, u_eff, extra, gtmp):
         ew, et = table(pack, offs, T_ENGINE_SPEED_GRID), table(pack, offs, T_ENGINE_TORQUE_GRID)
         efuel = matrix(pack, offs, shp, T_ENGINE_FUEL)
         w_engine, t_engine = gtmp[GENSET_OUT_ENGINE_SPEED], gtmp[GENSET_OUT_ENGINE_TORQUE]
-        extra[1] = (engine_fuel_power_w(w_engine, t_engine + dyn[D_J_GEN] * alpha_engine, es, ew,
-                                        et, efuel)
-                    - engine_fuel_power_w(w_engine, t_engine, es, ew, et, efuel))
+        extra[APU_EXTRA_INERTIA_FUEL] = (
+            engine_fuel_power_w(w_engine, t_engine + dyn[D_J_GEN] * alpha_engine, es, ew, et,
+                                efuel)
+            - engine_fuel_power_w(w_engine, t_engine, es, ew, et, efuel))
 
 
 @njit(cache=True, error_model="numpy")
@@ -177,7 +180,7 @@ def _fuel_cell_dynamics(u, fs, dt, dyn, pack, offs, u_eff, extra):
     if fs[F_SHUT] > 0.5 or fs[F_START] > 1e-12:
         if fs[F_START] > 1e-12:
             fs[F_START] -= dt
-            extra[2] = 1.0
+            extra[APU_EXTRA_STARTING] = 1.0
         u_eff[CONTROL_MODE] = APU_MODE_OFF
         u_eff[CONTROL_POWER_OR_SPEED] = 0.0
         u_eff[CONTROL_KEEP_ON_OR_TORQUE] = 0.0
@@ -219,9 +222,9 @@ def forward_steps(i0, i1, code, params, memory, x, fs, u, t_f, vref, grade_f, au
     sig = np.empty(N_SIGNALS)
     xn = np.empty(x.size)
     u_eff = np.zeros(N_CONTROL)
-    work = np.empty((2, 8))
+    work = np.empty((N_WORK_ROWS, N_WORK_COLUMNS))
     gtmp = np.empty(N_GENSET_OUT)
-    extra = np.zeros(3)
+    extra = np.zeros(N_APU_EXTRA)
     rec = np.empty(N_RECORD)
     n_fine = t_f.size - 1
     perfect = drv[DRIVER_PERFECT] > 0.5
@@ -276,9 +279,9 @@ def forward_steps(i0, i1, code, params, memory, x, fs, u, t_f, vref, grade_f, au
         if out[DRIVE_OUT_FORCE] < 0.0:
             brake = -out[DRIVE_OUT_FORCE] / f_brake
         p_bus = out[DRIVE_OUT_ELECTRICAL_POWER] + aux_f[i]
-        extra[0] = 0.0
-        extra[1] = 0.0
-        extra[2] = 0.0
+        extra[APU_EXTRA_START_FUEL] = 0.0
+        extra[APU_EXTRA_INERTIA_FUEL] = 0.0
+        extra[APU_EXTRA_STARTING] = 0.0
         if kind == APU_GENSET:
             _genset_dynamics(u, fs, dt, dyn, pack, offs, shp, u_eff, extra, gtmp)
         elif kind == APU_FUEL_CELL:
@@ -301,13 +304,13 @@ def forward_steps(i0, i1, code, params, memory, x, fs, u, t_f, vref, grade_f, au
             c = plant_step(x, u_eff, p_bus, dt, pack, offs, shp, dc, sig, xn, work)
         if c == 0 and perfect and out[DRIVE_OUT_FEASIBLE] < 0.5:
             c = MOTOR_LIMIT
-        add = extra[0] + extra[1]
+        add = extra[APU_EXTRA_START_FUEL] + extra[APU_EXTRA_INERTIA_FUEL]
         if add != 0.0:
             sig[S_PFUEL] += add
             sig[S_APULOSS] += add
             if kind == APU_GENSET:
                 sig[S_FUEL] = sig[S_PFUEL] / dc[DC_FUEL_LHV]
-        if extra[2] > 0.5:
+        if extra[APU_EXTRA_STARTING] > 0.5:
             sig[S_APU_ON] = 1.0
             xn[APU_ON] = 1.0
         if kind == APU_FUEL_CELL and dyn[D_COMP] > 0.5:
@@ -354,8 +357,8 @@ def forward_steps(i0, i1, code, params, memory, x, fs, u, t_f, vref, grade_f, au
         rec[R_WG] = fs[F_WG]
         rec[R_PFC] = fs[F_PFC]
         rec[R_TC] = fs[F_TC]
-        rec[R_START_FUEL] = extra[0]
-        rec[R_INERTIA_FUEL] = extra[1]
+        rec[R_START_FUEL] = extra[APU_EXTRA_START_FUEL]
+        rec[R_INERTIA_FUEL] = extra[APU_EXTRA_INERTIA_FUEL]
         rec[R_ENGINE_FUEL] = out[DRIVE_OUT_FUEL]
         k = cyc_k[i]
         for j in range(N_RECORD):

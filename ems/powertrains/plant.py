@@ -35,6 +35,10 @@ from ems.components.interpolation import clamped_place, interp1_clamped, interp1
 from ems.cycles import DriveCycle
 from ems.layout import (APU_MODE_AT_POINT, APU_MODE_AT_POWER, CONTROL_KEEP_ON, CONTROL_MODE,
                         CONTROL_POWER, CONTROL_SPEED, CONTROL_TORQUE)
+from ems.layout import (N_WORK_COLUMNS, N_WORK_MEMO_ROWS, N_WORK_ROWS, WORK_APU, WORK_BATTERY,
+                        WORK_TIED, WORK_TIED_BATTERY, WORK_TIED_CODE, WORK_TIED_CURRENT_DENSITY,
+                        WORK_TIED_DT, WORK_TIED_NET_POWER, WORK_TIED_P_BUS, WORK_TIED_SOC,
+                        WORK_TIED_TEMP, WORK_TIED_V_RC)
 from ems.layout import (APU_FUEL_CELL, APU_GENSET, APU_NONE, BATTERY_OUT_CURRENT,
                         BATTERY_OUT_LOSS, BATTERY_OUT_OCV, BATTERY_OUT_SOC, BATTERY_OUT_TEMP,
                         BATTERY_OUT_V_RC, BATTERY_OUT_VOLTAGE, CONVERTER_ABSENT,
@@ -176,20 +180,21 @@ def plant_step(x, u, p_bus, dt, pack, offs, shp, dc, sig, x_next, work=None):
         Receives the signals of the step.
     x_next : ndarray (4,)
         Receives the state at the end of the step.
-    work : ndarray (2, 8) or (4, 8), optional
+    work : ndarray (N_WORK_ROWS or N_WORK_MEMO_ROWS, N_WORK_COLUMNS), optional
         Scratch space reused across steps by the compiled loops (allocating
-        it on every step cost more than the physics). With four rows, rows
-        2-3 memoise the tied (bypassed) fuel-cell point of the last state
-        and demand it was found for, so that calls that differ only in the
-        control (a DP stage) solve it once; fill row 2 with NaN before the
+        it on every step cost more than the physics; rows ``ems.layout.WORK_*``).
+        With four rows, rows ``WORK_TIED`` and ``WORK_TIED_BATTERY`` memoise
+        the tied (bypassed) fuel-cell point of the last state and demand it
+        was found for, so that calls that differ only in the control (a DP
+        stage) solve it once; fill row ``WORK_TIED`` with NaN before the
         first call, and use such a ``work`` with one plant only.
     """
     kind = int(dc[DC_APU_KIND])
     mode = int(u[CONTROL_MODE])
     code = 0
     if work is None:
-        work = np.empty((2, 8))
-    apu = work[0]
+        work = np.empty((N_WORK_ROWS, N_WORK_COLUMNS))
+    apu = work[WORK_APU]
     apu[:] = 0.0
     # The APU branches live in their own functions: kept out of line, they
     # cost nothing on the many steps with the APU off.
@@ -220,7 +225,7 @@ def plant_step(x, u, p_bus, dt, pack, offs, shp, dc, sig, x_next, work=None):
     i_stack = apu[_A_ISTACK]
     bypass = 0.0
     p_batt = p_bus - bus_in
-    bout = work[1]
+    bout = work[WORK_BATTERY]
     b0 = table(pack, offs, T_BATTERY_SCALARS)
     b1 = table(pack, offs, T_BATTERY_SOC_GRID)
     b2 = table(pack, offs, T_BATTERY_OCV)
@@ -234,23 +239,34 @@ def plant_step(x, u, p_bus, dt, pack, offs, shp, dc, sig, x_next, work=None):
         # No converter, or a step-up converter bypassed: the stack is tied
         # to the battery.
         fs = table(pack, offs, T_FC_SCALARS)
-        if work.shape[0] >= 4 and work[2, 0] == p_bus and work[2, 1] == x[SOC] and \
-                work[2, 2] == x[V_RC] and work[2, 3] == x[TEMP] and work[2, 4] == dt:
+        memo = work.shape[0] >= N_WORK_MEMO_ROWS
+        if memo and work[WORK_TIED, WORK_TIED_P_BUS] == p_bus \
+                and work[WORK_TIED, WORK_TIED_SOC] == x[SOC] \
+                and work[WORK_TIED, WORK_TIED_V_RC] == x[V_RC] \
+                and work[WORK_TIED, WORK_TIED_TEMP] == x[TEMP] \
+                and work[WORK_TIED, WORK_TIED_DT] == dt:
             # The tied point depends on the state and the demand only, not on
             # the control: a DP stage finds it once per state.
-            i_dens, net, bcode = work[2, 5], work[2, 6], int(work[2, 7])
-            bout[:] = work[3]
+            i_dens = work[WORK_TIED, WORK_TIED_CURRENT_DENSITY]
+            net = work[WORK_TIED, WORK_TIED_NET_POWER]
+            bcode = int(work[WORK_TIED, WORK_TIED_CODE])
+            bout[:] = work[WORK_TIED_BATTERY]
         else:
             i_dens, net, bcode = bypass_operating_point(
                 p_bus, x[SOC], x[V_RC], x[TEMP], dt, b0, b1, b2, b3, b4,
                 table(pack, offs, T_FC_CURRENT_DENSITY), table(pack, offs, T_FC_CELL_VOLTAGE),
                 fs[FUEL_CELL_N_CELLS], fs[FUEL_CELL_CELL_AREA], fs[FUEL_CELL_BOP_CONSTANT],
                 fs[FUEL_CELL_BOP_PER_AMPERE], bout)
-            if work.shape[0] >= 4:
-                work[2, 0], work[2, 1], work[2, 2], work[2, 3], work[2, 4] = p_bus, x[SOC], \
-                    x[V_RC], x[TEMP], dt
-                work[2, 5], work[2, 6], work[2, 7] = i_dens, net, bcode
-                work[3] = bout
+            if memo:
+                work[WORK_TIED, WORK_TIED_P_BUS] = p_bus
+                work[WORK_TIED, WORK_TIED_SOC] = x[SOC]
+                work[WORK_TIED, WORK_TIED_V_RC] = x[V_RC]
+                work[WORK_TIED, WORK_TIED_TEMP] = x[TEMP]
+                work[WORK_TIED, WORK_TIED_DT] = dt
+                work[WORK_TIED, WORK_TIED_CURRENT_DENSITY] = i_dens
+                work[WORK_TIED, WORK_TIED_NET_POWER] = net
+                work[WORK_TIED, WORK_TIED_CODE] = bcode
+                work[WORK_TIED_BATTERY] = bout
         bypass = 1.0
         p_apu = net
         bus_in = net

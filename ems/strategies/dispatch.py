@@ -37,7 +37,7 @@ from numba.extending import overload
 
 from ems.errors import EmsInputError
 from ems.layout import (APU_MODE_OFF, CONTROL_KEEP_ON_OR_TORQUE, CONTROL_MODE,
-                        CONTROL_POWER_OR_SPEED, N_CONTROL)
+                        CONTROL_POWER_OR_SPEED, N_CONTROL, N_WORK_COLUMNS, N_WORK_ROWS)
 from ems.powertrains.plant import S_UBATT, SOC, plant_step
 
 from ems.strategies.base import COMPILED_DECISIONS, decision_code
@@ -239,7 +239,7 @@ def run_steps(code, params, memory, x0, p_bus, dt, t_end, pack, offs, shp, dc, s
     xn = np.empty(x0.size)
     x_out[0] = x
     u_batt = 0.0
-    work = np.empty((2, 8))
+    work = np.empty((N_WORK_ROWS, N_WORK_COLUMNS))
     for k in range(n):
         decide(code, t_end[k], x, p_bus[k], dt[k], u_batt, pack, offs, shp, dc, params, memory, u)
         codes[k] = plant_step(x, u, p_bus[k], dt[k], pack, offs, shp, dc, sig, xn, work)

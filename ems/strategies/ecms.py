@@ -44,7 +44,8 @@ from ems.powertrains.plant import (APU_ON, N_SIGNALS, N_STATE, S_IBATT, S_OCV, S
                                    TEMP, plant_step)
 from ems.strategies.base import decision_code, register
 from ems.strategies.parameters import Param
-from ems.layout import APU_MODE_AT_POWER, APU_MODE_OFF, CONTROL_MODE, CONTROL_POWER, N_CONTROL
+from ems.layout import (APU_MODE_AT_POWER, APU_MODE_OFF, CONTROL_MODE, CONTROL_POWER, N_CONTROL,
+                        N_WORK_COLUMNS, N_WORK_ROWS)
 from ems.strategies.control import set_control
 
 P_S, P_SOC_REF, P_GAIN, P_WIDTH, P_ADAPTIVE, P_KP, P_PERIOD, P_N = range(8)
@@ -91,7 +92,7 @@ def ecms_decide(time_s, x, p_bus, dt, pack, offs, shp, dc, params, memory, u):
     sig = np.empty(N_SIGNALS)
     xn = np.empty(N_STATE)
     cand = np.zeros(N_CONTROL)
-    work = np.empty((2, 8))
+    work = np.empty((N_WORK_ROWS, N_WORK_COLUMNS))
     best = np.inf
     # No feasible candidate (the plant will flag the step): the least bad is
     # full power below the SOC reference, off above it.

@@ -135,7 +135,19 @@ def test_converter_modes_are_an_enum():
 # Raw offsets into the packed arrays: the patterns a slot name replaces.
 _RAW = re.compile(r"\b(?:dc|offs|shp)\[\d|_v\(pack|_m\(pack|\.arrays\[\d|\.tables\[\d"
                   # the control vectors and the packed driver
-                  r"|\b(?:u|u_eff|cand|drv)\[\d|\bcontrols\[[^\]]*,\s*\d\]")
+                  r"|\b(?:u|u_eff|cand|drv)\[\d|\bcontrols\[[^\]]*,\s*\d\]"
+                  # the plant step's scratch rows (WORK_*), the forward loop's APU-dynamics
+                  # additions (APU_EXTRA_*)
+                  r"|\bwork\[\d+\s*,|\bextra\[\d")
+#: State vectors named in some modules only (the plant state SOC, V_RC, TEMP, APU_ON of
+#: ems.powertrains.plant, the ODE state IVP_* of the reference forward model, the
+#: plant's scratch rows WORK_*), with the raw indexing each replaced.
+_RAW_IN = {
+    "forward/ivp.py": re.compile(r"\b(?:y|dy|x|xn|x0)\[\d|\b(?:dy|x|xn)\[:\d"),
+    "dp/general.py": re.compile(r"\b(?:x|xn)\[\d"),
+    "powertrains/plant.py": re.compile(r"\bwork\[\d"),
+    "forward/loop.py": re.compile(r"\b(?:x|xn)\[\d"),
+}
 #: Modules allowed an exception (none left).
 _KNOWN: set = set()
 
@@ -147,11 +159,17 @@ def test_no_module_outside_the_layout_indexes_packed_arrays_by_number():
         rel = path.relative_to(root).as_posix()
         if rel == "layout.py" or rel in _KNOWN:
             continue
+        local = _RAW_IN.get(rel)
         for number, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1):
-            if _RAW.search(line):
+            if _RAW.search(line) or (local is not None and local.search(line)):
                 offenders.append(f"{rel}:{number}: {line.strip()}")
     assert not offenders, "\n".join(offenders)
     # The check can fail: it sees the pattern it looks for.
     assert _RAW.search("kind = int(dc[0])") and _RAW.search("es = _v(pack, offs, _GEN + 6)")
     assert _RAW.search("mode = int(u[0])") and _RAW.search("a = drv[3] * a_ff")
     assert _RAW.search("controls[on, 1] = p[on]") and not _RAW.search("u[CONTROL_POWER] > 0.0")
+    assert _RAW.search("i_dens = work[2, 5]") and _RAW.search("extra[2] = 1.0")
+    assert not _RAW.search("work[WORK_TIED, :] = np.nan")
+    assert _RAW_IN["forward/ivp.py"].search("dy[2:5] = (xn[:3] - x[:3]) / _H")
+    assert _RAW_IN["dp/general.py"].search("x[0] = soc_grid[i]")
+    assert _RAW_IN["powertrains/plant.py"].search("bout = work[1]")
