@@ -26,13 +26,16 @@ import sys
 #: Command -> (what compiles, the entry points as "module:function", seconds for the whole
 #: set from a cold cache on an idle 2-core machine). The seconds are the CPU time of the
 #: compilation measured on 2026-12-22 (benchmarks/RESULTS.md, "Cold start"): simulate
-#: 43 s, dp 71 s after simulate's kernels; compilation runs on one core.
+#: 43 s, dp 71 s after simulate's kernels; compilation runs on one core. Since the loops
+#: compile per decision (ems.strategies.dispatch), a simulate compiles about 10 s less
+#: (RESULTS.md, "Issue 14/18, one dispatch"); a loop counts as cached once any of its
+#: decisions is, so a second supervisor's few seconds go unannounced.
 KERNEL_SETS: dict[str, tuple[str, tuple[str, ...], float]] = {
     "simulate": ("the simulation kernels (plant step, supervisors, drivetrain)",
                  ("ems.powertrains.drivetrain:drivetrain_points",
-                  "ems.strategies.dispatch:run_steps"), 40.0),
+                  "ems.strategies.dispatch:run_steps"), 32.0),
     "sweep": ("the simulation and batched-sweep kernels",
-              ("ems.powertrains.drivetrain:drivetrain_points", "ems.batch:summary_runs"), 40.0),
+              ("ems.powertrains.drivetrain:drivetrain_points", "ems.batch:summary_runs"), 32.0),
     "dp": ("the simulation and DP kernels",
            ("ems.powertrains.drivetrain:drivetrain_points", "ems.strategies.dispatch:run_steps",
             "ems.dp.kernels:backward_stages", "ems.dp.kernels:boundary_lines"), 80.0),

@@ -5,8 +5,8 @@ Each mutation is a source text replacement (it must match exactly once). For
 each one the repository (without .git, .venv and notebooks) is copied to a
 temporary directory with modification times preserved, so numba's on-disk
 cache of unchanged modules stays valid; ems's own cache stamp
-(``ems/_jit_cache.py``) clears it when a module compiled code depends on is
-mutated, and those mutations then compile cold. The mutation is applied there
+(``ems/_jit_cache.py``) clears the cache of the kernel modules that depend on
+a mutated module, and those kernels then compile cold. The mutation is applied there
 and only its related test files run, with ``NUMBA_NUM_THREADS=1`` and the copy
 first on ``PYTHONPATH``. A mutation is *caught* when pytest reports failures
 (exit status 1); any other status is reported as it is.

@@ -94,7 +94,7 @@ class CompiledSupervisor(Supervisor, Protocol):
 #: ("apu_off": none, the APU stays off). The compiled loops freeze the codes
 #: as constants, so the order is fixed here, not by the order in which modules
 #: happen to be imported. A new compiled decision is added at the end, with
-#: its branch in ``decide`` and ``run_steps``.
+#: its entry in :data:`ems.strategies.dispatch.DECISIONS`.
 COMPILED_DECISIONS = ("apu_off", "latch_decide", "fixed_power_decide", "soc_band_decide",
                       "follower_decide", "ecms_decide", "microcab_decide", "imposed_decide")
 
