@@ -20,28 +20,14 @@ own (``run_kpis``, the MPC), runs one by one through :func:`ems.simulate.run`.
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 from numba import njit
 
-from ems.layout import (APU_MODE_OFF, CONTROL_KEEP_ON_OR_TORQUE, CONTROL_MODE,
-                        CONTROL_POWER_OR_SPEED, N_CONTROL)
+from ems.layout import N_CONTROL, N_WORK_COLUMNS, N_WORK_ROWS
 from ems.powertrains.plant import S_APU_ON, S_FUEL, S_UBATT, SOC, plant_step_values
-from ems.strategies.base import decision_code
-from ems.strategies.ecms import ecms_decide
-from ems.strategies.fixed_power import fixed_power_decide
-from ems.strategies.imposed import imposed_decide
-from ems.strategies.rules import follower_decide, microcab_decide, soc_band_decide
-from ems.strategies.thermostatic import latch_decide
+from ems.strategies.dispatch import decide, literal_code
 from ems.views import borrowed
-
-# The decision codes (ems.strategies.base.COMPILED_DECISIONS), frozen as constants.
-_LATCH = decision_code("latch_decide")
-_FIXED_POWER = decision_code("fixed_power_decide")
-_SOC_BAND = decision_code("soc_band_decide")
-_FOLLOWER = decision_code("follower_decide")
-_ECMS = decision_code("ecms_decide")
-_MICROCAB = decision_code("microcab_decide")
-_IMPOSED = decision_code("imposed_decide")
 
 #: Columns of the float totals of :func:`summary_runs`: fuel [kg], APU on-time [s], final SOC.
 TOTAL_FUEL_KG, TOTAL_APU_ON_S, TOTAL_FINAL_SOC = range(3)
@@ -140,7 +126,7 @@ def summary_runs(code, params, n_params, memory, n_memory, x0, p_bus, dt, t_end,
 
     Parameters
     ----------
-    code : int
+    code : int (literal)
         The supervisors' ``compiled_code`` (one decision for the batch).
     params, memory : ndarray (R, P), (R, M)
         Each run's parameters and initial memory in its first ``n_params[r]``,
@@ -163,7 +149,12 @@ def summary_runs(code, params, n_params, memory, n_memory, x0, p_bus, dt, t_end,
         Scratch: state and next state (4,), control (N_CONTROL,), the plant
         step's work (2, 8), per-step fuel and on-times (n,). Given by the
         caller, which keeps them alive: the loop borrows them (:mod:`ems.views`).
+
+    ``code`` is compiled as a literal, one specialisation per decision
+    (:func:`ems.strategies.dispatch.decide`; pass
+    :func:`~ems.strategies.dispatch.literal_code`).
     """
+    numba.literally(code)
     n = p_bus.size
     # Views without reference counts for the plant step (ems.views): the arguments hold
     # the data for the whole call.
@@ -182,25 +173,7 @@ def summary_runs(code, params, n_params, memory, n_memory, x0, p_bus, dt, t_end,
         first_bad = -1
         first_code = 0
         for k in range(n):
-            # The branches of ems.strategies.dispatch.run_steps (inline for the same reason).
-            if code == _LATCH:
-                latch_decide(t_end[k], x[SOC], p, m, u)
-            elif code == _FIXED_POWER:
-                fixed_power_decide(t_end[k], x[SOC], p, m, u)
-            elif code == _SOC_BAND:
-                soc_band_decide(t_end[k], x, p_bus[k], u_batt, p, m, u)
-            elif code == _FOLLOWER:
-                follower_decide(t_end[k], x, p_bus[k], u_batt, p, m, u)
-            elif code == _ECMS:
-                ecms_decide(t_end[k], x, p_bus[k], dt[k], pack, offs, shp, dc, p, m, u)
-            elif code == _MICROCAB:
-                microcab_decide(t_end[k], x, p_bus[k], u_batt, p, m, u)
-            elif code == _IMPOSED:
-                imposed_decide(p, m, u)
-            else:
-                u[CONTROL_MODE] = APU_MODE_OFF
-                u[CONTROL_POWER_OR_SPEED] = 0.0
-                u[CONTROL_KEEP_ON_OR_TORQUE] = 0.0
+            decide(code, t_end[k], x, p_bus[k], dt[k], u_batt, pack, offs, shp, dc, p, m, u)
             # The step without its signal row: only three signals are read.
             step_code, sig = plant_step_values(xb, ub, p_bus[k], dt[k], packb, offsb, shpb, dcb,
                                                xnb, workb)
@@ -283,11 +256,11 @@ def run_summaries(plant, supervisors, initial_soc) -> list[dict]:
     totals = np.empty((len(supervisors), N_TOTALS))
     counts = np.empty((len(supervisors), N_COUNTS), dtype=np.int64)
     n = d.n_steps
-    summary_runs(code, params, n_params, memory, n_memory, x0, d.bus_power_w, d.dt_s,
-                 d.time_s, np.ascontiguousarray(d.infeasible, dtype=np.bool_), *plant.arrays,
-                 totals, counts, np.empty(x0.shape[1]), np.empty(x0.shape[1]),
-                 np.zeros(N_CONTROL), np.empty((2, 8)), np.empty(max(n, 1)),
-                 np.empty(max(n, 1)))
+    summary_runs(literal_code(code), params, n_params, memory, n_memory, x0, d.bus_power_w,
+                 d.dt_s, d.time_s, np.ascontiguousarray(d.infeasible, dtype=np.bool_),
+                 *plant.arrays, totals, counts, np.empty(x0.shape[1]), np.empty(x0.shape[1]),
+                 np.zeros(N_CONTROL), np.empty((N_WORK_ROWS, N_WORK_COLUMNS)),
+                 np.empty(max(n, 1)), np.empty(max(n, 1)))
     duration_s = float(np.sum(d.dt_s))
     out = []
     for r in range(len(supervisors)):

@@ -36,6 +36,10 @@ from ems.components.interpolation import (clamped_place_in, interp1_clamped_at_i
 from ems.cycles import DriveCycle
 from ems.layout import (APU_MODE_AT_POINT, APU_MODE_AT_POWER, CONTROL_KEEP_ON, CONTROL_MODE,
                         CONTROL_POWER, CONTROL_SPEED, CONTROL_TORQUE)
+from ems.layout import (N_WORK_COLUMNS, N_WORK_MEMO_ROWS, N_WORK_ROWS, WORK_BATTERY,
+                        WORK_TIED, WORK_TIED_BATTERY, WORK_TIED_CODE, WORK_TIED_CURRENT_DENSITY,
+                        WORK_TIED_DT, WORK_TIED_NET_POWER, WORK_TIED_P_BUS, WORK_TIED_SOC,
+                        WORK_TIED_TEMP, WORK_TIED_V_RC)
 from ems.layout import (APU_FUEL_CELL, APU_GENSET, APU_NONE, BATTERY_OUT_CURRENT,
                         BATTERY_OUT_LOSS, BATTERY_OUT_OCV, BATTERY_OUT_SOC, BATTERY_OUT_TEMP,
                         BATTERY_OUT_V_RC, BATTERY_OUT_VOLTAGE, CONVERTER_ABSENT,
@@ -162,16 +166,22 @@ def _fuel_cell_at_power(p_request, pack, offs):
 def _tied_fuel_cell(p_bus, soc, v_rc, temp_k, dt, pack, offs, work):
     """The bypassed fuel cell's point (stack tied to the battery): (i_dens, net, code).
 
-    Leaves the battery outputs at that point in ``work[1]``; with four rows,
+    Leaves the battery outputs at that point in row ``WORK_BATTERY``; with
+    ``N_WORK_MEMO_ROWS`` rows,
     ``work`` memoises the point (see :func:`plant_step`).
     """
-    bout = work[1]
-    if work.shape[0] >= 4 and work[2, 0] == p_bus and work[2, 1] == soc and \
-            work[2, 2] == v_rc and work[2, 3] == temp_k and work[2, 4] == dt:
+    bout = work[WORK_BATTERY]
+    memo = work.shape[0] >= N_WORK_MEMO_ROWS
+    if memo and work[WORK_TIED, WORK_TIED_P_BUS] == p_bus \
+            and work[WORK_TIED, WORK_TIED_SOC] == soc \
+            and work[WORK_TIED, WORK_TIED_V_RC] == v_rc \
+            and work[WORK_TIED, WORK_TIED_TEMP] == temp_k \
+            and work[WORK_TIED, WORK_TIED_DT] == dt:
         # The tied point depends on the state and the demand only, not on
         # the control: a DP stage finds it once per state.
-        bout[:] = work[3]
-        return work[2, 5], work[2, 6], int(work[2, 7])
+        bout[:] = work[WORK_TIED_BATTERY]
+        return (work[WORK_TIED, WORK_TIED_CURRENT_DENSITY], work[WORK_TIED, WORK_TIED_NET_POWER],
+                int(work[WORK_TIED, WORK_TIED_CODE]))
     fs = table(pack, offs, T_FC_SCALARS)
     i_dens, net, bcode = bypass_operating_point(
         p_bus, soc, v_rc, temp_k, dt, table(pack, offs, T_BATTERY_SCALARS),
@@ -180,10 +190,16 @@ def _tied_fuel_cell(p_bus, soc, v_rc, temp_k, dt, pack, offs, work):
         table(pack, offs, T_FC_CURRENT_DENSITY), table(pack, offs, T_FC_CELL_VOLTAGE),
         fs[FUEL_CELL_N_CELLS], fs[FUEL_CELL_CELL_AREA], fs[FUEL_CELL_BOP_CONSTANT],
         fs[FUEL_CELL_BOP_PER_AMPERE], bout)
-    if work.shape[0] >= 4:
-        work[2, 0], work[2, 1], work[2, 2], work[2, 3], work[2, 4] = p_bus, soc, v_rc, temp_k, dt
-        work[2, 5], work[2, 6], work[2, 7] = i_dens, net, bcode
-        work[3] = bout
+    if memo:
+        work[WORK_TIED, WORK_TIED_P_BUS] = p_bus
+        work[WORK_TIED, WORK_TIED_SOC] = soc
+        work[WORK_TIED, WORK_TIED_V_RC] = v_rc
+        work[WORK_TIED, WORK_TIED_TEMP] = temp_k
+        work[WORK_TIED, WORK_TIED_DT] = dt
+        work[WORK_TIED, WORK_TIED_CURRENT_DENSITY] = i_dens
+        work[WORK_TIED, WORK_TIED_NET_POWER] = net
+        work[WORK_TIED, WORK_TIED_CODE] = bcode
+        work[WORK_TIED_BATTERY] = bout
     return i_dens, net, bcode
 
 
@@ -195,7 +211,7 @@ def plant_step_values(x, u, p_bus, dt, pack, offs, shp, dc, x_next, work):
     :data:`SIGNALS` order (the same values, bit for bit, as ``plant_step``
     writes). Inlined into a compiled loop that reads a few signals (the
     batched summaries), the others are never stored. ``work``: as for
-    :func:`plant_step` (rows 1-3 serve the tied fuel cell only).
+    :func:`plant_step` (its rows serve the tied fuel cell only).
     """
     pack = borrowed(pack)
     offs = borrowed(offs)
@@ -248,7 +264,7 @@ def plant_step_values(x, u, p_bus, dt, pack, offs, shp, dc, x_next, work):
         # to the battery.
         i_dens, net, bcode = _tied_fuel_cell(p_bus, soc, x[V_RC], x[TEMP], dt, pack, offs,
                                              work)
-        bout = work[1]
+        bout = work[WORK_BATTERY]
         soc_next, v_next, t_next = (bout[BATTERY_OUT_SOC], bout[BATTERY_OUT_V_RC],
                                     bout[BATTERY_OUT_TEMP])
         current, voltage = bout[BATTERY_OUT_CURRENT], bout[BATTERY_OUT_VOLTAGE]
@@ -294,16 +310,17 @@ def plant_step(x, u, p_bus, dt, pack, offs, shp, dc, sig, x_next, work=None):
         Receives the signals of the step.
     x_next : ndarray (4,)
         Receives the state at the end of the step.
-    work : ndarray (2, 8) or (4, 8), optional
+    work : ndarray (N_WORK_ROWS or N_WORK_MEMO_ROWS, N_WORK_COLUMNS), optional
         Scratch space reused across steps by the compiled loops (allocating
-        it on every step cost more than the physics). With four rows, rows
-        2-3 memoise the tied (bypassed) fuel-cell point of the last state
-        and demand it was found for, so that calls that differ only in the
-        control (a DP stage) solve it once; fill row 2 with NaN before the
+        it on every step cost more than the physics; rows ``ems.layout.WORK_*``).
+        With four rows, rows ``WORK_TIED`` and ``WORK_TIED_BATTERY`` memoise
+        the tied (bypassed) fuel-cell point of the last state and demand it
+        was found for, so that calls that differ only in the control (a DP
+        stage) solve it once; fill row ``WORK_TIED`` with NaN before the
         first call, and use such a ``work`` with one plant only.
     """
     if work is None:
-        work = np.empty((2, 8))
+        work = np.empty((N_WORK_ROWS, N_WORK_COLUMNS))
     code, values = plant_step_values(x, u, p_bus, dt, pack, offs, shp, dc, x_next, work)
     for i in range(N_SIGNALS):
         sig[i] = values[i]
