@@ -149,13 +149,9 @@ def run_pair(vehicle_name, cycle_name, strategies, initial_soc=None, nx=None, nu
     vehicle = _vehicle(vehicle_name, vehicle_changes)
     if vehicle.kind in ("parallel", "power_split"):  # their own plants, strategies and DP
         from ems.bench_parallel import run_pair_parallel
-        if parse_objective(objective).ageing_weight > 0.0:
-            kind = "parallel" if vehicle.kind == "parallel" else "power-split"
-            raise EmsInputError(f"'{vehicle_name}' is a {kind} hybrid: its strategies and DP "
-                                "minimise fuel only (no ageing objective yet); use --objective "
-                                "fuel", parameter="--objective")
         return run_pair_parallel(vehicle, cycle_name, strategies, initial_soc, nx, nu,
-                                 dp_bound=DP_BOUND)
+                                 dp_bound=DP_BOUND,
+                                 ageing_weight=parse_objective(objective).ageing_weight)
     nx = DEFAULT_NX if nx is None else nx
     nu = DEFAULT_NU if nu is None else nu
     cycle = cycles.load(cycle_name)

@@ -7,9 +7,10 @@ tuned to charge sustaining on the cycle, ``p2_aecms`` started from that s,
 ``p2_rules``), each with the DP re-solved at its final SOC
 (:func:`ems.dp.parallel.solve_parallel`) and the gap, then the
 charge-sustaining DP bound. The APU columns hold the engine's on-time and
-starts. No SOC-corrected consumption (the series correction prices charge at
-the genset's best efficiency; the P2 engine has no such single figure): the
-gap at equal final SOC is the fair comparison.
+starts. The SOC-corrected consumption is :func:`ems.kpis.soc_correction`'s
+(the one definition: the chemical energy between the final and the initial SOC
+priced at the engine's best brake efficiency); the gap at equal final SOC needs
+no correction.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from __future__ import annotations
 import time
 
 from ems.errors import EmsInputError
-from ems.kpis import consumption, fuel_mass_kg
+from ems.kpis import consumption, soc_correction
 
 #: The P2 strategies benchmarked when the requested list names none.
 P2_STRATEGIES = ("p2_ecms", "p2_aecms", "p2_rules")
@@ -49,15 +50,27 @@ def _names(name, label, dp_bound):
     return {"strategy": dp_bound if name is None else name, "label": label}
 
 
+def _dp_takes_ageing(solve_dp) -> bool:
+    """Whether the kind's DP prices ageing (an ``ageing_weight`` keyword)."""
+    import inspect
+    return "ageing_weight" in inspect.signature(solve_dp).parameters
+
+
 def run_pair_parallel(vehicle, cycle_name, strategies, initial_soc=None, nx=None, nu=None, *,
-                      dp_bound="dp_bound"):
+                      dp_bound="dp_bound", ageing_weight=0.0):
     """All rows of one (P2 vehicle, cycle): strategies, then the DP bound.
 
     ``dp_bound``: the DP row's ``strategy`` (``ems.bench.DP_BOUND``, passed in so that
-    this module does not import the bench that calls it).
+    this module does not import the bench that calls it). ``ageing_weight`` w > 0
+    (``ems bench --objective fuel+ageing:w=...``): the strategies that declare an
+    ``ageing_weight`` minimise fuel + w x battery ageing (the ECMS tuned with it),
+    every row reports that objective J [kg], and the gap is on J where the kind's DP
+    prices ageing too (else no gap: a fuel-only DP is no bound of J).
     """
     from ems import cycles
+    from ems.objective import objective_kg
     from ems.strategies import REGISTRY, get_strategy
+    from ems.strategies.parameters import declared
 
     (build_plant, run_kind, tune_ecms, solve_dp, defaults, ecms_names,
      control_text) = _kind_functions(vehicle.kind)
@@ -75,18 +88,24 @@ def run_pair_parallel(vehicle, cycle_name, strategies, initial_soc=None, nx=None
     # series DP's default grid.
     from ems.dp.gap import SOC_GRID_ERROR_PERCENT
     band = SOC_GRID_ERROR_PERCENT
+    w = float(ageing_weight)
+    dp_ageing = {"ageing_weight": w} if w > 0.0 and _dp_takes_ageing(solve_dp) else {}
+    gap_on_j = w == 0.0 or bool(dp_ageing)
     rows = []
     tuned_s = None
     for name in names:
         params = {}
+        extra = ({"ageing_weight": w} if w > 0.0 and any(
+            p.name == "ageing_weight" for p in declared(REGISTRY[name])) else {})
         t0 = time.perf_counter()
         try:
             if name in ecms_names:
                 if tuned_s is None:
-                    tuned_s = tune_ecms(plant, soc0, levels=levels)["equivalence_factor"]
+                    tuned_s = tune_ecms(plant, soc0, levels=levels,
+                                        **extra)["equivalence_factor"]
                 params = {"equivalence_factor": tuned_s, "levels": levels}
             t0 = time.perf_counter()
-            result = run_kind(plant, get_strategy(name, **params), soc0)
+            result = run_kind(plant, get_strategy(name, **params, **extra), soc0)
         except EmsInputError as exc:
             rows.append({**base, **_names(name, name, dp_bound), "status": f"error: {exc}"})
             continue
@@ -96,16 +115,24 @@ def run_pair_parallel(vehicle, cycle_name, strategies, initial_soc=None, nx=None
         label = name + (f" (s={params['equivalence_factor']:.3f})" if params else "")
         row = {**base, **_names(name, label, dp_bound), **params, "consumption": value,
                "unit": unit,
-               "final_soc": k["final_soc"], "apu_on_fraction": k["engine_on_fraction"],
-               "apu_starts": k["engine_starts"], "wall_time_s": wall,
+               "final_soc": k["final_soc"],
+               "consumption_corrected": value + soc_correction(vehicle, k),
+               "apu_on_fraction": k["engine_on_fraction"],
+               "apu_starts": k["engine_starts"],
+               "battery_capacity_loss_percent": k.get("battery_capacity_loss_percent"),
+               "objective_kg": objective_kg(k, vehicle, w), "wall_time_s": wall,
                "status": "ok" if result.feasible else "infeasible: " + k["first_infeasible"]}
-        if result.feasible:
+        if result.feasible and not gap_on_j:
+            row["status"] += ("; no gap on J: this kind's DP minimises fuel only (not a bound "
+                              "of fuel + ageing)")
+        elif result.feasible:
             try:
                 dp = solve_dp(None, plant=plant, nx=nx, levels=levels,
-                              final_soc=k["final_soc"], initial_soc=soc0)
+                              final_soc=k["final_soc"], initial_soc=soc0, **dp_ageing)
                 row["dp_at_final_soc"] = consumption(vehicle, dp.kpis)[0]
-                d_kg = fuel_mass_kg(dp.kpis)
-                row["gap_percent"] = 100 * (fuel_mass_kg(k) / d_kg - 1) if d_kg > 0 else None
+                d_kg = objective_kg(dp.kpis, vehicle, w)
+                row["gap_percent"] = (100 * (row["objective_kg"] / d_kg - 1) if d_kg > 0
+                                      else None)
                 row["grid_error_percent"] = band
                 lo, hi = dp.final_window
                 row["status"] += (f"; DP final SOC {dp.kpis['final_soc']:.4f} (window "
@@ -115,16 +142,21 @@ def run_pair_parallel(vehicle, cycle_name, strategies, initial_soc=None, nx=None
         rows.append(row)
     t0 = time.perf_counter()
     try:
-        dp = solve_dp(None, plant=plant, nx=nx, levels=levels, initial_soc=soc0)
+        dp = solve_dp(None, plant=plant, nx=nx, levels=levels, initial_soc=soc0, **dp_ageing)
         k = dp.kpis
         value, unit = consumption(vehicle, k)
         grid = "x".join(str(g) for g in dp.grid)
         rows.append({**base, **_names(None, f"DP bound ({grid}, {control_text})", dp_bound),
                      "dp_grid": grid, "consumption": value, "unit": unit,
                      "final_soc": k["final_soc"],
+                     "consumption_corrected": value + soc_correction(vehicle, k),
                      "apu_on_fraction": k["engine_on_fraction"], "apu_starts": k["engine_starts"],
+                     "battery_capacity_loss_percent": k.get("battery_capacity_loss_percent"),
+                     "objective_kg": objective_kg(k, vehicle, w),
                      "dp_at_final_soc": value, "gap_percent": 0.0,
-                     "wall_time_s": time.perf_counter() - t0, "status": "ok"})
+                     "wall_time_s": time.perf_counter() - t0,
+                     "status": "ok" if gap_on_j else "ok; fuel-optimal, not a bound of J "
+                     "(this kind's DP minimises fuel only)"})
         # No "_soc" trace: the bench's SOC plot re-runs the strategies with the series
         # plant's loop (ems.bench._plots); the gap plot covers these rows.
     except EmsInputError as exc:

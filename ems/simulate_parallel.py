@@ -19,6 +19,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from ems.ageing import run_ageing_kpis
 from ems.cycles import DriveCycle, load as load_cycle
 from ems.errors import EmsInputError, checked_soc
 from ems.kpis import charge_energy_j, fuel_kpis
@@ -78,7 +79,7 @@ def run_parallel_steps(code, params, memory, controls, fuel_w, battery_w, torque
             p2_rules_decide(k, x, speed, shaft_w, shaft_dw, shaft_t, ds, es, ew, et, efuel, elw,
                             elt, mw, mt, mtab, mlw, mlt, params, u, dwork)
         elif code == ECMS:
-            p2_ecms_decide(k, time_s[k], x, dt_s, fuel_w, battery_w, torque, modes, drive_code,
+            p2_ecms_decide(k, time_s[k], x, dt_s, speed, fuel_w, battery_w, torque, modes, drive_code,
                            b0, b1, b2, b3, b4, params, memory, u, dwork[1])
         else:
             u[U_GEAR] = controls[k, U_GEAR]
@@ -147,6 +148,9 @@ def parallel_kpis(plant: ParallelPlant, signals, states, codes) -> dict:
                                          * signals["motor_torque_nm"]) * d.dt_s)),
            "friction_brake_j": float(np.sum(signals["friction_brake_w"] * d.dt_s))}
     out.update(fuel_kpis(v, fuel_kg, km))
+    # The battery's ageing (ems.ageing: life fraction, throughput, capacity loss); the
+    # state's SOC and temperature slots are the ageing pass's.
+    out.update(run_ageing_kpis(signals, states, d.dt_s, v))
     return out
 
 

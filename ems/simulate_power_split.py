@@ -19,6 +19,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from ems.ageing import run_ageing_kpis
 from ems.cycles import DriveCycle, load as load_cycle
 from ems.errors import EmsInputError, checked_soc
 from ems.kpis import charge_energy_j, fuel_kpis
@@ -82,7 +83,7 @@ def run_power_split_steps(code, params, memory, controls, fuel_w, battery_w, eng
                             es, ew, et, efuel, elw, elt, m1w, m1t, m1tab, m1lw, m1lt, m2w, m2t,
                             m2tab, m2lw, m2lt, b0, b1, b2, b3, b4, params, u, work[0], scratch)
         elif code == ECMS:
-            ps_ecms_decide(k, time_s[k], x, dt_s, fuel_w, battery_w, engine_w, engine_t, modes,
+            ps_ecms_decide(k, time_s[k], x, dt_s, speed, fuel_w, battery_w, engine_w, engine_t, modes,
                            drive_code, b0, b1, b2, b3, b4, params, memory, u, scratch)
         else:
             u[U_MODE] = controls[k, U_MODE]
@@ -160,6 +161,9 @@ def power_split_kpis(plant: PowerSplitPlant, signals, states, codes) -> dict:
            "mg2_loss_j": machine_loss_j(signals, d.dt_s, "mg2"),
            "friction_brake_j": float(np.sum(signals["friction_brake_w"] * d.dt_s))}
     out.update(fuel_kpis(v, fuel_kg, km))
+    # The battery's ageing (ems.ageing: life fraction, throughput, capacity loss); the
+    # state's SOC and temperature slots are the ageing pass's.
+    out.update(run_ageing_kpis(signals, states, d.dt_s, v))
     return out
 
 

@@ -58,13 +58,21 @@ P_S, P_SOC_REF, P_GAIN, P_WIDTH, P_ADAPTIVE, P_KP, P_PERIOD, P_N = range(8)
 M_S, M_S_PREVIOUS, M_LAST_UPDATE, M_PREVIOUS_APU_W = range(4)
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def battery_ageing_j(ibatt, soc, temp, dt, block):
+    """w x the battery's ageing of one step as fuel energy [J] at current ``ibatt`` [A], mean
+    SOC and temperature [K] over ``dt`` [s] (``block``: the ageing block); shared with the P2
+    and power-split ECMS."""
+    return block[A_BATTERY_J_PER_LIFE] * battery_life_fraction_packed(
+        ibatt, soc, temp, dt, block[A_CAPACITY_AH], block[A_SEVERITY:])
+
+
 @njit(cache=True, error_model="numpy")
 def ageing_power_w(x, xn, ibatt, apu_w, dt, previous_apu_w, block, events):
     """w x ageing of one candidate step as fuel power [W] (``block``: the ageing block)."""
     soc = 0.5 * (x[SOC] + xn[SOC])
     temp = 0.5 * (x[TEMP] + xn[TEMP])
-    j = block[A_BATTERY_J_PER_LIFE] * battery_life_fraction_packed(
-        ibatt, soc, temp, dt, block[A_CAPACITY_AH], block[A_SEVERITY:])
+    j = battery_ageing_j(ibatt, soc, temp, dt, block)
     if block[A_FC_J_PER_PERCENT] > 0.0:
         fuel_cell_events_point(apu_w, previous_apu_w, apu_w > 0.0, x[APU_ON] > 0.5, dt,
                                block[A_FC_RATED_W], block[A_FC_IDLE_FRACTION],
@@ -252,8 +260,9 @@ def ageing_block(vehicle, weight, params=None, prices=None) -> np.ndarray:
 
 
 def fuel_lhv_j_per_kg(vehicle) -> float:
-    """Lower heating value of the vehicle's fuel [J/kg] (the genset engine's, or hydrogen's)."""
+    """Lower heating value of the vehicle's fuel [J/kg] (the engine's, or hydrogen's)."""
     if vehicle.fuel == "hydrogen":
         from ems.components.fuel_cell import H2_LHV_J_PER_KG
         return H2_LHV_J_PER_KG
-    return vehicle.genset.engine.fuel_lhv_j_per_kg
+    engine = vehicle.engine if vehicle.genset is None else vehicle.genset.engine
+    return engine.fuel_lhv_j_per_kg

@@ -12,7 +12,11 @@ cycle), the battery step at the present state, and picks the one that minimises
 with P_chem = U_oc I the battery's chemical power, as
 :mod:`ems.strategies.ecms` does for the series hybrid. The adaptive variant
 updates s every ``period_s`` from the SOC error alone (Musardo et al.):
-s_new = (s + s_previous) / 2 + k_p (SOC_ref - SOC).
+s_new = (s + s_previous) / 2 + k_p (SOC_target - SOC), held in [s_min, s_max].
+With ``kinetic_recovery`` eta > 0 the SOC error of the penalty and of the
+adaptation is taken against SOC_target = SOC_ref - eta m_eq v^2 / (2 C U_oc):
+the reference lowered by the charge that braking to rest will return
+(:func:`kinetic_soc_per_speed2`).
 
 References
 ----------
@@ -25,42 +29,61 @@ SOC limits are inactive).
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 from numba import njit
 
 from ems.components.battery import battery_step
-from ems.layout import BATTERY_LEVEL, BATTERY_OUT_CURRENT, BATTERY_OUT_OCV
+from ems.layout import (BATTERY_LEVEL, BATTERY_OUT_CURRENT, BATTERY_OUT_OCV, BATTERY_OUT_SOC,
+                        BATTERY_OUT_TEMP)
 from ems.powertrains.parallel import SOC, TEMP, U_ENGINE_TORQUE, U_GEAR, U_MODE, V_RC
 from ems.strategies.base import register
+from ems.strategies.ecms import battery_ageing_j
 from ems.strategies.parameters import Param
 
-#: Parameter slots.
-P_S, P_SOC_REF, P_GAIN, P_WIDTH, P_ADAPTIVE, P_KP, P_PERIOD, P_LEVELS = range(8)
-N_PARAMS = 8
+#: Parameter slots (P_KINETIC: SOC per (m/s)^2 of the kinetic-energy reference; P_S_MIN,
+#: P_S_MAX: the band the adapted s is held in).
+(P_S, P_SOC_REF, P_GAIN, P_WIDTH, P_ADAPTIVE, P_KP, P_PERIOD, P_LEVELS, P_KINETIC, P_S_MIN,
+ P_S_MAX) = range(11)
+N_PARAMS = 11
 #: Memory slots: s, s_previous, time of the last update [s].
 M_S, M_S_PREVIOUS, M_UPDATED = range(3)
 N_MEMORY = 3
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def equivalence_factor_now(time_s, soc, params, memory):
+def equivalence_factor_now(time_s, soc, speed_mps, params, memory):
     """s(SOC) of this step (module docstring), after the A-ECMS update when one is due.
 
-    ``params`` and ``memory`` have the ``P_*`` and ``M_*`` slots; shared by the P2
-    and the power-split ECMS.
+    The SOC error is taken against the kinetic-energy reference
+    SOC_ref - c v^2 (``P_KINETIC`` = c, 0: the plain reference) at the step's
+    speed ``speed_mps`` [m/s]; the adapted s is held in [``P_S_MIN``,
+    ``P_S_MAX``]. ``params`` and ``memory`` have the ``P_*`` and ``M_*``
+    slots; shared by the P2 and the power-split ECMS.
     """
+    target = params[P_SOC_REF] - params[P_KINETIC] * speed_mps * speed_mps
     if params[P_ADAPTIVE] > 0.5 and time_s - memory[M_UPDATED] >= params[P_PERIOD]:
-        s_new = 0.5 * (memory[M_S] + memory[M_S_PREVIOUS]) + params[P_KP] * (
-            params[P_SOC_REF] - soc)
+        s_new = 0.5 * (memory[M_S] + memory[M_S_PREVIOUS]) + params[P_KP] * (target - soc)
         memory[M_S_PREVIOUS] = memory[M_S]
-        memory[M_S] = max(s_new, 0.0)
+        memory[M_S] = min(max(s_new, params[P_S_MIN]), params[P_S_MAX])
         memory[M_UPDATED] = time_s
-    err = (soc - params[P_SOC_REF]) / params[P_WIDTH]
+    err = (soc - target) / params[P_WIDTH]
     return memory[M_S] * (1.0 - params[P_GAIN] * err * err * err)
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def candidate_ageing_w(soc, temp_k, dt_s, bout, block):
+    """w x the battery's ageing of a candidate step as fuel power [W], from the step's start
+    SOC and temperature and its battery-step outputs ``bout`` (mean SOC and temperature)."""
+    if dt_s <= 0.0:
+        return 0.0
+    return battery_ageing_j(bout[BATTERY_OUT_CURRENT], 0.5 * (soc + bout[BATTERY_OUT_SOC]),
+                            0.5 * (temp_k + bout[BATTERY_OUT_TEMP]), dt_s, block) / dt_s
+
+
 @njit(cache=True, error_model="numpy")
-def p2_ecms_decide(k, time_s, x, dt_s, fuel_w, battery_w, torque, modes, drive_code, b0, b1,
+def p2_ecms_decide(k, time_s, x, dt_s, speed, fuel_w, battery_w, torque, modes, drive_code, b0, b1,
                    b2, b3, b4, params, memory, u, bout):
     """Fill ``u`` (gear, engine torque, on) with the equivalent-consumption minimiser.
 
@@ -70,8 +93,12 @@ def p2_ecms_decide(k, time_s, x, dt_s, fuel_w, battery_w, torque, modes, drive_c
     candidate at the present state. ``bout`` is scratch (>= 8). With no
     feasible candidate, gear 1 with the engine off (the plant flags the step).
     """
-    s_eff = equivalence_factor_now(time_s, x[SOC], params, memory)
+    s_eff = equivalence_factor_now(time_s, x[SOC], speed[k], params, memory)
     rint = s_eff >= 0.0 and int(b0[BATTERY_LEVEL]) == 0
+    # The ageing block after the parameters (ageing_weight > 0 only): its cost is >= 0,
+    # so the pruning bound below stays a bound.
+    ageing = params.size > N_PARAMS
+    block = params[N_PARAMS:]
     n_gears = fuel_w.shape[1]
     n_levels = fuel_w.shape[2]
     best = np.inf
@@ -91,11 +118,30 @@ def p2_ecms_decide(k, time_s, x, dt_s, fuel_w, battery_w, torque, modes, drive_c
                             b3, b4, bout) != 0:
                 continue
             cost = fuel_w[k, g, j] + s_eff * bout[BATTERY_OUT_OCV] * bout[BATTERY_OUT_CURRENT]
+            if ageing:
+                cost += candidate_ageing_w(x[SOC], x[TEMP], dt_s[k], bout, block)
             if cost < best:
                 best = cost
                 u[U_GEAR] = g + 1
                 u[U_ENGINE_TORQUE] = torque[k, g, j]
                 u[U_MODE] = modes[k, g, j]
+
+
+def kinetic_soc_per_speed2(vehicle, soc_ref, recovery) -> float:
+    """c of the kinetic-energy reference SOC_ref - c v^2 [1/(m/s)^2].
+
+    c = recovery x m_eq / 2 / (C U_oc(SOC_ref)): the SOC that braking from
+    speed v to rest will bring back, at ``recovery`` of the kinetic energy
+    (equivalent mass m_eq of the body, rotating parts included) reaching the
+    battery's chemical store of capacity C [A s] at its open-circuit voltage.
+    A supervisor that holds the SOC at this reference ends a cycle (at rest)
+    at SOC_ref instead of SOC_ref plus the last deceleration's charge.
+    """
+    if recovery == 0.0:
+        return 0.0
+    battery = vehicle.battery
+    energy_per_soc_j = battery.capacity_c * float(battery.ocv(soc_ref))
+    return recovery * 0.5 * vehicle.body.equivalent_mass_kg / energy_per_soc_j
 
 
 @register
@@ -135,10 +181,19 @@ class ParallelECMS:
         Param("adaptation_gain", "float", "1/-", "k_p of the adaptation of s (p2_aecms)", 0.0,
               0.0),
         Param("period_s", "float", "s", "adaptation period", 60.0, 0.0, low_open=True),
+        Param("kinetic_recovery", "float", "-", "share of the kinetic energy braking returns "
+              "to the battery: the SOC reference is lowered by it (0: the plain reference)",
+              0.0, 0.0, 1.0),
+        Param("s_min", "float", "-", "least adapted s", 0.0, 0.0),
+        Param("s_max", "float", "-", "largest adapted s", float("inf"), 0.0, allow_inf=True),
+        Param("ageing_weight", "float", "-", "w of fuel + w x battery ageing as equivalent "
+              "fuel (ems.ageing; 0: fuel only)", 0.0, 0.0),
     )
 
     def __init__(self, equivalence_factor=2.5, soc_ref=None, penalty_gain=0.0,
-                 penalty_width=0.1, levels=21, adaptation_gain=0.0, period_s=60.0):
+                 penalty_width=0.1, levels=21, adaptation_gain=0.0, period_s=60.0,
+                 kinetic_recovery=0.0, s_min=0.0, s_max=float("inf"), ageing_weight=0.0):
+        from ems.ageing import check_ageing_weight
         from ems.errors import EmsInputError
         if not equivalence_factor >= 0:
             raise EmsInputError(f"equivalence_factor must be >= 0, got {equivalence_factor}",
@@ -156,6 +211,16 @@ class ParallelECMS:
         self.levels = int(levels)
         self.adaptation_gain = float(adaptation_gain)
         self.period_s = float(period_s)
+        if not 0.0 <= kinetic_recovery <= 1.0:
+            raise EmsInputError(f"kinetic_recovery must be in [0, 1], got {kinetic_recovery}",
+                                parameter="kinetic_recovery")
+        if not 0.0 <= s_min <= s_max:
+            raise EmsInputError(f"need 0 <= s_min <= s_max, got {s_min}, {s_max}",
+                                parameter="s_min")
+        self.kinetic_recovery = float(kinetic_recovery)
+        self.s_min = float(s_min)
+        self.s_max = float(s_max)
+        self.ageing_weight = check_ageing_weight(ageing_weight)
         self.params = np.zeros(N_PARAMS)
         self.memory = np.zeros(N_MEMORY)
 
@@ -170,7 +235,18 @@ class ParallelECMS:
         p[P_KP] = self.adaptation_gain
         p[P_PERIOD] = self.period_s
         p[P_LEVELS] = self.levels
+        p[P_KINETIC] = kinetic_soc_per_speed2(plant.vehicle, p[P_SOC_REF],
+                                              self.kinetic_recovery)
+        p[P_S_MIN] = self.s_min
+        p[P_S_MAX] = self.s_max
+        if self.ageing_weight > 0.0:
+            from ems.strategies.ecms import ageing_block
+            self.params = np.concatenate((p, ageing_block(plant.vehicle, self.ageing_weight)))
         self.memory[:] = (self.equivalence_factor, self.equivalence_factor, 0.0)
+
+
+#: The A-ECMS defaults that differ from the ECMS's (:class:`ParallelAECMS`).
+AECMS_DEFAULTS = {"adaptation_gain": 1.0, "kinetic_recovery": 0.6, "penalty_gain": 1.0}
 
 
 @register
@@ -178,16 +254,26 @@ class ParallelAECMS(ParallelECMS):
     """Adaptive ECMS (Musardo et al. 2005) over (gear x level) for the P2 hybrid (``p2_aecms``).
 
     Parameters as :class:`ParallelECMS`, plus ``adaptation_gain`` (k_p [-])
-    and ``period_s`` (update period [s]).
+    and ``period_s`` (update period [s]). Defaults: k_p = 1 every 60 s, the SOC
+    error against the kinetic-energy reference (``kinetic_recovery`` 0.6) and
+    the cubic penalty on (gain 1, width 0.1). Musardo's law alone (k_p = 2 and
+    no penalty, the earlier default) is an integral action on a pack of
+    0.5-1.3 kWh: it winds up while the SOC swings with the cycle (an urban
+    drain, the charge of a final deceleration from 120 km/h, 0.1-0.2 SOC on
+    these packs) and ends NEDC at SOC 0.80 from 0.5-0.6. The penalty is the
+    proportional action that keeps the loop from winding up, and the kinetic
+    reference stops it from fighting the charge the next stop brings back
+    (``docs/validation.md``, "A-ECMS").
     """
 
     name = "p2_aecms"
     adaptive = True
-    PARAMETERS = tuple(p if p.name != "adaptation_gain" else
-                       Param("adaptation_gain", "float", "1/-", "k_p of the adaptation of s",
-                             2.0, 0.0) for p in ParallelECMS.PARAMETERS)
+    PARAMETERS = tuple(replace(p, default=AECMS_DEFAULTS[p.name]) if p.name in AECMS_DEFAULTS
+                       else p for p in ParallelECMS.PARAMETERS)
 
-    def __init__(self, equivalence_factor=2.5, soc_ref=None, penalty_gain=0.0,
-                 penalty_width=0.1, levels=21, adaptation_gain=2.0, period_s=60.0):
+    def __init__(self, equivalence_factor=2.5, soc_ref=None, penalty_gain=1.0,
+                 penalty_width=0.1, levels=21, adaptation_gain=1.0, period_s=60.0,
+                 kinetic_recovery=0.6, s_min=0.0, s_max=float("inf"), ageing_weight=0.0):
         super().__init__(equivalence_factor, soc_ref, penalty_gain, penalty_width, levels,
-                         adaptation_gain, period_s)
+                         adaptation_gain, period_s, kinetic_recovery, s_min, s_max,
+                         ageing_weight)

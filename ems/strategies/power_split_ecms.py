@@ -30,11 +30,12 @@ from ems.layout import BATTERY_LEVEL, BATTERY_OUT_CURRENT, BATTERY_OUT_OCV
 from ems.powertrains.power_split import (MODE_OFF, SOC, TEMP, U_ENGINE_SPEED, U_ENGINE_TORQUE,
                                          U_MODE, V_RC)
 from ems.strategies.base import register
-from ems.strategies.parallel_ecms import ParallelAECMS, ParallelECMS, equivalence_factor_now
+from ems.strategies.parallel_ecms import (N_PARAMS, ParallelAECMS, ParallelECMS,
+                                          candidate_ageing_w, equivalence_factor_now)
 
 
 @njit(cache=True, error_model="numpy")
-def ps_ecms_decide(k, time_s, x, dt_s, fuel_w, battery_w, engine_w, engine_t, modes, drive_code,
+def ps_ecms_decide(k, time_s, x, dt_s, speed, fuel_w, battery_w, engine_w, engine_t, modes, drive_code,
                    b0, b1, b2, b3, b4, params, memory, u, bout):
     """Fill ``u`` (``U_*`` slots) with the equivalent-consumption minimiser.
 
@@ -43,11 +44,13 @@ def ps_ecms_decide(k, time_s, x, dt_s, fuel_w, battery_w, engine_w, engine_t, mo
     scratch (>= 8). With no feasible candidate, the engine off (the plant flags
     the step).
     """
-    s_eff = equivalence_factor_now(time_s, x[SOC], params, memory)
+    s_eff = equivalence_factor_now(time_s, x[SOC], speed[k], params, memory)
     # An internal-resistance battery's chemical power is never below its terminal
     # power (U_oc I = P + R I^2): a candidate whose bound is not below the best
     # needs no battery step.
     rint = s_eff >= 0.0 and int(b0[BATTERY_LEVEL]) == 0
+    ageing = params.size > N_PARAMS  # the ageing block (ageing_weight > 0): a cost >= 0
+    block = params[N_PARAMS:]
     best = np.inf
     u[U_MODE] = MODE_OFF
     u[U_ENGINE_SPEED] = 0.0
@@ -61,6 +64,8 @@ def ps_ecms_decide(k, time_s, x, dt_s, fuel_w, battery_w, engine_w, engine_t, mo
                         bout) != 0:
             continue
         cost = fuel_w[k, j] + s_eff * bout[BATTERY_OUT_OCV] * bout[BATTERY_OUT_CURRENT]
+        if ageing:
+            cost += candidate_ageing_w(x[SOC], x[TEMP], dt_s[k], bout, block)
         if cost < best:
             best = cost
             u[U_MODE] = modes[k, j]
