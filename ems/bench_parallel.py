@@ -141,8 +141,10 @@ def run_pair_parallel(vehicle, cycle_name, strategies, initial_soc=None, nx=None
                 row["status"] += f"; no DP at this final SOC: {exc}"
         rows.append(row)
     t0 = time.perf_counter()
+    final_low = None
     try:
         dp = solve_dp(None, plant=plant, nx=nx, levels=levels, initial_soc=soc0, **dp_ageing)
+        final_low = dp.final_window[0]
         k = dp.kpis
         value, unit = consumption(vehicle, k)
         grid = "x".join(str(g) for g in dp.grid)
@@ -161,4 +163,36 @@ def run_pair_parallel(vehicle, cycle_name, strategies, initial_soc=None, nx=None
         # plant's loop (ems.bench._plots); the gap plot covers these rows.
     except EmsInputError as exc:
         rows.append({**base, **_names(None, "DP bound", dp_bound), "status": f"error: {exc}"})
+    rows.append(_candidate_bound_row(base, vehicle, plant, soc0, levels, rows, dp_bound,
+                                     final_low))
     return rows
+
+
+def _candidate_bound_row(base, vehicle, plant, soc0, levels, rows, dp_bound, final_low):
+    """The convex bound of the kind (:mod:`ems.convex.candidates`), at the DP's final window.
+
+    Its ``strategy`` is ``convex_bound`` (``ems.bench.CONVEX_BOUND``); no gap (a bound,
+    not a strategy), fuel only (its relaxation has no ageing term).
+    """
+    from ems.convex.candidates import candidate_bound
+    from ems.kpis import fuel_kpis
+    dp = next((r for r in rows if r.get("strategy") == dp_bound and "consumption" in r), None)
+    t0 = time.perf_counter()
+    try:
+        # At the least final SOC of the charge-sustaining DP's window (the SOC itself
+        # without a DP row).
+        sol = candidate_bound(plant, soc0, final_soc=soc0 if final_low is None else final_low,
+                              levels=levels)
+    except EmsInputError as exc:
+        return {**base, "strategy": "convex_bound", "label": "convex bound",
+                "status": f"error: {exc}"}
+    km = plant.demand.distance_m / 1000.0
+    value, unit = consumption(vehicle, fuel_kpis(vehicle, sol.fuel_kg, km))
+    vs_dp = (f" {100 * (value / dp['consumption'] - 1):+.1f} % vs DP"
+             if dp and dp["consumption"] > 0 else "")
+    return {**base, "strategy": "convex_bound",
+            "label": f"convex bound (candidate envelope, s={sol.equivalence_factor:.3f})",
+            "consumption": value, "unit": unit, "objective_kg": sol.fuel_kg,
+            "dp_at_final_soc": dp["consumption"] if dp else None,
+            "wall_time_s": time.perf_counter() - t0,
+            "status": f"ok: lower bound of fuel{vs_dp} (dual of the per-step envelope)"}

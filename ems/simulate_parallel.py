@@ -76,11 +76,12 @@ def run_parallel_steps(code, params, memory, controls, fuel_w, battery_w, torque
     dwork = np.empty((2, max(N_DRIVE_OUT, N_BATTERY_OUT)))
     for k in range(n):
         if code == RULES:
-            p2_rules_decide(k, x, speed, shaft_w, shaft_dw, shaft_t, ds, es, ew, et, efuel, elw,
-                            elt, mw, mt, mtab, mlw, mlt, params, u, dwork)
+            p2_rules_decide(k, time_s[k] - dt_s[k], x, speed, shaft_w, shaft_dw, shaft_t, ds,
+                            es, ew, et, efuel, elw, elt, mw, mt, mtab, mlw, mlt, params, memory,
+                            u, dwork)
         elif code == ECMS:
-            p2_ecms_decide(k, time_s[k], x, dt_s, speed, fuel_w, battery_w, torque, modes, drive_code,
-                           b0, b1, b2, b3, b4, params, memory, u, dwork[1])
+            p2_ecms_decide(k, time_s[k], x, dt_s, speed, fuel_w, battery_w, torque, modes,
+                           drive_code, b0, b1, b2, b3, b4, params, memory, u, dwork[1])
         else:
             u[U_GEAR] = controls[k, U_GEAR]
             u[U_ENGINE_TORQUE] = controls[k, U_ENGINE_TORQUE]

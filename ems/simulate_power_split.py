@@ -79,12 +79,13 @@ def run_power_split_steps(code, params, memory, controls, fuel_w, battery_w, eng
     scratch = np.empty(width)
     for k in range(n):
         if code == RULES:
-            ps_rules_decide(k, x, dt_s, speed, ring_w, ring_dw, ring_t, aux, line_p, line_w, ds,
-                            es, ew, et, efuel, elw, elt, m1w, m1t, m1tab, m1lw, m1lt, m2w, m2t,
-                            m2tab, m2lw, m2lt, b0, b1, b2, b3, b4, params, u, work[0], scratch)
+            ps_rules_decide(k, time_s[k] - dt_s[k], x, dt_s, speed, ring_w, ring_dw, ring_t,
+                            aux, line_p, line_w, ds, es, ew, et, efuel, elw, elt, m1w, m1t,
+                            m1tab, m1lw, m1lt, m2w, m2t, m2tab, m2lw, m2lt, b0, b1, b2, b3, b4,
+                            params, memory, u, work[0], scratch)
         elif code == ECMS:
-            ps_ecms_decide(k, time_s[k], x, dt_s, speed, fuel_w, battery_w, engine_w, engine_t, modes,
-                           drive_code, b0, b1, b2, b3, b4, params, memory, u, scratch)
+            ps_ecms_decide(k, time_s[k], x, dt_s, speed, fuel_w, battery_w, engine_w, engine_t,
+                           modes, drive_code, b0, b1, b2, b3, b4, params, memory, u, scratch)
         else:
             u[U_MODE] = controls[k, U_MODE]
             u[U_ENGINE_SPEED] = controls[k, U_ENGINE_SPEED]

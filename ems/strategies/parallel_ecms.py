@@ -37,19 +37,44 @@ from numba import njit
 from ems.components.battery import battery_step
 from ems.layout import (BATTERY_LEVEL, BATTERY_OUT_CURRENT, BATTERY_OUT_OCV, BATTERY_OUT_SOC,
                         BATTERY_OUT_TEMP)
-from ems.powertrains.parallel import SOC, TEMP, U_ENGINE_TORQUE, U_GEAR, U_MODE, V_RC
+from ems.powertrains.parallel import (ENGINE_ON, MODE_ON, SOC, TEMP, U_ENGINE_TORQUE, U_GEAR,
+                                      U_MODE, V_RC)
 from ems.strategies.base import register
 from ems.strategies.ecms import battery_ageing_j
 from ems.strategies.parameters import Param
 
 #: Parameter slots (P_KINETIC: SOC per (m/s)^2 of the kinetic-energy reference; P_S_MIN,
-#: P_S_MAX: the band the adapted s is held in).
+#: P_S_MAX: the band the adapted s is held in; P_MIN_ON, P_MIN_OFF: the engine's minimum
+#: on and off times [s]).
 (P_S, P_SOC_REF, P_GAIN, P_WIDTH, P_ADAPTIVE, P_KP, P_PERIOD, P_LEVELS, P_KINETIC, P_S_MIN,
- P_S_MAX) = range(11)
-N_PARAMS = 11
-#: Memory slots: s, s_previous, time of the last update [s].
-M_S, M_S_PREVIOUS, M_UPDATED = range(3)
-N_MEMORY = 3
+ P_S_MAX, P_MIN_ON, P_MIN_OFF) = range(13)
+N_PARAMS = 13
+#: Memory slots: s, s_previous, time of the last update [s]; the engine's state seen last
+#: (1 on) and the time it took that state [s] (:func:`engine_hold`).
+M_S, M_S_PREVIOUS, M_UPDATED, M_ENGINE_ON, M_SWITCHED = range(5)
+N_MEMORY = 5
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def engine_hold(start_s, engine_on, min_on_s, min_off_s, memory):
+    """Whether the minimum on or off time holds the engine in its state at this step.
+
+    ``start_s``: the step's start time [s]; ``engine_on``: the engine's state after
+    the previous step; ``memory`` has ``M_ENGINE_ON`` and ``M_SWITCHED``, updated
+    here (a change of state since the last call starts its clock). Returns +1 (the
+    engine must stay on), -1 (it must stay off) or 0. Shared by the P2 and the
+    power-split rules and ECMS; with both times 0 it is always 0.
+    """
+    on = 1.0 if engine_on else 0.0
+    if on != memory[M_ENGINE_ON]:
+        memory[M_ENGINE_ON] = on
+        memory[M_SWITCHED] = start_s
+    elapsed = start_s - memory[M_SWITCHED]
+    if engine_on and elapsed < min_on_s:
+        return 1
+    if not engine_on and elapsed < min_off_s:
+        return -1
+    return 0
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -99,32 +124,59 @@ def p2_ecms_decide(k, time_s, x, dt_s, speed, fuel_w, battery_w, torque, modes, 
     # so the pruning bound below stays a bound.
     ageing = params.size > N_PARAMS
     block = params[N_PARAMS:]
+    hold = engine_hold(time_s - dt_s[k], x[ENGINE_ON] > 0.5, params[P_MIN_ON],
+                       params[P_MIN_OFF], memory)
     n_gears = fuel_w.shape[1]
     n_levels = fuel_w.shape[2]
     best = np.inf
     u[U_GEAR] = 1.0
     u[U_ENGINE_TORQUE] = 0.0
     u[U_MODE] = 0.0
-    for g in range(n_gears):
-        for j in range(n_levels):
-            if drive_code[k, g, j] != 0:
-                continue
-            # An internal-resistance battery's chemical power is never below its
-            # terminal power (U_oc I = P + R I^2): a candidate whose bound is not
-            # below the best needs no battery step.
-            if rint and fuel_w[k, g, j] + s_eff * battery_w[k, g, j] >= best:
-                continue
-            if battery_step(battery_w[k, g, j], x[SOC], x[V_RC], x[TEMP], dt_s[k], b0, b1, b2,
-                            b3, b4, bout) != 0:
-                continue
-            cost = fuel_w[k, g, j] + s_eff * bout[BATTERY_OUT_OCV] * bout[BATTERY_OUT_CURRENT]
-            if ageing:
-                cost += candidate_ageing_w(x[SOC], x[TEMP], dt_s[k], bout, block)
-            if cost < best:
-                best = cost
-                u[U_GEAR] = g + 1
-                u[U_ENGINE_TORQUE] = torque[k, g, j]
-                u[U_MODE] = modes[k, g, j]
+    # First among the candidates the minimum on/off time allows, then (none feasible: the
+    # cycle comes first) among all.
+    for attempt in range(2):
+        if attempt == 1 and (best < np.inf or hold == 0):
+            break
+        restrict = hold if attempt == 0 else 0
+        for g in range(n_gears):
+            for j in range(n_levels):
+                if drive_code[k, g, j] != 0:
+                    continue
+                if restrict != 0 and (modes[k, g, j] == MODE_ON) != (restrict > 0):
+                    continue
+                # An internal-resistance battery's chemical power is never below its
+                # terminal power (U_oc I = P + R I^2): a candidate whose bound is not
+                # below the best needs no battery step.
+                if rint and fuel_w[k, g, j] + s_eff * battery_w[k, g, j] >= best:
+                    continue
+                if battery_step(battery_w[k, g, j], x[SOC], x[V_RC], x[TEMP], dt_s[k], b0, b1,
+                                b2, b3, b4, bout) != 0:
+                    continue
+                cost = (fuel_w[k, g, j]
+                        + s_eff * bout[BATTERY_OUT_OCV] * bout[BATTERY_OUT_CURRENT])
+                if ageing:
+                    cost += candidate_ageing_w(x[SOC], x[TEMP], dt_s[k], bout, block)
+                if cost < best:
+                    best = cost
+                    u[U_GEAR] = g + 1
+                    u[U_ENGINE_TORQUE] = torque[k, g, j]
+                    u[U_MODE] = modes[k, g, j]
+
+
+def check_min_times(min_on_s, min_off_s) -> tuple[float, float]:
+    """The engine's minimum on and off times [s] as floats, refused unless finite and >= 0."""
+    from ems.errors import EmsInputError
+    out = []
+    for name, value in (("min_on_s", min_on_s), ("min_off_s", min_off_s)):
+        try:
+            v = float(value)
+        except (TypeError, ValueError):
+            v = float("nan")
+        if not (np.isfinite(v) and v >= 0.0):
+            raise EmsInputError(f"{name} must be a finite number of seconds >= 0, got "
+                                f"{value!r}", parameter=name)
+        out.append(v)
+    return out[0], out[1]
 
 
 def kinetic_soc_per_speed2(vehicle, soc_ref, recovery) -> float:
@@ -188,11 +240,14 @@ class ParallelECMS:
         Param("s_max", "float", "-", "largest adapted s", float("inf"), 0.0, allow_inf=True),
         Param("ageing_weight", "float", "-", "w of fuel + w x battery ageing as equivalent "
               "fuel (ems.ageing; 0: fuel only)", 0.0, 0.0),
+        Param("min_on_s", "float", "s", "engine's minimum on time (0: none)", 0.0, 0.0),
+        Param("min_off_s", "float", "s", "engine's minimum off time (0: none)", 0.0, 0.0),
     )
 
     def __init__(self, equivalence_factor=2.5, soc_ref=None, penalty_gain=0.0,
                  penalty_width=0.1, levels=21, adaptation_gain=0.0, period_s=60.0,
-                 kinetic_recovery=0.0, s_min=0.0, s_max=float("inf"), ageing_weight=0.0):
+                 kinetic_recovery=0.0, s_min=0.0, s_max=float("inf"), ageing_weight=0.0,
+                 min_on_s=0.0, min_off_s=0.0):
         from ems.ageing import check_ageing_weight
         from ems.errors import EmsInputError
         if not equivalence_factor >= 0:
@@ -221,6 +276,7 @@ class ParallelECMS:
         self.s_min = float(s_min)
         self.s_max = float(s_max)
         self.ageing_weight = check_ageing_weight(ageing_weight)
+        self.min_on_s, self.min_off_s = check_min_times(min_on_s, min_off_s)
         self.params = np.zeros(N_PARAMS)
         self.memory = np.zeros(N_MEMORY)
 
@@ -239,10 +295,13 @@ class ParallelECMS:
                                               self.kinetic_recovery)
         p[P_S_MIN] = self.s_min
         p[P_S_MAX] = self.s_max
+        p[P_MIN_ON] = self.min_on_s
+        p[P_MIN_OFF] = self.min_off_s
         if self.ageing_weight > 0.0:
             from ems.strategies.ecms import ageing_block
             self.params = np.concatenate((p, ageing_block(plant.vehicle, self.ageing_weight)))
-        self.memory[:] = (self.equivalence_factor, self.equivalence_factor, 0.0)
+        self.memory[:] = (self.equivalence_factor, self.equivalence_factor, 0.0,
+                          plant.initial_state(initial_soc)[ENGINE_ON], -np.inf)
 
 
 #: The A-ECMS defaults that differ from the ECMS's (:class:`ParallelAECMS`).
@@ -273,7 +332,8 @@ class ParallelAECMS(ParallelECMS):
 
     def __init__(self, equivalence_factor=2.5, soc_ref=None, penalty_gain=1.0,
                  penalty_width=0.1, levels=21, adaptation_gain=1.0, period_s=60.0,
-                 kinetic_recovery=0.6, s_min=0.0, s_max=float("inf"), ageing_weight=0.0):
+                 kinetic_recovery=0.6, s_min=0.0, s_max=float("inf"), ageing_weight=0.0,
+                 min_on_s=0.0, min_off_s=0.0):
         super().__init__(equivalence_factor, soc_ref, penalty_gain, penalty_width, levels,
                          adaptation_gain, period_s, kinetic_recovery, s_min, s_max,
-                         ageing_weight)
+                         ageing_weight, min_on_s, min_off_s)

@@ -26,22 +26,31 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ems.powertrains.parallel import (D_J_ENGINE, D_J_MOTOR, MODE_OFF, MODE_ON, SOC,
+from ems.powertrains.parallel import (D_J_ENGINE, D_J_MOTOR, ENGINE_ON, MODE_OFF, MODE_ON, SOC,
                                       U_ENGINE_TORQUE, U_GEAR, U_MODE, drive_point)
 from ems.components.interpolation import interp1_clamped
 from ems.layout import ENGINE_IDLE_SPEED
 from ems.strategies.base import register
+from ems.strategies.parallel_ecms import (M_ENGINE_ON, M_SWITCHED, N_MEMORY, check_min_times,
+                                          engine_hold)
 from ems.strategies.parameters import Param
 
 (P_V_ELECTRIC, P_P_ELECTRIC, P_SOC_REF, P_SOC_LOW, P_LPS_TORQUE, P_LPS_WIDTH,
- P_SHIFT_SPEED) = range(7)
-N_PARAMS = 7
+ P_SHIFT_SPEED, P_MIN_ON, P_MIN_OFF) = range(9)
+N_PARAMS = 9
 
 
 @njit(cache=True, error_model="numpy")
-def p2_rules_decide(k, x, speed, shaft_w, shaft_dw, shaft_t, ds, es, ew, et, efuel, elw, elt,
-                    mw, mt, mtab, mlw, mlt, params, u, work):
-    """Fill ``u`` (gear, engine torque, on) by the rules of the module docstring."""
+def p2_rules_decide(k, start_s, x, speed, shaft_w, shaft_dw, shaft_t, ds, es, ew, et, efuel, elw,
+                    elt, mw, mt, mtab, mlw, mlt, params, memory, u, work):
+    """Fill ``u`` (gear, engine torque, on) by the rules of the module docstring.
+
+    ``start_s``: the step's start time [s]; ``memory``: the ``M_ENGINE_ON`` and
+    ``M_SWITCHED`` slots of :func:`ems.strategies.parallel_ecms.engine_hold` (the
+    minimum on and off times).
+    """
+    hold = engine_hold(start_s, x[ENGINE_ON] > 0.5, params[P_MIN_ON], params[P_MIN_OFF],
+                       memory)
     n_gears = shaft_w.shape[0]
     g = 0
     for i in range(n_gears):
@@ -58,8 +67,16 @@ def p2_rules_decide(k, x, speed, shaft_w, shaft_dw, shaft_t, ds, es, ew, et, efu
     electric = (speed[k] < params[P_V_ELECTRIC] and t_in * w < params[P_P_ELECTRIC]
                 and x[SOC] > params[P_SOC_LOW])
     if t_on <= 0.0:
+        # Braking or standing: the engine off, unless its minimum on time holds it on
+        # (then idling, no torque, if the plant allows it).
+        if hold > 0 and drive_point(w, dw, t_in, speed[k], 0.0, MODE_ON, ds, es, ew, et,
+                                    efuel, elw, elt, mw, mt, mtab, mlw, mlt, drv) == 0:
+            u[U_MODE] = MODE_ON
         return
-    if electric or w < es[ENGINE_IDLE_SPEED]:
+    if hold < 0:
+        electric = True  # the minimum off time: electric drive if the motor can
+    # (The minimum on time: no electric drive; below idle speed the clutch slips.)
+    if hold <= 0 and (electric or w < es[ENGINE_IDLE_SPEED]):
         # Electric drive, unless the motor cannot (a hard launch): then the engine
         # helps through the slipping clutch.
         if drive_point(w, dw, t_in, speed[k], 0.0, MODE_OFF, ds, es, ew, et, efuel, elw, elt,
@@ -122,10 +139,13 @@ class ParallelRules:
               low_open=True),
         Param("shift_speed_rad_s", "float", "rad/s", "shift schedule: least gearbox input "
               "speed of the gear chosen", 130.0, 0.0),
+        Param("min_on_s", "float", "s", "engine's minimum on time (0: none)", 0.0, 0.0),
+        Param("min_off_s", "float", "s", "engine's minimum off time (0: none)", 0.0, 0.0),
     )
 
     def __init__(self, electric_speed_mps=6.0, electric_power_w=4000.0, soc_ref=None,
-                 soc_low=None, lps_torque_nm=30.0, lps_width=0.1, shift_speed_rad_s=130.0):
+                 soc_low=None, lps_torque_nm=30.0, lps_width=0.1, shift_speed_rad_s=130.0,
+                 min_on_s=0.0, min_off_s=0.0):
         from ems.errors import EmsInputError
         for name, value in (("electric_speed_mps", electric_speed_mps),
                             ("electric_power_w", electric_power_w),
@@ -142,8 +162,9 @@ class ParallelRules:
         self.lps_torque_nm = float(lps_torque_nm)
         self.lps_width = float(lps_width)
         self.shift_speed_rad_s = float(shift_speed_rad_s)
+        self.min_on_s, self.min_off_s = check_min_times(min_on_s, min_off_s)
         self.params = np.zeros(N_PARAMS)
-        self.memory = np.zeros(1)
+        self.memory = np.zeros(N_MEMORY)
 
     def reset(self, plant, initial_soc):
         """Set the parameters for a run."""
@@ -156,3 +177,8 @@ class ParallelRules:
         p[P_LPS_TORQUE] = self.lps_torque_nm
         p[P_LPS_WIDTH] = self.lps_width
         p[P_SHIFT_SPEED] = self.shift_speed_rad_s
+        p[P_MIN_ON] = self.min_on_s
+        p[P_MIN_OFF] = self.min_off_s
+        self.memory[:] = 0.0
+        self.memory[M_ENGINE_ON] = plant.initial_state(initial_soc)[ENGINE_ON]
+        self.memory[M_SWITCHED] = -np.inf

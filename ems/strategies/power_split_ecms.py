@@ -27,11 +27,12 @@ from numba import njit
 
 from ems.components.battery import battery_step
 from ems.layout import BATTERY_LEVEL, BATTERY_OUT_CURRENT, BATTERY_OUT_OCV
-from ems.powertrains.power_split import (MODE_OFF, SOC, TEMP, U_ENGINE_SPEED, U_ENGINE_TORQUE,
-                                         U_MODE, V_RC)
+from ems.powertrains.power_split import (ENGINE_ON, MODE_OFF, MODE_ON, SOC, TEMP, U_ENGINE_SPEED,
+                                         U_ENGINE_TORQUE, U_MODE, V_RC)
 from ems.strategies.base import register
-from ems.strategies.parallel_ecms import (N_PARAMS, ParallelAECMS, ParallelECMS,
-                                          candidate_ageing_w, equivalence_factor_now)
+from ems.strategies.parallel_ecms import (N_PARAMS, P_MIN_OFF, P_MIN_ON, ParallelAECMS,
+                                          ParallelECMS, candidate_ageing_w, engine_hold,
+                                          equivalence_factor_now)
 
 
 @njit(cache=True, error_model="numpy")
@@ -51,26 +52,36 @@ def ps_ecms_decide(k, time_s, x, dt_s, speed, fuel_w, battery_w, engine_w, engin
     rint = s_eff >= 0.0 and int(b0[BATTERY_LEVEL]) == 0
     ageing = params.size > N_PARAMS  # the ageing block (ageing_weight > 0): a cost >= 0
     block = params[N_PARAMS:]
+    hold = engine_hold(time_s - dt_s[k], x[ENGINE_ON] > 0.5, params[P_MIN_ON],
+                       params[P_MIN_OFF], memory)
     best = np.inf
     u[U_MODE] = MODE_OFF
     u[U_ENGINE_SPEED] = 0.0
     u[U_ENGINE_TORQUE] = 0.0
-    for j in range(fuel_w.shape[1]):
-        if drive_code[k, j] != 0:
-            continue
-        if rint and fuel_w[k, j] + s_eff * battery_w[k, j] >= best:
-            continue
-        if battery_step(battery_w[k, j], x[SOC], x[V_RC], x[TEMP], dt_s[k], b0, b1, b2, b3, b4,
-                        bout) != 0:
-            continue
-        cost = fuel_w[k, j] + s_eff * bout[BATTERY_OUT_OCV] * bout[BATTERY_OUT_CURRENT]
-        if ageing:
-            cost += candidate_ageing_w(x[SOC], x[TEMP], dt_s[k], bout, block)
-        if cost < best:
-            best = cost
-            u[U_MODE] = modes[k, j]
-            u[U_ENGINE_SPEED] = engine_w[k, j]
-            u[U_ENGINE_TORQUE] = engine_t[k, j]
+    # First among the candidates the minimum on/off time allows, then (none feasible: the
+    # cycle comes first) among all.
+    for attempt in range(2):
+        if attempt == 1 and (best < np.inf or hold == 0):
+            break
+        restrict = hold if attempt == 0 else 0
+        for j in range(fuel_w.shape[1]):
+            if drive_code[k, j] != 0:
+                continue
+            if restrict != 0 and (modes[k, j] == MODE_ON) != (restrict > 0):
+                continue
+            if rint and fuel_w[k, j] + s_eff * battery_w[k, j] >= best:
+                continue
+            if battery_step(battery_w[k, j], x[SOC], x[V_RC], x[TEMP], dt_s[k], b0, b1, b2, b3,
+                            b4, bout) != 0:
+                continue
+            cost = fuel_w[k, j] + s_eff * bout[BATTERY_OUT_OCV] * bout[BATTERY_OUT_CURRENT]
+            if ageing:
+                cost += candidate_ageing_w(x[SOC], x[TEMP], dt_s[k], bout, block)
+            if cost < best:
+                best = cost
+                u[U_MODE] = modes[k, j]
+                u[U_ENGINE_SPEED] = engine_w[k, j]
+                u[U_ENGINE_TORQUE] = engine_t[k, j]
 
 
 @register

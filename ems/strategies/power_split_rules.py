@@ -35,15 +35,17 @@ from numba import njit
 
 from ems.errors import EmsInputError
 from ems.components.battery import battery_step
-from ems.powertrains.power_split import (D_J_MG2, D_MG2_RATIO, MODE_NO_REGEN, MODE_OFF, MODE_ON,
-                                         O_MG1_POWER, O_MG2_POWER, SOC, TEMP, U_ENGINE_SPEED,
+from ems.powertrains.power_split import (D_J_MG2, D_MG2_RATIO, ENGINE_ON, MODE_NO_REGEN,
+                                         MODE_OFF, MODE_ON, O_MG1_POWER, O_MG2_POWER, SOC, TEMP, U_ENGINE_SPEED,
                                          U_ENGINE_TORQUE, U_MODE, V_RC, drive_point, line_point)
 from ems.strategies.base import register
+from ems.strategies.parallel_ecms import (M_ENGINE_ON, M_SWITCHED, N_MEMORY, check_min_times,
+                                          engine_hold)
 from ems.strategies.parameters import Param
 
 (P_V_ELECTRIC, P_P_ELECTRIC, P_SOC_REF, P_SOC_LOW, P_CHARGE_POWER, P_WIDTH,
- P_MIN_ENGINE_POWER, P_SOC_FULL) = range(8)
-N_PARAMS = 8
+ P_MIN_ENGINE_POWER, P_SOC_FULL, P_MIN_ON, P_MIN_OFF) = range(10)
+N_PARAMS = 10
 #: SOC below the battery's top above which braking leaves regeneration out [-].
 FULL_MARGIN = 0.002
 
@@ -63,19 +65,35 @@ def _feasible(k, x, dt_s, speed, ring_w, ring_dw, ring_t, aux, mode, w_e, t_e, d
 
 
 @njit(cache=True, error_model="numpy")
-def ps_rules_decide(k, x, dt_s, speed, ring_w, ring_dw, ring_t, aux, line_p, line_w, ds, es, ew,
-                    et, efuel, elw, elt, m1w, m1t, m1tab, m1lw, m1lt, m2w, m2t, m2tab, m2lw, m2lt,
-                    b0, b1, b2, b3, b4, params, u, drv, bout):
+def ps_rules_decide(k, start_s, x, dt_s, speed, ring_w, ring_dw, ring_t, aux, line_p, line_w, ds,
+                    es, ew, et, efuel, elw, elt, m1w, m1t, m1tab, m1lw, m1lt, m2w, m2t, m2tab,
+                    m2lw, m2lt, b0, b1, b2, b3, b4, params, memory, u, drv, bout):
     """Fill ``u`` (``U_*`` slots) by the rules of the module docstring.
 
-    ``drv`` and ``bout`` are scratch rows (drive point, battery step).
+    ``start_s``: the step's start time [s]; ``memory``: the ``M_ENGINE_ON`` and
+    ``M_SWITCHED`` slots of :func:`ems.strategies.parallel_ecms.engine_hold` (the
+    minimum on and off times); ``drv`` and ``bout`` are scratch rows (drive point,
+    battery step).
     """
+    hold = engine_hold(start_s, x[ENGINE_ON] > 0.5, params[P_MIN_ON], params[P_MIN_OFF],
+                       memory)
     u[U_MODE] = MODE_OFF
     u[U_ENGINE_SPEED] = 0.0
     u[U_ENGINE_TORQUE] = 0.0
     w_r = ring_w[k]
     t_req = ring_t[k] + ds[D_J_MG2] * ds[D_MG2_RATIO] * ds[D_MG2_RATIO] * ring_dw[k]
     if t_req <= 0.0:
+        if hold > 0:
+            # The minimum on time while braking or standing: the least engine power on
+            # its line (charging), if the plant follows it.
+            w_e, t_e = line_point(params[P_MIN_ENGINE_POWER], w_r, line_p, line_w, ds, es)
+            if _feasible(k, x, dt_s, speed, ring_w, ring_dw, ring_t, aux, MODE_ON, w_e, t_e,
+                         ds, es, ew, et, efuel, elw, elt, m1w, m1t, m1tab, m1lw, m1lt, m2w, m2t,
+                         m2tab, m2lw, m2lt, b0, b1, b2, b3, b4, drv, bout):
+                u[U_MODE] = MODE_ON
+                u[U_ENGINE_SPEED] = w_e
+                u[U_ENGINE_TORQUE] = t_e
+                return
         if x[SOC] > params[P_SOC_FULL]:
             u[U_MODE] = MODE_NO_REGEN  # a full battery: the friction brakes alone
         return
@@ -83,6 +101,8 @@ def ps_rules_decide(k, x, dt_s, speed, ring_w, ring_dw, ring_t, aux, line_p, lin
     electric = ((speed[k] < params[P_V_ELECTRIC] and p_ring < params[P_P_ELECTRIC]
                  and x[SOC] > params[P_SOC_LOW])
                 or x[SOC] > params[P_SOC_REF] + params[P_WIDTH])
+    if hold != 0:
+        electric = hold < 0  # the minimum off (on) time: electric drive if MG2 can (never)
     if electric and _feasible(k, x, dt_s, speed, ring_w, ring_dw, ring_t, aux, MODE_OFF, 0.0,
                               0.0, ds, es, ew, et, efuel, elw, elt, m1w, m1t, m1tab, m1lw, m1lt,
                               m2w, m2t, m2tab, m2lw, m2lt, b0, b1, b2, b3, b4, drv, bout):
@@ -148,11 +168,13 @@ class PowerSplitRules:
         Param("charge_width", "float", "-", "SOC error of the largest term", 0.1, 0.0, 1.0,
               low_open=True),
         Param("min_engine_power_w", "float", "W", "least engine power while on", 8000.0, 0.0),
+        Param("min_on_s", "float", "s", "engine's minimum on time (0: none)", 0.0, 0.0),
+        Param("min_off_s", "float", "s", "engine's minimum off time (0: none)", 0.0, 0.0),
     )
 
     def __init__(self, electric_speed_mps=12.0, electric_power_w=8000.0, soc_ref=None,
                  soc_low=None, charge_power_w=8000.0, charge_width=0.1,
-                 min_engine_power_w=8000.0):
+                 min_engine_power_w=8000.0, min_on_s=0.0, min_off_s=0.0):
         for name, value in (("electric_speed_mps", electric_speed_mps),
                             ("electric_power_w", electric_power_w),
                             ("charge_power_w", charge_power_w),
@@ -169,8 +191,9 @@ class PowerSplitRules:
         self.charge_power_w = float(charge_power_w)
         self.charge_width = float(charge_width)
         self.min_engine_power_w = float(min_engine_power_w)
+        self.min_on_s, self.min_off_s = check_min_times(min_on_s, min_off_s)
         self.params = np.zeros(N_PARAMS)
-        self.memory = np.zeros(1)
+        self.memory = np.zeros(N_MEMORY)
 
     def reset(self, plant, initial_soc):
         """Set the parameters for a run."""
@@ -184,3 +207,8 @@ class PowerSplitRules:
         p[P_WIDTH] = self.charge_width
         p[P_MIN_ENGINE_POWER] = self.min_engine_power_w
         p[P_SOC_FULL] = plant.vehicle.battery.soc_max - FULL_MARGIN
+        p[P_MIN_ON] = self.min_on_s
+        p[P_MIN_OFF] = self.min_off_s
+        self.memory[:] = 0.0
+        self.memory[M_ENGINE_ON] = plant.initial_state(initial_soc)[ENGINE_ON]
+        self.memory[M_SWITCHED] = -np.inf

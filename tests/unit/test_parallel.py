@@ -388,12 +388,3 @@ def test_soc_correction_prices_charge_at_the_engines_best_efficiency():
                 / P2.engine.fuel_lhv_j_per_kg / P2.engine.fuel_density_kg_per_l
                 / (k["distance_km"] / 100))
     assert soc_correction(P2, k) == pytest.approx(expected, rel=1e-12) and expected > 0
-
-
-def test_bench_refuses_the_ageing_objective_for_a_parallel_hybrid():
-    """Its strategies and DP minimise fuel only: an ageing weight is refused, not ignored."""
-    from ems.bench import run_pair
-    from ems.errors import EmsInputError
-    with pytest.raises(EmsInputError, match="parallel hybrid") as err:
-        run_pair("parallel_p2", "ECE15", ["p2_ecms"], objective="fuel+ageing:w=1")
-    assert err.value.parameter == "--objective"
