@@ -107,14 +107,21 @@ def fuel_mass_kg(kpis) -> float:
 def best_apu_efficiency(vehicle, plant=None) -> float:
     """Highest DC-bus energy per fuel energy of the vehicle's APU [-] (its plant table).
 
-    A parallel hybrid has no APU on the bus: its engine's highest brake
-    efficiency on its map (within the full-load curve) stands for it.
+    A parallel or power-split hybrid has no APU on the bus: its engine's
+    highest brake efficiency on its map (within the full-load curve) stands for
+    it, at the fuel of an engine that delivers the torque
+    (:func:`ems.components.engine.delivering_fuel_power_w`: never below its map;
+    the idle rule's flat idle fuel up to P_idle / w_idle is for an idling
+    engine, and on the power split's map it read 0.95 at idle speed).
     """
     if vehicle.kind in ("parallel", "power_split"):
         from ems.components.engine import engine_fuel_power_array
         e = vehicle.engine
         w, t = np.meshgrid(e.speed_grid_rad_s, e.torque_grid_nm, indexing="ij")
         fuel, ok = engine_fuel_power_array(e, w, t)
+        # delivering_fuel_power_w on the grid's own points (its interpolation is the table).
+        fuel = np.maximum(fuel, e.fuel_lhv_j_per_kg * np.maximum(e.fuel_rate_kg_s, 0.0)
+                          + e.auxiliary_power_w)
         useful = ok & (fuel > 0) & (t > e.cutoff_torque_nm)
         return float(np.max(np.where(useful, w * t / np.where(fuel > 0, fuel, 1.0), 0.0)))
     from ems.powertrains.apu import apu_table

@@ -139,6 +139,13 @@ def test_bench_rows_carry_the_soc_corrected_fuel(vehicle, cycle, name):
         vehicle.initial_soc - dp["final_soc"]) >= 0.0
 
 
+def test_the_power_splits_best_efficiency_is_its_engines_peak_not_the_idle_rule():
+    """Toyota's 40 % peak of the 2016 Prius's 2ZR-FXE, which the preset's Willans line is
+    built to (docs/validation.md, power split; 0.5 % tolerance: the map's grid). With the
+    idle rule's flat fuel the map read 0.954 at idle speed."""
+    assert best_apu_efficiency(PS) == pytest.approx(0.40, rel=5e-3)
+
+
 # ---- ageing-aware ECMS -----------------------------------------------------------------------
 
 @pytest.mark.parametrize("kind", ["parallel", "power_split"])
@@ -250,3 +257,98 @@ def test_bench_passes_the_ageing_objective_to_the_p2_strategies():
     assert ecms["final_soc"] == k["final_soc"]
     assert ecms["battery_capacity_loss_percent"] < fuel_rows[0]["battery_capacity_loss_percent"]
     assert all(r.get("objective_kg") is not None for r in rows)
+
+
+# ---- the convex bound (candidate envelope) ---------------------------------------------------
+
+@pytest.mark.parametrize("kind", ["parallel", "power_split"])
+def test_candidate_bound_is_below_the_dp_and_every_ecms_run(kind, p2_nedc, ps_nedc):
+    """A lower bound: below the DP's re-simulated fuel in its window and below the ECMS at
+    several s, each at its own final SOC (the bound re-solved at that SOC)."""
+    from ems.convex.candidates import candidate_bound
+    if kind == "parallel":
+        from ems.dp.parallel import solve_parallel as solve
+        plant, run, name = p2_nedc, simulate_parallel, "p2_ecms"
+    else:
+        from ems.dp.power_split import solve_power_split as solve
+        plant, run, name = ps_nedc, simulate_power_split, "ps_ecms"
+    dp = solve(None, plant=plant, nx=401)
+    lo, _ = dp.final_window
+    cb = candidate_bound(plant, final_soc=lo)
+    assert 0.0 < cb.fuel_kg <= dp.kpis["fuel_kg"]
+    assert 1.0 < cb.equivalence_factor < 6.0
+    for s in (2.3, 2.7, 3.1):
+        r = run(None, None, name, plant=plant, equivalence_factor=s)
+        assert r.feasible
+        assert candidate_bound(plant, final_soc=r.kpis["final_soc"]).fuel_kg <= r.kpis["fuel_kg"]
+
+
+def test_least_current_is_below_the_battery_current_everywhere_in_the_window():
+    """The relaxation's charge bound against the battery's own step at 41 SOCs of the window,
+    discharging and charging."""
+    from ems.components.battery import battery_step
+    from ems.convex.candidates import least_current_a
+    from ems.layout import BATTERY_OUT_CURRENT
+    for vehicle in (P2, PS):
+        b = vehicle.battery
+        arrays = b.packed()
+        out = np.empty(8)
+        for p in (-20e3, -5e3, -100.0, 0.0, 100.0, 5e3, 12e3):
+            bound = least_current_a(b, np.array([p]))[0]
+            for soc in np.linspace(b.soc_min, b.soc_max, 41):
+                code = battery_step(p, soc, 0.0, b.ambient_temp_k, 1.0, *arrays, out)
+                if code == 0:
+                    assert bound <= out[BATTERY_OUT_CURRENT] + 1e-9, (vehicle.name, p, soc)
+
+
+def test_candidate_bound_refuses_a_thevenin_battery():
+    from types import SimpleNamespace
+    from ems.convex.candidates import candidate_bound
+    from ems.errors import EmsInputError
+    battery = SimpleNamespace(level="thevenin", resistance_temp_coefficient_per_k=0.0)
+    plant = SimpleNamespace(vehicle=SimpleNamespace(name="rc", battery=battery))
+    with pytest.raises(EmsInputError, match="internal-resistance") as err:
+        candidate_bound(plant, 0.5)
+    assert err.value.parameter == "battery.level"
+
+
+# ---- minimum engine on and off times ---------------------------------------------------------
+
+def _runs(on):
+    """Lengths [steps] of the inner on/off runs (the first and last cut by the cycle)."""
+    switches = np.flatnonzero(on[1:] != on[:-1]) + 1
+    return np.diff(np.concatenate(([0], switches, [on.size])))[1:-1]
+
+
+@pytest.mark.parametrize("name", ["p2_rules", "p2_ecms", "ps_rules", "ps_ecms"])
+def test_minimum_on_off_times_cut_the_starts_and_zero_is_bit_for_bit(name):
+    run, vehicle = ((simulate_parallel, "parallel_p2") if name.startswith("p2") else
+                    (simulate_power_split, "power_split"))
+    kw = {"equivalence_factor": 2.7} if name.endswith("ecms") else {}
+    base = run(vehicle, "UDDS", name, **kw)
+    zero = run(vehicle, "UDDS", name, min_on_s=0.0, min_off_s=0.0, **kw)
+    np.testing.assert_array_equal(zero.state, base.state)
+    starts = [base.kpis["engine_starts"]]
+    for t in (5.0, 10.0):
+        r = run(vehicle, "UDDS", name, min_on_s=t, min_off_s=t, **kw)
+        assert r.feasible
+        starts.append(r.kpis["engine_starts"])
+    assert starts[0] > starts[1] > starts[2], starts
+
+
+def test_power_split_ecms_keeps_every_inner_run_at_least_the_minimum():
+    """UDDS at 1 s steps: a held state is left only where none of its candidates is feasible;
+    on the power split there is always one (engine on: a line point; off: MG2 alone)."""
+    r = simulate_power_split("power_split", "UDDS", "ps_ecms", equivalence_factor=2.6,
+                             min_on_s=10.0, min_off_s=10.0)
+    runs = _runs(r.signals["engine_on"] > 0.5)
+    assert runs.size > 10 and runs.min() >= 10
+
+
+def test_bad_minimum_times_are_refused():
+    from ems.errors import EmsInputError
+    from ems.strategies import get_strategy
+    with pytest.raises(EmsInputError, match="min_on_s"):
+        get_strategy("p2_rules", min_on_s=-1.0)
+    with pytest.raises(EmsInputError, match="min_off_s"):
+        get_strategy("ps_ecms", min_off_s=float("nan"))

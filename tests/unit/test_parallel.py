@@ -361,7 +361,7 @@ def test_bench_and_dp_front_ends_hand_the_kind_over():
     from ems.dp.parallel import ParallelDPSolution
     rows = run_pair("parallel_p2", "ECE15", DEFAULT_STRATEGIES, nx=201)
     names = [r["label"].split(" ")[0] for r in rows]
-    assert names == ["p2_ecms", "p2_aecms", "p2_rules", "DP"]
+    assert names == ["p2_ecms", "p2_aecms", "p2_rules", "DP", "convex"]
     assert all(r["status"].startswith("ok") for r in rows), [r["status"] for r in rows]
     assert all(r["unit"] == "L/100km" for r in rows)
     for r in rows[:3]:

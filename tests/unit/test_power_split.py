@@ -453,7 +453,7 @@ def test_bench_and_dp_front_ends_hand_the_kind_over():
     from ems.dp.power_split import PowerSplitDPSolution
     rows = run_pair("power_split", "ECE15", DEFAULT_STRATEGIES, nx=201)
     names = [r["label"].split(" ")[0] for r in rows]
-    assert names == ["ps_ecms", "ps_aecms", "ps_rules", "DP"]
+    assert names == ["ps_ecms", "ps_aecms", "ps_rules", "DP", "convex"]
     assert all(r["status"].startswith("ok") for r in rows), [r["status"] for r in rows]
     for r in rows[:3]:
         assert r["gap_percent"] > -0.5, r
