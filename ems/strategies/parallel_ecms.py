@@ -16,7 +16,12 @@ s_new = (s + s_previous) / 2 + k_p (SOC_target - SOC), held in [s_min, s_max].
 With ``kinetic_recovery`` eta > 0 the SOC error of the penalty and of the
 adaptation is taken against SOC_target = SOC_ref - eta m_eq v^2 / (2 C U_oc):
 the reference lowered by the charge that braking to rest will return
-(:func:`kinetic_soc_per_speed2`).
+(:func:`kinetic_soc_per_speed2`). With ``ageing_weight`` w > 0 each candidate's
+cost adds w x the battery's ageing of the step as fuel power (the series ECMS's
+:func:`ems.strategies.ecms.battery_ageing_j`: the severity-factor life fraction
+priced by :func:`ems.ageing.ageing_fuel_kg_per_life`). ``min_on_s`` /
+``min_off_s`` hold the engine in a state it has had for less than that
+(:func:`engine_hold`), among the candidates of that state when one is feasible.
 
 References
 ----------
@@ -212,6 +217,17 @@ class ParallelECMS:
         w of the penalty [-].
     levels : int
         Engine-torque candidates per gear (>= 3, :func:`~ems.powertrains.parallel.level_control`).
+    adaptation_gain, period_s : float
+        k_p [-] and the period [s] of the A-ECMS update (``p2_aecms``).
+    kinetic_recovery : float
+        eta [-] of the kinetic-energy reference (0: the plain reference).
+    s_min, s_max : float
+        Band of the adapted s [-] (default none).
+    ageing_weight : float
+        w of fuel + w x battery ageing as equivalent fuel (:mod:`ems.ageing`) [-]; 0:
+        fuel only, bit for bit.
+    min_on_s, min_off_s : float
+        The engine's minimum on and off times [s] (0: none, bit for bit).
     """
 
     name = "p2_ecms"

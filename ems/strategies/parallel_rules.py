@@ -13,6 +13,9 @@
   charges below the reference and assists above it.
 * A command the motor or engine cannot follow falls back to the engine alone,
   then to electric drive (the plant step flags what still fails).
+* **Minimum on and off times** (``min_on_s``, ``min_off_s``; 0: none): an engine
+  that has been on (off) for less keeps running (stays off) where the plant can
+  follow that (:func:`ems.strategies.parallel_ecms.engine_hold`).
 
 The decision is one numba function, run by the compiled loop of
 :mod:`ems.simulate_parallel`; the logic follows the QSS-Toolbox Seminar

@@ -16,6 +16,9 @@
   with the plant's own drive point and battery step) falls back to the feasible
   engine power nearest to it (40 levels on the line), then to electric drive
   (the plant step flags what still fails).
+* **Minimum on and off times** (``min_on_s``, ``min_off_s``; 0: none): an engine
+  that has been on (off) for less keeps running (stays off) where the plant can
+  follow that (:func:`ems.strategies.parallel_ecms.engine_hold`).
 
 The decision is one numba function, run by the compiled loop of
 :mod:`ems.simulate_power_split`. The logic is the textbook THS supervisor
