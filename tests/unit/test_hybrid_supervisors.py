@@ -130,8 +130,7 @@ def test_bench_rows_carry_the_soc_corrected_fuel(vehicle, cycle, name):
     assert row["final_soc"] != vehicle.initial_soc
     assert row["consumption_corrected"] == pytest.approx(row["consumption"] + expected,
                                                          rel=1e-9)
-    dp = rows[-1]
-    assert dp["strategy"] == "dp_bound"
+    dp = next(r for r in rows if r["strategy"] == "dp_bound")
     # The charge-sustaining DP ends within its final window (a few 1e-4 SOC): a correction
     # of that sign, positive when it ends below the initial SOC.
     assert abs(dp["final_soc"] - vehicle.initial_soc) < 2e-3
