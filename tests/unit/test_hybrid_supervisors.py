@@ -131,9 +131,9 @@ def test_bench_rows_carry_the_soc_corrected_fuel(vehicle, cycle, name):
     assert row["consumption_corrected"] == pytest.approx(row["consumption"] + expected,
                                                          rel=1e-9)
     dp = next(r for r in rows if r["strategy"] == "dp_bound")
-    # The charge-sustaining DP ends within its final window (a few 1e-4 SOC): a correction
-    # of that sign, positive when it ends below the initial SOC.
-    assert abs(dp["final_soc"] - vehicle.initial_soc) < 2e-3
+    # The charge-sustaining DP ends within its final window (one grid spacing: 0.004 SOC
+    # for the P2 at 201 points): a correction of that sign, positive below the initial SOC.
+    assert abs(dp["final_soc"] - vehicle.initial_soc) < 5e-3
     assert (dp["consumption_corrected"] - dp["consumption"]) * (
         vehicle.initial_soc - dp["final_soc"]) >= 0.0
 
