@@ -1,0 +1,82 @@
+"""The wide-landing DP kernel (ems.dp.wide) against its NumPy reference and the series kernel.
+
+The P2 and power-split packs move up to 0.008 SOC per step, 10-20 cells of a
+1001-point grid: the regime the kernel is for. Equality is to the last bit
+(the same arithmetic in the same order), for the one-layer recursion and for
+the engine on/off state (two layers fused into one stage).
+"""
+
+import numpy as np
+import pytest
+
+from ems import cycles
+from ems.dp import solver, wide
+from ems.dp.parallel import build_parallel_problem
+from ems.dp.power_split import build_power_split_problem
+from ems.powertrains.parallel import build_parallel_plant
+from ems.powertrains.power_split import build_power_split_plant
+from ems.presets import load_vehicle
+
+
+@pytest.fixture(scope="module")
+def problems():
+    p2 = load_vehicle("parallel_p2")
+    ps = load_vehicle("power_split")
+    nedc = cycles.load("NEDC").slice(0, 250)
+    return {
+        # 1001 points: landings span ~10 cells (wide); 81 points: under one cell
+        "p2_wide": (build_parallel_problem(build_parallel_plant(p2, nedc), nx=1001, levels=9,
+                                           prune=True).problem, (0.5 - 1e-3, 0.5 + 1e-3)),
+        "p2_coarse": (build_parallel_problem(build_parallel_plant(p2, nedc), nx=81,
+                                             levels=7).problem, (p2.battery.soc_min,
+                                                                 p2.battery.soc_max)),
+        "ps_wide": (build_power_split_problem(build_power_split_plant(ps, nedc), nx=1001,
+                                              levels=11, prune=True).problem,
+                    (ps.initial_soc - 1e-3, ps.initial_soc + 1e-3)),
+    }
+
+
+@pytest.mark.parametrize("name", ["p2_wide", "p2_coarse", "ps_wide"])
+def test_one_layer_equals_numpy_reference_and_series_kernel_bit_for_bit(problems, name):
+    problem, window = problems[name]
+    v, pol, lines, v_all = wide.backward(problem, window, keep_cost_to_go=True)
+    v_np, pol_np, lines_np, v_all_np = wide.backward(problem, window, implementation="numpy",
+                                                     keep_cost_to_go=True)
+    assert np.isfinite(v).sum() > 10
+    assert np.array_equal(v_all, v_all_np) and np.array_equal(pol, pol_np)
+    v_s, pol_s, lines_s, _ = solver.backward(problem, window)
+    assert np.array_equal(v, v_s) and np.array_equal(pol, pol_s.astype(np.int64))
+    for key in ("lo_v", "hi_v", "lo_x", "hi_x"):
+        assert np.array_equal(lines[key], lines_s[key])
+
+
+@pytest.mark.parametrize("name", ["p2_wide", "ps_wide"])
+def test_two_layers_equal_numpy_reference_and_series_recursion_bit_for_bit(problems, name):
+    problem, window = problems[name]
+    start = 1e-3
+    v_off, (p_off, p_on), lines, v_on = wide.backward(problem, window, start_cost_kg=start)
+    r_off, (q_off, q_on), _, r_on = wide.backward(problem, window, start_cost_kg=start,
+                                                  implementation="numpy")
+    assert np.isfinite(v_off).sum() > 10
+    assert np.array_equal(v_off, r_off) and np.array_equal(v_on, r_on)
+    assert np.array_equal(p_off, q_off) and np.array_equal(p_on, q_on)
+    s_off, (t_off, t_on), _, s_on = solver.backward(problem, window, start_cost_kg=start)
+    assert np.array_equal(v_off, s_off) and np.array_equal(v_on, s_on)
+    assert np.array_equal(p_off, t_off.astype(np.int64))
+    assert np.array_equal(p_on, t_on.astype(np.int64))
+    # Starts cost fuel: never below the one-layer values, and above them somewhere.
+    v_free = wide.backward(problem, window)[0]
+    both = np.isfinite(v_off) & np.isfinite(v_free)
+    assert np.all(v_off[both] >= v_free[both] - 1e-15)
+    assert np.any(v_off[both] > v_free[both] + 1e-6)
+
+
+def test_landings_do_span_many_cells(problems):
+    """The wide problem really is wide: next SOCs of one state cover more than three cells."""
+    problem, window = problems["p2_wide"]
+    dx = problem.soc_grid[1] - problem.soc_grid[0]
+    q = problem.bounds[0]
+    e, r = problem.ocv_v[500], problem.r_discharge_ohm[500]
+    p = problem.battery_power_w
+    moved = np.abs(p).max(axis=1) / e * problem.dt_s / q   # about I dt / Q
+    assert moved.max() / dx > 5
