@@ -3,12 +3,15 @@
 * the compiled loop of a NEDC run under ECMS over (gear x level) and under
   the rules, plant and candidate table prebuilt (median of repeats);
 * the candidate table (once per cycle: every gear x level through the drive point);
-* the DP backward pass on NEDC at 1001 SOC points x (gears x 21 levels),
-  numba kernel against its NumPy reference (the same recursion vectorised over
-  states x controls, :func:`ems.dp.kernels.backward_stage_numpy`) in the same
-  run; the preset's 5 gears, and a 6-gear variant (a 0.58 sixth gear, an
-  estimate for the benchmark only) for the issue's 6 x 21 grid; with the
-  engine on/off state (start cost) too;
+* the DP backward pass on NEDC at 1001 SOC points x (gears x 21 levels): the
+  wide-landing kernel (:func:`ems.dp.wide.backward`, what ``solve_parallel``
+  runs) against its NumPy reference (the same recursion vectorised over
+  states x controls, :func:`ems.dp.kernels.backward_stage_numpy` and
+  :func:`ems.dp.wide.backward_two_layer_numpy`) and the series DP's kernel
+  (:func:`ems.dp.solver.backward`) in the same run, wall and CPU time; the
+  preset's 5 gears, and a 6-gear variant (a 0.58 sixth gear, an estimate for
+  the benchmark only) for the issue's 6 x 21 grid; one layer and with the
+  engine on/off state (start cost);
 * the gap at equal final SOC of every P2 strategy to the DP on NEDC, WLTC 3b
   and UDDS (ECMS with its constant s tuned to charge sustaining per cycle).
 
@@ -113,24 +116,65 @@ def main() -> int:
         p = build_parallel_plant(v, nedc)
         for prune in (False, True):
             prob = build_parallel_problem(p, nx=1001, levels=21, prune=prune).problem
-            n, nx, nu = prob.shape
-            backward(prob, window)                                  # warm-up
-            t_nb = fastest(lambda: backward(prob, window), 3 if quick else 7)
-            v_nb, pol_nb, _, _ = backward(prob, window)
-            t_np, (v_np, pol_np, _, _) = median_time(
-                lambda: backward(prob, window, implementation="numpy"), 1)
-            same = np.array_equal(pol_nb, pol_np)
             g = v.transmission.gear_ratios
             print(f"DP NEDC, {label}, {'Pareto-pruned' if prune else 'all candidates'}: "
-                  f"{n} x {nx} x {nu} controls (of 1 + {len(g)} x 20)")
-            print(f"   numba {t_nb:7.3f} s ({t_nb / (n * nx * nu) * 1e9:5.2f} ns/eval, target "
-                  f"<= 1.5 s), NumPy reference {t_np:7.3f} s, speed-up {t_np / t_nb:5.1f} x "
-                  f"(target >= 20 x), same policy: {same}")
-        prob = build_parallel_problem(p, nx=1001, levels=21).problem
-        backward(prob, window, start_cost_kg=1e-3)
-        t_on = fastest(lambda: backward(prob, window, start_cost_kg=1e-3), 3 if quick else 5)
-        print(f"   with the engine on/off state (start cost 1 g): numba {t_on:7.3f} s")
+                  f"{prob.shape[0]} x {prob.shape[1]} x {prob.shape[2]} controls (of 1 + "
+                  f"{len(g)} x 20)")
+            dp_rows(prob, window, quick)
+    return gap_rows(quick, vehicle, solve_parallel, tune_parallel_ecms, simulate_parallel)
 
+
+def dp_rows(prob, window, quick, *, start_cost_kg=1e-3, threads=None):
+    """The DP rows of one problem: the wide-landing kernel (ems.dp.wide) against its NumPy
+    reference and the series kernel (ems.dp.solver.backward), one layer and with the engine
+    on/off state, wall time (least of repeats) and CPU time of the same calls.
+
+    ``threads``: numba threads (None: the free cores, then one or all per block of
+    stages, :class:`ems.workers.ThreadChooser`); the NumPy reference runs on one.
+    """
+    from ems.workers import numba_threads
+    with numba_threads(threads):
+        _dp_rows(prob, window, quick, start_cost_kg)
+
+
+def _dp_rows(prob, window, quick, start_cost_kg):
+    from ems.dp import solver, wide
+    n, nx, nu = prob.shape
+    evals = n * nx * nu
+    for label, kw in (("one layer", {}), ("engine on/off state (start cost 1 g)",
+                                          {"start_cost_kg": start_cost_kg})):
+        wide.backward(prob, window, **kw)                            # warm-up (compilation)
+        solver.backward(prob, window, **kw)
+        t_w, c_w = fastest_cpu(lambda: wide.backward(prob, window, **kw), 2 if quick else 7)
+        t_s, c_s = fastest_cpu(lambda: solver.backward(prob, window, **kw), 1)
+        t_np, c_np = fastest_cpu(lambda: wide.backward(prob, window, implementation="numpy",
+                                                       **kw), 1)
+        a = wide.backward(prob, window, **kw)
+        b = wide.backward(prob, window, implementation="numpy", **kw)
+        same = np.array_equal(a[0], b[0]) and np.array_equal(np.asarray(a[1]), np.asarray(b[1]))
+        print(f"   {label}: wide kernel {t_w:7.3f} s ({t_w / evals * 1e9:5.2f} ns/eval; CPU "
+              f"{c_w:6.3f} s), series kernel {t_s:7.3f} s (CPU {c_s:6.3f} s), NumPy reference "
+              f"{t_np:7.3f} s (CPU {c_np:6.3f} s)")
+        print(f"      speed-up over the NumPy reference {t_np / t_w:5.1f} x wall, "
+              f"{c_np / c_w:5.1f} x CPU (target >= 20 x); over the series kernel "
+              f"{t_s / t_w:5.1f} x wall; same values and policy as the reference: {same}")
+
+
+def fastest_cpu(fn, repeats):
+    """(least wall time, least CPU time of this process) [s] over ``repeats`` calls."""
+    import time
+    wall = cpu = float("inf")
+    for _ in range(repeats):
+        t0, c0 = time.perf_counter(), time.process_time()
+        fn()
+        wall = min(wall, time.perf_counter() - t0)
+        cpu = min(cpu, time.process_time() - c0)
+    return wall, cpu
+
+
+def gap_rows(quick, vehicle, solve_parallel, tune_parallel_ecms, simulate_parallel):
+    from ems import cycles
+    from ems.powertrains.parallel import build_parallel_plant
     if "--timing-only" in sys.argv:
         return 0
     print("\ngap at equal final SOC to the DP (1001 SOC points, window +- one spacing "

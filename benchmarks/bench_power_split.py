@@ -4,9 +4,10 @@
   levels (engine off + 20 on the e-CVT line) and under the rules, plant and
   candidate table prebuilt (median of repeats);
 * the candidate table (once per cycle);
-* the DP backward pass at 1001 SOC points x 21 levels, numba kernel against its
-  NumPy reference in the same run (Pareto-pruned and all candidates), and with
-  the engine on/off state (start cost);
+* the DP backward pass at 1001 SOC points x 21 levels, the wide-landing kernel
+  against its NumPy reference and the series kernel in the same run
+  (``bench_parallel.dp_rows``; Pareto-pruned and all candidates), one layer and
+  with the engine on/off state (start cost);
 * the gap at equal final SOC of every strategy to the DP on UDDS, NEDC, HWFET and
   WLTC 3b (ECMS with its constant s tuned to charge sustaining per cycle).
 
@@ -69,7 +70,7 @@ def fastest(fn, repeats):
 def main() -> int:
     from ems import cycles
     from ems.dp import build_problem
-    from ems.dp.parallel import final_window
+    from ems.dp.hybrid import final_window
     from ems.dp.power_split import FINAL_TOLERANCE, build_power_split_problem, solve_power_split
     from ems.dp.solver import backward
     from ems.powertrains import build_plant
@@ -111,6 +112,7 @@ def main() -> int:
     n, nx, nu = sprob.shape
     print(f"reference: series_phev DP NEDC {n} x {nx} x {nu}: numba {t_s:7.3f} s "
           f"({t_s / (n * nx * nu) * 1e9:5.2f} ns/eval; 0.143 s on a quiet machine)")
+    from bench_parallel import dp_rows  # benchmarks/bench_parallel.py, beside this script
     for cname, plant in plants.items():
         for prune in (True, False):
             prob = build_power_split_problem(plant, nx=1001, levels=21, prune=prune).problem
@@ -118,19 +120,9 @@ def main() -> int:
             window = final_window("initial", soc0, vehicle.battery,
                                   max(FINAL_TOLERANCE, spacing))
             n, nx, nu = prob.shape
-            backward(prob, window)                                  # warm-up
-            t_nb = fastest(lambda: backward(prob, window), 3 if quick else 7)
-            v_nb, pol_nb, _, _ = backward(prob, window)
-            t_np, (v_np, pol_np, _, _) = median_time(
-                lambda: backward(prob, window, implementation="numpy"), 1)
-            same = np.array_equal(pol_nb, pol_np)
             print(f"DP {cname}, {'Pareto-pruned' if prune else 'all candidates'}: "
                   f"{n} x {nx} x {nu} controls (of 21)")
-            print(f"   numba {t_nb:7.3f} s ({t_nb / (n * nx * nu) * 1e9:5.2f} ns/eval), NumPy "
-                  f"reference {t_np:7.3f} s, speed-up {t_np / t_nb:5.1f} x, same policy: {same}")
-        backward(prob, window, start_cost_kg=1e-3)
-        t_on = fastest(lambda: backward(prob, window, start_cost_kg=1e-3), 3 if quick else 5)
-        print(f"   with the engine on/off state (start cost 1 g): numba {t_on:7.3f} s")
+            dp_rows(prob, window, quick)
 
     if "--timing-only" in sys.argv:
         return 0

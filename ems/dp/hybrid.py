@@ -24,8 +24,10 @@ battery. The problem built here (:func:`build_hybrid_problem`) is a
   state (control 0 leads to the off layer, any other to the on layer);
 * the final SOC window is met with the boundary lines (Sundström et al. 2010).
 
-The backward pass is :func:`ems.dp.wide.backward` (the kernel for next SOCs
-spanning many grid cells, or its NumPy reference). The forward pass
+The backward pass is :func:`ems.dp.solver.backward` (the series DP's kernel,
+or its NumPy reference), or :func:`ems.dp.wide.backward` (the kernel for next
+SOCs spanning many grid cells; the same values to the last bit, slower on the
+benchmark machine: :data:`KERNEL`). The forward pass
 re-minimises at the true SOC with the cost-to-go (one step ahead), or with the
 engine state follows the stored policy, and the plan is replayed through the
 plant, so the reported fuel is a real trajectory.
@@ -357,11 +359,19 @@ def forward_layers(problem, battery, policy, soc0):
     return choice
 
 
+#: Backward kernel of the hybrid DPs: "series" (:func:`ems.dp.solver.backward`, the series
+#: DP's kernel) or "wide" (:func:`ems.dp.wide.backward`). Both give the same values and
+#: policies to the last bit (tests); on the 2-core benchmark machine the series kernel
+#: took 0.4 times the wide one's CPU time (benchmarks/RESULTS.md, "Issue 17, DP speed").
+KERNEL = "series"
+
+
 def bound_and_choice(problem, battery, window, soc0, *, implementation="numba",
-                     start_cost_kg=None):
+                     start_cost_kg=None, kernel=None):
     """Backward pass, the bound at ``soc0`` and the forward control choice of a DP problem.
 
     Control 0 of ``problem`` is the engine off (the off layer with a start cost).
+    ``kernel``: "series" or "wide" (default :data:`KERNEL`).
 
     Returns
     -------
@@ -375,9 +385,15 @@ def bound_and_choice(problem, battery, window, soc0, *, implementation="numba",
     n = problem.shape[0]
     t0 = time.perf_counter()
     with_starts = start_cost_kg is not None
-    v0, policy, lines, v_all = wide.backward(problem, window, implementation=implementation,
-                                             keep_cost_to_go=not with_starts,
-                                             start_cost_kg=start_cost_kg)
+    kernel = KERNEL if kernel is None else kernel
+    if kernel not in ("series", "wide"):
+        raise EmsInputError(f"kernel must be 'series' or 'wide', got {kernel!r}",
+                            parameter="kernel")
+    from ems.dp import solver
+    backward = solver.backward if kernel == "series" else wide.backward
+    v0, policy, lines, v_all = backward(problem, window, implementation=implementation,
+                                        keep_cost_to_go=not with_starts,
+                                        start_cost_kg=start_cost_kg)
     runtime = time.perf_counter() - t0
     grid = problem.soc_grid
     if with_starts:
@@ -397,9 +413,24 @@ def solve_hybrid(plant, kind: HybridKind, *, nx: int = 1001, levels: int = 21,
                  final_soc="initial", initial_soc=None, final_tolerance: float | None = None,
                  implementation: str = "numba", start_cost_kg=None, prune: bool = True,
                  ageing_weight=0.0, ageing_params: AgeingParams = AgeingParams(),
-                 ageing_prices: AgeingCostParams = AgeingCostParams()) -> HybridDPSolution:
+                 ageing_prices: AgeingCostParams = AgeingCostParams(),
+                 threads=None) -> HybridDPSolution:
     """The DP bound of a built plant of ``kind`` on its cycle (module docstring; the
     parameters are :func:`ems.dp.parallel.solve_parallel`'s)."""
+    from ems.workers import numba_threads
+
+    with numba_threads(threads):
+        return _solve_hybrid(plant, kind, nx=nx, levels=levels, final_soc=final_soc,
+                             initial_soc=initial_soc, final_tolerance=final_tolerance,
+                             implementation=implementation, start_cost_kg=start_cost_kg,
+                             prune=prune, ageing_weight=ageing_weight,
+                             ageing_params=ageing_params, ageing_prices=ageing_prices)
+
+
+def _solve_hybrid(plant, kind, *, nx, levels, final_soc, initial_soc, final_tolerance,
+                  implementation, start_cost_kg, prune, ageing_weight, ageing_params,
+                  ageing_prices) -> HybridDPSolution:
+    """:func:`solve_hybrid` on the thread count already set."""
     b = plant.vehicle.battery
     soc0 = checked_soc(plant.vehicle.initial_soc if initial_soc is None else initial_soc)
     ageing = dp_ageing(plant.vehicle, ageing_weight, ageing_params, ageing_prices)

@@ -116,7 +116,8 @@ def solve_parallel(vehicle, cycle=None, *, plant: ParallelPlant | None = None, n
                    final_tolerance: float | None = None, implementation: str = "numba",
                    start_cost_kg=None, prune: bool = True, ageing_weight=0.0,
                    ageing_params: AgeingParams = AgeingParams(),
-                   ageing_prices: AgeingCostParams = AgeingCostParams()) -> HybridDPSolution:
+                   ageing_prices: AgeingCostParams = AgeingCostParams(),
+                   threads=None) -> HybridDPSolution:
     """The DP bound of a P2 vehicle on a cycle (module docstring).
 
     Parameters
@@ -154,6 +155,11 @@ def solve_parallel(vehicle, cycle=None, *, plant: ParallelPlant | None = None, n
         fuel DP, bit for bit. The bound is then fuel + w x ageing [kg].
     ageing_params, ageing_prices : AgeingParams, AgeingCostParams
         Ageing model and prices of the objective (:mod:`ems.ageing`).
+    threads : int, optional
+        numba threads of the backward pass; default the free cores, then one
+        or all of them per block of stages, whichever runs faster
+        (:class:`ems.workers.ThreadChooser`, as :func:`ems.dp.solver.solve`).
+        Results do not depend on it.
     """
     if plant is None:
         vehicle = resolve_vehicle(vehicle)
@@ -163,7 +169,7 @@ def solve_parallel(vehicle, cycle=None, *, plant: ParallelPlant | None = None, n
                         initial_soc=initial_soc, final_tolerance=final_tolerance,
                         implementation=implementation, start_cost_kg=start_cost_kg,
                         prune=prune, ageing_weight=ageing_weight, ageing_params=ageing_params,
-                        ageing_prices=ageing_prices)
+                        ageing_prices=ageing_prices, threads=threads)
 
 
 __all__ = ["KIND", "ParallelDPProblem", "ParallelDPSolution", "bound_and_choice",

@@ -107,7 +107,7 @@ def solve_power_split(vehicle, cycle=None, *, plant: PowerSplitPlant | None = No
                       final_tolerance: float | None = None, implementation: str = "numba",
                       start_cost_kg=None, prune: bool = True, ageing_weight=0.0,
                       ageing_params: AgeingParams = AgeingParams(),
-                      ageing_prices: AgeingCostParams = AgeingCostParams()
+                      ageing_prices: AgeingCostParams = AgeingCostParams(), threads=None
                       ) -> HybridDPSolution:
     """The DP bound of a power-split vehicle on a cycle (module docstring).
 
@@ -136,6 +136,11 @@ def solve_power_split(vehicle, cycle=None, *, plant: PowerSplitPlant | None = No
         as :func:`ems.dp.solver.solve`'s; 0 (default): the fuel DP, bit for bit.
     ageing_params, ageing_prices : AgeingParams, AgeingCostParams
         Ageing model and prices of the objective (:mod:`ems.ageing`).
+    threads : int, optional
+        numba threads of the backward pass; default the free cores, then one
+        or all of them per block of stages, whichever runs faster
+        (:class:`ems.workers.ThreadChooser`, as :func:`ems.dp.solver.solve`).
+        Results do not depend on it.
     """
     if plant is None:
         vehicle = resolve_vehicle(vehicle)
@@ -145,7 +150,7 @@ def solve_power_split(vehicle, cycle=None, *, plant: PowerSplitPlant | None = No
                         initial_soc=initial_soc, final_tolerance=final_tolerance,
                         implementation=implementation, start_cost_kg=start_cost_kg,
                         prune=prune, ageing_weight=ageing_weight, ageing_params=ageing_params,
-                        ageing_prices=ageing_prices)
+                        ageing_prices=ageing_prices, threads=threads)
 
 
 __all__ = ["FINAL_TOLERANCE", "KIND", "PowerSplitDPProblem", "PowerSplitDPSolution",
