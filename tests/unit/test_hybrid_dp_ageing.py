@@ -2,16 +2,19 @@
 
 The objective is the series DP's, J = fuel + w x (battery life used) x (fuel
 equivalent of one battery life) [kg] (ems.dp.ageing, ems.ageing). A trajectory
-is priced with the KPIs of its re-simulation (ems.ageing.ageing_cost_kg: the
-same life fraction, from the same component equation, summed over the run).
+is priced from its re-simulation: the life fraction of each step from the run's
+battery current and SOCs, with the component equation the DP uses
+(ems.dp.ageing.pair_ageing_kg -> battery_life_fraction_packed); the runs of these
+kinds carry no ageing KPIs yet.
 """
 
 import numpy as np
 import pytest
 
 from ems import cycles
-from ems.ageing import AgeingParams, ageing_cost_kg
-from ems.components.ageing import SeverityParams
+from ems.ageing import AgeingParams, ageing_fuel_kg_per_life
+from ems.components.ageing import SeverityParams, severity_packed
+from ems.dp.ageing import pair_ageing_kg
 from ems.dp.parallel import solve_parallel
 from ems.dp.power_split import solve_power_split
 from ems.powertrains.parallel import build_parallel_plant
@@ -34,10 +37,24 @@ def front(request):
     return vehicle, plant, solve, sols
 
 
+def ageing_cost_kg(sol, vehicle):
+    """Battery ageing of a solution's re-simulated run as equivalent fuel [kg] (w = 1)."""
+    r = sol.result
+    b = vehicle.battery
+    soc = r.soc
+    current = r.signals["battery_current_a"]
+    dt = np.diff(r.time_s)
+    assert soc.size == current.size + 1 == dt.size + 1
+    kg = ageing_fuel_kg_per_life(vehicle)["battery"]
+    sev = severity_packed(SeverityParams())
+    return float(sum(pair_ageing_kg(current[k], soc[k], soc[k + 1], dt[k], kg,
+                                    float(b.ambient_temp_k), float(b.capacity_ah), sev)
+                     for k in range(current.size)))
+
+
 def _objective(sol, vehicle, w):
     """fuel + w x ageing [kg] of a solution's re-simulated trajectory."""
-    k = sol.kpis
-    return k["fuel_kg"] + w * ageing_cost_kg(k, vehicle)
+    return sol.kpis["fuel_kg"] + w * ageing_cost_kg(sol, vehicle)
 
 
 def test_zero_weight_is_the_fuel_dp_bit_for_bit(front):
@@ -72,7 +89,7 @@ def test_front_is_monotone_and_ageing_really_falls(front):
     largest weight buys a real reduction of the battery's life used."""
     vehicle, plant, solve, sols = front
     fuel = np.array([s.kpis["fuel_kg"] for s in sols])
-    age = np.array([ageing_cost_kg(s.kpis, vehicle) for s in sols])
+    age = np.array([ageing_cost_kg(s, vehicle) for s in sols])
     grid_error = abs(sols[0].bound_kg - sols[0].kpis["fuel_kg"]) + 1e-6
     assert np.all(np.diff(fuel) >= -grid_error), fuel
     assert np.all(np.diff(age) <= grid_error / WEIGHTS[1]), age
@@ -87,8 +104,8 @@ def test_ageing_with_the_engine_state(front):
     zero = solve(None, plant=plant, nx=NX, levels=11, start_cost_kg=1e-3)
     aged = solve(None, plant=plant, nx=NX, levels=11, start_cost_kg=1e-3, ageing_weight=w)
     grid_error = abs(sols[0].bound_kg - sols[0].kpis["fuel_kg"]) + 1e-6
-    assert ageing_cost_kg(aged.kpis, vehicle) < ageing_cost_kg(zero.kpis, vehicle)
-    assert aged.bound_kg <= zero.bound_kg + w * ageing_cost_kg(zero.kpis, vehicle) + grid_error
+    assert ageing_cost_kg(aged, vehicle) < ageing_cost_kg(zero, vehicle)
+    assert aged.bound_kg <= zero.bound_kg + w * ageing_cost_kg(zero, vehicle) + grid_error
 
 
 def test_negative_weight_is_refused():
