@@ -361,8 +361,9 @@ def forward_layers(problem, battery, policy, soc0):
 
 #: Backward kernel of the hybrid DPs: "series" (:func:`ems.dp.solver.backward`, the series
 #: DP's kernel) or "wide" (:func:`ems.dp.wide.backward`). Both give the same values and
-#: policies to the last bit (tests); on the 2-core benchmark machine the series kernel
-#: took 0.4 times the wide one's CPU time (benchmarks/RESULTS.md, "Issue 17, DP speed").
+#: policies to the last bit (tests); on the 2-core benchmark machine, one thread, the series
+#: kernel took 0.4-0.5 times the wide one's CPU time with one layer, 0.8-0.95 times with the
+#: engine state (benchmarks/RESULTS.md, "Issue 17, DP speed").
 KERNEL = "series"
 
 
