@@ -19,7 +19,7 @@ import numpy as np
 from ems.cycles import DriveCycle, load as load_cycle
 from ems.errors import EmsInputError, checked_soc
 from ems.kpis import SUMMARY_SIGNALS, compute_kpis
-from ems.powertrains.plant import (N_SIGNALS, N_STATE, S_UBATT, SIGNALS, Plant, build_plant,
+from ems.powertrains.plant import (SOC, N_SIGNALS, N_STATE, S_UBATT, SIGNALS, Plant, build_plant,
                                    plant_step)
 from ems.result import Result, resolve_vehicle  # re-exported: ems.simulate.Result
 from ems.strategies.base import Observation, check_applies, get_strategy
@@ -47,7 +47,7 @@ def _run_python(supervisor, plant: Plant, x0, p_bus, sig_out, x_out, codes):
     xn = np.empty(N_STATE)
     u_batt = 0.0
     for k in range(d.n_steps):
-        obs = Observation(k, float(d.time_s[k]), float(x[0]), float(p_bus[k]), x.copy(),
+        obs = Observation(k, float(d.time_s[k]), float(x[SOC]), float(p_bus[k]), x.copy(),
                           u_batt)
         u = np.asarray(supervisor.step(obs), dtype=float)
         if u.shape != (3,) or not np.all(np.isfinite(u)):

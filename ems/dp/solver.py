@@ -26,8 +26,9 @@ from ems.dp.kernels import (backward_stage, backward_stage_numpy, backward_stage
 from ems.dp.problem import DPProblem, build_problem
 from ems.errors import EmsInputError, checked_soc
 from ems.layout import (APU_MODE_AT_POWER, APU_MODE_OFF, CONTROL_KEEP_ON, CONTROL_MODE,
-                        CONTROL_POWER, N_CONTROL, ApuMode, apu_control)
-from ems.powertrains.plant import N_SIGNALS, N_STATE, Plant, build_plant, plant_step
+                        CONTROL_POWER, N_CONTROL, N_WORK_COLUMNS, N_WORK_ROWS, ApuMode,
+                        apu_control)
+from ems.powertrains.plant import SOC, N_SIGNALS, N_STATE, Plant, build_plant, plant_step
 from ems.simulate import Result, resolve_vehicle, result_from_arrays, run
 from ems.workers import thread_chooser
 # The policy's integer type sizes the memory estimate: defined in ems.limits, importable here.
@@ -484,16 +485,16 @@ def _forward_reminimise(x0, p_bus, dt_plant, pack, offs, shp, dc, soc_grid_b, oc
     u = np.zeros(N_CONTROL)
     sig = np.empty(sig_out.shape[1])
     xn = np.empty(x0.size)
-    work = np.empty((2, 8))
+    work = np.empty((N_WORK_ROWS, N_WORK_COLUMNS))
     x_out[0] = x
     nu = control_w.size
     for k in range(n):
-        j = _best_control(x[0], soc_grid_b, ocv_b, rdis_b, rchg_b, power[k], fuel[k],
+        j = _best_control(x[SOC], soc_grid_b, ocv_b, rdis_b, rchg_b, power[k], fuel[k],
                           apu_bad[k], dt[k], bounds, v_all[k + 1], lo_x[k + 1], lo_v[k + 1],
                           hi_x[k + 1], hi_v[k + 1], grid0, dx, age_kg_per_life, temp_k,
                           capacity_ah, severity)
         if j < 0:
-            j = nu - 1 if x[0] < lo_x[k] else 0
+            j = nu - 1 if x[SOC] < lo_x[k] else 0
         p = control_w[j]
         u[CONTROL_MODE] = APU_MODE_AT_POWER if p > 0 else APU_MODE_OFF
         u[CONTROL_POWER] = p

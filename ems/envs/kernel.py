@@ -18,7 +18,7 @@ from numba import njit
 
 from ems.powertrains.plant import (APU_ON, APU_POWER_RANGE, N_SIGNALS, N_STATE, S_FUEL, S_IBATT,
                                    S_PBATT, SOC, plant_step)
-from ems.layout import APU_MODE_AT_POWER, APU_MODE_OFF, N_CONTROL
+from ems.layout import APU_MODE_AT_POWER, APU_MODE_OFF, N_CONTROL, N_WORK_COLUMNS, N_WORK_ROWS
 from ems.strategies.control import set_control
 
 #: Observation layout: names and units of the entries (preview entries follow).
@@ -150,7 +150,7 @@ def step_batch(x, actions_w, k, start, stop, p_bus, dt, speed, accel, pack, offs
     """
     sig = np.empty(N_SIGNALS)
     xn = np.empty(N_STATE)
-    work = np.empty((2, 8))
+    work = np.empty((N_WORK_ROWS, N_WORK_COLUMNS))
     u = np.zeros(N_CONTROL)
     for e in range(x.shape[0]):
         idx = start[e] + k[e]

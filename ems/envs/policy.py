@@ -22,7 +22,7 @@ import numpy as np
 
 from ems.envs.kernel import N_BASE_OBS, fill_observation, project_and_step
 from ems.errors import EmsInputError
-from ems.layout import ApuMode, N_CONTROL, apu_control
+from ems.layout import N_CONTROL, N_WORK_COLUMNS, N_WORK_ROWS, ApuMode, apu_control
 from ems.powertrains.plant import N_SIGNALS, N_STATE
 from ems.simulate_parallel import IMPOSED as P2_IMPOSED
 from ems.simulate_power_split import IMPOSED as PS_IMPOSED
@@ -84,7 +84,7 @@ class PolicySupervisor:
         self._obs = np.zeros(N_BASE_OBS + self.preview)
         self._sig = np.empty(N_SIGNALS)
         self._xn = np.empty(N_STATE)
-        self._work = np.empty((2, 8))
+        self._work = np.empty((N_WORK_ROWS, N_WORK_COLUMNS))
         self._u = np.zeros(N_CONTROL)
 
     def _action(self, obs, k):

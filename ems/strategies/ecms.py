@@ -87,11 +87,11 @@ def ecms_decide(time_s, x, p_bus, dt, pack, offs, shp, dc, params, memory, u):
     """Fill ``u`` with the equivalent-consumption minimiser; memory: s, s_previous, last update."""
     if params[P_ADAPTIVE] > 0.5 and time_s - memory[M_LAST_UPDATE] >= params[P_PERIOD]:
         s_new = 0.5 * (memory[M_S] + memory[M_S_PREVIOUS]) + params[P_KP] * (params[P_SOC_REF]
-                                                                            - x[0])
+                                                                            - x[SOC])
         memory[M_S_PREVIOUS] = memory[M_S]
         memory[M_S] = max(s_new, 0.0)
         memory[M_LAST_UPDATE] = time_s
-    err = (x[0] - params[P_SOC_REF]) / params[P_WIDTH]
+    err = (x[SOC] - params[P_SOC_REF]) / params[P_WIDTH]
     s_eff = memory[M_S] * (1.0 - params[P_GAIN] * err * err * err)
     n = int(params[P_N])
     ageing = params.size > P_N + 1 + n
@@ -104,7 +104,7 @@ def ecms_decide(time_s, x, p_bus, dt, pack, offs, shp, dc, params, memory, u):
     best = np.inf
     # No feasible candidate (the plant will flag the step): the least bad is
     # full power below the SOC reference, off above it.
-    best_p = params[P_N + n] if x[0] < params[P_SOC_REF] else 0.0
+    best_p = params[P_N + n] if x[SOC] < params[P_SOC_REF] else 0.0
     for c in range(n):
         p = params[P_N + 1 + c]
         cand[CONTROL_MODE] = APU_MODE_AT_POWER if p > 0.0 else APU_MODE_OFF

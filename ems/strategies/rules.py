@@ -21,6 +21,7 @@ from ems.errors import EmsInputError
 from ems.strategies.base import decision_code, register
 from ems.strategies.parameters import Param
 from ems.layout import APU_MODE_AT_POWER, APU_MODE_OFF, N_CONTROL
+from ems.powertrains.plant import SOC
 from ems.strategies.control import set_control
 
 
@@ -66,7 +67,7 @@ def soc_band_decide(time_s, x, p_bus, u_batt, params, memory, u):
 
     params: soc_on, soc_off, power [W], ramp [W/s]; memory: on flag, power.
     """
-    soc = x[0]
+    soc = x[SOC]
     if soc < params[SB_SOC_ON]:
         memory[M_ON] = 1.0
     elif soc > params[SB_SOC_OFF]:
@@ -138,7 +139,7 @@ def follower_decide(time_s, x, p_bus, u_batt, params, memory, u):
     params: p_min, p_max, gain [W per unit SOC], soc_target, ramp [W/s],
     soc_on, soc_off, p_on [W]; memory: on flag, power.
     """
-    soc = x[0]
+    soc = x[SOC]
     if memory[M_ON] < 0.5 and (soc < params[PF_SOC_ON] or p_bus > params[PF_ON_POWER]):
         memory[M_ON] = 1.0
     elif memory[M_ON] > 0.5 and soc > params[PF_SOC_OFF] and p_bus < params[PF_ON_POWER]:

@@ -138,7 +138,9 @@ _RAW = re.compile(r"\b(?:dc|offs|shp)\[\d|_v\(pack|_m\(pack|\.arrays\[\d|\.table
                   r"|\b(?:u|u_eff|cand|drv)\[\d|\bcontrols\[[^\]]*,\s*\d\]"
                   # the plant step's scratch rows (WORK_*), the forward loop's APU-dynamics
                   # additions (APU_EXTRA_*)
-                  r"|\bwork\[\d+\s*,|\bextra\[\d")
+                  r"|\bwork\[\d+\s*,|\bextra\[\d"
+                  # the scratch rows' shape written as numbers (N_WORK_ROWS, N_WORK_COLUMNS)
+                  r"|np\.(?:empty|zeros|full)\(\(\d+,\s*8\)")
 #: State vectors named in some modules only (the plant state SOC, V_RC, TEMP, APU_ON of
 #: ems.powertrains.plant, the ODE state IVP_* of the reference forward model, the
 #: plant's scratch rows WORK_*), with the raw indexing each replaced.
@@ -147,6 +149,10 @@ _RAW_IN = {
     "dp/general.py": re.compile(r"\b(?:x|xn)\[\d"),
     "powertrains/plant.py": re.compile(r"\bwork\[\d"),
     "forward/loop.py": re.compile(r"\b(?:x|xn)\[\d"),
+    "dp/solver.py": re.compile(r"\b(?:x|xn)\[\d"),
+    "simulate.py": re.compile(r"\b(?:x|xn)\[\d"),
+    "strategies/ecms.py": re.compile(r"\b(?:x|xn)\[\d"),
+    "strategies/rules.py": re.compile(r"\b(?:x|xn)\[\d"),
 }
 #: Modules allowed an exception (none left).
 _KNOWN: set = set()
@@ -170,6 +176,8 @@ def test_no_module_outside_the_layout_indexes_packed_arrays_by_number():
     assert _RAW.search("controls[on, 1] = p[on]") and not _RAW.search("u[CONTROL_POWER] > 0.0")
     assert _RAW.search("i_dens = work[2, 5]") and _RAW.search("extra[2] = 1.0")
     assert not _RAW.search("work[WORK_TIED, :] = np.nan")
+    assert _RAW.search("work = np.empty((2, 8))")
+    assert not _RAW.search("work = np.empty((N_WORK_ROWS, N_WORK_COLUMNS))")
     assert _RAW_IN["forward/ivp.py"].search("dy[2:5] = (xn[:3] - x[:3]) / _H")
     assert _RAW_IN["dp/general.py"].search("x[0] = soc_grid[i]")
     assert _RAW_IN["powertrains/plant.py"].search("bout = work[1]")
