@@ -256,6 +256,28 @@ def test_bench_passes_the_ageing_objective_to_the_p2_strategies():
     assert ecms["final_soc"] == k["final_soc"]
     assert ecms["battery_capacity_loss_percent"] < fuel_rows[0]["battery_capacity_loss_percent"]
     assert all(r.get("objective_kg") is not None for r in rows)
+    # The kind's DP regenerates whenever braking (no friction-only mode): under an ageing
+    # price it is no bound of J, and the rows say so instead of reporting a gap.
+    assert all(r.get("gap_percent") is None for r in rows if r["strategy"] != "dp_bound")
+    assert all("friction-only braking" in r["status"] for r in rows
+               if r["strategy"] in ("p2_ecms", "p2_rules", "dp_bound"))
+
+
+def test_the_p2_dp_has_no_friction_only_braking_so_an_ageing_ecms_can_go_below_it():
+    """Why the bench gives no gap on J for these kinds: on NEDC at w = 10 the ageing-aware
+    ECMS brakes by friction and ends below the DP's J, which regenerates (its bound still
+    equals the J of its own re-simulated trajectory)."""
+    from ems.dp.parallel import solve_parallel
+    w = 10.0
+    dp = solve_parallel(P2, "NEDC", nx=201, initial_soc=0.5, ageing_weight=w)
+    kg = ageing_fuel_kg_per_life(P2)["battery"]
+    j_dp = dp.kpis["fuel_kg"] + w * dp.kpis["battery_life_used_fraction"] * kg
+    assert dp.bound_kg == pytest.approx(j_dp, rel=0.01)
+    ecms = simulate_parallel(P2, "NEDC", "p2_ecms", equivalence_factor=3.173, ageing_weight=w)
+    k = ecms.kpis
+    assert k["fuel_kg"] + w * k["battery_life_used_fraction"] * kg < 0.5 * j_dp
+    friction = [r.to_dataframe()["friction_brake_w"].sum() for r in (ecms, dp.result)]
+    assert friction[0] > 5 * friction[1]
 
 
 # ---- the convex bound (candidate envelope) ---------------------------------------------------
