@@ -567,3 +567,23 @@ def extreme_control(x, k, side, power, dt, bounds, soc_grid_b, ocv_b, rdis_b, rc
     its next SOC: (next SOC, control index), (nan, -1) if none (for objective terms that
     the lines' costs carry beside the fuel)."""
     return _extreme_step(x, k, side, power, dt, bounds, soc_grid_b, ocv_b, rdis_b, rchg_b)
+
+
+@njit(cache=True, inline="always")
+def combine_layers(a, b, pa, start_cost, stop_cost, v_off, v_on, policy_off, policy_on):
+    """The two layers' values and policies (engine or APU off / on) from the best "off" (b)
+    and "on" (a, pa) moves: one rule for the DP's start/stop layers and the wide kernel."""
+    for i in range(a.size):
+        if b[i] <= a[i] + start_cost:
+            v_off[i] = b[i]
+            policy_off[i] = 0
+        else:
+            v_off[i] = a[i] + start_cost
+            policy_off[i] = pa[i]
+        if b[i] + stop_cost < a[i]:
+            v_on[i] = b[i] + stop_cost
+            policy_on[i] = 0
+        else:
+            v_on[i] = a[i]
+            policy_on[i] = pa[i]
+

@@ -22,7 +22,8 @@ from ems.components.ageing import SeverityParams, severity_packed
 from ems.components.battery import terminal_current
 from ems.dp.ageing import dp_ageing, pair_ageing_kg
 from ems.dp.kernels import (backward_stage, backward_stage_numpy, backward_stages, boundary_lines,
-                            cost_to_go, cost_to_go_cells, extreme_control, line_costs, next_soc)
+                            combine_layers, cost_to_go, cost_to_go_cells, extreme_control,
+                            line_costs, next_soc)
 from ems.dp.problem import DPProblem, build_problem
 from ems.errors import EmsInputError, checked_soc
 from ems.layout import (APU_MODE_AT_POWER, APU_MODE_OFF, CONTROL_KEEP_ON, CONTROL_MODE,
@@ -188,7 +189,7 @@ def _backward_all_onoff(prob_power, prob_fuel, apu_bad, dt, bounds, grid0, dx, o
             backward_stage(v_off, lo_x[k + 1], lo_off_next, hi_x[k + 1], hi_off[k + 1], grid0,
                            dx, ocv, r_dis, r_chg, prob_power[k], prob_fuel[k], bad_off, dt[k],
                            bounds, b, pb, lo_x[k], hi_x[k], *age)
-            _combine_layers(a, b, pa, start_cost, stop_cost, v_off, v_on, policy_off[k],
+            combine_layers(a, b, pa, start_cost, stop_cost, v_off, v_on, policy_off[k],
                             policy_on[k])
             lo_on[k] = v_on[0] if lo_clamped[k] else lo_step[k] + lo_on[k + 1]
             hi_off[k] = v_off[nx - 1] if hi_clamped[k] else hi_step[k] + hi_off[k + 1]
@@ -207,24 +208,6 @@ def stage_work(grid, lo_x, hi_x, nu):
     inside = (np.searchsorted(grid, hi_x[:-1], side="right")
               - np.searchsorted(grid, lo_x[:-1], side="left"))
     return np.maximum(inside, 0) * float(nu) + grid.size
-
-
-@njit(cache=True)
-def _combine_layers(a, b, pa, start_cost, stop_cost, v_off, v_on, policy_off, policy_on):
-    """The two layers' values and policies from the best "off" (b) and "on" (a, pa) moves."""
-    for i in range(a.size):
-        if b[i] <= a[i] + start_cost:
-            v_off[i] = b[i]
-            policy_off[i] = 0
-        else:
-            v_off[i] = a[i] + start_cost
-            policy_off[i] = pa[i]
-        if b[i] + stop_cost < a[i]:
-            v_on[i] = b[i] + stop_cost
-            policy_on[i] = 0
-        else:
-            v_on[i] = a[i]
-            policy_on[i] = pa[i]
 
 
 def ageing_arguments(problem: DPProblem) -> tuple:

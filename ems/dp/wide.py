@@ -39,8 +39,8 @@ from numba import njit, prange
 
 from ems.components.ageing import SeverityParams, severity_packed
 from ems.dp.ageing import pair_ageing_kg
-from ems.dp.kernels import (BOUNDARY_TOL, backward_stage_numpy, boundary_lines, control_bits,
-                            cost_to_go_cells, extreme_control, line_costs)
+from ems.dp.kernels import (BOUNDARY_TOL, backward_stage_numpy, boundary_lines, combine_layers,
+                            control_bits, cost_to_go_cells, extreme_control, line_costs)
 from ems.errors import EmsInputError
 from ems.workers import thread_chooser
 from ems.layout import (BOUND_CAPACITY_C, BOUND_I_CHARGE_MAX, BOUND_I_DISCHARGE_MAX, BOUND_SOC_MAX,
@@ -524,24 +524,6 @@ def two_layer_stages(power, fuel, apu_bad, dt, bounds, grid0, dx, ocv, r_dis, r_
         combine_layers(a, b, pa, start_cost, stop_cost, v_off, v_on, policy_off[k], policy_on[k])
         lo_on[k] = v_on[0] if lo_clamped[k] else lo_step[k] + lo_on[k + 1]
         hi_off[k] = v_off[nx - 1] if hi_clamped[k] else hi_step[k] + hi_off[k + 1]
-
-
-@njit(cache=True, inline="always")
-def combine_layers(a, b, pa, start_cost, stop_cost, v_off, v_on, policy_off, policy_on):
-    """The two layers' values and policies from the best "off" (b) and "on" (a, pa) moves."""
-    for i in range(a.size):
-        if b[i] <= a[i] + start_cost:
-            v_off[i] = b[i]
-            policy_off[i] = 0
-        else:
-            v_off[i] = a[i] + start_cost
-            policy_off[i] = pa[i]
-        if b[i] + stop_cost < a[i]:
-            v_on[i] = b[i] + stop_cost
-            policy_on[i] = 0
-        else:
-            v_on[i] = a[i]
-            policy_on[i] = pa[i]
 
 
 @njit(cache=True, error_model="numpy")
