@@ -90,13 +90,11 @@ def run_pair_parallel(vehicle, cycle_name, strategies, initial_soc=None, nx=None
     band = SOC_GRID_ERROR_PERCENT
     w = float(ageing_weight)
     dp_ageing = {"ageing_weight": w} if w > 0.0 and _dp_takes_ageing(solve_dp) else {}
-    # The DP of these kinds minimises fuel + w x ageing over its candidates, which
-    # regenerate whenever braking: it has no friction-only braking mode. An
-    # ageing-aware ECMS friction-brakes to spare the battery (parallel_p2 NEDC, w = 10:
-    # 487 against 48 kJ, J 0.32 against the DP's 1.27 kg), so the DP is no bound of J.
-    gap_on_j = w == 0.0
-    no_bound = ("no gap on J: this kind's DP has no friction-only braking mode, which an "
-                "ageing-aware strategy uses to spare the battery (not a bound of fuel + ageing)")
+    # The DP of these kinds minimises fuel + w x ageing over the same candidates as the
+    # ECMS, the friction brakes alone and each gear's regeneration among them
+    # (ems.dp.hybrid): under an ageing price it is a bound of J, and the gap is on J.
+    gap_on_j = w == 0.0 or bool(dp_ageing)
+    no_bound = "no gap on J: this kind's DP is fuel-only (not a bound of fuel + ageing)"
     rows = []
     tuned_s = None
     for name in names:
@@ -162,9 +160,7 @@ def run_pair_parallel(vehicle, cycle_name, strategies, initial_soc=None, nx=None
                      "objective_kg": objective_kg(k, vehicle, w),
                      "dp_at_final_soc": value, "gap_percent": 0.0,
                      "wall_time_s": time.perf_counter() - t0,
-                     "status": "ok" if gap_on_j else "ok; " + (
-                         "minimises fuel + ageing with regenerative braking only: "
-                         if dp_ageing else "fuel-optimal: ") + no_bound})
+                     "status": "ok" if gap_on_j else "ok; " + no_bound})
         # No "_soc" trace: the bench's SOC plot re-runs the strategies with the series
         # plant's loop (ems.bench._plots); the gap plot covers these rows.
     except EmsInputError as exc:

@@ -11,17 +11,24 @@ cycle by the plant's own drive point); what depends on the state is the
 battery. The problem built here (:func:`build_hybrid_problem`) is a
 :class:`~ems.dp.problem.DPProblem`:
 
-* per step, control 0 is the engine off (in the gear with the least battery
-  power, where there are gears: engine off, the gears differ only in the
-  motor's losses); the engine-on candidates follow, sorted by falling battery
-  power (the kernels' feasible controls are then one range); engine-on
-  candidates that draw at least as much battery power as the engine off are
-  dropped (more fuel and less charge: dominated while the cost-to-go does not
-  rise with the SOC); infeasible candidates (any component's limit) are left
-  out; optionally only the Pareto front of (battery power, fuel) is kept; the
-  rows are padded to one width with copies of their last control;
+* per step, the first controls are the engine off, by falling battery power:
+  for a fuel objective two (:data:`OFF_CONTROLS`), the friction brakes alone
+  (at a braking step where regeneration recovers something: what a full
+  battery asks for) and the engine off in the gear with the least battery
+  power (electric drive or the most regeneration; the gears differ only in the
+  motor's losses); with an ageing objective every distinct engine-off
+  candidate (a gear that regenerates less charges at less current); missing
+  ones are excluded copies. The engine-on candidates follow, sorted by
+  falling battery power (the kernels' feasible controls are then one range);
+  engine-on candidates that draw at least as much battery power as an
+  engine-off one are dropped (more fuel and less charge: dominated while the
+  cost-to-go does not rise with the SOC); infeasible candidates (any
+  component's limit) are left out; optionally (fuel objective) only the
+  Pareto front of (battery power, fuel) is kept; the rows are padded to one
+  width with copies of their last control;
 * with ``start_cost_kg`` the engine's on/off state is a second, discrete
-  state (control 0 leads to the off layer, any other to the on layer);
+  state (the engine-off controls lead to the off layer, any other to the on
+  layer: :attr:`~ems.dp.problem.DPProblem.off_controls`);
 * the final SOC window is met with the boundary lines (Sundström et al. 2010).
 
 The backward pass is :func:`ems.dp.solver.backward` (the series DP's kernel,
@@ -67,14 +74,23 @@ class CandidateArrays:
     battery_power_w, fuel_power_w : ndarray (N, M)
         Battery terminal power [W] and fuel power [W] of each candidate.
     engine_off, engine_on : ndarray of bool (N, M)
-        Feasible engine-off and feasible engine-on candidates (a candidate that
-        is neither is infeasible).
+        Feasible engine-off (with regeneration where braking) and feasible
+        engine-on candidates.
+    no_regen : ndarray of bool (N, M)
+        Feasible engine-off candidates without regeneration (braking steps'
+        friction brakes alone). A candidate in none of the three is infeasible.
     """
 
     battery_power_w: np.ndarray
     fuel_power_w: np.ndarray
     engine_off: np.ndarray
     engine_on: np.ndarray
+    no_regen: np.ndarray
+
+
+#: Engine-off controls of a fuel-objective hybrid DP's rows (without regeneration,
+#: then with it): :attr:`ems.dp.problem.DPProblem.off_controls`.
+OFF_CONTROLS = 2
 
 
 @dataclass(frozen=True)
@@ -141,24 +157,64 @@ class HybridDPSolution:
 
 
 @njit(cache=True)
-def _compact(battery_w, fuel_w, off_ok, on_ok, dt_s, lhv, prune, power, fuel, bad, index,
-             counts):
-    """Per step: the least-power engine-off candidate first, then engine-on ones by falling power."""
+def _least_power(battery_w, mask, k):
+    """The candidate of ``mask[k]`` with the least battery power at step ``k``: (column, power)."""
+    c_best = -1
+    p_best = np.inf
+    for c in range(battery_w.shape[1]):
+        if mask[k, c] and battery_w[k, c] < p_best:
+            p_best = battery_w[k, c]
+            c_best = c
+    return c_best, p_best
+
+
+@njit(cache=True)
+def _compact(battery_w, fuel_w, off_ok, no_regen_ok, on_ok, dt_s, lhv, prune, every_off, power,
+             fuel, bad, index, counts):
+    """Per step: the engine-off controls (the first ``n_off`` columns, the real ones last), then
+    the engine-on ones; each group by falling battery power (module docstring)."""
     n, m_all = battery_w.shape
     width = power.shape[1]
+    n_off = width - m_all
     cand_p = np.empty(m_all)
     cand_f = np.empty(m_all)
     cand_c = np.empty(m_all, dtype=np.int64)
+    off_p = np.empty(m_all + 1)
+    off_c = np.empty(m_all + 1, dtype=np.int64)
     for k in range(n):
-        c_off = -1
-        p_off = np.inf
-        for c in range(m_all):
-            if off_ok[k, c] and battery_w[k, c] < p_off:
-                p_off = battery_w[k, c]
-                c_off = c
+        q = 0
+        if every_off:
+            for c in range(m_all):
+                if off_ok[k, c] or no_regen_ok[k, c]:
+                    off_p[q] = battery_w[k, c]
+                    off_c[q] = c
+                    q += 1
+        else:
+            c_off, p_off = _least_power(battery_w, off_ok, k)
+            if c_off >= 0:
+                off_p[q] = p_off
+                off_c[q] = c_off
+                q += 1
+            c_off, p_off = _least_power(battery_w, no_regen_ok, k)
+            if c_off >= 0:
+                off_p[q] = p_off
+                off_c[q] = c_off
+                q += 1
+        order_off = np.argsort(-off_p[:q], kind="mergesort")
+        # One control per distinct battery power (where regeneration recovers nothing,
+        # "without regeneration" is the same control).
+        kept_off = 0
+        for i in range(q):
+            c = order_off[i]
+            if kept_off > 0 and off_p[c] == off_p[order_off[kept_off - 1]]:
+                continue
+            order_off[kept_off] = c
+            kept_off += 1
+        q = kept_off
+        p_least_off = off_p[order_off[q - 1]] if q > 0 else np.inf
         m = 0
         for c in range(m_all):
-            if not on_ok[k, c] or battery_w[k, c] >= p_off:
+            if not on_ok[k, c] or battery_w[k, c] >= p_least_off:
                 continue
             cand_p[m] = battery_w[k, c]
             cand_f[m] = fuel_w[k, c] * dt_s[k] / lhv
@@ -180,30 +236,41 @@ def _compact(battery_w, fuel_w, off_ok, on_ok, dt_s, lhv, prune, power, fuel, ba
                     order[kept] = order[i]
                     kept += 1
             m = kept
-        counts[k] = m + 1
+        counts[k] = m + n_off
         for i in range(m):
             c = order[i]
-            power[k, i + 1] = cand_p[c]
-            fuel[k, i + 1] = cand_f[c]
-            bad[k, i + 1] = False
-            index[k, i + 1] = cand_c[c]
-        if c_off >= 0:
-            power[k, 0] = p_off
-            fuel[k, 0] = 0.0
-            bad[k, 0] = False
-            index[k, 0] = c_off
-        else:
-            # Nothing electric is feasible: a copy of the next control, excluded.
-            power[k, 0] = power[k, 1] if m > 0 else 0.0
-            fuel[k, 0] = fuel[k, 1] if m > 0 else 0.0
-            bad[k, 0] = True
-            index[k, 0] = 0
-        for i in range(m + 1, width):
-            power[k, i] = power[k, m]
-            fuel[k, i] = fuel[k, m]
-            # A copy of the engine-off control must not act as "engine on".
-            bad[k, i] = True if m == 0 else bad[k, m]
-            index[k, i] = index[k, m]
+            power[k, i + n_off] = cand_p[c]
+            fuel[k, i + n_off] = cand_f[c]
+            bad[k, i + n_off] = False
+            index[k, i + n_off] = cand_c[c]
+        # The real engine-off controls end the off group; the slots before them are
+        # excluded copies of the first (the kernels need falling battery power along
+        # the row).
+        for i in range(q):
+            col = n_off - q + i
+            power[k, col] = off_p[order_off[i]]
+            fuel[k, col] = 0.0
+            bad[k, col] = False
+            index[k, col] = off_c[order_off[i]]
+        head_p, head_f = 0.0, 0.0
+        if q > 0:
+            head_p = off_p[order_off[0]]
+        elif m > 0:
+            head_p, head_f = power[k, n_off], fuel[k, n_off]
+        for col in range(n_off - q):
+            # A copy with the copied control's fuel: the boundary lines take the
+            # extreme control's fuel whether it is excluded or not.
+            power[k, col] = head_p
+            fuel[k, col] = head_f
+            bad[k, col] = True
+            index[k, col] = off_c[order_off[0]] if q > 0 else 0
+        last = m + n_off - 1
+        for i in range(m + n_off, width):
+            power[k, i] = power[k, last]
+            fuel[k, i] = fuel[k, last]
+            # A copy of an engine-off control must not act as "engine on".
+            bad[k, i] = True if m == 0 else bad[k, last]
+            index[k, i] = index[k, last]
 
 
 def build_hybrid_problem(plant, kind: HybridKind, *, nx: int = 1001, levels: int = 21,
@@ -214,8 +281,13 @@ def build_hybrid_problem(plant, kind: HybridKind, *, nx: int = 1001, levels: int
     -------
     problem : DPProblem
     index : ndarray of int (N, Nu)
-        The candidate column behind each (step, control index); control 0 is the
-        engine off.
+        The candidate column behind each (step, control index); controls 0 ..
+        ``problem.off_controls`` - 1 are the engine off.
+
+    With an active ``ageing`` objective every distinct engine-off candidate is a
+    control (each gear's regeneration, the friction brakes alone) and the engine-on
+    candidates are not pruned: the battery's ageing prices the charge current, so a
+    candidate that charges less for no more fuel is no longer dominated.
     """
     v = plant.vehicle
     b = v.battery
@@ -226,17 +298,22 @@ def build_hybrid_problem(plant, kind: HybridKind, *, nx: int = 1001, levels: int
         raise EmsInputError(f"nx must be an integer >= 3, got {nx}", parameter="nx")
     cand = kind.candidates(plant, levels)
     n = plant.demand.n_steps
-    width = cand.battery_power_w.shape[1] + 1
+    every_off = ageing is not None
+    n_off = OFF_CONTROLS
+    if every_off:
+        n_off = max(n_off, int((cand.engine_off | cand.no_regen).sum(axis=1).max()))
+    width = cand.battery_power_w.shape[1] + n_off
     power = np.empty((n, width))
     fuel = np.empty((n, width))
     bad = np.ones((n, width), dtype=np.bool_)
     index = np.zeros((n, width), dtype=np.int64)
     counts = np.empty(n, dtype=np.int64)
     _compact(np.ascontiguousarray(cand.battery_power_w), np.ascontiguousarray(cand.fuel_power_w),
-             np.ascontiguousarray(cand.engine_off), np.ascontiguousarray(cand.engine_on),
-             plant.demand.dt_s, float(v.engine.fuel_lhv_j_per_kg), bool(prune), power, fuel,
-             bad, index, counts)
-    nu = int(max(counts.max(), 2))
+             np.ascontiguousarray(cand.engine_off), np.ascontiguousarray(cand.no_regen),
+             np.ascontiguousarray(cand.engine_on),
+             plant.demand.dt_s, float(v.engine.fuel_lhv_j_per_kg), bool(prune) and not every_off,
+             every_off, power, fuel, bad, index, counts)
+    nu = int(max(counts.max(), n_off))
     no_control = np.flatnonzero(bad.all(axis=1))
     if no_control.size:
         k = int(no_control[0])
@@ -255,7 +332,7 @@ def build_hybrid_problem(plant, kind: HybridKind, *, nx: int = 1001, levels: int
     cut = (lambda a: np.ascontiguousarray(a[:, :nu]))
     problem = DPProblem(plant, grid, np.arange(nu, dtype=float), cut(power), cut(fuel),
                         at_grid(ocv), at_grid(r_dis), at_grid(r_chg), bounds,
-                        plant.demand.dt_s.copy(), cut(bad), ageing)
+                        plant.demand.dt_s.copy(), cut(bad), ageing, off_controls=n_off)
     return problem, cut(index)
 
 
@@ -353,7 +430,7 @@ def forward_layers(problem, battery, policy, soc0):
         xn = next_soc(x, e, np.interp(x, bgrid, brd), np.interp(x, bgrid, brc),
                       problem.battery_power_w[k, j], problem.dt_s[k], problem.bounds)
         choice[k] = j
-        on = j > 0
+        on = j >= problem.off_controls
         if xn >= 0.0:
             x = xn
     return choice
@@ -371,7 +448,8 @@ def bound_and_choice(problem, battery, window, soc0, *, implementation="numba",
                      start_cost_kg=None, kernel=None):
     """Backward pass, the bound at ``soc0`` and the forward control choice of a DP problem.
 
-    Control 0 of ``problem`` is the engine off (the off layer with a start cost).
+    Controls 0 .. ``problem.off_controls`` - 1 are the engine off (the off layer with a
+    start cost).
     ``kernel``: "series" or "wide" (default :data:`KERNEL`).
 
     Returns
@@ -456,6 +534,6 @@ def _solve_hybrid(plant, kind, *, nx, levels, final_soc, initial_soc, final_tole
     return HybridDPSolution(bound, result, window, runtime, (nx_, nu), controls, ageing.weight)
 
 
-__all__ = ["CandidateArrays", "HybridDPSolution", "HybridKind", "bound_and_choice",
+__all__ = ["OFF_CONTROLS", "CandidateArrays", "HybridDPSolution", "HybridKind", "bound_and_choice",
            "build_hybrid_problem", "final_window", "forward_choice", "forward_layers",
            "solve_hybrid", "value_at_soc"]

@@ -570,19 +570,19 @@ def extreme_control(x, k, side, power, dt, bounds, soc_grid_b, ocv_b, rdis_b, rc
 
 
 @njit(cache=True, inline="always")
-def combine_layers(a, b, pa, start_cost, stop_cost, v_off, v_on, policy_off, policy_on):
-    """The two layers' values and policies (engine or APU off / on) from the best "off" (b)
+def combine_layers(a, b, pa, pb, start_cost, stop_cost, v_off, v_on, policy_off, policy_on):
+    """The two layers' values and policies (engine or APU off / on) from the best "off" (b, pb)
     and "on" (a, pa) moves: one rule for the DP's start/stop layers and the wide kernel."""
     for i in range(a.size):
         if b[i] <= a[i] + start_cost:
             v_off[i] = b[i]
-            policy_off[i] = 0
+            policy_off[i] = pb[i]
         else:
             v_off[i] = a[i] + start_cost
             policy_off[i] = pa[i]
         if b[i] + stop_cost < a[i]:
             v_on[i] = b[i] + stop_cost
-            policy_on[i] = 0
+            policy_on[i] = pb[i]
         else:
             v_on[i] = a[i]
             policy_on[i] = pa[i]

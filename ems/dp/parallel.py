@@ -9,9 +9,11 @@ level (level 0 the engine off, :func:`~ems.powertrains.parallel.level_control`),
 and a plan is replayed by :func:`ems.simulate_parallel.run_parallel` with
 :class:`~ems.simulate_parallel.ImposedParallel`.
 
-Not modelled: the no-regeneration mode (friction brakes only) is not a DP
-control, so the DP cannot brake while the battery is at the top of its
-window; the engine's minimum on/off times.
+The engine off without regeneration (``MODE_NO_REGEN``: the friction brakes
+alone) is a control at braking steps, so the DP can brake with a full battery,
+and with an ageing objective every gear's engine-off candidate is one (a gear
+that regenerates less charges at less current). Not modelled: the engine's
+minimum on/off times; partial regeneration other than the gears' own.
 """
 
 from __future__ import annotations
@@ -27,7 +29,8 @@ from ems.dp.hybrid import (CandidateArrays, HybridDPSolution, HybridKind, bound_
                            solve_hybrid, value_at_soc)
 from ems.dp.problem import DPProblem
 from ems.dp.solver import FINAL_TOLERANCE
-from ems.powertrains.parallel import MODE_OFF, MODE_ON, ParallelPlant, build_parallel_plant
+from ems.powertrains.parallel import (MODE_NO_REGEN, MODE_OFF, MODE_ON, ParallelPlant,
+                                      build_parallel_plant)
 from ems.result import resolve_vehicle
 
 #: The outcome of :func:`solve_parallel` (the kind-generic solution).
@@ -61,8 +64,10 @@ def _candidates(plant: ParallelPlant, levels: int) -> CandidateArrays:
     off[:, :, 1:] = False
     on = ok & (t.mode == MODE_ON)
     on[:, :, 0] = False
+    no_regen = ok & (t.mode == MODE_NO_REGEN)
     flat = (lambda a: a.reshape(n, n_gears * n_levels))
-    return CandidateArrays(flat(t.battery_power_w), flat(t.fuel_power_w), flat(off), flat(on))
+    return CandidateArrays(flat(t.battery_power_w), flat(t.fuel_power_w), flat(off), flat(on),
+                           flat(no_regen))
 
 
 def _plan(plant: ParallelPlant, levels: int, index):

@@ -7,8 +7,8 @@ The kind-generic hybrid DP (:mod:`ems.dp.hybrid`) with the power split's
 plant's own :func:`~ems.powertrains.power_split.drive_point`), and a plan is
 replayed by :func:`ems.simulate_power_split.run_power_split`.
 
-Not modelled: the no-regeneration mode is not a DP control (as in the P2 DP);
-the engine's minimum on/off times; the engine speed is the line's (not a free
+The engine off without regeneration is a control at steps that need no
+traction (as in the P2 DP). Not modelled: the engine's minimum on/off times; the engine speed is the line's (not a free
 control).
 """
 
@@ -23,7 +23,7 @@ from ems.cycles import DriveCycle, load as load_cycle
 from ems.dp.hybrid import (CandidateArrays, HybridDPSolution, HybridKind, build_hybrid_problem,
                            solve_hybrid)
 from ems.dp.problem import DPProblem
-from ems.powertrains.power_split import (MODE_OFF, MODE_ON, PowerSplitPlant,
+from ems.powertrains.power_split import (MODE_NO_REGEN, MODE_OFF, MODE_ON, PowerSplitPlant,
                                          build_power_split_plant)
 from ems.result import resolve_vehicle
 
@@ -67,7 +67,8 @@ def _candidates(plant: PowerSplitPlant, levels: int) -> CandidateArrays:
     off[:, 0] = ok[:, 0] & (t.mode[:, 0] == MODE_OFF)
     on = ok & (t.mode == MODE_ON)
     on[:, 0] = False
-    return CandidateArrays(t.battery_power_w, t.fuel_power_w, off, on)
+    return CandidateArrays(t.battery_power_w, t.fuel_power_w, off, on,
+                           ok & (t.mode == MODE_NO_REGEN))
 
 
 def _replay(plant: PowerSplitPlant, levels: int, index, soc0):

@@ -55,6 +55,10 @@ class DPProblem:
         Ageing terms of the objective (:mod:`ems.dp.ageing`); None: fuel only.
     stage_cost_kg : ndarray (N, Nu), optional
         ``fuel_kg`` plus the (step, control) part of the ageing cost; None: ``fuel_kg``.
+    off_controls : int
+        Controls 0 .. off_controls - 1 leave the APU (engine) off: with an on/off
+        state they lead to the off layer, the others to the on layer (the hybrid
+        DPs' engine off with and without regeneration: 2).
     """
 
     plant: Plant
@@ -70,6 +74,7 @@ class DPProblem:
     apu_infeasible: np.ndarray
     ageing: DPAgeing | None = None
     stage_cost_kg: np.ndarray | None = None
+    off_controls: int = 1
 
     @property
     def cost_kg(self) -> np.ndarray:

@@ -147,12 +147,13 @@ def _final_window(final_soc, soc0, battery, tol=FINAL_TOLERANCE) -> tuple[float,
 
 def _backward_all_onoff(prob_power, prob_fuel, apu_bad, dt, bounds, grid0, dx, ocv, r_dis,
                         r_chg, v_final, lo_x, lo_step, hi_x, hi_step, lo_clamped, hi_clamped,
-                        lo_final, hi_final, start_cost, stop_cost, policy_off, policy_on, age):
+                        lo_final, hi_final, start_cost, stop_cost, policy_off, policy_on, age,
+                        off_controls=1):
     """Two layers (APU off / on at the start of the step) with start and stop costs.
 
-    From either layer, control 0 leads to the off layer and any other to
-    the on layer: V_off = min(B, A + start), V_on = min(B + stop, A), with B
-    the best of control 0 against V_off(k+1) and A the best of the others
+    From either layer, controls 0 .. ``off_controls`` - 1 lead to the off layer
+    and any other to the on layer: V_off = min(B, A + start), V_on = min(B +
+    stop, A), with B the best of the off controls against V_off(k+1) and A the best of the others
     against V_on(k+1), each one call of the single-layer stage. A Python
     loop over the stages: a parallel kernel called from compiled code is
     mislinked by numba's cache (see :func:`~ems.dp.kernels.backward_stages`);
@@ -168,7 +169,7 @@ def _backward_all_onoff(prob_power, prob_fuel, apu_bad, dt, bounds, grid0, dx, o
     pa = np.empty(nx, dtype=np.int64)
     pb = np.empty(nx, dtype=np.int64)
     only_off = np.ones(nu, dtype=np.bool_)
-    only_off[0] = False
+    only_off[:off_controls] = False
     # Layer values along the boundary lines: the lower line runs the APU
     # (on layer), the upper line leaves it off.
     lo_on = np.empty(n + 1)
@@ -179,7 +180,7 @@ def _backward_all_onoff(prob_power, prob_fuel, apu_bad, dt, bounds, grid0, dx, o
     def block(k_stop, k_start):
         for k in range(k_start - 1, k_stop - 1, -1):
             bad_on = apu_bad[k].copy()
-            bad_on[0] = True
+            bad_on[:off_controls] = True
             bad_off = only_off | apu_bad[k]
             lo_off_next = lo_on[k + 1] + (start_cost if k + 1 < n else 0.0)
             hi_on_next = hi_off[k + 1] + (stop_cost if k + 1 < n else 0.0)
@@ -189,8 +190,8 @@ def _backward_all_onoff(prob_power, prob_fuel, apu_bad, dt, bounds, grid0, dx, o
             backward_stage(v_off, lo_x[k + 1], lo_off_next, hi_x[k + 1], hi_off[k + 1], grid0,
                            dx, ocv, r_dis, r_chg, prob_power[k], prob_fuel[k], bad_off, dt[k],
                            bounds, b, pb, lo_x[k], hi_x[k], *age)
-            combine_layers(a, b, pa, start_cost, stop_cost, v_off, v_on, policy_off[k],
-                            policy_on[k])
+            combine_layers(a, b, pa, pb, start_cost, stop_cost, v_off, v_on, policy_off[k],
+                           policy_on[k])
             lo_on[k] = v_on[0] if lo_clamped[k] else lo_step[k] + lo_on[k + 1]
             hi_off[k] = v_off[nx - 1] if hi_clamped[k] else hi_step[k] + hi_off[k + 1]
     chooser = thread_chooser()
@@ -341,7 +342,7 @@ def backward(problem: DPProblem, window, *, terminal_cost=None, method="boundary
             problem.bounds, grid0, dx, problem.ocv_v, problem.r_discharge_ohm,
             problem.r_charge_ohm, v_final, lo_x, lo_step, hi_x, hi_step, lo_clamped, hi_clamped,
             lo_v[n], hi_v[n], float(start_cost_kg or 0.0), float(stop_cost_kg or 0.0), policy,
-            policy_on, age)
+            policy_on, age, problem.off_controls)
         lines = dict(lo_x=lo_x, hi_x=hi_x)
         return v_off, (policy, policy_on), lines, v_on
     if implementation == "numba":

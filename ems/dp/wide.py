@@ -331,15 +331,15 @@ def _block_ageing(m, i0, grid0, dx, dt, dt_c, cur, cost, kg_per_life, temp_k, ca
 @njit(cache=True, error_model="numpy", parallel=True, inline="always")
 def two_layer_stage(slope_a, offset_a, slope_b, offset_b, j_split, grid0, dx, ocv, resist,
                     power, fuel, apu_bad, dt, bounds, lo_x, hi_x,
-                    band_lo, band_hi, a_out, pa_out, b_out, age_kg_per_life, temp_k,
+                    band_lo, band_hi, a_out, pa_out, b_out, pb_out, age_kg_per_life, temp_k,
                     capacity_ah, severity, scratch, keys, cells):
     """One stage: controls ``j >= j_split`` against cost-to-go A, those below against B.
 
     ``slope_*``/``offset_*``: the pieces of V_{k+1} of each group
     (:func:`_pieces_padded`); ``a_out``/``pa_out``: least cost and control
-    of group A per state (control 0 where none is feasible), ``b_out`` group
-    B's least cost (``j_split`` = 0: one layer, B unused; 1: control 0, the
-    engine off, is group B). ``resist`` (4, Nx): discharge and charge
+    of group A per state (control 0 where none is feasible), ``b_out``/``pb_out``
+    group B's (``j_split`` = 0: one layer, B unused; 1: control 0, the engine
+    off, is group B; 2: the engine off with and without regeneration). ``resist`` (4, Nx): discharge and charge
     resistance [ohm] per grid state and 0.5 / each (:func:`resistances`; one
     argument, not four: a call of more than 30 arguments is compiled as a
     call with ``*args``, which numba cannot inline). States outside the band get inf without
@@ -359,10 +359,12 @@ def two_layer_stage(slope_a, offset_a, slope_b, offset_b, j_split, grid0, dx, oc
         a_out[i] = INF
         pa_out[i] = 0
         b_out[i] = INF
+        pb_out[i] = 0
     for i in range(max(i_hi + 1, i_lo), nx):
         a_out[i] = INF
         pa_out[i] = 0
         b_out[i] = INF
+        pb_out[i] = 0
     count = i_hi + 1 - i_lo
     n_chunks = min(CHUNKS, max(count, 1))
     ageing = age_kg_per_life > 0.0
@@ -428,7 +430,9 @@ def two_layer_stage(slope_a, offset_a, slope_b, offset_b, j_split, grid0, dx, oc
                 v = best_cost[il]
                 a_out[i0 + il] = v
                 pa_out[i0 + il] = (best_key[il] & mask) if v < INF else 0
-                b_out[i0 + il] = best_cost_b[il]
+                vb = best_cost_b[il]
+                b_out[i0 + il] = vb
+                pb_out[i0 + il] = (best_key_b[il] & mask) if vb < INF else 0
             i0 += BLOCK
 
 
@@ -465,6 +469,7 @@ def wide_stages(power, fuel, apu_bad, dt, bounds, grid0, dx, ocv, r_dis, r_chg, 
     v_out = np.empty(nx)
     unused = np.empty(nx)
     pol = np.empty(nx, dtype=np.int64)
+    unused_policy = np.empty(nx, dtype=np.int64)
     scratch = np.empty((CHUNKS, 6, BLOCK))
     keys = np.empty((CHUNKS, 2, BLOCK), dtype=np.int64)
     cells = np.empty((CHUNKS, BLOCK), dtype=np.int32)
@@ -474,7 +479,7 @@ def wide_stages(power, fuel, apu_bad, dt, bounds, grid0, dx, ocv, r_dis, r_chg, 
         two_layer_stage(slope, offset, slope, offset, 0, grid0, dx, ocv, resist,
                         power[k], fuel[k], apu_bad[k], dt[k], bounds,
                         lo_x[k + 1], hi_x[k + 1], lo_x[k], hi_x[k], v_out, pol, unused,
-                        age_kg_per_life, temp_k, capacity_ah, severity, scratch, keys, cells)
+                        unused_policy, age_kg_per_life, temp_k, capacity_ah, severity, scratch, keys, cells)
         for i in range(nx):
             policy[k, i] = pol[i]
             v_next[i] = v_out[i]
@@ -488,12 +493,13 @@ def wide_stages(power, fuel, apu_bad, dt, bounds, grid0, dx, ocv, r_dis, r_chg, 
 def two_layer_stages(power, fuel, apu_bad, dt, bounds, grid0, dx, ocv, r_dis, r_chg, v_off, v_on,
                      k_stop, k_start, n, lo_x, lo_step, hi_x, hi_step, lo_clamped, hi_clamped,
                      lo_on, hi_off, start_cost, stop_cost, policy_off, policy_on,
-                     age_kg_per_life, temp_k, capacity_ah, severity):
+                     age_kg_per_life, temp_k, capacity_ah, severity, off_controls):
     """Stages ``k_start - 1`` down to ``k_stop`` of the engine on/off recursion.
 
-    From either layer control 0 (engine off) leads to the off layer and any
-    other to the on layer: V_off = min(B, A + start), V_on = min(B + stop, A),
-    B the cost of control 0 against V_off(k+1), A the least of the others
+    From either layer controls 0 .. ``off_controls`` - 1 (engine off) lead to
+    the off layer and any other to the on layer: V_off = min(B, A + start),
+    V_on = min(B + stop, A), B the least cost of the off controls against
+    V_off(k+1), A the least of the others
     against V_on(k+1) (:func:`ems.dp.solver.backward`'s two-layer recursion;
     equal to it to the last bit). The lower boundary line runs the engine (on
     layer, ``lo_on``), the upper one leaves it off (``hi_off``).
@@ -507,6 +513,7 @@ def two_layer_stages(power, fuel, apu_bad, dt, bounds, grid0, dx, ocv, r_dis, r_
     a = np.empty(nx)
     b = np.empty(nx)
     pa = np.empty(nx, dtype=np.int64)
+    pb = np.empty(nx, dtype=np.int64)
     scratch = np.empty((CHUNKS, 6, BLOCK))
     keys = np.empty((CHUNKS, 2, BLOCK), dtype=np.int64)
     cells = np.empty((CHUNKS, BLOCK), dtype=np.int32)
@@ -517,11 +524,12 @@ def two_layer_stages(power, fuel, apu_bad, dt, bounds, grid0, dx, ocv, r_dis, r_
                        slope_a, offset_a)
         _pieces_padded(v_off, lo_x[k + 1], lo_off_next, hi_x[k + 1], hi_off[k + 1], grid0, dx,
                        slope_b, offset_b)
-        two_layer_stage(slope_a, offset_a, slope_b, offset_b, 1, grid0, dx, ocv, resist,
-                        power[k], fuel[k], apu_bad[k], dt[k], bounds,
-                        lo_x[k + 1], hi_x[k + 1], lo_x[k], hi_x[k], a, pa, b,
+        two_layer_stage(slope_a, offset_a, slope_b, offset_b, off_controls, grid0, dx, ocv,
+                        resist, power[k], fuel[k], apu_bad[k], dt[k], bounds,
+                        lo_x[k + 1], hi_x[k + 1], lo_x[k], hi_x[k], a, pa, b, pb,
                         age_kg_per_life, temp_k, capacity_ah, severity, scratch, keys, cells)
-        combine_layers(a, b, pa, start_cost, stop_cost, v_off, v_on, policy_off[k], policy_on[k])
+        combine_layers(a, b, pa, pb, start_cost, stop_cost, v_off, v_on, policy_off[k],
+                       policy_on[k])
         lo_on[k] = v_on[0] if lo_clamped[k] else lo_step[k] + lo_on[k + 1]
         hi_off[k] = v_off[nx - 1] if hi_clamped[k] else hi_step[k] + hi_off[k + 1]
 
@@ -656,7 +664,7 @@ def backward(problem, window, *, implementation="numba", keep_cost_to_go=False,
         p_on = np.empty((n, nx), dtype=np.int64)
         _in_blocks(n, lambda k_stop, k_start: two_layer_stages(
             *args, v_off, v_on, k_stop, k_start, n, *line_args, lo_on, hi_off, start, stop,
-            p_off, p_on, *age), grid, lines, nu)
+            p_off, p_on, *age, problem.off_controls), grid, lines, nu)
         # The layers' line costs: the lower line runs the engine, the upper leaves it off.
         lines["lo_v"], lines["hi_v"] = lo_on, hi_off
         return v_off, (p_off, p_on), lines, v_on
@@ -697,9 +705,10 @@ def _in_blocks(n, block, grid, lines, nu):
 
 # ------------------------------------------------------------- reference
 def two_layer_stage_numpy(v_off, v_on, lo_x, lo_on, lo_off, hi_x, hi_on, hi_off, grid0, dx, ocv,
-                          r_dis, r_chg, power, fuel, apu_bad, dt, bounds):
+                          r_dis, r_chg, power, fuel, apu_bad, dt, bounds, off_controls=1):
     """One stage of the on/off recursion, vectorised over states x controls (no band, no
-    structure): returns (a, pa, b) as :func:`two_layer_stage` with ``j_split`` = 1."""
+    structure): returns (a, pa, b, pb) as :func:`two_layer_stage` with ``j_split`` =
+    ``off_controls``."""
     nx = ocv.size
     nu = power.size
     cells = []
@@ -726,7 +735,7 @@ def two_layer_stage_numpy(v_off, v_on, lo_x, lo_on, lo_off, hi_x, hi_on, hi_off,
     xq = np.clip(xn, lo_x, hi_x)
     c = np.clip(((xq - grid0) * (1.0 / dx)).astype(np.int64), 0, nx - 2)
     (s_on, o_on), (s_off, o_off) = cells
-    on = np.arange(nu)[None, :] >= 1
+    on = np.arange(nu)[None, :] >= off_controls
     ctg = np.where(inside, np.where(on, s_on[c], s_off[c]) * xq + np.where(on, o_on[c], o_off[c]),
                    np.inf)
     cost = np.where(ok, fuel[None, :] + ctg, np.inf)
@@ -734,11 +743,15 @@ def two_layer_stage_numpy(v_off, v_on, lo_x, lo_on, lo_off, hi_x, hi_on, hi_off,
     mask = (1 << bits) - 1
     bb = cost.view(np.int64)
     keys = ((bb ^ ((bb >> 63) & int(_MAX_KEY))) & ~mask) | np.arange(nu, dtype=np.int64)[None, :]
-    keys[:, 0] = int(_MAX_KEY)
+    rows = np.arange(nx)
+    pb = keys[:, :off_controls].min(axis=1) & mask
+    b = cost[rows, pb]
+    pb = np.where(b < np.inf, pb, 0)
+    keys[:, :off_controls] = int(_MAX_KEY)
     pa = keys.min(axis=1) & mask
-    a = cost[np.arange(nx), pa]
+    a = cost[rows, pa]
     pa = np.where(a < np.inf, pa, 0)
-    return a, pa, cost[:, 0].copy()
+    return a, pa, b, pb
 
 
 def backward_two_layer_numpy(problem, v_final, lines, start_cost, stop_cost=0.0):
@@ -760,16 +773,15 @@ def backward_two_layer_numpy(problem, v_final, lines, start_cost, stop_cost=0.0)
     for k in range(n - 1, -1, -1):
         lo_off = lo_on[k + 1] + (start_cost if k + 1 < n else 0.0)
         hi_on = hi_off[k + 1] + (stop_cost if k + 1 < n else 0.0)
-        a, pa, b = two_layer_stage_numpy(v_off, v_on, lo_x[k + 1], lo_on[k + 1], lo_off,
-                                         hi_x[k + 1], hi_on, hi_off[k + 1], grid0, dx,
-                                         problem.ocv_v, problem.r_discharge_ohm,
-                                         problem.r_charge_ohm, problem.battery_power_w[k],
-                                         problem.fuel_kg[k], problem.apu_infeasible[k],
-                                         problem.dt_s[k], problem.bounds)
+        a, pa, b, pb = two_layer_stage_numpy(
+            v_off, v_on, lo_x[k + 1], lo_on[k + 1], lo_off, hi_x[k + 1], hi_on, hi_off[k + 1],
+            grid0, dx, problem.ocv_v, problem.r_discharge_ohm, problem.r_charge_ohm,
+            problem.battery_power_w[k], problem.fuel_kg[k], problem.apu_infeasible[k],
+            problem.dt_s[k], problem.bounds, problem.off_controls)
         v_off = np.where(b <= a + start_cost, b, a + start_cost)
-        policy_off[k] = np.where(b <= a + start_cost, 0, pa)
+        policy_off[k] = np.where(b <= a + start_cost, pb, pa)
         v_on = np.where(b + stop_cost < a, b + stop_cost, a)
-        policy_on[k] = np.where(b + stop_cost < a, 0, pa)
+        policy_on[k] = np.where(b + stop_cost < a, pb, pa)
         lo_on[k] = v_on[0] if lines["lo_clamped"][k] else lo_step[k] + lo_on[k + 1]
         hi_off[k] = v_off[nx - 1] if lines["hi_clamped"][k] else hi_step[k] + hi_off[k + 1]
     return v_off, v_on, policy_off, policy_on

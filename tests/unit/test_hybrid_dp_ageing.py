@@ -106,6 +106,11 @@ def test_ageing_with_the_engine_state(front):
     grid_error = abs(sols[0].bound_kg - sols[0].kpis["fuel_kg"]) + 1e-6
     assert ageing_cost_kg(aged, vehicle) < ageing_cost_kg(zero, vehicle)
     assert aged.bound_kg <= zero.bound_kg + w * ageing_cost_kg(zero, vehicle) + grid_error
+    # Every engine-off control (each gear's regeneration, the friction brakes alone) leads
+    # to the off layer: the bound is the replayed plan's fuel + ageing + its starts' cost.
+    k = aged.kpis
+    replayed = k["fuel_kg"] + w * ageing_cost_kg(aged, vehicle) + 1e-3 * k["engine_starts"]
+    assert aged.bound_kg == pytest.approx(replayed, rel=0.02)
 
 
 def test_negative_weight_is_refused():

@@ -256,28 +256,54 @@ def test_bench_passes_the_ageing_objective_to_the_p2_strategies():
     assert ecms["final_soc"] == k["final_soc"]
     assert ecms["battery_capacity_loss_percent"] < fuel_rows[0]["battery_capacity_loss_percent"]
     assert all(r.get("objective_kg") is not None for r in rows)
-    # The kind's DP regenerates whenever braking (no friction-only mode): under an ageing
-    # price it is no bound of J, and the rows say so instead of reporting a gap.
-    assert all(r.get("gap_percent") is None for r in rows if r["strategy"] != "dp_bound")
-    assert all("friction-only braking" in r["status"] for r in rows
-               if r["strategy"] in ("p2_ecms", "p2_rules", "dp_bound"))
+    # The kind's DP prices ageing over the same candidates (friction-only braking and every
+    # gear's regeneration among them): every strategy row has a gap on J, none below the
+    # DP by more than the grid-error band.
+    from ems.dp.gap import SOC_GRID_ERROR_PERCENT
+    gaps = [r["gap_percent"] for r in rows if r["strategy"] in ("p2_ecms", "p2_rules")]
+    assert len(gaps) == 2 and all(g > -SOC_GRID_ERROR_PERCENT for g in gaps)
 
 
-def test_the_p2_dp_has_no_friction_only_braking_so_an_ageing_ecms_can_go_below_it():
-    """Why the bench gives no gap on J for these kinds: on NEDC at w = 10 the ageing-aware
-    ECMS brakes by friction and ends below the DP's J, which regenerates (its bound still
-    equals the J of its own re-simulated trajectory)."""
-    from ems.dp.parallel import solve_parallel
+@pytest.mark.parametrize("kind", ["parallel", "power_split"])
+def test_the_ageing_dp_is_below_the_ageing_ecms_at_its_final_soc(kind, p2_nedc, ps_nedc):
+    """The hybrid DP under an ageing price (w = 10, NEDC) is a bound of J = fuel + w x ageing:
+    below the ageing-aware ECMS, which friction-brakes to spare the battery, re-solved at the
+    ECMS's final SOC; the DP friction-brakes too. Tolerance: the bench's grid-error band
+    (ems.dp.gap.SOC_GRID_ERROR_PERCENT), on the J of the DP's re-simulated trajectory.
+    Before the DP had a friction-only braking control its J on P2 was 4x the ECMS's."""
+    from ems.dp.gap import SOC_GRID_ERROR_PERCENT
+    if kind == "parallel":
+        from ems.dp.parallel import solve_parallel as solve
+        plant, run, name, vehicle, s = p2_nedc, simulate_parallel, "p2_ecms", P2, 3.173
+    else:
+        from ems.dp.power_split import solve_power_split as solve
+        plant, run, name, vehicle, s = ps_nedc, simulate_power_split, "ps_ecms", PS, S_PS_NEDC
     w = 10.0
-    dp = solve_parallel(P2, "NEDC", nx=201, initial_soc=0.5, ageing_weight=w)
-    kg = ageing_fuel_kg_per_life(P2)["battery"]
-    j_dp = dp.kpis["fuel_kg"] + w * dp.kpis["battery_life_used_fraction"] * kg
-    assert dp.bound_kg == pytest.approx(j_dp, rel=0.01)
-    ecms = simulate_parallel(P2, "NEDC", "p2_ecms", equivalence_factor=3.173, ageing_weight=w)
-    k = ecms.kpis
-    assert k["fuel_kg"] + w * k["battery_life_used_fraction"] * kg < 0.5 * j_dp
+    kg = ageing_fuel_kg_per_life(vehicle)["battery"]
+    j_of = (lambda k: k["fuel_kg"] + w * k["battery_life_used_fraction"] * kg)
+    ecms = run(None, None, name, plant=plant, equivalence_factor=s, ageing_weight=w)
+    assert ecms.feasible
+    soc0 = float(vehicle.initial_soc)
+    dp = solve(None, plant=plant, nx=401, initial_soc=soc0,
+               final_soc=ecms.kpis["final_soc"], ageing_weight=w)
+    assert dp.bound_kg == pytest.approx(j_of(dp.kpis), rel=0.01)
+    assert j_of(dp.kpis) <= j_of(ecms.kpis) * (1 + SOC_GRID_ERROR_PERCENT / 100)
     friction = [r.to_dataframe()["friction_brake_w"].sum() for r in (ecms, dp.result)]
-    assert friction[0] > 5 * friction[1]
+    fuel_dp = solve(None, plant=plant, nx=401, initial_soc=soc0,
+                    final_soc=ecms.kpis["final_soc"])
+    assert friction[1] > fuel_dp.result.to_dataframe()["friction_brake_w"].sum()
+
+
+def test_the_hybrid_dp_friction_brakes_with_a_full_battery():
+    """At the top of the SOC window regeneration is infeasible: the DP brakes by friction
+    alone (before that mode was a control its plan never did, and had to arrive below the
+    top at every braking step)."""
+    from ems.dp.parallel import solve_parallel
+    hi = P2.battery.soc_max
+    dp = solve_parallel(P2, "ECE15", nx=201, initial_soc=hi, final_soc=(hi - 0.002, hi))
+    modes = dp.controls[:, 2]
+    assert (modes == p2.MODE_NO_REGEN).any()
+    assert dp.result.feasible and dp.kpis["final_soc"] >= hi - 0.002
 
 
 # ---- the convex bound (candidate envelope) ---------------------------------------------------
