@@ -146,7 +146,7 @@ def _dp_rows(prob, window, quick, start_cost_kg):
         wide.backward(prob, window, **kw)                            # warm-up (compilation)
         solver.backward(prob, window, **kw)
         t_w, c_w = fastest_cpu(lambda: wide.backward(prob, window, **kw), 2 if quick else 7)
-        t_s, c_s = fastest_cpu(lambda: solver.backward(prob, window, **kw), 1)
+        t_s, c_s = fastest_cpu(lambda: solver.backward(prob, window, **kw), 1 if quick else 5)
         t_np, c_np = fastest_cpu(lambda: wide.backward(prob, window, implementation="numpy",
                                                        **kw), 1)
         a = wide.backward(prob, window, **kw)
@@ -158,6 +158,8 @@ def _dp_rows(prob, window, quick, start_cost_kg):
         print(f"      speed-up over the NumPy reference {t_np / t_w:5.1f} x wall, "
               f"{c_np / c_w:5.1f} x CPU (target >= 20 x); over the series kernel "
               f"{t_s / t_w:5.1f} x wall; same values and policy as the reference: {same}")
+        print(f"      series kernel (solve_parallel's) over the NumPy reference "
+              f"{t_np / t_s:5.1f} x wall, {c_np / c_s:5.1f} x CPU (target >= 20 x)")
 
 
 def fastest_cpu(fn, repeats):

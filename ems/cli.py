@@ -842,6 +842,31 @@ def _add_strategies(p):
     p.set_defaults(func=cmd_strategies)
 
 
+PRECOMPILE_COLUMNS = (("group", "group", "{}"), ("status", "status", "{}"),
+                      ("wall_time_s", "wall [s]", "{:.1f}"), ("what", "kernels", "{}"))
+
+
+def cmd_precompile(args) -> int:
+    from ems.precompile import precompile
+    groups = [g.strip() for g in args.groups.split(",") if g.strip()] if args.groups else None
+    rows = precompile(groups, jobs=args.jobs, force=args.force)
+    _emit(args, rows, PRECOMPILE_COLUMNS)
+    return 1 if any(r["status"].startswith("failed") for r in rows) else 0
+
+
+def _add_precompile(p):
+    from ems.precompile import GROUPS
+    p.description = ("Compile numba's kernels ahead of use, each group once, in parallel "
+                     "processes (a fresh install otherwise compiles on first use, one core "
+                     "per process, for minutes). Groups already in the cache are skipped. "
+                     "Groups: " + "; ".join(f"{g.name} ({g.what})" for g in GROUPS) + ".")
+    p.add_argument("--groups", help="comma-separated groups (default: all)")
+    p.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
+    p.add_argument("--force", action="store_true", help="run cached groups too")
+    p.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    p.set_defaults(func=cmd_precompile)
+
+
 def _add_compare_forward(p):
     from ems.forward.cli import add_compare_forward
     add_compare_forward(p)
@@ -874,6 +899,8 @@ COMMANDS = {
     "diagnose": ("compare a measured run with the model, name the cause, extend the model",
                  _add_diagnose),
     "synth": ("write synthetic measured data with a hidden effect", _add_synth),
+    "precompile": ("compile the numba kernels ahead of use, in parallel (a fresh install)",
+                   _add_precompile),
 }
 
 

@@ -46,7 +46,7 @@ KERNEL_SETS: dict[str, tuple[str, tuple[str, ...], float]] = {
 }
 
 
-def _dispatcher(entry: str):
+def entry_dispatcher(entry: str):
     module, _, name = entry.partition(":")
     return getattr(importlib.import_module(module), name)
 
@@ -72,7 +72,7 @@ def cold_kernels(command: str) -> list[str]:
     """The entry points of ``command`` (:data:`KERNEL_SETS`) that Numba would compile now."""
     if command not in KERNEL_SETS:
         return []
-    return [entry for entry in KERNEL_SETS[command][1] if not is_cached(_dispatcher(entry))]
+    return [entry for entry in KERNEL_SETS[command][1] if not is_cached(entry_dispatcher(entry))]
 
 
 def announce(command: str, stream=None) -> bool:

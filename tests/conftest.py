@@ -14,6 +14,19 @@ WORKPLACE_QSS_DIR = Path(os.environ.get("EMS_QSS_DIR",
 QSS_TEST_CYCLES = Path(__file__).resolve().parent / "data" / "qss_cycles"
 
 
+def pytest_configure(config):
+    """The whole suite (no paths on the line): compile numba's kernels first, each once, in
+    parallel processes (ems.precompile), before the xdist workers start; otherwise each
+    worker compiles what its files need on one core, the shared kernels in both.
+    EMS_TEST_PRECOMPILE=0 turns it off, =1 on for any selection of tests."""
+    wanted = os.environ.get("EMS_TEST_PRECOMPILE", "")
+    whole = config.args_source == pytest.Config.ArgsSource.TESTPATHS
+    if hasattr(config, "workerinput") or wanted == "0" or not (whole or wanted == "1"):
+        return
+    from ems.precompile import precompile
+    precompile(jobs=max(1, min(2, os.cpu_count() or 1)))
+
+
 def pytest_collection_modifyitems(config, items):
     for item in items:
         parts = Path(str(item.fspath)).parts

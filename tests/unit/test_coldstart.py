@@ -23,7 +23,7 @@ def test_every_entry_point_is_a_caching_kernel():
     for command, (_, entries, seconds) in coldstart.KERNEL_SETS.items():
         assert seconds > 0
         for entry in entries:
-            dispatcher = coldstart._dispatcher(entry)
+            dispatcher = coldstart.entry_dispatcher(entry)
             assert getattr(dispatcher, "_cache", None) is not None, (command, entry)
             assert type(dispatcher._cache).__name__ == "FunctionCache", (command, entry)
 
