@@ -262,8 +262,13 @@ def _least_cost_control(cost, j0, j1, bits):
 @njit(cache=True, error_model="numpy", parallel=True, inline="always")
 def backward_stage(v_next, lo_x, lo_v, hi_x, hi_v, grid0, dx, ocv, r_dis, r_chg, power, fuel,
                    apu_bad, dt, bounds, v_out, policy_out, band_lo, band_hi, age_kg_per_life,
-                   temp_k, capacity_ah, severity):
+                   temp_k, capacity_ah, severity, bits, column0):
     """One stage of backward induction, parallel over the SOC grid.
+
+    ``power``, ``fuel``, ``apu_bad`` may be a run of a row's controls that starts
+    at column ``column0`` (the policy names the row's column); ``bits`` is the key
+    width of the whole row's least-cost reduction (:func:`control_bits`), so a run
+    picks the control the whole row's reduction would among the same columns.
 
     ``age_kg_per_life`` > 0 adds the battery ageing of every feasible pair
     (:func:`ems.dp.ageing.add_battery_ageing`, at ``temp_k``, ``capacity_ah``
@@ -304,7 +309,6 @@ def backward_stage(v_next, lo_x, lo_v, hi_x, hi_v, grid0, dx, ocv, r_dis, r_chg,
         if power[j] < 0.0:
             split = j
     dt_c = dt / bounds[BOUND_CAPACITY_C]
-    bits = control_bits(nu)
     margin = 1e-9
     i_lo = 0
     while i_lo < nx and grid0 + i_lo * dx < band_lo - margin:
@@ -368,7 +372,7 @@ def backward_stage(v_next, lo_x, lo_v, hi_x, hi_v, grid0, dx, ocv, r_dis, r_chg,
             best_j = _least_cost_control(cost, ja, jb, bits)
             best = cost[best_j]
             v_out[i] = best
-            policy_out[i] = best_j if best < INF else 0
+            policy_out[i] = best_j + column0 if best < INF else 0
 
 
 @njit(cache=True, error_model="numpy")
@@ -504,12 +508,14 @@ def backward_stages(power, fuel, apu_bad, dt, bounds, grid0, dx, ocv, r_dis, r_c
     #8578, a segfault when run from the cache).
     """
     pol = np.empty(v_next.size, dtype=np.int64)
+    row_bits = control_bits(power.shape[1])
     a = v_next
     b = v_out
     for k in range(k_start - 1, k_stop - 1, -1):
         backward_stage(a, lo_x[k + 1], lo_v[k + 1], hi_x[k + 1], hi_v[k + 1], grid0, dx,
                        ocv, r_dis, r_chg, power[k], fuel[k], apu_bad[k], dt[k], bounds, b,
-                       pol, lo_x[k], hi_x[k], age_kg_per_life, temp_k, capacity_ah, severity)
+                       pol, lo_x[k], hi_x[k], age_kg_per_life, temp_k, capacity_ah, severity,
+                       row_bits, 0)
         for i in range(pol.size):
             policy[k, i] = pol[i]
         line_costs(k, b, lo_step, hi_step, lo_clamped, hi_clamped, lo_v, hi_v)

@@ -22,8 +22,8 @@ from ems.components.ageing import SeverityParams, severity_packed
 from ems.components.battery import terminal_current
 from ems.dp.ageing import dp_ageing, pair_ageing_kg
 from ems.dp.kernels import (backward_stage, backward_stage_numpy, backward_stages, boundary_lines,
-                            combine_layers, cost_to_go, cost_to_go_cells, extreme_control,
-                            line_costs, next_soc)
+                            combine_layers, control_bits, cost_to_go, cost_to_go_cells,
+                            extreme_control, line_costs, next_soc)
 from ems.dp.problem import DPProblem, build_problem
 from ems.errors import EmsInputError, checked_soc
 from ems.layout import (APU_MODE_AT_POWER, APU_MODE_OFF, CONTROL_KEEP_ON, CONTROL_MODE,
@@ -153,7 +153,8 @@ def _backward_all_onoff(prob_power, prob_fuel, apu_bad, dt, bounds, grid0, dx, o
 
     From either layer, controls 0 .. ``off_controls`` - 1 lead to the off layer
     and any other to the on layer: V_off = min(B, A + start), V_on = min(B +
-    stop, A), with B the best of the off controls against V_off(k+1) and A the best of the others
+    stop, A), with B the best of the off controls against V_off(k+1) (a stage
+    over those columns alone) and A the best of the others
     against V_on(k+1), each one call of the single-layer stage. A Python
     loop over the stages: a parallel kernel called from compiled code is
     mislinked by numba's cache (see :func:`~ems.dp.kernels.backward_stages`);
@@ -168,8 +169,7 @@ def _backward_all_onoff(prob_power, prob_fuel, apu_bad, dt, bounds, grid0, dx, o
     b = np.empty(nx)
     pa = np.empty(nx, dtype=np.int64)
     pb = np.empty(nx, dtype=np.int64)
-    only_off = np.ones(nu, dtype=np.bool_)
-    only_off[:off_controls] = False
+    bits = control_bits(nu)
     # Layer values along the boundary lines: the lower line runs the APU
     # (on layer), the upper line leaves it off.
     lo_on = np.empty(n + 1)
@@ -179,17 +179,23 @@ def _backward_all_onoff(prob_power, prob_fuel, apu_bad, dt, bounds, grid0, dx, o
 
     def block(k_stop, k_start):
         for k in range(k_start - 1, k_stop - 1, -1):
-            bad_on = apu_bad[k].copy()
-            bad_on[:off_controls] = True
-            bad_off = only_off | apu_bad[k]
             lo_off_next = lo_on[k + 1] + (start_cost if k + 1 < n else 0.0)
             hi_on_next = hi_off[k + 1] + (stop_cost if k + 1 < n else 0.0)
-            backward_stage(v_on, lo_x[k + 1], lo_on[k + 1], hi_x[k + 1], hi_on_next, grid0, dx,
-                           ocv, r_dis, r_chg, prob_power[k], prob_fuel[k], bad_on, dt[k],
-                           bounds, a, pa, lo_x[k], hi_x[k], *age)
+            # Each layer's stage over its own columns (the off controls lead the row).
+            if nu > off_controls:
+                on = slice(off_controls, nu)
+                backward_stage(v_on, lo_x[k + 1], lo_on[k + 1], hi_x[k + 1], hi_on_next, grid0,
+                               dx, ocv, r_dis, r_chg, prob_power[k, on], prob_fuel[k, on],
+                               apu_bad[k, on], dt[k], bounds, a, pa, lo_x[k], hi_x[k], *age,
+                               bits, off_controls)
+            else:
+                a[:] = np.inf
+                pa[:] = 0
+            off = slice(0, off_controls)
             backward_stage(v_off, lo_x[k + 1], lo_off_next, hi_x[k + 1], hi_off[k + 1], grid0,
-                           dx, ocv, r_dis, r_chg, prob_power[k], prob_fuel[k], bad_off, dt[k],
-                           bounds, b, pb, lo_x[k], hi_x[k], *age)
+                           dx, ocv, r_dis, r_chg, prob_power[k, off], prob_fuel[k, off],
+                           apu_bad[k, off], dt[k], bounds, b, pb, lo_x[k], hi_x[k], *age, bits,
+                           0)
             combine_layers(a, b, pa, pb, start_cost, stop_cost, v_off, v_on, policy_off[k],
                            policy_on[k])
             lo_on[k] = v_on[0] if lo_clamped[k] else lo_step[k] + lo_on[k + 1]
@@ -199,7 +205,7 @@ def _backward_all_onoff(prob_power, prob_fuel, apu_bad, dt, bounds, grid0, dx, o
         block(0, n)
     else:
         grid = grid0 + dx * np.arange(nx)
-        chooser.run(n, block, 2.0 * stage_work(grid, lo_x, hi_x, nu))
+        chooser.run(n, block, stage_work(grid, lo_x, hi_x, nu))
     return v_off, v_on
 
 
