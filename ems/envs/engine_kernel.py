@@ -64,48 +64,123 @@ PS_WORK = max(ps.N_DRIVE_OUT, N_BATTERY_OUT)
 
 # ------------------------------------------------------------------ P2
 @njit(cache=True, error_model="numpy")
-def p2_try(x, p, k, mode_off, u, sig, xn, work, fuel, batt, gear_code, dt_s, speed, shaft_w,
-           shaft_dw, shaft_t, aux, ds, es, ew, et, efuel, elw, elt, mw, mt, mtab, mlw, mlt, b0,
-           b1, b2, b3, b4):
+def p2_off_ranking(dt_s, speed, shaft_w, shaft_dw, shaft_t, aux, ds, es, ew, et, efuel, elw, elt,
+                   mw, mt, mtab, mlw, mlt, b0, b1, b2, b3, b4, off_rank):
+    """The engine-off gear ranking of every step, once per episode set (state-free).
+
+    The arguments before ``off_rank`` are the plant's (:func:`p2_step_batch`'s;
+    ``aux`` and the battery's are not used).
+
+    For mode ``m`` (0: ``MODE_OFF``, 1: ``MODE_NO_REGEN``) and step ``k``,
+    ``off_rank[0, m, k]`` lists the gears (0-based) the plant's
+    :func:`~ems.powertrains.parallel.drive_point` accepts by rising motor power
+    (ties: the lower gear), then the others; ``off_rank[1, m, k, g]`` is the
+    drive code of gear ``g``. What :func:`p2_try` ranks at engine power 0.
+    """
+    order = off_rank[0]
+    codes = off_rank[1]
+    n_gears = shaft_w.shape[0]
+    drv = np.empty(p2.N_DRIVE_OUT)
+    batt = np.empty(n_gears)
+    for m in range(2):
+        mode = p2.MODE_OFF if m == 0 else p2.MODE_NO_REGEN
+        for k in range(dt_s.size):
+            for g in range(n_gears):
+                codes[m, k, g] = p2.drive_point(shaft_w[g, k], shaft_dw[g, k], shaft_t[g, k],
+                                                speed[k], 0.0, mode, ds, es, ew, et, efuel, elw,
+                                                elt, mw, mt, mtab, mlw, mlt, drv)
+                batt[g] = drv[p2.O_MOTOR_POWER]
+            i = 0
+            for feasible in (True, False):
+                for _ in range(n_gears):
+                    best = -1
+                    for g in range(n_gears):
+                        placed = False
+                        for j in range(i):
+                            placed = placed or order[m, k, j] == g
+                        if placed or (codes[m, k, g] == 0) != feasible:
+                            continue
+                        if best < 0 or batt[g] < batt[best]:
+                            best = g
+                    if best < 0:
+                        break
+                    order[m, k, i] = best
+                    i += 1
+
+
+@njit(cache=True, error_model="numpy")
+def p2_try(x, p, k, mode_off, u, sig, xn, work, fuel, batt, gear_code, off_rank, dt_s, speed,
+           shaft_w, shaft_dw, shaft_t, aux, ds, es, ew, et, efuel, elw, elt, mw, mt, mtab, mlw,
+           mlt, b0, b1, b2, b3, b4):
     """Step the P2 plant at engine power ``p`` [W] in the feasible gear of least fuel.
 
     ``p`` = 0 is the engine off in mode ``mode_off`` (``MODE_OFF`` or
-    ``MODE_NO_REGEN``). The gears are ranked by the plant's own
-    :func:`~ems.powertrains.parallel.drive_point` (fuel, then battery power:
-    the state-free part), then stepped with
-    :func:`~ems.powertrains.parallel.parallel_step` in that order until the
-    battery takes one. ``fuel``, ``batt``, ``gear_code`` are scratch of one
-    entry per gear. ``sig``, ``xn`` and ``u`` hold the step taken (with no
-    feasible gear: the gear of the smallest code). Returns the code.
+    ``MODE_NO_REGEN``). The gears are ranked by the plant's own point
+    kernels (fuel, then battery power: the state-free part), then stepped
+    with :func:`~ems.powertrains.parallel.parallel_step` in that order until
+    one is feasible (the battery takes it). With the engine on, the ranking
+    needs only the engine's side (:func:`~ems.powertrains.parallel.engine_point`:
+    a gear the motor refuses fails its step and the next is tried); with it
+    off, the ranking is :func:`p2_off_ranking`'s (``off_rank``). ``fuel``, ``batt``,
+                                                  ``gear_code`` are scratch of one entry
+    per gear. ``sig``, ``xn`` and ``u`` hold the step taken (with no feasible
+    gear: the gear of the smallest code). Returns the code.
     """
     n_gears = shaft_w.shape[0]
     on = p > 0.0
     mode = p2.MODE_ON if on else mode_off
-    drv = work[0]
-    for g in range(n_gears):
-        te = p / max(shaft_w[g, k], es[ENGINE_IDLE_SPEED]) if on else 0.0
-        gear_code[g] = p2.drive_point(shaft_w[g, k], shaft_dw[g, k], shaft_t[g, k], speed[k], te,
-                                      mode, ds, es, ew, et, efuel, elw, elt, mw, mt, mtab, mlw,
-                                      mlt, drv)
-        fuel[g] = drv[p2.O_FUEL_W]
-        batt[g] = drv[p2.O_MOTOR_POWER]
     u[p2.U_MODE] = mode
-    for _ in range(n_gears):
-        best = -1
+    if on:
+        tied = False
         for g in range(n_gears):
-            if gear_code[g] == 0 and (best < 0 or fuel[g] < fuel[best] or (
-                    fuel[g] == fuel[best] and batt[g] < batt[best])):
-                best = g
-        if best < 0:
-            break
-        u[p2.U_GEAR] = best + 1
-        u[p2.U_ENGINE_TORQUE] = p / max(shaft_w[best, k], es[ENGINE_IDLE_SPEED]) if on else 0.0
-        c = p2.parallel_step(x, u, k, dt_s, speed, shaft_w, shaft_dw, shaft_t, aux, ds, es, ew,
-                             et, efuel, elw, elt, mw, mt, mtab, mlw, mlt, b0, b1, b2, b3, b4, sig,
-                             xn, work)
-        if c == 0:
-            return 0
-        gear_code[best] = c  # the battery refused it
+            te = p / max(shaft_w[g, k], es[ENGINE_IDLE_SPEED])
+            gear_code[g], _, _, _, _, fuel[g] = p2.engine_point(
+                shaft_w[g, k], shaft_dw[g, k], shaft_t[g, k], te, mode, ds, es, ew, et, efuel,
+                elw, elt)
+            for j in range(g):
+                tied = tied or (gear_code[g] == 0 and gear_code[j] == 0 and fuel[g] == fuel[j])
+        if tied:
+            # Equal fuel in two gears: the battery power decides, which needs the motor.
+            drv = work[0]
+            for g in range(n_gears):
+                te = p / max(shaft_w[g, k], es[ENGINE_IDLE_SPEED])
+                gear_code[g] = p2.drive_point(shaft_w[g, k], shaft_dw[g, k], shaft_t[g, k],
+                                              speed[k], te, mode, ds, es, ew, et, efuel, elw,
+                                              elt, mw, mt, mtab, mlw, mlt, drv)
+                fuel[g] = drv[p2.O_FUEL_W]
+                batt[g] = drv[p2.O_MOTOR_POWER]
+        for _ in range(n_gears):
+            best = -1
+            for g in range(n_gears):
+                if gear_code[g] == 0 and (best < 0 or fuel[g] < fuel[best] or (
+                        tied and fuel[g] == fuel[best] and batt[g] < batt[best])):
+                    best = g
+            if best < 0:
+                break
+            u[p2.U_GEAR] = best + 1
+            u[p2.U_ENGINE_TORQUE] = p / max(shaft_w[best, k], es[ENGINE_IDLE_SPEED])
+            c = p2.parallel_step(x, u, k, dt_s, speed, shaft_w, shaft_dw, shaft_t, aux, ds, es,
+                                 ew, et, efuel, elw, elt, mw, mt, mtab, mlw, mlt, b0, b1, b2, b3,
+                                 b4, sig, xn, work)
+            if c == 0:
+                return 0
+            gear_code[best] = c  # the motor or the battery refused it
+    else:
+        m = 0 if mode_off == p2.MODE_OFF else 1
+        u[p2.U_ENGINE_TORQUE] = 0.0
+        for g in range(n_gears):
+            gear_code[g] = off_rank[1, m, k, g]
+        for i in range(n_gears):
+            g = off_rank[0, m, k, i]
+            if off_rank[1, m, k, g] != 0:
+                break
+            u[p2.U_GEAR] = g + 1
+            c = p2.parallel_step(x, u, k, dt_s, speed, shaft_w, shaft_dw, shaft_t, aux, ds, es,
+                                 ew, et, efuel, elw, elt, mw, mt, mtab, mlw, mlt, b0, b1, b2, b3,
+                                 b4, sig, xn, work)
+            if c == 0:
+                return 0
+            gear_code[g] = c  # the battery refused it
     g = 0
     for j in range(1, n_gears):
         if gear_code[j] < gear_code[g]:
@@ -142,9 +217,9 @@ def p2_top_power(k, work, shaft_w, shaft_dw, shaft_t, speed, ds, es, ew, et, efu
 
 
 @njit(cache=True, error_model="numpy")
-def p2_project_and_step(x, action_w, p_max, k, u, sig, xn, work, fuel, batt, gear_code, dt_s,
-                        speed, shaft_w, shaft_dw, shaft_t, aux, ds, es, ew, et, efuel, elw, elt,
-                        mw, mt, mtab, mlw, mlt, b0, b1, b2, b3, b4):
+def p2_project_and_step(x, action_w, p_max, k, u, sig, xn, work, fuel, batt, gear_code, off_rank,
+                        dt_s, speed, shaft_w, shaft_dw, shaft_t, aux, ds, es, ew, et, efuel, elw,
+                        elt, mw, mt, mtab, mlw, mlt, b0, b1, b2, b3, b4):
     """Step the P2 plant at the feasible engine power nearest to ``action_w`` (module docstring).
 
     Returns (applied power [W], code of the request, code of the step taken);
@@ -152,9 +227,9 @@ def p2_project_and_step(x, action_w, p_max, k, u, sig, xn, work, fuel, batt, gea
     control: gear, engine torque, mode).
     """
     p = min(max(action_w, 0.0), p_max)
-    code = p2_try(x, p, k, p2.MODE_OFF, u, sig, xn, work, fuel, batt, gear_code, dt_s, speed,
-                  shaft_w, shaft_dw, shaft_t, aux, ds, es, ew, et, efuel, elw, elt, mw, mt, mtab,
-                  mlw, mlt, b0, b1, b2, b3, b4)
+    code = p2_try(x, p, k, p2.MODE_OFF, u, sig, xn, work, fuel, batt, gear_code, off_rank, dt_s,
+                  speed, shaft_w, shaft_dw, shaft_t, aux, ds, es, ew, et, efuel, elw, elt, mw, mt,
+                  mtab, mlw, mlt, b0, b1, b2, b3, b4)
     requested = ENGINE_POWER_RANGE if (action_w < 0.0 or action_w > p_max * (1.0 + 1e-9)) \
         else code
     if code == 0:
@@ -166,10 +241,10 @@ def p2_project_and_step(x, action_w, p_max, k, u, sig, xn, work, fuel, batt, gea
     if p > top:
         # Nothing above ``top`` is feasible: the nearest feasible power is at most ``top``.
         toward = top
-        if top > 0.0 and p2_try(x, top, k, p2.MODE_OFF, u, sig, xn, work, fuel, batt, gear_code,
-                                dt_s, speed, shaft_w, shaft_dw, shaft_t, aux, ds, es, ew, et,
-                                efuel, elw, elt, mw, mt, mtab, mlw, mlt, b0, b1, b2, b3,
-                                b4) == 0:
+        if top > 0.0 and p2_try(x, top, k, p2.MODE_OFF, u, sig, xn, work, fuel, batt,
+                                gear_code, off_rank, dt_s, speed, shaft_w, shaft_dw,
+                                shaft_t, aux, ds, es, ew, et, efuel, elw, elt, mw, mt, mtab,
+                                mlw, mlt, b0, b1, b2, b3, b4) == 0:
             return top, requested, 0
     if top > 0.0:
         step = top / (N_CANDIDATES - 1)
@@ -184,24 +259,24 @@ def p2_project_and_step(x, action_w, p_max, k, u, sig, xn, work, fuel, batt, gea
                 lo_i -= 1
             if c == toward:
                 continue
-            if p2_try(x, c, k, p2.MODE_OFF, u, sig, xn, work, fuel, batt, gear_code, dt_s, speed,
-                      shaft_w, shaft_dw, shaft_t, aux, ds, es, ew, et, efuel, elw, elt, mw, mt,
-                      mtab, mlw, mlt, b0, b1, b2, b3, b4) == 0:
+            if p2_try(x, c, k, p2.MODE_OFF, u, sig, xn, work, fuel, batt, gear_code, off_rank,
+                      dt_s, speed, shaft_w, shaft_dw, shaft_t, aux, ds, es, ew, et, efuel, elw,
+                      elt, mw, mt, mtab, mlw, mlt, b0, b1, b2, b3, b4) == 0:
                 best = c
                 break
     elif p > 0.0 and p2_try(x, 0.0, k, p2.MODE_OFF, u, sig, xn, work, fuel, batt, gear_code,
-                            dt_s, speed, shaft_w, shaft_dw, shaft_t, aux, ds, es, ew, et, efuel,
-                            elw, elt, mw, mt, mtab, mlw, mlt, b0, b1, b2, b3, b4) == 0:
+                            off_rank, dt_s, speed, shaft_w, shaft_dw, shaft_t, aux, ds, es, ew, et,
+                            efuel, elw, elt, mw, mt, mtab, mlw, mlt, b0, b1, b2, b3, b4) == 0:
         return 0.0, requested, 0  # no gear can run the engine: the engine off, if feasible
     if best < 0.0:
         # Nothing feasible: the friction brakes alone (a full battery), else the request.
-        if p2_try(x, 0.0, k, p2.MODE_NO_REGEN, u, sig, xn, work, fuel, batt, gear_code, dt_s,
-                  speed, shaft_w, shaft_dw, shaft_t, aux, ds, es, ew, et, efuel, elw, elt, mw, mt,
-                  mtab, mlw, mlt, b0, b1, b2, b3, b4) == 0:
+        if p2_try(x, 0.0, k, p2.MODE_NO_REGEN, u, sig, xn, work, fuel, batt, gear_code, off_rank,
+                  dt_s, speed, shaft_w, shaft_dw, shaft_t, aux, ds, es, ew, et, efuel, elw, elt,
+                  mw, mt, mtab, mlw, mlt, b0, b1, b2, b3, b4) == 0:
             return 0.0, requested, 0
-        fc = p2_try(x, p, k, p2.MODE_OFF, u, sig, xn, work, fuel, batt, gear_code, dt_s, speed,
-                    shaft_w, shaft_dw, shaft_t, aux, ds, es, ew, et, efuel, elw, elt, mw, mt,
-                    mtab, mlw, mlt, b0, b1, b2, b3, b4)
+        fc = p2_try(x, p, k, p2.MODE_OFF, u, sig, xn, work, fuel, batt, gear_code, off_rank, dt_s,
+                    speed, shaft_w, shaft_dw, shaft_t, aux, ds, es, ew, et, efuel, elw, elt, mw,
+                    mt, mtab, mlw, mlt, b0, b1, b2, b3, b4)
         return p, requested, fc
     # Refine between the feasible candidate and the nearer infeasible point toward the
     # request (the candidates nearer to it were all tried and refused).
@@ -211,30 +286,31 @@ def p2_project_and_step(x, action_w, p_max, k, u, sig, xn, work, fuel, batt, gea
                                                      else best - step)
     for _ in range(N_BISECTION):
         mid = 0.5 * (lo + hi)
-        if p2_try(x, mid, k, p2.MODE_OFF, u, sig, xn, work, fuel, batt, gear_code, dt_s, speed,
-                  shaft_w, shaft_dw, shaft_t, aux, ds, es, ew, et, efuel, elw, elt, mw, mt, mtab,
-                  mlw, mlt, b0, b1, b2, b3, b4) == 0:
+        if p2_try(x, mid, k, p2.MODE_OFF, u, sig, xn, work, fuel, batt, gear_code, off_rank, dt_s,
+                  speed, shaft_w, shaft_dw, shaft_t, aux, ds, es, ew, et, efuel, elw, elt, mw, mt,
+                  mtab, mlw, mlt, b0, b1, b2, b3, b4) == 0:
             lo = mid
         else:
             hi = mid
-    p2_try(x, lo, k, p2.MODE_OFF, u, sig, xn, work, fuel, batt, gear_code, dt_s, speed, shaft_w,
-           shaft_dw, shaft_t, aux, ds, es, ew, et, efuel, elw, elt, mw, mt, mtab, mlw, mlt, b0,
-           b1, b2, b3, b4)
+    p2_try(x, lo, k, p2.MODE_OFF, u, sig, xn, work, fuel, batt, gear_code, off_rank, dt_s, speed,
+           shaft_w, shaft_dw, shaft_t, aux, ds, es, ew, et, efuel, elw, elt, mw, mt, mtab, mlw,
+           mlt, b0, b1, b2, b3, b4)
     return lo, requested, 0
 
 
 @njit(cache=True, error_model="numpy")
 def p2_step_batch(x, actions_w, k, start, stop, demand_w, speed_obs, accel_obs, p_max, preview,
-                  obs, fuel_kg, applied_w, current_a, codes, final_codes, done, controls, dt_s,
-                  speed, shaft_w, shaft_dw, shaft_t, aux, ds, es, ew, et, efuel, elw, elt, mw, mt,
-                  mtab, mlw, mlt, b0, b1, b2, b3, b4):
+                  obs, fuel_kg, applied_w, current_a, codes, final_codes, done, controls,
+                  off_rank, dt_s, speed, shaft_w, shaft_dw, shaft_t, aux, ds, es, ew, et, efuel,
+                  elw, elt, mw, mt, mtab, mlw, mlt, b0, b1, b2, b3, b4):
     """Advance every P2 episode of a batch by one step (in place).
 
     As :func:`ems.envs.kernel.step_batch`, with ``actions_w`` the requested
     engine powers [W], ``demand_w`` the concatenated wheel power [W] the
     observation shows, ``controls`` (n_env, 3) receiving the applied control
-    (gear, engine torque [N m], mode) and the plant's per-step arrays
-    (``dt_s`` ... ``aux``) concatenated over the cycles.
+    (gear, engine torque [N m], mode), ``off_rank`` the episodes' engine-off gear
+    ranking (:func:`p2_off_ranking`, on the concatenated steps) and the plant's
+    per-step arrays (``dt_s`` ... ``aux``) concatenated over the cycles.
     """
     sig = np.empty(p2.N_SIGNALS)
     xn = np.empty(p2.N_STATE)
@@ -247,9 +323,9 @@ def p2_step_batch(x, actions_w, k, start, stop, demand_w, speed_obs, accel_obs, 
     for e in range(x.shape[0]):
         idx = start[e] + k[e]
         a, c, fc = p2_project_and_step(x[e], actions_w[e], p_max, idx, u, sig, xn, work, fuel,
-                                       batt, gear_code, dt_s, speed, shaft_w, shaft_dw, shaft_t,
-                                       aux, ds, es, ew, et, efuel, elw, elt, mw, mt, mtab, mlw,
-                                       mlt, b0, b1, b2, b3, b4)
+                                       batt, gear_code, off_rank, dt_s, speed, shaft_w, shaft_dw,
+                                       shaft_t, aux, ds, es, ew, et, efuel, elw, elt, mw, mt, mtab,
+                                       mlw, mlt, b0, b1, b2, b3, b4)
         fuel_kg[e] = sig[p2.S_FUEL] * dt_s[idx]
         applied_w[e] = a
         current_a[e] = sig[p2.S_IBATT]

@@ -130,7 +130,14 @@ class ParallelKind(Kind):
 
     @staticmethod
     def step_arrays(plants):
-        return _concat(plants, 6)  # dt, speed, shaft speed/accel/torque, auxiliaries
+        from ems.envs.engine_kernel import p2_off_ranking
+        arrays = _concat(plants, 6)  # dt, speed, shaft speed/accel/torque, auxiliaries
+        n = sum(p.demand.n_steps for p in plants)
+        n_gears = len(plants[0].vehicle.transmission.gear_ratios)
+        # The engine-off gear ranking depends on the cycle alone: once, not per step.
+        off_rank = np.empty((2, 2, n, n_gears), dtype=np.int64)
+        p2_off_ranking(*arrays, off_rank)
+        return (off_rank,) + arrays
 
     def step(self, b, e):
         from ems.envs.engine_kernel import p2_step_batch

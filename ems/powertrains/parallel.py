@@ -186,6 +186,35 @@ def parallel_demand(vehicle, cycle: DriveCycle) -> ParallelDemand:
 
 
 # ------------------------------------------------------------ point kernels
+@njit(cache=True, error_model="numpy", inline="always")
+def engine_point(w, dw, t_in, t_engine, mode, ds, es, ew, et, efuel, elw, elt):
+    """The engine's side of :func:`drive_point`: its limits, speed and fuel at one step.
+
+    Returns (code: 0, ``ENGINE_SPEED_RANGE`` or ``ENGINE_TORQUE_LIMIT``; engine
+    speed [rad/s]; engine torque [N m]; the rotors' inertia on the shaft [kg m^2];
+    the torque the shaft needs, inertia included [N m]; fuel power [W]). The
+    arguments are :func:`drive_point`'s.
+    """
+    code = 0
+    on = mode == MODE_ON
+    idle = es[ENGINE_IDLE_SPEED]
+    # Launch: below idle speed the clutch slips, the engine turns at idle speed and
+    # passes its torque on; only to drive (a fuelled engine, traction demanded).
+    slipping = on and w < idle * (1 - 1e-9)
+    w_engine = idle if slipping else w
+    inertia = ds[D_J_MOTOR] + (ds[D_J_ENGINE] if on and not slipping else 0.0)
+    t_req = t_in + inertia * dw
+    te = t_engine if on else 0.0
+    if on:
+        if w > es[ENGINE_MAX_SPEED] * (1 + 1e-9) or (slipping and (
+                t_req <= 0.0 or te < es[ENGINE_CUTOFF_TORQUE] + 0.01)):
+            code = ENGINE_SPEED_RANGE
+        elif te < 0.0 or not engine_feasible(w_engine, te, es, elw, elt):
+            code = ENGINE_TORQUE_LIMIT
+    fuel = delivering_fuel_power_w(w_engine, te, es, ew, et, efuel) if on else 0.0
+    return code, w_engine, te, inertia, t_req, fuel
+
+
 @njit(cache=True, error_model="numpy")
 def drive_point(w, dw, t_in, v, t_engine, mode, ds, es, ew, et, efuel, elw, elt, mw, mt, mtab,
                 mlw, mlt, out):
@@ -209,22 +238,9 @@ def drive_point(w, dw, t_in, v, t_engine, mode, ds, es, ew, et, efuel, elw, elt,
     mw, mt, mtab, mlw, mlt : ndarray
         Motor grids, table and torque-limit curve.
     """
-    code = 0
     on = mode == MODE_ON
-    idle = es[ENGINE_IDLE_SPEED]
-    # Launch: below idle speed the clutch slips, the engine turns at idle speed and
-    # passes its torque on; only to drive (a fuelled engine, traction demanded).
-    slipping = on and w < idle * (1 - 1e-9)
-    w_engine = idle if slipping else w
-    inertia = ds[D_J_MOTOR] + (ds[D_J_ENGINE] if on and not slipping else 0.0)
-    t_req = t_in + inertia * dw
-    te = t_engine if on else 0.0
-    if on:
-        if w > es[ENGINE_MAX_SPEED] * (1 + 1e-9) or (slipping and (
-                t_req <= 0.0 or te < es[ENGINE_CUTOFF_TORQUE] + 0.01)):
-            code = ENGINE_SPEED_RANGE
-        elif te < 0.0 or not engine_feasible(w_engine, te, es, elw, elt):
-            code = ENGINE_TORQUE_LIMIT
+    code, w_engine, te, inertia, t_req, fuel = engine_point(w, dw, t_in, t_engine, mode, ds, es,
+                                                            ew, et, efuel, elw, elt)
     tm = t_req - te
     limit = interp1_clamped(w, mlw, mlt)
     if t_req < 0.0:
@@ -241,7 +257,6 @@ def drive_point(w, dw, t_in, v, t_engine, mode, ds, es, ew, et, efuel, elw, elt,
     if code == 0 and not ok:
         code = MOTOR_SPEED_LIMIT if w > ds[D_MOTOR_MAX_SPEED] * (1 + 1e-9) else \
             MOTOR_TORQUE_LIMIT
-    fuel = delivering_fuel_power_w(w_engine, te, es, ew, et, efuel) if on else 0.0
     out[O_FUEL_W] = fuel
     out[O_ENGINE_SPEED] = w_engine if on else 0.0
     out[O_CLUTCH] = te * (w_engine - w) if on else 0.0
