@@ -8,10 +8,10 @@ step (:func:`ems.powertrains.parallel.parallel_step`,
 
 * P2: the engine at power P turns at the gearbox input speed of the gear
   (idle speed while the clutch slips at launch), at torque P / speed. The
-  gear is chosen inside the environment: every gear is stepped and the
-  feasible one of least fuel kept (at P = 0, engine off: the one of least
-  battery power, the motor's losses being all that differs). P = 0 is the
-  engine off with the clutch open.
+  gear is chosen inside the environment: the feasible one of least fuel (at
+  P = 0, engine off: the one of least battery power, the motor's losses
+  being all that differs; ranked once per episode set, :func:`p2_off_ranking`).
+  P = 0 is the engine off with the clutch open.
 * Power split: P > 0 is the engine on its optimal (e-CVT) line at power P
   (:func:`ems.powertrains.power_split.line_point`: the line's speed, moved
   into the range MG1 allows at the ring speed); P = 0 is the engine off.
