@@ -151,9 +151,10 @@ def solve_parallel(vehicle, cycle=None, *, plant: ParallelPlant | None = None, n
         point of the present layer.
     prune : bool
         Keep the Pareto front of (battery power, fuel) per step
-        (:func:`build_parallel_problem`): 73 of the 101 NEDC candidates per step
-        become 33, the bound the same to round-off on NEDC, WLTC 3b and UDDS
-        (tested), 2e-8 relative with a start cost.
+        (:func:`build_parallel_problem`): 74 of the 102 NEDC controls per step
+        become 34, the bound the same to round-off on NEDC, WLTC 3b and UDDS
+        (tested), 2e-8 relative with a start cost. Not applied with an ageing
+        objective (:func:`~ems.dp.hybrid.build_hybrid_problem`).
     ageing_weight : float
         w >= 0 of the objective fuel + w x battery ageing as equivalent fuel [kg],
         as :func:`ems.dp.solver.solve`'s (:mod:`ems.dp.ageing`); 0 (default): the
