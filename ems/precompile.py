@@ -227,9 +227,12 @@ def precompile(groups=None, *, jobs: int = 2, force: bool = False, stream=None) 
     from concurrent.futures import ProcessPoolExecutor, as_completed
     with ProcessPoolExecutor(max_workers=min(int(jobs), len(todo)),
                              mp_context=multiprocessing.get_context("spawn")) as pool:
-        futures = [pool.submit(_run_group, g.name) for g in todo]
+        futures = {pool.submit(_run_group, g.name): g.name for g in todo}
         for future in as_completed(futures):
-            name, seconds, error = future.result()
+            try:
+                name, seconds, error = future.result()
+            except Exception as exc:  # the worker died (a crash in compiled code, a kill)
+                name, seconds, error = futures[future], 0.0, f"{type(exc).__name__}: {exc}"
             rows[name]["wall_time_s"] = seconds
             rows[name]["status"] = f"failed: {error}" if error else "compiled"
             print(f"ems: {name}: {rows[name]['status']} in {seconds:.1f} s", file=stream,

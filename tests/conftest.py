@@ -24,7 +24,10 @@ def pytest_configure(config):
     if hasattr(config, "workerinput") or wanted == "0" or not (whole or wanted == "1"):
         return
     from ems.precompile import precompile
-    precompile(jobs=max(1, min(2, os.cpu_count() or 1)))
+    try:
+        precompile(jobs=max(1, min(2, os.cpu_count() or 1)))
+    except Exception as exc:  # only a head start: the tests compile what is missing
+        print(f"ems precompile skipped: {type(exc).__name__}: {exc}")
 
 
 def pytest_collection_modifyitems(config, items):
