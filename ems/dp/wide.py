@@ -338,8 +338,8 @@ def two_layer_stage(slope_a, offset_a, slope_b, offset_b, j_split, grid0, dx, oc
     ``slope_*``/``offset_*``: the pieces of V_{k+1} of each group
     (:func:`_pieces_padded`); ``a_out``/``pa_out``: least cost and control
     of group A per state (control 0 where none is feasible), ``b_out``/``pb_out``
-    group B's (``j_split`` = 0: one layer, B unused; 1: control 0, the engine
-    off, is group B; 2: the engine off with and without regeneration). ``resist`` (4, Nx): discharge and charge
+    group B's (``j_split`` = 0: one layer, B unused; otherwise the engine-off
+    controls 0 .. ``j_split`` - 1 are group B). ``resist`` (4, Nx): discharge and charge
     resistance [ohm] per grid state and 0.5 / each (:func:`resistances`; one
     argument, not four: a call of more than 30 arguments is compiled as a
     call with ``*args``, which numba cannot inline). States outside the band get inf without
@@ -479,7 +479,8 @@ def wide_stages(power, fuel, apu_bad, dt, bounds, grid0, dx, ocv, r_dis, r_chg, 
         two_layer_stage(slope, offset, slope, offset, 0, grid0, dx, ocv, resist,
                         power[k], fuel[k], apu_bad[k], dt[k], bounds,
                         lo_x[k + 1], hi_x[k + 1], lo_x[k], hi_x[k], v_out, pol, unused,
-                        unused_policy, age_kg_per_life, temp_k, capacity_ah, severity, scratch, keys, cells)
+                        unused_policy, age_kg_per_life, temp_k, capacity_ah, severity, scratch,
+                        keys, cells)
         for i in range(nx):
             policy[k, i] = pol[i]
             v_next[i] = v_out[i]
