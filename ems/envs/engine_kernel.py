@@ -121,10 +121,10 @@ def p2_try(x, p, k, mode_off, u, sig, xn, work, fuel, batt, gear_code, off_rank,
     one is feasible (the battery takes it). With the engine on, the ranking
     needs only the engine's side (:func:`~ems.powertrains.parallel.engine_point`:
     a gear the motor refuses fails its step and the next is tried); with it
-    off, the ranking is :func:`p2_off_ranking`'s (``off_rank``). ``fuel``, ``batt``,
-                                                  ``gear_code`` are scratch of one entry
-    per gear. ``sig``, ``xn`` and ``u`` hold the step taken (with no feasible
-    gear: the gear of the smallest code). Returns the code.
+    off, the ranking is :func:`p2_off_ranking`'s (``off_rank``). ``fuel``,
+    ``batt``, ``gear_code`` are scratch of one entry per gear. ``sig``, ``xn``
+    and ``u`` hold the step taken (with no feasible gear: the gear of the
+    smallest code). Returns the code.
     """
     n_gears = shaft_w.shape[0]
     on = p > 0.0
