@@ -10,9 +10,10 @@ import numpy as np
 import pytest
 
 from ems import cycles
-from ems.dp import solver, wide
+from ems.dp import build_problem, solver, wide
 from ems.dp.parallel import build_parallel_problem
 from ems.dp.power_split import build_power_split_problem
+from ems.powertrains import build_plant
 from ems.powertrains.parallel import build_parallel_plant
 from ems.powertrains.power_split import build_power_split_plant
 from ems.presets import load_vehicle
@@ -22,6 +23,7 @@ from ems.presets import load_vehicle
 def problems():
     p2 = load_vehicle("parallel_p2")
     ps = load_vehicle("power_split")
+    phev = load_vehicle("series_phev")
     nedc = cycles.load("NEDC").slice(0, 250)
     return {
         # 1001 points: landings span ~10 cells (wide); 81 points: under one cell
@@ -33,6 +35,9 @@ def problems():
         "ps_wide": (build_power_split_problem(build_power_split_plant(ps, nedc), nx=1001,
                                               levels=11, prune=True).problem,
                     (ps.initial_soc - 1e-3, ps.initial_soc + 1e-3)),
+        # The series hybrid's APU state: one off control (APU off), 31 levels.
+        "series": (build_problem(build_plant(phev, nedc), nx=401, nu=31, align_to=0.45),
+                   (0.45 - 2e-3, 0.45 + 2e-3)),
     }
 
 
@@ -50,7 +55,7 @@ def test_one_layer_equals_numpy_reference_and_series_kernel_bit_for_bit(problems
         assert np.array_equal(lines[key], lines_s[key])
 
 
-@pytest.mark.parametrize("name", ["p2_wide", "ps_wide"])
+@pytest.mark.parametrize("name", ["p2_wide", "ps_wide", "series"])
 def test_two_layers_equal_numpy_reference_and_series_recursion_bit_for_bit(problems, name):
     problem, window = problems[name]
     start = 1e-3
