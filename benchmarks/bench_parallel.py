@@ -4,12 +4,11 @@
   the rules, plant and candidate table prebuilt (median of repeats);
 * the candidate table (once per cycle: every gear x level through the drive point);
 * the DP backward pass on NEDC at 1001 SOC points x (gears x 21 levels): the
-  wide-landing kernel (:func:`ems.dp.wide.backward`, what ``solve_parallel``
-  runs) against its NumPy reference (the same recursion vectorised over
-  states x controls, :func:`ems.dp.kernels.backward_stage_numpy` and
-  :func:`ems.dp.wide.backward_two_layer_numpy`) and the series DP's kernel
-  (:func:`ems.dp.solver.backward`) in the same run, wall and CPU time; the
-  preset's 5 gears, and a 6-gear variant (a 0.58 sixth gear, an estimate for
+  kernel (:func:`ems.dp.solver.backward`, what ``solve_parallel`` runs)
+  against its NumPy reference (the same recursion vectorised over states x
+  controls, :func:`ems.dp.kernels.backward_stage_numpy` and
+  :func:`ems.dp.kernels.backward_two_layer_numpy`) in the same run, wall and
+  CPU time; the preset's 5 gears, and a 6-gear variant (a 0.58 sixth gear, an estimate for
   the benchmark only) for the issue's 6 x 21 grid; one layer and with the
   engine on/off state (start cost);
 * the gap at equal final SOC of every P2 strategy to the DP on NEDC, WLTC 3b
@@ -125,9 +124,11 @@ def main() -> int:
 
 
 def dp_rows(prob, window, quick, *, start_cost_kg=1e-3, threads=None):
-    """The DP rows of one problem: the wide-landing kernel (ems.dp.wide) against its NumPy
-    reference and the series kernel (ems.dp.solver.backward), one layer and with the engine
-    on/off state, wall time (least of repeats) and CPU time of the same calls.
+    """The DP rows of one problem: the backward kernel (ems.dp.solver.backward, what
+    ``solve_parallel`` runs) against its NumPy reference (the same recursion vectorised
+    over states x controls: ems.dp.kernels.backward_stage_numpy, with the engine state
+    ems.dp.kernels.backward_two_layer_numpy), one layer and with the engine on/off
+    state, wall time (least of repeats) and CPU time of the same calls.
 
     ``threads``: numba threads (None: the free cores, then one or all per block of
     stages, :class:`ems.workers.ThreadChooser`); the NumPy reference runs on one.
@@ -138,28 +139,25 @@ def dp_rows(prob, window, quick, *, start_cost_kg=1e-3, threads=None):
 
 
 def _dp_rows(prob, window, quick, start_cost_kg):
-    from ems.dp import solver, wide
+    from ems.dp import solver
     n, nx, nu = prob.shape
     evals = n * nx * nu
     for label, kw in (("one layer", {}), ("engine on/off state (start cost 1 g)",
                                           {"start_cost_kg": start_cost_kg})):
-        wide.backward(prob, window, **kw)                            # warm-up (compilation)
-        solver.backward(prob, window, **kw)
-        t_w, c_w = fastest_cpu(lambda: wide.backward(prob, window, **kw), 2 if quick else 7)
-        t_s, c_s = fastest_cpu(lambda: solver.backward(prob, window, **kw), 1 if quick else 5)
-        t_np, c_np = fastest_cpu(lambda: wide.backward(prob, window, implementation="numpy",
-                                                       **kw), 1)
-        a = wide.backward(prob, window, **kw)
-        b = wide.backward(prob, window, implementation="numpy", **kw)
-        same = np.array_equal(a[0], b[0]) and np.array_equal(np.asarray(a[1]), np.asarray(b[1]))
-        print(f"   {label}: wide kernel {t_w:7.3f} s ({t_w / evals * 1e9:5.2f} ns/eval; CPU "
-              f"{c_w:6.3f} s), series kernel {t_s:7.3f} s (CPU {c_s:6.3f} s), NumPy reference "
-              f"{t_np:7.3f} s (CPU {c_np:6.3f} s)")
-        print(f"      speed-up over the NumPy reference {t_np / t_w:5.1f} x wall, "
-              f"{c_np / c_w:5.1f} x CPU (target >= 20 x); over the series kernel "
-              f"{t_s / t_w:5.1f} x wall; same values and policy as the reference: {same}")
-        print(f"      series kernel (solve_parallel's) over the NumPy reference "
-              f"{t_np / t_s:5.1f} x wall, {c_np / c_s:5.1f} x CPU (target >= 20 x)")
+        solver.backward(prob, window, **kw)                          # warm-up (compilation)
+        t_s, c_s = fastest_cpu(lambda: solver.backward(prob, window, **kw), 2 if quick else 7)
+        t_np, c_np = fastest_cpu(lambda: solver.backward(prob, window, implementation="numpy",
+                                                         **kw), 1)
+        a = solver.backward(prob, window, **kw)
+        b = solver.backward(prob, window, implementation="numpy", **kw)
+        same = np.array_equal(a[0], b[0]) and all(
+            np.array_equal(np.asarray(p, np.int64), np.asarray(q, np.int64))
+            for p, q in zip(a[1] if isinstance(a[1], tuple) else (a[1],),
+                            b[1] if isinstance(b[1], tuple) else (b[1],)))
+        print(f"   {label}: kernel {t_s:7.3f} s ({t_s / evals * 1e9:5.2f} ns/eval; CPU "
+              f"{c_s:6.3f} s), NumPy reference {t_np:7.3f} s (CPU {c_np:6.3f} s)")
+        print(f"      speed-up over the NumPy reference {t_np / t_s:5.1f} x wall, "
+              f"{c_np / c_s:5.1f} x CPU (target >= 20 x); same values and policy: {same}")
 
 
 def fastest_cpu(fn, repeats):

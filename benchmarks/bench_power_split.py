@@ -4,9 +4,8 @@
   levels (engine off + 20 on the e-CVT line) and under the rules, plant and
   candidate table prebuilt (median of repeats);
 * the candidate table (once per cycle);
-* the DP backward pass at 1001 SOC points x 21 levels, the wide-landing kernel
-  against its NumPy reference and the series kernel in the same run
-  (``bench_parallel.dp_rows``; Pareto-pruned and all candidates), one layer and
+* the DP backward pass at 1001 SOC points x 21 levels, the kernel against its
+  NumPy reference in the same run (``bench_parallel.dp_rows``; Pareto-pruned and all candidates), one layer and
   with the engine on/off state (start cost);
 * the gap at equal final SOC of every strategy to the DP on UDDS, NEDC, HWFET and
   WLTC 3b (ECMS with its constant s tuned to charge sustaining per cycle).

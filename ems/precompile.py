@@ -87,20 +87,6 @@ def _hybrid() -> None:
         solve(vehicle, SHORT, nx=101, levels=7, start_cost_kg=1e-4)
 
 
-def _wide() -> None:
-    from ems import cycles
-    from ems.dp import wide
-    from ems.dp.parallel import build_parallel_problem
-    from ems.powertrains.parallel import build_parallel_plant
-    from ems.presets import load_vehicle
-    v = load_vehicle("parallel_p2")
-    problem = build_parallel_problem(build_parallel_plant(v, cycles.load(SHORT)), nx=101,
-                                     levels=7).problem
-    window = (v.battery.soc_min, v.battery.soc_max)
-    wide.backward(problem, window)
-    wide.backward(problem, window, start_cost_kg=1e-4)
-
-
 def _forward() -> None:
     from ems.forward import simulate_forward
     for vehicle, strategy in (("series_phev", "thermostatic"), ("microcab_h2ev", "microcab"),
@@ -131,8 +117,7 @@ def _sweep() -> None:
 
 
 #: The groups. The seconds: each group's wall time in one of two processes from a cold
-#: cache, 2026-12-22 on the 2-core benchmark machine (``ems precompile --force``, all
-#: eight in 4 min 4 s, 7 min 34 s of CPU).
+#: cache, 2026-12-22 on the 2-core benchmark machine (``ems precompile --force``).
 GROUPS: tuple[Group, ...] = (
     Group("series", "series, fuel-cell, BEV and conventional loops (every decision used)",
           ("ems.powertrains.drivetrain:drivetrain_points", "ems.strategies.dispatch:run_steps",
@@ -143,8 +128,6 @@ GROUPS: tuple[Group, ...] = (
     Group("series_dp", "the series DP, one layer and with the APU state",
           ("ems.dp.kernels:backward_stages", "ems.dp.kernels:backward_stage",
            "ems.dp.kernels:boundary_lines"), 100.0, _series_dp),
-    Group("wide", "the wide-landing DP kernel (ems.dp.wide)",
-          ("ems.dp.wide:wide_stages", "ems.dp.wide:two_layer_stages"), 110.0, _wide),
     Group("forward", "the forward-dynamic loop",
           ("ems.forward.loop:forward_steps",), 20.0, _forward),
     Group("general_dp", "the two-state DP",

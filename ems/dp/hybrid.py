@@ -32,9 +32,7 @@ battery. The problem built here (:func:`build_hybrid_problem`) is a
 * the final SOC window is met with the boundary lines (Sundström et al. 2010).
 
 The backward pass is :func:`ems.dp.solver.backward` (the series DP's kernel,
-or its NumPy reference), or :func:`ems.dp.wide.backward` (the kernel for next
-SOCs spanning many grid cells; the same values to the last bit, slower on the
-benchmark machine: :data:`KERNEL`). The forward pass
+or its NumPy reference). The forward pass
 re-minimises at the true SOC with the cost-to-go (one step ahead), or with the
 engine state follows the stored policy, and the plan is replayed through the
 plant, so the reported fuel is a real trajectory.
@@ -57,7 +55,6 @@ from numba import njit
 from ems.ageing import AgeingCostParams, AgeingParams
 from ems.components.battery import terminal_current
 from ems.components.interpolation import interp1_clamped
-from ems.dp import wide
 from ems.dp.ageing import dp_ageing, pair_ageing_kg
 from ems.dp.kernels import cost_to_go, cost_to_go_cells, next_soc
 from ems.dp.problem import DPProblem
@@ -436,21 +433,12 @@ def forward_layers(problem, battery, policy, soc0):
     return choice
 
 
-#: Backward kernel of the hybrid DPs: "series" (:func:`ems.dp.solver.backward`, the series
-#: DP's kernel) or "wide" (:func:`ems.dp.wide.backward`). Both give the same values and
-#: policies to the last bit (tests); on the 2-core benchmark machine, one thread, the series
-#: kernel took 0.4-0.5 times the wide one's CPU time with one layer, 0.8-0.95 times with the
-#: engine state (benchmarks/RESULTS.md, "Issue 17, DP speed").
-KERNEL = "series"
-
-
 def bound_and_choice(problem, battery, window, soc0, *, implementation="numba",
-                     start_cost_kg=None, kernel=None):
+                     start_cost_kg=None):
     """Backward pass, the bound at ``soc0`` and the forward control choice of a DP problem.
 
     Controls 0 .. ``problem.off_controls`` - 1 are the engine off (the off layer with a
     start cost).
-    ``kernel``: "series" or "wide" (default :data:`KERNEL`).
 
     Returns
     -------
@@ -464,15 +452,10 @@ def bound_and_choice(problem, battery, window, soc0, *, implementation="numba",
     n = problem.shape[0]
     t0 = time.perf_counter()
     with_starts = start_cost_kg is not None
-    kernel = KERNEL if kernel is None else kernel
-    if kernel not in ("series", "wide"):
-        raise EmsInputError(f"kernel must be 'series' or 'wide', got {kernel!r}",
-                            parameter="kernel")
     from ems.dp import solver
-    backward = solver.backward if kernel == "series" else wide.backward
-    v0, policy, lines, v_all = backward(problem, window, implementation=implementation,
-                                        keep_cost_to_go=not with_starts,
-                                        start_cost_kg=start_cost_kg)
+    v0, policy, lines, v_all = solver.backward(problem, window, implementation=implementation,
+                                               keep_cost_to_go=not with_starts,
+                                               start_cost_kg=start_cost_kg)
     runtime = time.perf_counter() - t0
     grid = problem.soc_grid
     if with_starts:
@@ -484,7 +467,7 @@ def bound_and_choice(problem, battery, window, soc0, *, implementation="numba",
     forward_choice(soc0, problem.battery_power_w, problem.cost_kg, problem.apu_infeasible,
                    problem.dt_s, problem.bounds, bgrid, bocv, brd, brc, v_all, lines["lo_x"],
                    lines["hi_x"], lines["lo_v"], lines["hi_v"], float(grid[0]),
-                   float(grid[1] - grid[0]), *wide.problem_ageing(problem), choice)
+                   float(grid[1] - grid[0]), *solver.ageing_arguments(problem), choice)
     return bound, choice, runtime
 
 

@@ -567,6 +567,92 @@ def backward_stage_numpy(v_next, lo_x, lo_v, hi_x, hi_v, grid0, dx, ocv, r_dis, 
     return cost[np.arange(nx), policy], policy
 
 
+def two_layer_stage_numpy(v_off, v_on, lo_x, lo_on, lo_off, hi_x, hi_on, hi_off, grid0, dx, ocv,
+                          r_dis, r_chg, power, fuel, apu_bad, dt, bounds, off_controls=1):
+    """One stage of the on/off recursion, vectorised over states x controls (no band, no
+    structure): (a, pa) the least cost and control of the on controls against V_on,
+    (b, pb) of the off controls 0 .. ``off_controls`` - 1 against V_off (control 0 and
+    cost inf where none is feasible), with :func:`_least_cost_control`'s keys."""
+    nx = ocv.size
+    nu = power.size
+    cells = []
+    for v, lv, hv in ((v_on, lo_on, hi_on), (v_off, lo_off, hi_off)):
+        slope = np.empty(nx - 1)
+        offset = np.empty(nx - 1)
+        cost_to_go_cells(v, lo_x, lv, hi_x, hv, grid0, dx, slope, offset)
+        cells.append((slope, offset))
+    x = grid0 + np.arange(nx) * dx
+    p = power[None, :]
+    r = np.where(p >= 0.0, r_dis[:, None], r_chg[:, None])
+    e = ocv[:, None]
+    disc = e * e - 4.0 * r * p
+    with np.errstate(invalid="ignore", divide="ignore"):
+        current = (e - np.sqrt(np.maximum(disc, 0.0))) * (0.5 / r)
+        voltage = e - r * current
+        xn = x[:, None] - current * (dt / bounds[BOUND_CAPACITY_C])
+    ok = ((disc >= 0.0) & (current <= bounds[BOUND_I_DISCHARGE_MAX])
+          & (-current <= bounds[BOUND_I_CHARGE_MAX])
+          & (voltage >= bounds[BOUND_V_MIN]) & (voltage <= bounds[BOUND_V_MAX])
+          & (xn >= bounds[BOUND_SOC_MIN] - 1e-12) & (xn <= bounds[BOUND_SOC_MAX] + 1e-12)
+          & ~apu_bad[None, :])
+    inside = ok & (xn >= lo_x - BOUNDARY_TOL) & (xn <= hi_x + BOUNDARY_TOL)
+    xq = np.clip(xn, lo_x, hi_x)
+    c = np.clip(((xq - grid0) * (1.0 / dx)).astype(np.int64), 0, nx - 2)
+    (s_on, o_on), (s_off, o_off) = cells
+    on = np.arange(nu)[None, :] >= off_controls
+    ctg = np.where(inside, np.where(on, s_on[c], s_off[c]) * xq + np.where(on, o_on[c], o_off[c]),
+                   np.inf)
+    cost = np.where(ok, fuel[None, :] + ctg, np.inf)
+    bits = int(control_bits(nu))
+    mask = (1 << bits) - 1
+    bb = cost.view(np.int64)
+    keys = ((bb ^ ((bb >> 63) & int(_MAX_KEY))) & ~mask) | np.arange(nu, dtype=np.int64)[None, :]
+    rows = np.arange(nx)
+    pb = keys[:, :off_controls].min(axis=1) & mask
+    b = cost[rows, pb]
+    pb = np.where(b < np.inf, pb, 0)
+    keys[:, :off_controls] = int(_MAX_KEY)
+    pa = keys.min(axis=1) & mask
+    a = cost[rows, pa]
+    pa = np.where(a < np.inf, pa, 0)
+    return a, pa, b, pb
+
+
+def backward_two_layer_numpy(problem, v_final, lines, start_cost, stop_cost=0.0):
+    """The on/off recursion with :func:`two_layer_stage_numpy`: (V_off, V_on, policy_off,
+    policy_on); the NumPy reference of :func:`ems.dp.solver.backward` with a start or stop
+    cost. ``lines``: the boundary lines (``lo_x``, ``hi_x``, ``lo_step``, ``hi_step``,
+    ``lo_clamped``, ``hi_clamped``, ``lo_v``, ``hi_v``; :func:`boundary_lines`)."""
+    n, nx, nu = problem.shape
+    grid = problem.soc_grid
+    grid0, dx = float(grid[0]), float(grid[1] - grid[0])
+    lo_x, hi_x = lines["lo_x"], lines["hi_x"]
+    lo_step, hi_step = lines["lo_step"], lines["hi_step"]
+    lo_on = np.empty(n + 1)
+    hi_off = np.empty(n + 1)
+    lo_on[n] = lines["lo_v"][n]
+    hi_off[n] = lines["hi_v"][n]
+    v_off = v_final.copy()
+    v_on = v_final.copy()
+    policy_off = np.empty((n, nx), dtype=np.int64)
+    policy_on = np.empty((n, nx), dtype=np.int64)
+    for k in range(n - 1, -1, -1):
+        lo_off = lo_on[k + 1] + (start_cost if k + 1 < n else 0.0)
+        hi_on = hi_off[k + 1] + (stop_cost if k + 1 < n else 0.0)
+        a, pa, b, pb = two_layer_stage_numpy(
+            v_off, v_on, lo_x[k + 1], lo_on[k + 1], lo_off, hi_x[k + 1], hi_on, hi_off[k + 1],
+            grid0, dx, problem.ocv_v, problem.r_discharge_ohm, problem.r_charge_ohm,
+            problem.battery_power_w[k], problem.fuel_kg[k], problem.apu_infeasible[k],
+            problem.dt_s[k], problem.bounds, problem.off_controls)
+        v_off = np.where(b <= a + start_cost, b, a + start_cost)
+        policy_off[k] = np.where(b <= a + start_cost, pb, pa)
+        v_on = np.where(b + stop_cost < a, b + stop_cost, a)
+        policy_on[k] = np.where(b + stop_cost < a, pb, pa)
+        lo_on[k] = v_on[0] if lines["lo_clamped"][k] else lo_step[k] + lo_on[k + 1]
+        hi_off[k] = v_off[nx - 1] if lines["hi_clamped"][k] else hi_step[k] + hi_off[k + 1]
+    return v_off, v_on, policy_off, policy_on
+
+
 @njit(cache=True, error_model="numpy")
 def extreme_control(x, k, side, power, dt, bounds, soc_grid_b, ocv_b, rdis_b, rchg_b):
     """The boundary line's control at SOC x of step k (side 0: lower line, 1: upper), and
@@ -578,7 +664,7 @@ def extreme_control(x, k, side, power, dt, bounds, soc_grid_b, ocv_b, rdis_b, rc
 @njit(cache=True, inline="always")
 def combine_layers(a, b, pa, pb, start_cost, stop_cost, v_off, v_on, policy_off, policy_on):
     """The two layers' values and policies (engine or APU off / on) from the best "off" (b, pb)
-    and "on" (a, pa) moves: one rule for the DP's start/stop layers and the wide kernel."""
+    and "on" (a, pa) moves: the DP's start/stop layers (:func:`ems.dp.solver.backward`)."""
     for i in range(a.size):
         if b[i] <= a[i] + start_cost:
             v_off[i] = b[i]

@@ -2,8 +2,8 @@
 
 The kind-generic hybrid DP (:mod:`ems.dp.hybrid`: candidates compacted per
 step, engine off first, Pareto pruning, the engine on/off state, boundary
-lines, the wide-landing kernel of :mod:`ems.dp.wide`, forward re-minimisation
-and replay through the plant) with the P2's :data:`KIND`: its candidates are
+lines, the series DP's backward kernel, forward re-minimisation and replay
+through the plant) with the P2's :data:`KIND`: its candidates are
 the plant's :class:`~ems.powertrains.parallel.CandidateTable`, every gear x
 level (level 0 the engine off, :func:`~ems.powertrains.parallel.level_control`),
 and a plan is replayed by :func:`ems.simulate_parallel.run_parallel` with

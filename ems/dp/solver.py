@@ -21,9 +21,10 @@ from ems.ageing import AgeingCostParams, AgeingParams
 from ems.components.ageing import SeverityParams, severity_packed
 from ems.components.battery import terminal_current
 from ems.dp.ageing import dp_ageing, pair_ageing_kg
-from ems.dp.kernels import (backward_stage, backward_stage_numpy, backward_stages, boundary_lines,
-                            combine_layers, control_bits, cost_to_go, cost_to_go_cells,
-                            extreme_control, line_costs, next_soc)
+from ems.dp.kernels import (backward_stage, backward_stage_numpy, backward_stages,
+                            backward_two_layer_numpy, boundary_lines, combine_layers,
+                            control_bits, cost_to_go, cost_to_go_cells, extreme_control,
+                            line_costs, next_soc)
 from ems.dp.problem import DPProblem, build_problem
 from ems.errors import EmsInputError, checked_soc
 from ems.layout import (APU_MODE_AT_POWER, APU_MODE_OFF, CONTROL_KEEP_ON, CONTROL_MODE,
@@ -277,8 +278,10 @@ def backward(problem: DPProblem, window, *, terminal_cost=None, method="boundary
         The compiled kernel or the vectorised NumPy reference.
     start_cost_kg, stop_cost_kg : float, optional
         Cost of starting / stopping the APU [kg of fuel]; when given, the
-        APU state (off/on) becomes a discrete state (numba only) and the
-        policy is returned as a pair (off layer, on layer).
+        APU state (off/on) becomes a discrete state (controls 0 ..
+        ``problem.off_controls`` - 1 lead to the off layer) and the policy is
+        returned as a pair (off layer, on layer). The NumPy reference of it is
+        :func:`ems.dp.kernels.backward_two_layer_numpy`.
     """
     if method not in ("boundary", "naive"):
         raise EmsInputError(f"method must be 'boundary' or 'naive', got {method!r}",
@@ -337,9 +340,15 @@ def backward(problem: DPProblem, window, *, terminal_cost=None, method="boundary
     policy = np.empty((n, nx), dtype=policy_dtype(nu))
     v_all = np.empty((n + 1, nx) if keep_cost_to_go else (1, 1))
     if start_cost_kg is not None or stop_cost_kg is not None:
-        if implementation != "numba" or keep_cost_to_go:
-            raise EmsInputError("the on/off state is solved by the numba kernel only, without "
-                                "keeping the cost-to-go", parameter="implementation")
+        if keep_cost_to_go:
+            raise EmsInputError("the on/off state keeps no cost-to-go (its forward pass "
+                                "follows the policy)", parameter="keep_cost_to_go")
+        if implementation == "numpy":
+            lines = dict(lo_x=lo_x, hi_x=hi_x, lo_step=lo_step, hi_step=hi_step,
+                         lo_clamped=lo_clamped, hi_clamped=hi_clamped, lo_v=lo_v, hi_v=hi_v)
+            v_off, v_on, p_off, p_on = backward_two_layer_numpy(
+                problem, v_final, lines, float(start_cost_kg or 0.0), float(stop_cost_kg or 0.0))
+            return v_off, (p_off, p_on), dict(lo_x=lo_x, hi_x=hi_x), v_on
         policy_on = np.empty((n, nx), dtype=policy_dtype(nu))
         if problem.ageing_active:
             start_cost_kg = float(start_cost_kg or 0.0) + problem.ageing.fc_start_kg

@@ -1,16 +1,16 @@
-"""The wide-landing DP kernel (ems.dp.wide) against its NumPy reference and the series kernel.
+"""The DP kernel (ems.dp.solver.backward) against its NumPy references on the hybrids' problems.
 
 The P2 and power-split packs move up to 0.008 SOC per step, 10-20 cells of a
-1001-point grid: the regime the kernel is for. Equality is to the last bit
-(the same arithmetic in the same order), for the one-layer recursion and for
-the engine on/off state (two layers fused into one stage).
+1001-point grid (the kernel's scalar pass), and their rows lead with two
+engine-off controls. Equality is to the last bit (the same arithmetic in the
+same order), for the one-layer recursion and for the engine on/off state.
 """
 
 import numpy as np
 import pytest
 
 from ems import cycles
-from ems.dp import build_problem, solver, wide
+from ems.dp import build_problem, solver
 from ems.dp.parallel import build_parallel_problem
 from ems.dp.power_split import build_power_split_problem
 from ems.powertrains import build_plant
@@ -42,42 +42,40 @@ def problems():
 
 
 @pytest.mark.parametrize("name", ["p2_wide", "p2_coarse", "ps_wide"])
-def test_one_layer_equals_numpy_reference_and_series_kernel_bit_for_bit(problems, name):
+def test_one_layer_equals_numpy_reference_bit_for_bit(problems, name):
     problem, window = problems[name]
-    v, pol, lines, v_all = wide.backward(problem, window, keep_cost_to_go=True)
-    v_np, pol_np, lines_np, v_all_np = wide.backward(problem, window, implementation="numpy",
-                                                     keep_cost_to_go=True)
+    v, pol, lines, v_all = solver.backward(problem, window, keep_cost_to_go=True)
+    v_np, pol_np, lines_np, v_all_np = solver.backward(problem, window, implementation="numpy",
+                                                       keep_cost_to_go=True)
     assert np.isfinite(v).sum() > 10
     assert np.array_equal(v_all, v_all_np) and np.array_equal(pol, pol_np)
-    v_s, pol_s, lines_s, _ = solver.backward(problem, window)
-    assert np.array_equal(v, v_s) and np.array_equal(pol, pol_s.astype(np.int64))
     for key in ("lo_v", "hi_v", "lo_x", "hi_x"):
-        assert np.array_equal(lines[key], lines_s[key])
+        assert np.array_equal(lines[key], lines_np[key])
 
 
 @pytest.mark.parametrize("name", ["p2_wide", "ps_wide", "series"])
-def test_two_layers_equal_numpy_reference_and_series_recursion_bit_for_bit(problems, name):
+def test_two_layers_equal_numpy_reference_bit_for_bit(problems, name):
+    """The engine (APU) state: each layer's stage over its own columns
+    (ems.dp.solver.backward) against the vectorised recursion over every pair
+    (ems.dp.kernels.backward_two_layer_numpy)."""
     problem, window = problems[name]
     start = 1e-3
-    v_off, (p_off, p_on), lines, v_on = wide.backward(problem, window, start_cost_kg=start)
-    r_off, (q_off, q_on), _, r_on = wide.backward(problem, window, start_cost_kg=start,
-                                                  implementation="numpy")
+    v_off, (p_off, p_on), lines, v_on = solver.backward(problem, window, start_cost_kg=start)
+    r_off, (q_off, q_on), _, r_on = solver.backward(problem, window, start_cost_kg=start,
+                                                    implementation="numpy")
     assert np.isfinite(v_off).sum() > 10
     assert np.array_equal(v_off, r_off) and np.array_equal(v_on, r_on)
-    assert np.array_equal(p_off, q_off) and np.array_equal(p_on, q_on)
-    s_off, (t_off, t_on), _, s_on = solver.backward(problem, window, start_cost_kg=start)
-    assert np.array_equal(v_off, s_off) and np.array_equal(v_on, s_on)
-    assert np.array_equal(p_off, t_off.astype(np.int64))
-    assert np.array_equal(p_on, t_on.astype(np.int64))
+    assert np.array_equal(p_off.astype(np.int64), q_off)
+    assert np.array_equal(p_on.astype(np.int64), q_on)
     # Starts cost fuel: never below the one-layer values, and above them somewhere.
-    v_free = wide.backward(problem, window)[0]
+    v_free = solver.backward(problem, window)[0]
     both = np.isfinite(v_off) & np.isfinite(v_free)
     assert np.all(v_off[both] >= v_free[both] - 1e-15)
     assert np.any(v_off[both] > v_free[both] + 1e-6)
 
 
 def test_landings_do_span_many_cells(problems):
-    """The wide problem really is wide: next SOCs of one state cover more than three cells."""
+    """The problem really is wide: next SOCs of one state cover more than three cells."""
     problem, window = problems["p2_wide"]
     dx = problem.soc_grid[1] - problem.soc_grid[0]
     q = problem.bounds[0]
