@@ -529,14 +529,10 @@ def backward_stages(power, fuel, apu_bad, dt, bounds, grid0, dx, ocv, r_dis, r_c
 
 
 # ------------------------------------------------------------- reference
-def backward_stage_numpy(v_next, lo_x, lo_v, hi_x, hi_v, grid0, dx, ocv, r_dis, r_chg, power,
-                         fuel, apu_bad, dt, bounds):
-    """The same stage as :func:`backward_stage`, vectorised over states x controls (no pruning)."""
+def _pairs_numpy(grid0, dx, ocv, r_dis, r_chg, power, apu_bad, dt, bounds, lo_x, hi_x):
+    """Every (state, control) pair of a stage, vectorised: (feasible, landing between the
+    next stage's boundary lines, the landing clipped to them, its cell)."""
     nx = ocv.size
-    nu = power.size
-    slope = np.empty(nx - 1)
-    offset = np.empty(nx - 1)
-    cost_to_go_cells(v_next, lo_x, lo_v, hi_x, hi_v, grid0, dx, slope, offset)
     x = grid0 + np.arange(nx) * dx
     p = power[None, :]
     r = np.where(p >= 0.0, r_dis[:, None], r_chg[:, None])
@@ -556,13 +552,31 @@ def backward_stage_numpy(v_next, lo_x, lo_v, hi_x, hi_v, grid0, dx, ocv, r_dis, 
     xq = np.clip(np.where(np.isfinite(xn), xn, lo_x), lo_x, hi_x)
     # cell_index, vectorised
     c = np.clip(((xq - grid0) * (1.0 / dx)).astype(np.int64), 0, nx - 2)
-    ctg = np.where(inside, slope[c] * xq + offset[c], np.inf)
-    cost = np.where(ok, fuel[None, :] + ctg, np.inf)
-    # _least_cost_control's keys, vectorised
-    bits = int(control_bits(nu))
-    mask = (1 << bits) - 1
+    return ok, inside, xq, c
+
+
+def _keys_numpy(cost):
+    """:func:`_least_cost_control`'s integer keys of a (states, controls) cost array, and
+    the mask of their index bits."""
+    nu = cost.shape[1]
+    mask = (1 << int(control_bits(nu))) - 1
     b = cost.view(np.int64)
     keys = ((b ^ ((b >> 63) & int(_MAX_KEY))) & ~mask) | np.arange(nu, dtype=np.int64)[None, :]
+    return keys, mask
+
+
+def backward_stage_numpy(v_next, lo_x, lo_v, hi_x, hi_v, grid0, dx, ocv, r_dis, r_chg, power,
+                         fuel, apu_bad, dt, bounds):
+    """The same stage as :func:`backward_stage`, vectorised over states x controls (no pruning)."""
+    nx = ocv.size
+    slope = np.empty(nx - 1)
+    offset = np.empty(nx - 1)
+    cost_to_go_cells(v_next, lo_x, lo_v, hi_x, hi_v, grid0, dx, slope, offset)
+    ok, inside, xq, c = _pairs_numpy(grid0, dx, ocv, r_dis, r_chg, power, apu_bad, dt, bounds,
+                                     lo_x, hi_x)
+    ctg = np.where(inside, slope[c] * xq + offset[c], np.inf)
+    cost = np.where(ok, fuel[None, :] + ctg, np.inf)
+    keys, mask = _keys_numpy(cost)
     policy = keys.min(axis=1) & mask
     return cost[np.arange(nx), policy], policy
 
@@ -581,32 +595,14 @@ def two_layer_stage_numpy(v_off, v_on, lo_x, lo_on, lo_off, hi_x, hi_on, hi_off,
         offset = np.empty(nx - 1)
         cost_to_go_cells(v, lo_x, lv, hi_x, hv, grid0, dx, slope, offset)
         cells.append((slope, offset))
-    x = grid0 + np.arange(nx) * dx
-    p = power[None, :]
-    r = np.where(p >= 0.0, r_dis[:, None], r_chg[:, None])
-    e = ocv[:, None]
-    disc = e * e - 4.0 * r * p
-    with np.errstate(invalid="ignore", divide="ignore"):
-        current = (e - np.sqrt(np.maximum(disc, 0.0))) * (0.5 / r)
-        voltage = e - r * current
-        xn = x[:, None] - current * (dt / bounds[BOUND_CAPACITY_C])
-    ok = ((disc >= 0.0) & (current <= bounds[BOUND_I_DISCHARGE_MAX])
-          & (-current <= bounds[BOUND_I_CHARGE_MAX])
-          & (voltage >= bounds[BOUND_V_MIN]) & (voltage <= bounds[BOUND_V_MAX])
-          & (xn >= bounds[BOUND_SOC_MIN] - 1e-12) & (xn <= bounds[BOUND_SOC_MAX] + 1e-12)
-          & ~apu_bad[None, :])
-    inside = ok & (xn >= lo_x - BOUNDARY_TOL) & (xn <= hi_x + BOUNDARY_TOL)
-    xq = np.clip(xn, lo_x, hi_x)
-    c = np.clip(((xq - grid0) * (1.0 / dx)).astype(np.int64), 0, nx - 2)
+    ok, inside, xq, c = _pairs_numpy(grid0, dx, ocv, r_dis, r_chg, power, apu_bad, dt, bounds,
+                                     lo_x, hi_x)
     (s_on, o_on), (s_off, o_off) = cells
     on = np.arange(nu)[None, :] >= off_controls
     ctg = np.where(inside, np.where(on, s_on[c], s_off[c]) * xq + np.where(on, o_on[c], o_off[c]),
                    np.inf)
     cost = np.where(ok, fuel[None, :] + ctg, np.inf)
-    bits = int(control_bits(nu))
-    mask = (1 << bits) - 1
-    bb = cost.view(np.int64)
-    keys = ((bb ^ ((bb >> 63) & int(_MAX_KEY))) & ~mask) | np.arange(nu, dtype=np.int64)[None, :]
+    keys, mask = _keys_numpy(cost)
     rows = np.arange(nx)
     pb = keys[:, :off_controls].min(axis=1) & mask
     b = cost[rows, pb]
