@@ -33,14 +33,14 @@ def dp_part(quick):
     from ems import cycles
     from ems.dp import backward, build_problem
     from ems.dp.ageing import dp_ageing
-    from ems.dp.solver import _final_window
+    from ems.dp.solver import final_window
     from ems.powertrains import build_plant
     from ems.presets import load_vehicle
     from ems.workers import numba_threads
 
     vehicle = load_vehicle("series_phev")
     plant = build_plant(vehicle, cycles.load("NEDC"))
-    window = _final_window("initial", 0.45, vehicle.battery)
+    window = final_window("initial", 0.45, vehicle.battery)
     fuel = build_problem(plant, nx=1001, nu=101, align_to=0.45)
     aged = build_problem(plant, nx=1001, nu=101, align_to=0.45,
                          ageing=dp_ageing(vehicle, 1.0))

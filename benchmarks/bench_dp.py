@@ -35,7 +35,7 @@ def backward_time(problem, window, implementation, repeats, **kw):
 def main() -> int:
     from ems import cycles
     from ems.dp import build_problem, solve, solve_general
-    from ems.dp.solver import _final_window
+    from ems.dp.solver import final_window
     from ems.powertrains import build_plant
     from ems.presets import load_vehicle
 
@@ -43,7 +43,7 @@ def main() -> int:
     vehicle = load_vehicle("series_phev")
     nedc = cycles.load("NEDC")
     plant = build_plant(vehicle, nedc)
-    window = _final_window("initial", 0.45, vehicle.battery)
+    window = final_window("initial", 0.45, vehicle.battery)
     problem = build_problem(plant, nx=1001, nu=101, align_to=0.45)
     n, nx, nu = problem.shape
     t_nb, (v_nb, pol_nb, _, _) = backward_time(problem, window, "numba", 3 if quick else 7)

@@ -31,7 +31,7 @@ def main() -> int:
     import ems.dp.solver as solver
     from ems import cycles
     from ems.dp import build_problem, solve, solve_general
-    from ems.dp.solver import DPReminimiser, _final_window, backward, forward_reminimise
+    from ems.dp.solver import DPReminimiser, final_window, backward, forward_reminimise
     from ems.powertrains import build_plant
     from ems.presets import load_vehicle
     from ems.simulate import run
@@ -58,7 +58,7 @@ def main() -> int:
     print(f"time per step, 3 h / NEDC: {ratio:.2f} x  (target <= 1.3 x)")
 
     plant = build_plant(vehicle, long)
-    window = _final_window("initial", 0.45, vehicle.battery)
+    window = final_window("initial", 0.45, vehicle.battery)
     band = solve(vehicle, None, plant=plant).soc_band
     problem = build_problem(plant, nx=1001, nu=101, soc_min=band[0], soc_max=band[1],
                             align_to=0.45)

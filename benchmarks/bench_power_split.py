@@ -69,7 +69,7 @@ def fastest(fn, repeats):
 def main() -> int:
     from ems import cycles
     from ems.dp import build_problem
-    from ems.dp.hybrid import final_window
+    from ems.dp.solver import final_window
     from ems.dp.power_split import FINAL_TOLERANCE, build_power_split_problem, solve_power_split
     from ems.dp.solver import backward
     from ems.powertrains import build_plant
@@ -101,11 +101,11 @@ def main() -> int:
                   f"{t * 1e3:8.3f} ms")
 
     # The series DP of bench_dp.py in the same run: how loaded the machine is now.
-    from ems.dp.solver import _final_window
+    from ems.dp.solver import final_window
     nedc = cycles.load("NEDC")
     phev = load_vehicle("series_phev")
     sprob = build_problem(build_plant(phev, nedc), nx=1001, nu=101, align_to=0.45)
-    swin = _final_window("initial", 0.45, phev.battery)
+    swin = final_window("initial", 0.45, phev.battery)
     backward(sprob, swin)
     t_s = fastest(lambda: backward(sprob, swin), 3 if quick else 7)
     n, nx, nu = sprob.shape

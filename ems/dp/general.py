@@ -42,7 +42,7 @@ from ems.cycles import DriveCycle, load as load_cycle
 from ems.layout import N_WORK_COLUMNS, N_WORK_MEMO_ROWS, N_WORK_ROWS, WORK_TIED
 from ems.layout import (APU_MODE_AT_POWER, APU_MODE_OFF, CONTROL_MODE, CONTROL_POWER,
                         N_CONTROL)
-from ems.dp.solver import (BAND_MIN_MARGIN, DPSolution, FINAL_TOLERANCE, _final_window,
+from ems.dp.solver import (BAND_MIN_MARGIN, DPSolution, FINAL_TOLERANCE, final_window,
                            policy_dtype, solve)
 from ems.errors import EmsInputError
 from ems.components.ageing import battery_life_fraction_packed
@@ -735,7 +735,7 @@ def _solve_general(vehicle, cycle, *, nx, ny, nu, second, second_range, soc_rang
         else:
             second_range = (b.ambient_temp_k, b.ambient_temp_k + 30.0)
     soc0 = vehicle.initial_soc if initial_soc is None else float(initial_soc)
-    window = _final_window(final_soc, soc0, b, final_tolerance)
+    window = final_window(final_soc, soc0, b, final_tolerance)
     if isinstance(soc_range, str):
         if soc_range not in ("auto", "battery"):
             raise EmsInputError(f"soc_range must be 'auto', 'battery' or (low, high), got "

@@ -53,11 +53,11 @@ import numpy as np
 from numba import njit
 
 from ems.ageing import AgeingCostParams, AgeingParams
-from ems.components.battery import terminal_current
 from ems.components.interpolation import interp1_clamped
-from ems.dp.ageing import dp_ageing, pair_ageing_kg
+from ems.dp.ageing import dp_ageing
 from ems.dp.kernels import cost_to_go, cost_to_go_cells, next_soc
 from ems.dp.problem import DPProblem
+from ems.dp.solver import ageing_arguments, backward, best_control, final_window
 from ems.errors import EmsInputError, checked_soc
 from ems.result import Result
 
@@ -339,63 +339,25 @@ def forward_choice(x0, power, fuel, bad, dt, bounds, soc_grid_b, ocv_b, rdis_b, 
                    severity, choice):
     """Re-minimise at the true SOC, one step ahead on the cost-to-go; fills ``choice``.
 
-    The control index per step of a :class:`~ems.dp.problem.DPProblem`; with
-    ``age_kg_per_life`` > 0 each pair's battery ageing is added after fuel +
-    cost-to-go, as in the backward pass.
+    The control index per step of a :class:`~ems.dp.problem.DPProblem`, each
+    :func:`ems.dp.solver.best_control` (with ``age_kg_per_life`` > 0 each pair's
+    battery ageing after fuel + cost-to-go, as in the backward pass).
     """
-    n, nu = power.shape
-    nx = v_all.shape[1]
-    slope = np.empty(nx - 1)
-    offset = np.empty(nx - 1)
+    nu = power.shape[1]
     x = x0
-    for k in range(n):
-        cost_to_go_cells(v_all[k + 1], lo_x[k + 1], lo_v[k + 1], hi_x[k + 1], hi_v[k + 1],
-                         grid0, dx, slope, offset)
-        e = interp1_clamped(x, soc_grid_b, ocv_b)
-        rd = interp1_clamped(x, soc_grid_b, rdis_b)
-        rc = interp1_clamped(x, soc_grid_b, rchg_b)
-        best = np.inf
-        best_j = -1
-        best_x = x
-        for j in range(nu):
-            if bad[k, j]:
-                continue
-            xn = next_soc(x, e, rd, rc, power[k, j], dt[k], bounds)
-            if xn < 0.0:
-                continue
-            c = fuel[k, j] + cost_to_go(xn, grid0, dx, nx - 1, slope, offset, lo_x[k + 1],
-                                        hi_x[k + 1])
-            if age_kg_per_life > 0.0:
-                p = power[k, j]
-                current = terminal_current(e, rd if p >= 0.0 else rc, p)
-                c += pair_ageing_kg(current, x, xn, dt[k], age_kg_per_life, temp_k,
-                                    capacity_ah, severity)
-            if c < best:
-                best = c
-                best_j = j
-                best_x = xn
-        if best_j < 0:
-            # Off the feasible band (grid error near the lines): the least
-            # charge-consuming control keeps the run going; the plant flags it.
-            best_j = nu - 1
-        choice[k] = best_j
-        x = best_x
-
-
-def final_window(final_soc, soc0, battery, tol):
-    """The final SOC window [-] of ``final_soc`` ("initial", "free", a SOC or (low, high))."""
-    if isinstance(final_soc, str):
-        if final_soc == "initial":
-            return (soc0 - tol, soc0 + tol)
-        if final_soc == "free":
-            return (battery.soc_min, battery.soc_max)
-        raise EmsInputError(f"final_soc must be 'initial', 'free', a SOC or (low, high), got "
-                            f"{final_soc!r}", parameter="final_soc")
-    if np.ndim(final_soc) == 0:
-        x = float(final_soc)
-        return (x - tol, x + tol)
-    lo, hi = (float(v) for v in final_soc)
-    return (lo, hi)
+    for k in range(power.shape[0]):
+        j = best_control(x, soc_grid_b, ocv_b, rdis_b, rchg_b, power[k], fuel[k], bad[k], dt[k],
+                         bounds, v_all[k + 1], lo_x[k + 1], lo_v[k + 1], hi_x[k + 1],
+                         hi_v[k + 1], grid0, dx, age_kg_per_life, temp_k, capacity_ah, severity)
+        if j < 0:
+            # Off the feasible band (grid error near the lines): the least charge-consuming
+            # control keeps the run going, the SOC where it is; the plant flags it.
+            choice[k] = nu - 1
+            continue
+        choice[k] = j
+        x = next_soc(x, interp1_clamped(x, soc_grid_b, ocv_b),
+                     interp1_clamped(x, soc_grid_b, rdis_b),
+                     interp1_clamped(x, soc_grid_b, rchg_b), power[k, j], dt[k], bounds)
 
 
 def value_at_soc(x, v, lines, grid):
@@ -452,10 +414,9 @@ def bound_and_choice(problem, battery, window, soc0, *, implementation="numba",
     n = problem.shape[0]
     t0 = time.perf_counter()
     with_starts = start_cost_kg is not None
-    from ems.dp import solver
-    v0, policy, lines, v_all = solver.backward(problem, window, implementation=implementation,
-                                               keep_cost_to_go=not with_starts,
-                                               start_cost_kg=start_cost_kg)
+    v0, policy, lines, v_all = backward(problem, window, implementation=implementation,
+                                        keep_cost_to_go=not with_starts,
+                                        start_cost_kg=start_cost_kg)
     runtime = time.perf_counter() - t0
     grid = problem.soc_grid
     if with_starts:
@@ -467,7 +428,7 @@ def bound_and_choice(problem, battery, window, soc0, *, implementation="numba",
     forward_choice(soc0, problem.battery_power_w, problem.cost_kg, problem.apu_infeasible,
                    problem.dt_s, problem.bounds, bgrid, bocv, brd, brc, v_all, lines["lo_x"],
                    lines["hi_x"], lines["lo_v"], lines["hi_v"], float(grid[0]),
-                   float(grid[1] - grid[0]), *solver.ageing_arguments(problem), choice)
+                   float(grid[1] - grid[0]), *ageing_arguments(problem), choice)
     return bound, choice, runtime
 
 
@@ -518,5 +479,5 @@ def _solve_hybrid(plant, kind, *, nx, levels, final_soc, initial_soc, final_tole
 
 
 __all__ = ["OFF_CONTROLS", "CandidateArrays", "HybridDPSolution", "HybridKind", "bound_and_choice",
-           "build_hybrid_problem", "final_window", "forward_choice", "forward_layers",
+           "build_hybrid_problem", "forward_choice", "forward_layers",
            "solve_hybrid", "value_at_soc"]

@@ -25,10 +25,10 @@ import numpy as np
 from ems.ageing import AgeingCostParams, AgeingParams
 from ems.cycles import DriveCycle, load as load_cycle
 from ems.dp.hybrid import (CandidateArrays, HybridDPSolution, HybridKind, bound_and_choice,
-                           build_hybrid_problem, final_window, forward_choice, forward_layers,
+                           build_hybrid_problem, forward_choice, forward_layers,
                            solve_hybrid, value_at_soc)
 from ems.dp.problem import DPProblem
-from ems.dp.solver import FINAL_TOLERANCE
+from ems.dp.solver import FINAL_TOLERANCE, final_window
 from ems.powertrains.parallel import (MODE_NO_REGEN, MODE_OFF, MODE_ON, ParallelPlant,
                                       build_parallel_plant)
 from ems.result import resolve_vehicle

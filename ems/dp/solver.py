@@ -117,7 +117,10 @@ class DPSolution:
         return self.result.kpis
 
 
-def _final_window(final_soc, soc0, battery, tol=FINAL_TOLERANCE) -> tuple[float, float]:
+def final_window(final_soc, soc0, battery, tol=FINAL_TOLERANCE) -> tuple[float, float]:
+    """The final SOC window [-] of ``final_soc``: "initial" (``soc0`` +- ``tol``), "free"
+    (the battery's window), a SOC (+- ``tol``, within the battery's window) or (low, high);
+    a clear error for anything else or a window outside the battery's."""
     if isinstance(final_soc, str):
         if final_soc == "initial":
             return (soc0 - tol, soc0 + tol)
@@ -398,7 +401,7 @@ def backward(problem: DPProblem, window, *, terminal_cost=None, method="boundary
 
 
 @njit(cache=True, error_model="numpy")
-def _best_control(x, soc_grid_b, ocv_b, rdis_b, rchg_b, power, fuel, apu_bad, dt, bounds,
+def best_control(x, soc_grid_b, ocv_b, rdis_b, rchg_b, power, fuel, apu_bad, dt, bounds,
                   v_next, lo_x, lo_v, hi_x, hi_v, grid0, dx, age_kg_per_life, temp_k,
                   capacity_ah, severity):
     """Bellman minimisation at a true (off-grid) SOC; -1 when nothing is feasible.
@@ -454,7 +457,7 @@ class DPReminimiser:
     def step(self, obs):
         p, k, lines = self.problem, obs.k, self.lines
         g = p.soc_grid
-        j = _best_control(obs.soc, self.bgrid, self.bocv, self.brd, self.brc,
+        j = best_control(obs.soc, self.bgrid, self.bocv, self.brd, self.brc,
                           p.battery_power_w[k], p.cost_kg[k], p.apu_infeasible[k], p.dt_s[k],
                           p.bounds, self.v_all[k + 1], lines["lo_x"][k + 1],
                           lines["lo_v"][k + 1], lines["hi_x"][k + 1], lines["hi_v"][k + 1],
@@ -473,7 +476,7 @@ def _forward_reminimise(x0, p_bus, dt_plant, pack, offs, shp, dc, soc_grid_b, oc
                         capacity_ah, severity):
     """:class:`DPReminimiser` run through the plant in one compiled loop.
 
-    The same decisions (:func:`_best_control` at the true SOC, the same
+    The same decisions (:func:`best_control` at the true SOC, the same
     fallback off the band) and the same ``plant_step`` calls as
     ``run(plant, DPReminimiser(...), soc0, loop="python")``, so the two give
     identical arrays (a test checks it); on a 3 h cycle the Python loop
@@ -488,7 +491,7 @@ def _forward_reminimise(x0, p_bus, dt_plant, pack, offs, shp, dc, soc_grid_b, oc
     x_out[0] = x
     nu = control_w.size
     for k in range(n):
-        j = _best_control(x[SOC], soc_grid_b, ocv_b, rdis_b, rchg_b, power[k], fuel[k],
+        j = best_control(x[SOC], soc_grid_b, ocv_b, rdis_b, rchg_b, power[k], fuel[k],
                           apu_bad[k], dt[k], bounds, v_all[k + 1], lo_x[k + 1], lo_v[k + 1],
                           hi_x[k + 1], hi_v[k + 1], grid0, dx, age_kg_per_life, temp_k,
                           capacity_ah, severity)
@@ -660,7 +663,7 @@ def _solve(vehicle, cycle, *, nx, nu, final_soc, initial_soc, terminal_cost, met
     check_grid(plant.demand.n_steps, nx, nu, max_memory_bytes)
     soc0 = checked_soc(vehicle.initial_soc if initial_soc is None else initial_soc)
     b = vehicle.battery
-    window = _final_window(final_soc, soc0, b, final_tolerance)
+    window = final_window(final_soc, soc0, b, final_tolerance)
     if forward not in ("reminimise", "policy"):
         raise EmsInputError(f"forward must be 'reminimise' or 'policy', got {forward!r}",
                             parameter="forward")

@@ -11,7 +11,7 @@ from ems.cycles import DriveCycle
 from ems.cycles.construct import Operation, trace_from_operations
 from ems.dp import backward, build_problem, solve, solve_general
 from ems.dp.gap import fuel_kg, gap_to_optimum
-from ems.dp.solver import _final_window
+from ems.dp.solver import final_window
 from ems.errors import EmsInputError
 from ems.powertrains import build_plant
 from ems.presets import load_vehicle
@@ -63,7 +63,7 @@ def test_numba_kernel_equals_numpy_reference(final):
     """
     plant = build_plant(PHEV, cycles.load("ECE15"))
     problem = build_problem(plant, nx=121, nu=31, align_to=0.45)
-    window = _final_window(final, 0.45, PHEV.battery)
+    window = final_window(final, 0.45, PHEV.battery)
     v_nb, pol_nb, _, _ = backward(problem, window, implementation="numba")
     v_np, pol_np, _, _ = backward(problem, window, implementation="numpy")
     np.testing.assert_array_equal(pol_nb, pol_np)
@@ -288,7 +288,7 @@ def test_compiled_forward_pass_equals_the_python_loop():
     from ems.simulate import run
     vehicle = load_vehicle("series_phev")
     plant = build_plant(vehicle, cycles.load("ECE15"))
-    window = _final_window("initial", 0.45, vehicle.battery)
+    window = final_window("initial", 0.45, vehicle.battery)
     problem = build_problem(plant, nx=301, nu=31, soc_min=0.43, soc_max=0.47, align_to=0.45)
     _, _, lines, v_all = backward(problem, window, keep_cost_to_go=True)
     compiled = forward_reminimise(problem, v_all, lines, 0.45)
