@@ -81,7 +81,7 @@ def p2_off_ranking(dt_s, speed, shaft_w, shaft_dw, shaft_t, aux, ds, es, ew, et,
     codes = off_rank[1]
     n_gears = shaft_w.shape[0]
     drv = np.empty(p2.N_DRIVE_OUT)
-    batt = np.empty(n_gears)
+    key = np.empty(n_gears)
     for m in range(2):
         mode = p2.MODE_OFF if m == 0 else p2.MODE_NO_REGEN
         for k in range(dt_s.size):
@@ -89,23 +89,9 @@ def p2_off_ranking(dt_s, speed, shaft_w, shaft_dw, shaft_t, aux, ds, es, ew, et,
                 codes[m, k, g] = p2.drive_point(shaft_w[g, k], shaft_dw[g, k], shaft_t[g, k],
                                                 speed[k], 0.0, mode, ds, es, ew, et, efuel, elw,
                                                 elt, mw, mt, mtab, mlw, mlt, drv)
-                batt[g] = drv[p2.O_MOTOR_POWER]
-            i = 0
-            for feasible in (True, False):
-                for _ in range(n_gears):
-                    best = -1
-                    for g in range(n_gears):
-                        placed = False
-                        for j in range(i):
-                            placed = placed or order[m, k, j] == g
-                        if placed or (codes[m, k, g] == 0) != feasible:
-                            continue
-                        if best < 0 or batt[g] < batt[best]:
-                            best = g
-                    if best < 0:
-                        break
-                    order[m, k, i] = best
-                    i += 1
+                key[g] = drv[p2.O_MOTOR_POWER] if codes[m, k, g] == 0 else np.inf
+            # A stable sort: ties (and the refused gears, last) keep the lower gear first.
+            order[m, k, :] = np.argsort(key, kind="mergesort")
 
 
 @njit(cache=True, error_model="numpy")
