@@ -962,6 +962,33 @@ def _quiet_broken_pipe() -> None:
         pass
 
 
+def _interpreted_first_run(args, argv) -> int | None:
+    """A one-run command on a cold cache: run it interpreted (ems.first_run); None to go on.
+
+    The interpreted run's output is passed on as it is; if that process fails
+    unexpectedly (not a user's error), nothing of it is shown and the run
+    compiles here instead.
+    """
+    if args.command != "simulate":
+        return None
+    from ems.first_run import interpreted_first_run
+    import warnings
+    with warnings.catch_warnings():  # the run itself says them
+        warnings.simplefilter("ignore")
+        vehicle, cycle, _ = _vehicle_and_cycle(args)  # bad input is refused here, first
+    done = interpreted_first_run(args.command, argv, vehicle.kind, len(cycle.time_s))
+    if done is None:
+        return None
+    if done.returncode in (0, EXIT_INPUT, EXIT_INTERRUPTED):
+        sys.stdout.write(done.stdout)
+        sys.stderr.write(done.stderr)
+        sys.stdout.flush()
+        return done.returncode
+    print(f"ems {args.command}: the interpreted run failed (status {done.returncode}); "
+          "compiling the kernels in this run instead", file=sys.stderr, flush=True)
+    return None
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run one ``ems`` command; returns the exit status (README, "Exit statuses").
 
@@ -991,8 +1018,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         # A library warning (a cycle's ignored columns, ...) as one line, not a source dump.
         print(f"{prefix}note: {_one_line(message)}", file=sys.stderr)
     try:
+        child = _interpreted_first_run(args, argv)
+        if child is not None:
+            return child
         from ems.coldstart import announce
-        announce(args.command)  # what compiles, and about how long, on a cold cache
+        from ems.first_run import interpreted
+        if not interpreted():
+            announce(args.command)  # what compiles, and about how long, on a cold cache
         with warnings.catch_warnings():
             warnings.showwarning = note
             status = int(args.func(args) or 0)

@@ -16,6 +16,8 @@ index must exist and belong to the current source), so the notice appears
 only when compilation will really happen. Nothing here compiles anything
 (the module does not import Numba, so :mod:`ems._jit_cache` does not count
 it as a kernel module).
+A command that runs one simulation need not wait for the compiler at all:
+:mod:`ems.first_run`.
 """
 
 from __future__ import annotations
@@ -92,3 +94,4 @@ def announce(command: str, stream=None) -> bool:
           "machine (longer when it is busy); later runs load them from the cache",
           file=sys.stderr if stream is None else stream, flush=True)
     return True
+

@@ -138,7 +138,8 @@ GROUPS: tuple[Group, ...] = (
 )
 
 
-def _by_name(names) -> list[Group]:
+def groups_named(names) -> list[Group]:
+    """The :data:`GROUPS` entries called ``names`` (all for None); unknown names are refused."""
     from ems.errors import EmsInputError
     known = {g.name: g for g in GROUPS}
     if names is None:
@@ -195,7 +196,7 @@ def precompile(groups=None, *, jobs: int = 2, force: bool = False, stream=None) 
     if int(jobs) != jobs or jobs < 1:
         raise EmsInputError(f"jobs must be an integer >= 1, got {jobs}", parameter="jobs")
     stream = sys.stderr if stream is None else stream
-    chosen = _by_name(groups)
+    chosen = groups_named(groups)
     rows = {g.name: {"group": g.name, "what": g.what, "status": "cached", "wall_time_s": 0.0}
             for g in chosen}
     todo = sorted((g for g in chosen if force or not group_is_cached(g)),

@@ -12,7 +12,7 @@ alive: never return it, store it or let it outlive them.
 
 from __future__ import annotations
 
-from numba import types
+from numba import config, types
 from numba.extending import intrinsic
 
 
@@ -30,6 +30,12 @@ def borrowed(typingctx, arr):
         return out._getvalue()
 
     return arr(arr), codegen
+
+
+if config.DISABLE_JIT:  # the interpreted kernels (NUMBA_DISABLE_JIT=1): the array itself
+    def borrowed(arr):  # noqa: F811
+        """``arr`` itself (numba's JIT is disabled: nothing is reference-counted here)."""
+        return arr
 
 
 __all__ = ["borrowed"]

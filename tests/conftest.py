@@ -5,6 +5,11 @@ from pathlib import Path
 
 import pytest
 
+# A cold `ems simulate` in a test's subprocess compiles in the run (as a library call does)
+# rather than running interpreted and leaving a background compiler behind (ems.coldstart);
+# the tests of the interpreted first run set EMS_COLD_START themselves.
+os.environ.setdefault("EMS_COLD_START", "compile")
+
 #: The QSS-Toolbox export of the workplace (origin of the shipped maps);
 #: EMS_QSS_DIR points elsewhere. Only the test that the shipped copies equal
 #: it needs it.
