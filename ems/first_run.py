@@ -30,9 +30,10 @@ COLD_START_MODES = ("auto", "interpret", "compile")
 #: Set in the interpreted child process (it must neither announce nor start anything).
 INTERPRETED_ENV = "EMS_INTERPRETED_RUN"
 #: Longest cycle run interpreted [steps]: interpreted steps cost 0.3-2.5 ms (the P2 ECMS
-#: most, RESULTS.md "Cold start, interpreted"), so 20,000 steps stay below the 30-60 s a
-#: compilation takes; a longer cycle compiles in the run as before.
-INTERPRETED_MAX_STEPS = 20_000
+#: most; benchmarks/RESULTS.md, "the first `ems simulate` runs interpreted"), so 10,000
+#: steps (2.8 h at 1 Hz) take at most about the 25-40 s a compilation in the run takes;
+#: a longer cycle compiles in the run as before.
+INTERPRETED_MAX_STEPS = 10_000
 #: The ems.precompile group whose kernels a simulation of each vehicle kind runs.
 SIMULATION_GROUP = {"parallel": "hybrid", "power_split": "hybrid"}
 #: A background compilation older than this is taken as gone [s] (its pid may be reused).
@@ -68,7 +69,8 @@ def _running_compilation(path: str) -> int | None:
             pid = int(f.read().strip())
         if time.time() - os.path.getmtime(path) > _LOCK_AGE_S:
             return None
-        os.kill(pid, 0)  # raises when no such process
+        if os.name != "nt":  # (on Windows signal 0 is CTRL_C_EVENT: the age alone decides)
+            os.kill(pid, 0)  # raises when no such process
         return pid
     except (OSError, ValueError):
         return None
