@@ -28,6 +28,7 @@ from ems.powertrains.parallel import (CODE_TEXT, N_CONTROL, N_DRIVE_OUT, N_SIGNA
                                       S_ENGINE_ON, S_FUEL, S_GEAR, S_PWHEEL, S_TLOSS, SIGNALS,
                                       SOC, U_ENGINE_TORQUE, U_GEAR, U_MODE, ParallelPlant,
                                       build_parallel_plant, parallel_step)
+from ems.views import borrowed
 from ems.result import Result, kind_strategy, plant_result, resolve_vehicle
 from ems.strategies.parallel_ecms import ParallelAECMS, ParallelECMS, p2_ecms_decide
 from ems.strategies.parallel_rules import ParallelRules, p2_rules_decide
@@ -74,6 +75,22 @@ def run_parallel_steps(code, params, memory, controls, fuel_w, battery_w, torque
     xn = np.empty(x.size)
     work = np.empty((2, max(N_DRIVE_OUT, N_BATTERY_OUT)))
     dwork = np.empty((2, max(N_DRIVE_OUT, N_BATTERY_OUT)))
+    # The arguments the loop passes down, borrowed once (ems.views): each call would
+    # otherwise count the references of some thirty arrays, more than the step's
+    # arithmetic costs. The caller owns them for the whole call. (Not the local arrays:
+    # numba releases a local after its last use, which would leave a view dangling.)
+    controls, fuel_w = borrowed(controls), borrowed(fuel_w)
+    battery_w, torque = borrowed(battery_w), borrowed(torque)
+    modes, drive_code = borrowed(modes), borrowed(drive_code)
+    time_s, dt_s = borrowed(time_s), borrowed(dt_s)
+    speed, shaft_w = borrowed(speed), borrowed(shaft_w)
+    shaft_dw, shaft_t = borrowed(shaft_dw), borrowed(shaft_t)
+    aux, ds, es, ew = borrowed(aux), borrowed(ds), borrowed(es), borrowed(ew)
+    et, efuel, elw, elt = borrowed(et), borrowed(efuel), borrowed(elw), borrowed(elt)
+    mw, mt, mtab, mlw = borrowed(mw), borrowed(mt), borrowed(mtab), borrowed(mlw)
+    mlt, b0, b1, b2 = borrowed(mlt), borrowed(b0), borrowed(b1), borrowed(b2)
+    b3, b4, sig_out, states = borrowed(b3), borrowed(b4), borrowed(sig_out), borrowed(states)
+    params, memory = borrowed(params), borrowed(memory)
     for k in range(n):
         if code == RULES:
             p2_rules_decide(k, time_s[k] - dt_s[k], x, speed, shaft_w, shaft_dw, shaft_t, ds,

@@ -28,6 +28,7 @@ from ems.powertrains.power_split import (CODE_TEXT, N_CONTROL, N_DRIVE_OUT, N_SI
                                          S_PWHEEL, S_TLOSS, SIGNALS, SOC, U_ENGINE_SPEED,
                                          U_ENGINE_TORQUE, U_MODE, PowerSplitPlant,
                                          build_power_split_plant, power_split_step)
+from ems.views import borrowed
 from ems.result import Result, kind_strategy, plant_result, resolve_vehicle
 from ems.strategies.power_split_ecms import PowerSplitAECMS, PowerSplitECMS, ps_ecms_decide
 from ems.strategies.power_split_rules import PowerSplitRules, ps_rules_decide
@@ -77,6 +78,25 @@ def run_power_split_steps(code, params, memory, controls, fuel_w, battery_w, eng
     width = max(N_DRIVE_OUT, N_BATTERY_OUT)
     work = np.empty((2, width))
     scratch = np.empty(width)
+    # The arguments the loop passes down, borrowed once (ems.views): each call would
+    # otherwise count the references of some thirty arrays, more than the step's
+    # arithmetic costs. The caller owns them for the whole call. (Not the local arrays:
+    # numba releases a local after its last use, which would leave a view dangling.)
+    controls, fuel_w = borrowed(controls), borrowed(fuel_w)
+    battery_w, engine_w = borrowed(battery_w), borrowed(engine_w)
+    engine_t, modes = borrowed(engine_t), borrowed(modes)
+    drive_code, line_p = borrowed(drive_code), borrowed(line_p)
+    line_w, time_s = borrowed(line_w), borrowed(time_s)
+    dt_s, speed = borrowed(dt_s), borrowed(speed)
+    ring_w, ring_dw = borrowed(ring_w), borrowed(ring_dw)
+    ring_t, aux = borrowed(ring_t), borrowed(aux)
+    ds, es, ew, et = borrowed(ds), borrowed(es), borrowed(ew), borrowed(et)
+    efuel, elw, elt, m1w = borrowed(efuel), borrowed(elw), borrowed(elt), borrowed(m1w)
+    m1t, m1tab, m1lw, m1lt = borrowed(m1t), borrowed(m1tab), borrowed(m1lw), borrowed(m1lt)
+    m2w, m2t, m2tab, m2lw = borrowed(m2w), borrowed(m2t), borrowed(m2tab), borrowed(m2lw)
+    m2lt, b0, b1, b2 = borrowed(m2lt), borrowed(b0), borrowed(b1), borrowed(b2)
+    b3, b4, sig_out, states = borrowed(b3), borrowed(b4), borrowed(sig_out), borrowed(states)
+    params, memory = borrowed(params), borrowed(memory)
     for k in range(n):
         if code == RULES:
             ps_rules_decide(k, time_s[k] - dt_s[k], x, dt_s, speed, ring_w, ring_dw, ring_t,

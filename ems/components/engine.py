@@ -191,16 +191,36 @@ def engine_fuel_power_w(speed, torque, s, w_grid, t_grid, fuel):
     max speed), see :meth:`EngineMap.packed`. The auxiliary power is added
     to the fuel power, as the toolbox does.
     """
-    idle_speed, idle_power, cutoff = s[ENGINE_IDLE_SPEED], s[ENGINE_IDLE_POWER], \
-        s[ENGINE_CUTOFF_TORQUE]
-    lhv, aux = s[ENGINE_FUEL_LHV], s[ENGINE_AUXILIARY_POWER]
+    regime, w_sat, t_sat = _qss_regime(speed, torque, s)
+    if regime == _CUT_OFF:
+        return s[ENGINE_AUXILIARY_POWER]
+    if regime == _IDLE:
+        return s[ENGINE_IDLE_POWER] + s[ENGINE_AUXILIARY_POWER]
+    return _mapped_fuel_power_w(w_sat, t_sat, s, w_grid, t_grid, fuel)
+
+
+#: :func:`_qss_regime`'s regimes of the QSS block: fuel cut off, idling, on the map.
+_CUT_OFF, _IDLE, _MAP = 0, 1, 2
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _qss_regime(speed, torque, s):
+    """The QSS block's regime at (speed, torque), and the point it reads the map at."""
+    idle_speed, cutoff = s[ENGINE_IDLE_SPEED], s[ENGINE_CUTOFF_TORQUE]
     t_sat = max(torque, cutoff)
     w_sat = max(speed, idle_speed)
     if t_sat < cutoff + 0.01:
-        return aux
-    if w_sat <= idle_speed and t_sat <= idle_power / idle_speed:
-        return idle_power + aux
-    return lhv * max(interp2(w_sat, t_sat, w_grid, t_grid, fuel), 0.0) + aux
+        return _CUT_OFF, w_sat, t_sat
+    if w_sat <= idle_speed and t_sat <= s[ENGINE_IDLE_POWER] / idle_speed:
+        return _IDLE, w_sat, t_sat
+    return _MAP, w_sat, t_sat
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _mapped_fuel_power_w(w_sat, t_sat, s, w_grid, t_grid, fuel):
+    """Fuel power [W] read from the map at (w_sat, t_sat), auxiliaries included."""
+    return s[ENGINE_FUEL_LHV] * max(interp2(w_sat, t_sat, w_grid, t_grid, fuel), 0.0) \
+        + s[ENGINE_AUXILIARY_POWER]
 
 
 @njit(cache=True, error_model="numpy")
@@ -546,9 +566,10 @@ def delivering_fuel_power_w(speed, torque, s, w_grid, t_grid, fuel):
     small, is fuelled (its map at that torque). At zero torque the QSS logic
     stands (fuel cut-off).
     """
-    base = engine_fuel_power_w(speed, torque, s, w_grid, t_grid, fuel)
     if torque <= 0.0:
-        return base
-    w_sat = max(speed, s[ENGINE_IDLE_SPEED])
-    return max(base, s[ENGINE_FUEL_LHV] * max(interp2(w_sat, torque, w_grid, t_grid, fuel), 0.0)
-               + s[ENGINE_AUXILIARY_POWER])
+        return engine_fuel_power_w(speed, torque, s, w_grid, t_grid, fuel)
+    regime, w_sat, t_sat = _qss_regime(speed, torque, s)
+    mapped = _mapped_fuel_power_w(w_sat, torque, s, w_grid, t_grid, fuel)
+    if regime == _MAP and t_sat == torque:
+        return mapped  # the QSS block reads the map at this same point: one read, not two
+    return max(engine_fuel_power_w(speed, torque, s, w_grid, t_grid, fuel), mapped)

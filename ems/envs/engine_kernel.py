@@ -38,6 +38,7 @@ import numpy as np
 from numba import njit
 
 from ems.envs.kernel import fill_observation
+from ems.views import borrowed
 from ems.components.interpolation import interp1
 from ems.layout import ENGINE_IDLE_SPEED, N_BATTERY_OUT
 from ems.powertrains import parallel as p2
@@ -306,6 +307,19 @@ def p2_step_batch(x, actions_w, k, start, stop, demand_w, speed_obs, accel_obs, 
     fuel = np.empty(n_gears)
     batt = np.empty(n_gears)
     gear_code = np.empty(n_gears, dtype=np.int64)
+    # The arguments, borrowed once for the batch (ems.views): the calls below pass some
+    # thirty arrays each, whose reference counts would otherwise cost more than the step's
+    # arithmetic. The caller owns them for the whole call. (Not the scratch above: numba
+    # releases a local array after its last use, which would leave a view of it dangling.)
+    x, off_rank, dt_s, speed = borrowed(x), borrowed(off_rank), borrowed(dt_s), borrowed(speed)
+    shaft_w, shaft_dw, shaft_t = borrowed(shaft_w), borrowed(shaft_dw), borrowed(shaft_t)
+    aux, ds, es, ew, et = borrowed(aux), borrowed(ds), borrowed(es), borrowed(ew), borrowed(et)
+    efuel, elw, elt = borrowed(efuel), borrowed(elw), borrowed(elt)
+    mw, mt, mtab, mlw, mlt = borrowed(mw), borrowed(mt), borrowed(mtab), borrowed(mlw), \
+        borrowed(mlt)
+    b0, b1, b2, b3, b4 = borrowed(b0), borrowed(b1), borrowed(b2), borrowed(b3), borrowed(b4)
+    obs, controls, demand_w = borrowed(obs), borrowed(controls), borrowed(demand_w)
+    speed_obs, accel_obs = borrowed(speed_obs), borrowed(accel_obs)
     for e in range(x.shape[0]):
         idx = start[e] + k[e]
         a, c, fc = p2_project_and_step(x[e], actions_w[e], p_max, idx, u, sig, xn, work, fuel,
@@ -416,6 +430,19 @@ def ps_step_batch(x, actions_w, k, start, stop, demand_w, speed_obs, accel_obs, 
     xn = np.empty(ps.N_STATE)
     work = np.empty((2, PS_WORK))
     u = np.zeros(ps.N_CONTROL)
+    # The arguments borrowed once for the batch, as in p2_step_batch.
+    x, line_p, line_w, dt_s = borrowed(x), borrowed(line_p), borrowed(line_w), borrowed(dt_s)
+    speed, ring_w, ring_dw, ring_t = borrowed(speed), borrowed(ring_w), borrowed(ring_dw), \
+        borrowed(ring_t)
+    aux, ds, es, ew, et = borrowed(aux), borrowed(ds), borrowed(es), borrowed(ew), borrowed(et)
+    efuel, elw, elt = borrowed(efuel), borrowed(elw), borrowed(elt)
+    m1w, m1t, m1tab, m1lw, m1lt = borrowed(m1w), borrowed(m1t), borrowed(m1tab), \
+        borrowed(m1lw), borrowed(m1lt)
+    m2w, m2t, m2tab, m2lw, m2lt = borrowed(m2w), borrowed(m2t), borrowed(m2tab), \
+        borrowed(m2lw), borrowed(m2lt)
+    b0, b1, b2, b3, b4 = borrowed(b0), borrowed(b1), borrowed(b2), borrowed(b3), borrowed(b4)
+    obs, controls, demand_w = borrowed(obs), borrowed(controls), borrowed(demand_w)
+    speed_obs, accel_obs = borrowed(speed_obs), borrowed(accel_obs)
     for e in range(x.shape[0]):
         idx = start[e] + k[e]
         a, c, fc = ps_project_and_step(x[e], actions_w[e], p_max, idx, u, sig, xn, work, line_p,
