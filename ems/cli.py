@@ -1018,7 +1018,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         # A library warning (a cycle's ignored columns, ...) as one line, not a source dump.
         print(f"{prefix}note: {_one_line(message)}", file=sys.stderr)
     try:
-        child = _interpreted_first_run(args, argv)
+        child = None if debug else _interpreted_first_run(args, argv)  # --debug: compiled
         if child is not None:
             return child
         from ems.coldstart import announce
