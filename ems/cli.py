@@ -971,12 +971,18 @@ def _interpreted_first_run(args, argv) -> int | None:
     """
     if args.command != "simulate":
         return None
-    from ems.first_run import interpreted_first_run
     import warnings
-    with warnings.catch_warnings():  # the run itself says them
-        warnings.simplefilter("ignore")
-        vehicle, cycle, _ = _vehicle_and_cycle(args)  # bad input is refused here, first
-    done = interpreted_first_run(args.command, argv, vehicle.kind, len(cycle.time_s))
+
+    from ems.first_run import interpreted_first_run
+    from ems.presets import load_vehicle
+
+    def cycle_steps():
+        with warnings.catch_warnings():  # the run itself says them
+            warnings.simplefilter("ignore")
+            return len(_vehicle_and_cycle(args)[1].time_s)  # bad input is refused here, first
+    # The cycle is read only on a cold cache (the run reads it again).
+    done = interpreted_first_run(args.command, argv, load_vehicle(args.vehicle).kind,
+                                 cycle_steps)
     if done is None:
         return None
     if done.returncode in (0, EXIT_INPUT, EXIT_INTERRUPTED):

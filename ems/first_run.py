@@ -108,7 +108,7 @@ def background_compile(group: str) -> tuple[int | None, bool]:
     return proc.pid, True
 
 
-def interpreted_first_run(command: str, argv, kind: str, n_steps: int, stream=None):
+def interpreted_first_run(command: str, argv, kind: str, cycle_steps, stream=None):
     """Run ``ems <argv>`` interpreted when its kernels are cold; None to run it compiled.
 
     Parameters
@@ -119,8 +119,9 @@ def interpreted_first_run(command: str, argv, kind: str, n_steps: int, stream=No
         The whole command line after ``ems``.
     kind : str
         The vehicle's kind (which kernels the run needs).
-    n_steps : int
-        The cycle's steps (a long cycle compiles: :data:`INTERPRETED_MAX_STEPS`).
+    cycle_steps : callable
+        Returns the cycle's steps (a long cycle compiles: :data:`INTERPRETED_MAX_STEPS`);
+        called only when the kernels are cold.
     stream : file, optional
         Where the notice goes (default ``sys.stderr``).
 
@@ -134,21 +135,21 @@ def interpreted_first_run(command: str, argv, kind: str, n_steps: int, stream=No
     if command != "simulate" or interpreted() or os.environ.get(INTERPRETED_ENV):
         return None
     mode = cold_start_mode()
-    if mode == "compile" or n_steps > INTERPRETED_MAX_STEPS:
+    if mode == "compile":
         return None
     from ems.precompile import group_is_cached, groups_named
-    group = SIMULATION_GROUP.get(kind, "series")
-    if group_is_cached(groups_named([group])[0]):
+    group = groups_named([SIMULATION_GROUP.get(kind, "series")])[0]
+    if group_is_cached(group) or cycle_steps() > INTERPRETED_MAX_STEPS:
         return None
     stream = sys.stderr if stream is None else stream
     later = ("later runs load them from the cache once it has finished "
              f"(or set {COLD_START_ENV}=compile to compile in the run)")
     if mode == "auto":
-        pid, started = background_compile(group)
+        pid, started = background_compile(group.name)
         where = ("in a background process" if pid is None else
                  f"in a background process (pid {pid}{'' if started else ', started earlier'})")
-        compiling = f"the kernels ('{group}') compile {where}, about " \
-                    f"{groups_named([group])[0].seconds:.0f} s; {later}"
+        compiling = f"the kernels ('{group.name}') compile {where}, about " \
+                    f"{group.seconds:.0f} s; {later}"
     else:
         compiling = "nothing compiles (EMS_COLD_START=interpret)"
     print(f"ems {command}: the compiled kernels are not in the cache yet: this run is "

@@ -57,20 +57,23 @@ def test_a_failed_interpreted_run_compiles_instead(monkeypatch, capsys):
 def test_cold_start_modes(monkeypatch):
     """compile: no interpreted run; the interpreted child itself never starts another one;
     a long cycle compiles; an unknown mode names the variable."""
+    import ems.precompile
     from ems.errors import EmsInputError
     monkeypatch.setenv(first_run.COLD_START_ENV, "compile")
-    assert first_run.interpreted_first_run("simulate", [], "series", 1180) is None
+    nedc = (lambda: 1180)
+    assert first_run.interpreted_first_run("simulate", [], "series", nedc) is None
     monkeypatch.setenv(first_run.COLD_START_ENV, "auto")
-    assert first_run.interpreted_first_run("bench", [], "series", 1180) is None
+    assert first_run.interpreted_first_run("bench", [], "series", nedc) is None
+    monkeypatch.setattr(ems.precompile, "group_is_cached", lambda group: False)
     assert first_run.interpreted_first_run(
-        "simulate", [], "series", first_run.INTERPRETED_MAX_STEPS + 1) is None
+        "simulate", [], "series", lambda: first_run.INTERPRETED_MAX_STEPS + 1) is None
     monkeypatch.setenv(first_run.INTERPRETED_ENV, "1")
-    assert first_run.interpreted_first_run("simulate", [], "series", 1180) is None
+    assert first_run.interpreted_first_run("simulate", [], "series", nedc) is None
     monkeypatch.delenv(first_run.INTERPRETED_ENV)
     monkeypatch.setenv(first_run.COLD_START_ENV, "sometimes")
     with pytest.raises(EmsInputError, match="EMS_COLD_START='sometimes'.*auto, interpret, "
                                             "compile"):
-        first_run.interpreted_first_run("simulate", [], "series", 1180)
+        first_run.interpreted_first_run("simulate", [], "series", nedc)
 
 
 def test_one_background_compilation_per_group(tmp_path, monkeypatch):
