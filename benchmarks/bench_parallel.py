@@ -146,8 +146,10 @@ def _dp_rows(prob, window, quick, start_cost_kg):
                                           {"start_cost_kg": start_cost_kg})):
         solver.backward(prob, window, **kw)                          # warm-up (compilation)
         t_s, c_s = fastest_cpu(lambda: solver.backward(prob, window, **kw), 2 if quick else 7)
+        # Least of two for the reference too: its first call pays the page faults of its
+        # (states x controls) arrays, up to 2.5 x its time (one call took 5.6 s, the next 1.9 s).
         t_np, c_np = fastest_cpu(lambda: solver.backward(prob, window, implementation="numpy",
-                                                         **kw), 1)
+                                                         **kw), 1 if quick else 2)
         a = solver.backward(prob, window, **kw)
         b = solver.backward(prob, window, implementation="numpy", **kw)
         same = np.array_equal(a[0], b[0]) and all(

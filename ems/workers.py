@@ -17,6 +17,7 @@ started, so such a process spawns its workers instead.
 
 from __future__ import annotations
 
+import math
 import multiprocessing
 import threading
 
@@ -146,10 +147,10 @@ class ThreadChooser:
     time per unit of work (the caller's estimate of each stage's work) of
     the last few blocks (median) with one thread and with all of them, runs
     the blocks on the faster, and now and then runs a short probe block
-    (:data:`PROBE_STAGES`) on the other to see whether it has become
-    clearly faster (:data:`SWITCH_FRACTION`). A probe that loses doubles the interval to the next one, so on a
-    machine whose state does not change probing costs a few per cent at
-    most. Results do not depend on the thread count.
+    (:data:`PROBE_SECONDS` long, at least :data:`PROBE_STAGES`) on the other to
+    see whether it has become clearly faster (:data:`SWITCH_FRACTION`). A probe
+    that loses doubles the interval to the next one, so on a machine whose state
+    does not change probing costs a few per cent at most. Results do not depend on the thread count.
 
     Parameters
     ----------
@@ -164,9 +165,14 @@ class ThreadChooser:
 
     #: Stages per block.
     BLOCK_STAGES = 32
-    #: Stages of a probe block on the other thread count (one: on a busy machine a stage
-    #: on all threads can take 50 times its time on one, and one stage shows it).
+    #: Fewest stages of a probe block on the other thread count (one: on a busy machine a
+    #: stage on all threads can take 50 times its time on one, and one stage shows it).
     PROBE_STAGES = 1
+    #: A probe runs at least this long at the current count's pace [s]: the first parallel
+    #: region after a change of count wakes the other threads (about 0.1 ms here), which
+    #: a one-stage probe of a short stage (P2 NEDC: 0.15 ms) counted as its own time, so
+    #: that a solve started on one thread never came back to two.
+    PROBE_SECONDS = 2e-3
     #: Blocks between probes at first; doubled after each probe that loses.
     FIRST_INTERVAL = 2
     #: A probe wins when its time per unit of work is below this fraction of the current's.
@@ -182,10 +188,12 @@ class ThreadChooser:
         self.until_probe = self.FIRST_INTERVAL
         self.history = []
         self.memory = memory
+        self.stage_s = 0.0           # seconds per stage of the last block at the current count
         if memory:
             self.current = memory["current"]
             self.interval = self.until_probe = memory["interval"]
             self.per_stage_s = {k: list(v) for k, v in memory["per_stage_s"].items()}
+            self.stage_s = memory.get("stage_s", 0.0)
 
     def next_block(self, stages_left: int):
         """(threads, stages) of the next block."""
@@ -193,7 +201,11 @@ class ThreadChooser:
             return 1, stages_left
         other = self.cap if self.current == 1 else 1
         if self.until_probe <= 0:
-            return other, min(self.PROBE_STAGES, stages_left)
+            probe = self.PROBE_STAGES
+            if self.stage_s > 0.0:
+                probe = max(probe, min(self.BLOCK_STAGES,
+                                       math.ceil(self.PROBE_SECONDS / self.stage_s)))
+            return other, min(probe, stages_left)
         return self.current, min(self.BLOCK_STAGES, stages_left)
 
     def record(self, threads: int, stages: int, seconds: float, work: float | None = None):
@@ -212,6 +224,7 @@ class ThreadChooser:
         recent.append(seconds / max(work, 1e-300))
         del recent[:-self.MEMORY]
         if threads == self.current:
+            self.stage_s = seconds / stages
             self.until_probe -= 1
             return
         # A probe. On a busy machine the time of a block on all threads is
@@ -258,4 +271,5 @@ class ThreadChooser:
             k -= stages
         if self.memory is not None:
             self.memory.update(current=self.current, interval=self.interval,
+                               stage_s=self.stage_s,
                                per_stage_s={k: list(v) for k, v in self.per_stage_s.items()})

@@ -40,6 +40,8 @@ BOUNDARY_TOL = 1e-12
 #: each chunk walks its states' control ranges from one to the next).
 _CHUNKS = 8
 _MAX_KEY = np.int64(0x7FFFFFFFFFFFFFFF)
+#: Runs of at most this many controls are evaluated pair by pair (:func:`_costs_each`).
+_FEW_CONTROLS = 4
 
 
 @njit(cache=True, error_model="numpy")
@@ -226,8 +228,27 @@ def _costs_any_cell(xq, fuel, cost, j0, j1, grid0, inv_dx, ncell, slope, offset)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def _costs_each(power, fuel, cost, x, e, r_dis, r_chg, dt_c, bounds, lo_x, hi_x, grid0, inv_dx,
+                ncell, slope, offset, bits):
+    """cost[j] = fuel[j] + V(next SOC) of every control (inf where infeasible), and the
+    least-cost control: for a run of a few controls (the off layer's one or two), where
+    locating the feasible range would cost more than testing each pair."""
+    nu = power.size
+    for j in range(nu):
+        xn, low, high = _landing(x, e, r_dis, r_chg, power[j], dt_c, bounds, lo_x, hi_x)
+        if low or high:
+            cost[j] = INF
+        else:
+            q = min(max(xn, lo_x), hi_x)
+            c = cell_index((q - grid0) * inv_dx, ncell)
+            cost[j] = fuel[j] + (slope[c] * q + offset[c])
+    return _least_cost_control(cost, 0, nu - 1, bits)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def control_bits(nu):
-    """Bits that hold a control index 0 .. nu - 1 (the low bits of :func:`_least_cost_control`'s keys)."""
+    """Bits that hold a control index 0 .. nu - 1 (the low bits of the keys of
+    :func:`_least_cost_control`)."""
     bits = 1
     while (1 << bits) < nu:
         bits += 1
@@ -337,6 +358,13 @@ def backward_stage(v_next, lo_x, lo_v, hi_x, hi_v, grid0, dx, ocv, r_dis, r_chg,
             e = ocv[i]
             rd = r_dis[i]
             rc = r_chg[i]
+            if nu <= _FEW_CONTROLS and age_kg_per_life <= 0.0:
+                best_j = _costs_each(power, fuel_ok, cost, x, e, rd, rc, dt_c, bounds, lo_x,
+                                     hi_x, grid0, inv_dx, ncell, slope, offset, bits)
+                best = cost[best_j]
+                v_out[i] = best
+                policy_out[i] = best_j + column0 if best < INF else 0
+                continue
             ja, xa = _first_not_low(min(ja, nu - 1), x, e, rd, rc, power, dt_c, bounds, lo_x,
                                     hi_x)
             jb, xb = _last_not_high(max(jb, 0), x, e, rd, rc, power, dt_c, bounds, lo_x, hi_x)
@@ -526,6 +554,56 @@ def backward_stages(power, fuel, apu_bad, dt, bounds, grid0, dx, ocv, r_dis, r_c
     if (k_start - k_stop) % 2 == 1:
         for i in range(v_next.size):
             v_next[i] = v_out[i]
+
+
+@njit(cache=True, error_model="numpy", parallel=True)
+def backward_two_layer_stages(power, fuel, apu_bad, dt, bounds, grid0, dx, ocv, r_dis, r_chg,
+                              v_off, v_on, k_stop, k_start, lo_x, lo_step, hi_x, hi_step,
+                              lo_clamped, hi_clamped, lo_on, hi_off, start_cost, stop_cost,
+                              off_controls, policy_off, policy_on, age_kg_per_life, temp_k,
+                              capacity_ah, severity):
+    """Stages ``k_start - 1`` down to ``k_stop`` of the two-layer (engine or APU off / on)
+    recursion, one block (:func:`ems.dp.solver.backward` with a start or stop cost).
+
+    From either layer, controls 0 .. ``off_controls`` - 1 lead to the off layer and
+    any other to the on layer: V_off = min(B, A + start), V_on = min(B + stop, A),
+    with B the best of the off controls against V_off(k+1) and A the best of the
+    others against V_on(k+1), each one :func:`backward_stage` over its layer's
+    columns with the whole row's key width (so the choice is the one-pass
+    reference's, :func:`backward_two_layer_numpy`). ``v_off`` / ``v_on`` hold the
+    layers at ``k_start`` on entry and at ``k_stop`` on return; ``lo_on`` (the
+    lower line runs the engine) and ``hi_off`` (the upper line leaves it off) the
+    lines' layer costs from ``k_start`` on, and receive the block's. Compiled as
+    one loop (both stages inlined, as in :func:`backward_stages`): a Python loop
+    over the stages cost about 35 us a step, a quarter of a P2 NEDC solve.
+    """
+    n = dt.size
+    nx = v_off.size
+    nu = power.shape[1]
+    bits = control_bits(nu)
+    a = np.empty(nx)
+    b = np.empty(nx)
+    pa = np.empty(nx, dtype=np.int64)
+    pb = np.empty(nx, dtype=np.int64)
+    for k in range(k_start - 1, k_stop - 1, -1):
+        lo_off_next = lo_on[k + 1] + (start_cost if k + 1 < n else 0.0)
+        hi_on_next = hi_off[k + 1] + (stop_cost if k + 1 < n else 0.0)
+        if nu > off_controls:
+            backward_stage(v_on, lo_x[k + 1], lo_on[k + 1], hi_x[k + 1], hi_on_next, grid0, dx,
+                           ocv, r_dis, r_chg, power[k, off_controls:], fuel[k, off_controls:],
+                           apu_bad[k, off_controls:], dt[k], bounds, a, pa, lo_x[k], hi_x[k],
+                           age_kg_per_life, temp_k, capacity_ah, severity, bits, off_controls)
+        else:
+            a[:] = INF
+            pa[:] = 0
+        backward_stage(v_off, lo_x[k + 1], lo_off_next, hi_x[k + 1], hi_off[k + 1], grid0, dx,
+                       ocv, r_dis, r_chg, power[k, :off_controls], fuel[k, :off_controls],
+                       apu_bad[k, :off_controls], dt[k], bounds, b, pb, lo_x[k], hi_x[k],
+                       age_kg_per_life, temp_k, capacity_ah, severity, bits, 0)
+        combine_layers(a, b, pa, pb, start_cost, stop_cost, v_off, v_on, policy_off[k],
+                       policy_on[k])
+        lo_on[k] = v_on[0] if lo_clamped[k] else lo_step[k] + lo_on[k + 1]
+        hi_off[k] = v_off[nx - 1] if hi_clamped[k] else hi_step[k] + hi_off[k + 1]
 
 
 # ------------------------------------------------------------- reference

@@ -21,10 +21,9 @@ from ems.ageing import AgeingCostParams, AgeingParams
 from ems.components.ageing import SeverityParams, severity_packed
 from ems.components.battery import terminal_current
 from ems.dp.ageing import dp_ageing, pair_ageing_kg
-from ems.dp.kernels import (backward_stage, backward_stage_numpy, backward_stages,
-                            backward_two_layer_numpy, boundary_lines, combine_layers,
-                            control_bits, cost_to_go, cost_to_go_cells, extreme_control,
-                            line_costs, next_soc)
+from ems.dp.kernels import (backward_stage_numpy, backward_stages, backward_two_layer_numpy,
+                            backward_two_layer_stages, boundary_lines, cost_to_go,
+                            cost_to_go_cells, extreme_control, line_costs, next_soc)
 from ems.dp.problem import DPProblem, build_problem
 from ems.errors import EmsInputError, checked_soc
 from ems.layout import (APU_MODE_AT_POWER, APU_MODE_OFF, CONTROL_KEEP_ON, CONTROL_MODE,
@@ -153,27 +152,14 @@ def _backward_all_onoff(prob_power, prob_fuel, apu_bad, dt, bounds, grid0, dx, o
                         r_chg, v_final, lo_x, lo_step, hi_x, hi_step, lo_clamped, hi_clamped,
                         lo_final, hi_final, start_cost, stop_cost, policy_off, policy_on, age,
                         off_controls=1):
-    """Two layers (APU off / on at the start of the step) with start and stop costs.
-
-    From either layer, controls 0 .. ``off_controls`` - 1 lead to the off layer
-    and any other to the on layer: V_off = min(B, A + start), V_on = min(B +
-    stop, A), with B the best of the off controls against V_off(k+1) (a stage
-    over those columns alone) and A the best of the others
-    against V_on(k+1), each one call of the single-layer stage. A Python
-    loop over the stages: a parallel kernel called from compiled code is
-    mislinked by numba's cache (see :func:`~ems.dp.kernels.backward_stages`);
-    its thread count is re-chosen between blocks of stages as there.
-    """
+    """Two layers (APU off / on at the start of the step) with start and stop costs
+    (:func:`~ems.dp.kernels.backward_two_layer_stages`), in blocks of stages between
+    which the thread count is re-chosen as for one layer; (V_off, V_on) at step 0."""
     n = dt.size
     nx = v_final.size
     nu = prob_power.shape[1]
     v_off = v_final.copy()
     v_on = v_final.copy()
-    a = np.empty(nx)
-    b = np.empty(nx)
-    pa = np.empty(nx, dtype=np.int64)
-    pb = np.empty(nx, dtype=np.int64)
-    bits = control_bits(nu)
     # Layer values along the boundary lines: the lower line runs the APU
     # (on layer), the upper line leaves it off.
     lo_on = np.empty(n + 1)
@@ -182,28 +168,11 @@ def _backward_all_onoff(prob_power, prob_fuel, apu_bad, dt, bounds, grid0, dx, o
     hi_off[n] = hi_final
 
     def block(k_stop, k_start):
-        for k in range(k_start - 1, k_stop - 1, -1):
-            lo_off_next = lo_on[k + 1] + (start_cost if k + 1 < n else 0.0)
-            hi_on_next = hi_off[k + 1] + (stop_cost if k + 1 < n else 0.0)
-            # Each layer's stage over its own columns (the off controls lead the row).
-            if nu > off_controls:
-                on = slice(off_controls, nu)
-                backward_stage(v_on, lo_x[k + 1], lo_on[k + 1], hi_x[k + 1], hi_on_next, grid0,
-                               dx, ocv, r_dis, r_chg, prob_power[k, on], prob_fuel[k, on],
-                               apu_bad[k, on], dt[k], bounds, a, pa, lo_x[k], hi_x[k], *age,
-                               bits, off_controls)
-            else:
-                a[:] = np.inf
-                pa[:] = 0
-            off = slice(0, off_controls)
-            backward_stage(v_off, lo_x[k + 1], lo_off_next, hi_x[k + 1], hi_off[k + 1], grid0,
-                           dx, ocv, r_dis, r_chg, prob_power[k, off], prob_fuel[k, off],
-                           apu_bad[k, off], dt[k], bounds, b, pb, lo_x[k], hi_x[k], *age, bits,
-                           0)
-            combine_layers(a, b, pa, pb, start_cost, stop_cost, v_off, v_on, policy_off[k],
-                           policy_on[k])
-            lo_on[k] = v_on[0] if lo_clamped[k] else lo_step[k] + lo_on[k + 1]
-            hi_off[k] = v_off[nx - 1] if hi_clamped[k] else hi_step[k] + hi_off[k + 1]
+        backward_two_layer_stages(prob_power, prob_fuel, apu_bad, dt, bounds, grid0, dx, ocv,
+                                  r_dis, r_chg, v_off, v_on, k_stop, k_start, lo_x, lo_step,
+                                  hi_x, hi_step, lo_clamped, hi_clamped, lo_on, hi_off,
+                                  start_cost, stop_cost, off_controls, policy_off, policy_on,
+                                  *age)
     chooser = thread_chooser()
     if chooser is None:
         block(0, n)

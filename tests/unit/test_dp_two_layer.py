@@ -38,10 +38,13 @@ def problems():
         # The series hybrid's APU state: one off control (APU off), 31 levels.
         "series": (build_problem(build_plant(phev, nedc), nx=401, nu=31, align_to=0.45),
                    (0.45 - 2e-3, 0.45 + 2e-3)),
+        # Four controls: every pair tested on its own (kernels._costs_each), not the range walk.
+        "series_few": (build_problem(build_plant(phev, nedc), nx=401, nu=4, align_to=0.45),
+                       (0.45 - 2e-3, 0.45 + 2e-3)),
     }
 
 
-@pytest.mark.parametrize("name", ["p2_wide", "p2_coarse", "ps_wide"])
+@pytest.mark.parametrize("name", ["p2_wide", "p2_coarse", "ps_wide", "series_few"])
 def test_one_layer_equals_numpy_reference_bit_for_bit(problems, name):
     problem, window = problems[name]
     v, pol, lines, v_all = solver.backward(problem, window, keep_cost_to_go=True)
@@ -53,7 +56,7 @@ def test_one_layer_equals_numpy_reference_bit_for_bit(problems, name):
         assert np.array_equal(lines[key], lines_np[key])
 
 
-@pytest.mark.parametrize("name", ["p2_wide", "ps_wide", "series"])
+@pytest.mark.parametrize("name", ["p2_wide", "ps_wide", "series", "series_few"])
 def test_two_layers_equal_numpy_reference_bit_for_bit(problems, name):
     """The engine (APU) state: each layer's stage over its own columns
     (ems.dp.solver.backward) against the vectorised recursion over every pair

@@ -88,6 +88,23 @@ def test_chooser_goes_back_to_all_threads_when_they_become_faster():
     assert chooser.current == 2
 
 
+def test_short_stages_come_back_to_all_threads_despite_the_wake_up():
+    """Stages of 0.15 ms, 1.7 x faster on two threads, but the first block after a change
+    of count pays 0.3 ms to wake the threads (what a P2 NEDC solve sees): a solve started on
+    one thread moves to two, because its probes run long enough to show the gain."""
+    from ems.workers import ThreadChooser
+    chooser = ThreadChooser(1, 2)
+    per_stage = {1: 1.5e-4, 2: 0.9e-4}
+    k, last = 1180, 1
+    while k > 0:
+        threads, stages = chooser.next_block(k)
+        wake = 3e-4 if threads != last else 0.0
+        chooser.record(threads, stages, stages * per_stage[threads] + wake)
+        last = threads
+        k -= stages
+    assert chooser.current == 2
+
+
 def test_automatic_threads_adapt_only_when_not_fixed():
     from ems.workers import thread_chooser
     assert thread_chooser() is None               # outside a solve
