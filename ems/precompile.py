@@ -126,7 +126,7 @@ GROUPS: tuple[Group, ...] = (
           ("ems.simulate_parallel:run_parallel_steps", "ems.dp.hybrid:_compact",
            "ems.powertrains.power_split:candidate_table"), 145.0, _hybrid),
     Group("series_dp", "the series DP, one layer and with the APU state",
-          ("ems.dp.kernels:backward_stages", "ems.dp.kernels:backward_two_layer_stages",
+          ("ems.dp.kernels:backward_stages",
            "ems.dp.kernels:boundary_lines"), 100.0, _series_dp),
     Group("forward", "the forward-dynamic loop",
           ("ems.forward.loop:forward_steps",), 20.0, _forward),

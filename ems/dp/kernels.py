@@ -40,7 +40,7 @@ BOUNDARY_TOL = 1e-12
 #: each chunk walks its states' control ranges from one to the next).
 _CHUNKS = 8
 _MAX_KEY = np.int64(0x7FFFFFFFFFFFFFFF)
-#: Runs of at most this many controls are evaluated pair by pair (:func:`_costs_each`).
+#: Runs of at most this many controls are evaluated pair by pair (:func:`_each_best`).
 _FEW_CONTROLS = 4
 
 
@@ -227,22 +227,43 @@ def _costs_any_cell(xq, fuel, cost, j0, j1, grid0, inv_dx, ncell, slope, offset)
         cost[j] = fuel[j] + (slope[c] * q + offset[c])
 
 
+@njit(cache=True, error_model="numpy")
+def _add_ageing(cost, power, j0, j1, x, e, r_dis, r_chg, dt_s, dt_c, kg_per_life, temp_k,
+                capacity_ah, severity):
+    """:func:`ems.dp.ageing.add_battery_ageing` as a call, not inlined into the stage: ageing
+    runs are the rare ones, and every inlined copy lengthens the stage's compilation."""
+    add_battery_ageing(cost, power, j0, j1, x, e, r_dis, r_chg, dt_s, dt_c, kg_per_life, temp_k,
+                       capacity_ah, severity)
+
+
 @njit(cache=True, error_model="numpy", inline="always")
-def _costs_each(power, fuel, cost, x, e, r_dis, r_chg, dt_c, bounds, lo_x, hi_x, grid0, inv_dx,
-                ncell, slope, offset, bits):
-    """cost[j] = fuel[j] + V(next SOC) of every control (inf where infeasible), and the
-    least-cost control: for a run of a few controls (the off layer's one or two), where
-    locating the feasible range would cost more than testing each pair."""
+def _each_best(i, grid0, dx, ocv, r_dis, r_chg, power, fuel_ok, cost, dt, dt_c, bounds, lo_x,
+               hi_x, inv_dx, ncell, slope, offset, age_kg_per_life, temp_k, capacity_ah,
+               severity, bits):
+    """As :func:`_state_best`, testing every pair on its own: (cost, control).
+
+    For a run of a few controls (the off layer's one or two), where locating
+    the feasible range would cost more than testing each pair; exact for any
+    run (cost inf where a pair is infeasible).
+    """
     nu = power.size
+    x = grid0 + i * dx
+    e = ocv[i]
+    rd = r_dis[i]
+    rc = r_chg[i]
     for j in range(nu):
-        xn, low, high = _landing(x, e, r_dis, r_chg, power[j], dt_c, bounds, lo_x, hi_x)
+        xn, low, high = _landing(x, e, rd, rc, power[j], dt_c, bounds, lo_x, hi_x)
         if low or high:
             cost[j] = INF
         else:
             q = min(max(xn, lo_x), hi_x)
             c = cell_index((q - grid0) * inv_dx, ncell)
-            cost[j] = fuel[j] + (slope[c] * q + offset[c])
-    return _least_cost_control(cost, 0, nu - 1, bits)
+            cost[j] = fuel_ok[j] + (slope[c] * q + offset[c])
+    if age_kg_per_life > 0.0:
+        _add_ageing(cost, power, 0, nu - 1, x, e, rd, rc, dt, dt_c, age_kg_per_life, temp_k,
+                    capacity_ah, severity)
+    best_j = _least_cost_control(cost, 0, nu - 1, bits)
+    return cost[best_j], best_j
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -280,127 +301,92 @@ def _least_cost_control(cost, j0, j1, bits):
     return least & mask
 
 
-@njit(cache=True, error_model="numpy", parallel=True, inline="always")
-def backward_stage(v_next, lo_x, lo_v, hi_x, hi_v, grid0, dx, ocv, r_dis, r_chg, power, fuel,
-                   apu_bad, dt, bounds, v_out, policy_out, band_lo, band_hi, age_kg_per_life,
-                   temp_k, capacity_ah, severity, bits, column0):
-    """One stage of backward induction, parallel over the SOC grid.
-
-    ``power``, ``fuel``, ``apu_bad`` may be a run of a row's controls that starts
-    at column ``column0`` (the policy names the row's column); ``bits`` is the key
-    width of the whole row's least-cost reduction (:func:`control_bits`), so a run
-    picks the control the whole row's reduction would among the same columns.
-
-    ``age_kg_per_life`` > 0 adds the battery ageing of every feasible pair
-    (:func:`ems.dp.ageing.add_battery_ageing`, at ``temp_k``, ``capacity_ah``
-    and the packed ``severity`` model); at 0 the stage is the fuel-only one.
-
-    Every feasible (state, control) pair is evaluated; what makes it fast
-    is that the evaluations are branch-free and vectorised. Exact, so the
-    NumPy reference (no structure used) gives the identical result:
-
-    * states outside this stage's boundary lines (``band_lo``, ``band_hi``)
-      cannot reach the final window: V = inf without evaluation, and the
-      parallel loop runs over the band only, in contiguous chunks;
-    * the feasible controls of a state are one contiguous range
-      (:func:`_landing`); its ends are walked from the previous state's,
-      which are almost always the same, so the limits cost two scalar
-      evaluations per state instead of one test per pair;
-    * the controls are ordered by falling battery power, so they split into
-      a discharging and a charging run with one resistance each, and within
-      a run the reciprocal of the resistance is loop-invariant;
-    * the next SOCs of one state span a cell or two of the grid (the SOC
-      moves 1e-5..1e-4 per step): the cost-to-go's linear piece is then a
-      select, and the loop over the controls vectorises; a state whose
-      landing points span more cells takes a second, scalar pass over them;
-    * the least-cost control is one integer reduction
-      (:func:`_least_cost_control`).
-    """
-    nx = ocv.size
+@njit(cache=True, error_model="numpy", inline="always")
+def _usable_fuel(power, fuel, apu_bad, fuel_ok):
+    """``fuel_ok`` = the fuel, inf where the APU refuses the control; returns the first
+    charging control (battery power < 0; the controls are ordered by falling battery power)."""
     nu = power.size
-    ncell = nx - 1
-    slope = np.empty(ncell)
-    offset = np.empty(ncell)
-    cost_to_go_cells(v_next, lo_x, lo_v, hi_x, hi_v, grid0, dx, slope, offset)
-    inv_dx = 1.0 / dx
-    fuel_ok = np.empty(nu)
-    split = nu              # first charging control (battery power < 0)
+    split = nu
     for j in range(nu - 1, -1, -1):
         fuel_ok[j] = INF if apu_bad[j] else fuel[j]
         if power[j] < 0.0:
             split = j
-    dt_c = dt / bounds[BOUND_CAPACITY_C]
+    return split
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _band_rows(grid0, dx, nx, band_lo, band_hi):
+    """First and last grid states inside this stage's boundary lines (i_lo > i_hi: none)."""
     margin = 1e-9
     i_lo = 0
     while i_lo < nx and grid0 + i_lo * dx < band_lo - margin:
-        v_out[i_lo] = INF
-        policy_out[i_lo] = 0
         i_lo += 1
     i_hi = nx - 1
     while i_hi >= i_lo and grid0 + i_hi * dx > band_hi + margin:
-        v_out[i_hi] = INF
-        policy_out[i_hi] = 0
         i_hi -= 1
-    count = i_hi + 1 - i_lo
-    n_chunks = min(_CHUNKS, max(count, 1))
-    # One scratch row per chunk, allocated here: numba's parallel diagnostics
-    # report an np.empty in the loop body as hoisted out of the parallel loop;
-    # explicit rows make each chunk's scratch its own.
-    costs = np.empty((n_chunks, nu))
-    socs = np.empty((n_chunks, nu))
-    for chunk in prange(n_chunks):
-        cost = costs[chunk]
-        xq = socs[chunk]
-        ja = 0
-        jb = nu - 1
-        for i in range(i_lo + count * chunk // n_chunks, i_lo + count * (chunk + 1) // n_chunks):
-            x = grid0 + i * dx
-            e = ocv[i]
-            rd = r_dis[i]
-            rc = r_chg[i]
-            if nu <= _FEW_CONTROLS and age_kg_per_life <= 0.0:
-                best_j = _costs_each(power, fuel_ok, cost, x, e, rd, rc, dt_c, bounds, lo_x,
-                                     hi_x, grid0, inv_dx, ncell, slope, offset, bits)
-                best = cost[best_j]
-                v_out[i] = best
-                policy_out[i] = best_j + column0 if best < INF else 0
-                continue
-            ja, xa = _first_not_low(min(ja, nu - 1), x, e, rd, rc, power, dt_c, bounds, lo_x,
-                                    hi_x)
-            jb, xb = _last_not_high(max(jb, 0), x, e, rd, rc, power, dt_c, bounds, lo_x, hi_x)
-            if ja > jb:
-                v_out[i] = INF
-                policy_out[i] = 0
-                ja = min(ja, nu - 1)
-                jb = max(jb, 0)
-                continue
-            ca = cell_index((min(max(xa, lo_x), hi_x) - grid0) * inv_dx, ncell)
-            cb = cell_index((min(max(xb, lo_x), hi_x) - grid0) * inv_dx, ncell)
-            d_end = min(jb, split - 1)
-            c_start = max(ja, split)
-            if cb - ca <= 2:
-                c1 = min(ca + 1, ncell - 1)
-                c2 = min(ca + 2, ncell - 1)
-                # Thresholds past the last cell never switch (cell_index clips there).
-                f1 = ca + 1.0 if ca + 1 <= ncell - 1 else INF
-                f2 = ca + 2.0 if ca + 2 <= ncell - 1 else INF
-                _costs_three_cells(power, fuel_ok, cost, ja, d_end, x, e, rd, dt_c, lo_x, hi_x,
-                                   grid0, inv_dx, f1, f2, slope[ca], offset[ca], slope[c1],
-                                   offset[c1], slope[c2], offset[c2])
-                _costs_three_cells(power, fuel_ok, cost, c_start, jb, x, e, rc, dt_c, lo_x,
-                                   hi_x, grid0, inv_dx, f1, f2, slope[ca], offset[ca], slope[c1],
-                                   offset[c1], slope[c2], offset[c2])
-            else:
-                _next_socs(power, xq, ja, d_end, x, e, rd, dt_c, lo_x, hi_x)
-                _next_socs(power, xq, c_start, jb, x, e, rc, dt_c, lo_x, hi_x)
-                _costs_any_cell(xq, fuel_ok, cost, ja, jb, grid0, inv_dx, ncell, slope, offset)
-            if age_kg_per_life > 0.0:
-                add_battery_ageing(cost, power, ja, jb, x, e, rd, rc, dt, dt_c,
-                                   age_kg_per_life, temp_k, capacity_ah, severity)
-            best_j = _least_cost_control(cost, ja, jb, bits)
-            best = cost[best_j]
-            v_out[i] = best
-            policy_out[i] = best_j + column0 if best < INF else 0
+    return i_lo, i_hi
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _outside_band(v_out, policy_out, i_lo, i_hi):
+    """V = inf (control 0) at the states outside [i_lo, i_hi]: they cannot reach the window."""
+    for i in range(min(i_lo, v_out.size)):
+        v_out[i] = INF
+        policy_out[i] = 0
+    for i in range(max(i_hi + 1, i_lo), v_out.size):
+        v_out[i] = INF
+        policy_out[i] = 0
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _state_best(i, ja, jb, grid0, dx, ocv, r_dis, r_chg, power, fuel_ok, cost, xq, split, dt,
+                dt_c, bounds, lo_x, hi_x, inv_dx, ncell, slope, offset, age_kg_per_life, temp_k,
+                capacity_ah, severity, bits):
+    """Least cost and control of grid state ``i`` (the inner step of :func:`layered_stage`).
+
+    ``ja``, ``jb``: the previous state's feasible range (where this state's
+    walk starts); returns (cost, control, ja, jb), the cost inf (control 0)
+    where no control is feasible. ``cost`` and ``xq`` are scratch rows.
+    """
+    nu = power.size
+    if nu <= _FEW_CONTROLS:
+        best, best_j = _each_best(i, grid0, dx, ocv, r_dis, r_chg, power, fuel_ok, cost, dt,
+                                  dt_c, bounds, lo_x, hi_x, inv_dx, ncell, slope, offset,
+                                  age_kg_per_life, temp_k, capacity_ah, severity, bits)
+        return best, best_j, ja, jb
+    x = grid0 + i * dx
+    e = ocv[i]
+    rd = r_dis[i]
+    rc = r_chg[i]
+    ja, xa = _first_not_low(min(ja, nu - 1), x, e, rd, rc, power, dt_c, bounds, lo_x, hi_x)
+    jb, xb = _last_not_high(max(jb, 0), x, e, rd, rc, power, dt_c, bounds, lo_x, hi_x)
+    if ja > jb:
+        return INF, 0, min(ja, nu - 1), max(jb, 0)
+    ca = cell_index((min(max(xa, lo_x), hi_x) - grid0) * inv_dx, ncell)
+    cb = cell_index((min(max(xb, lo_x), hi_x) - grid0) * inv_dx, ncell)
+    d_end = min(jb, split - 1)
+    c_start = max(ja, split)
+    if cb - ca <= 2:
+        c1 = min(ca + 1, ncell - 1)
+        c2 = min(ca + 2, ncell - 1)
+        # Thresholds past the last cell never switch (cell_index clips there).
+        f1 = ca + 1.0 if ca + 1 <= ncell - 1 else INF
+        f2 = ca + 2.0 if ca + 2 <= ncell - 1 else INF
+        _costs_three_cells(power, fuel_ok, cost, ja, d_end, x, e, rd, dt_c, lo_x, hi_x, grid0,
+                           inv_dx, f1, f2, slope[ca], offset[ca], slope[c1], offset[c1],
+                           slope[c2], offset[c2])
+        _costs_three_cells(power, fuel_ok, cost, c_start, jb, x, e, rc, dt_c, lo_x, hi_x, grid0,
+                           inv_dx, f1, f2, slope[ca], offset[ca], slope[c1], offset[c1],
+                           slope[c2], offset[c2])
+    else:
+        _next_socs(power, xq, ja, d_end, x, e, rd, dt_c, lo_x, hi_x)
+        _next_socs(power, xq, c_start, jb, x, e, rc, dt_c, lo_x, hi_x)
+        _costs_any_cell(xq, fuel_ok, cost, ja, jb, grid0, inv_dx, ncell, slope, offset)
+    if age_kg_per_life > 0.0:
+        _add_ageing(cost, power, ja, jb, x, e, rd, rc, dt, dt_c, age_kg_per_life, temp_k,
+                    capacity_ah, severity)
+    best_j = _least_cost_control(cost, ja, jb, bits)
+    return cost[best_j], best_j, ja, jb
 
 
 @njit(cache=True, error_model="numpy")
@@ -507,103 +493,183 @@ def boundary_lines(final_lo, final_hi, power, fuel, dt, bounds, soc_grid_b, ocv_
 
 
 @njit(cache=True)
-def line_costs(k, v_out, lo_step, hi_step, lo_clamped, hi_clamped, lo_v, hi_v):
+def line_costs(k, v_lo, v_hi, lo_step, hi_step, lo_clamped, hi_clamped, lo_v, hi_v):
     """Costs of the boundary lines at step k from those at k + 1.
 
-    A clamped line sits on the grid edge and its cost is the grid's;
+    A clamped line sits on the grid edge and its cost is the grid's (the
+    lower line's from ``v_lo``, the upper line's from ``v_hi``: the same V
+    with one layer; with the APU state the on and the off layer);
     otherwise it is its step's fuel plus its cost one step later.
     """
-    lo_v[k] = v_out[0] if lo_clamped[k] else lo_step[k] + lo_v[k + 1]
-    hi_v[k] = v_out[v_out.size - 1] if hi_clamped[k] else hi_step[k] + hi_v[k + 1]
+    lo_v[k] = v_lo[0] if lo_clamped[k] else lo_step[k] + lo_v[k + 1]
+    hi_v[k] = v_hi[v_hi.size - 1] if hi_clamped[k] else hi_step[k] + hi_v[k + 1]
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def combine_layers(a, b, pa, pb, start_cost, stop_cost):
+    """Both layers' value and control at one state (engine or APU off / on at the start of
+    the step) from the best "on" move (a, pa) and "off" move (b, pb): V_off = min(B, A +
+    start), V_on = min(B + stop, A); ties keep the off move for V_off, the on move for V_on
+    (as :func:`backward_two_layer_numpy`). Returns (v_off, policy_off, v_on, policy_on)."""
+    if b <= a + start_cost:
+        v_off, p_off = b, pb
+    else:
+        v_off, p_off = a + start_cost, pa
+    if b + stop_cost < a:
+        v_on, p_on = b + stop_cost, pb
+    else:
+        v_on, p_on = a, pa
+    return v_off, p_off, v_on, p_on
+
+
+@njit(cache=True, error_model="numpy", parallel=True, inline="always")
+def layered_stage(v_off, v_on, lo_x, lo_on, lo_off, hi_x, hi_on, hi_off, grid0, dx, ocv, r_dis,
+                  r_chg, power, fuel, apu_bad, dt, bounds, band_lo, band_hi, off_controls,
+                  start_cost, stop_cost, policy_off, policy_on, age_kg_per_life, temp_k,
+                  capacity_ah, severity):
+    """One stage of backward induction, parallel over the SOC grid, in place.
+
+    ``off_controls`` = 0: one layer, V_k(x) = min_j F[k, j] + V_{k+1}(x'), in
+    ``v_on`` (``v_off`` and ``policy_off`` receive the same values).
+    ``off_controls`` > 0: the APU (engine) off / on layers at the start of
+    the step. Controls 0 .. ``off_controls`` - 1 lead to the off layer, the
+    others to the on layer: per state A, the best "on" control against
+    V_on(k+1), and B, the best "off" one against V_off(k+1), each with the
+    whole row's key width (so the choice is the one-pass reference's), then
+    :func:`combine_layers`. ``v_off`` / ``v_on`` hold the layers at k + 1 on
+    entry and at k on return; ``lo_on`` / ``hi_on`` and ``lo_off`` / ``hi_off``
+    are the boundary lines' costs of each layer at k + 1.
+
+    ``age_kg_per_life`` > 0 adds the battery ageing of every feasible pair
+    (:func:`ems.dp.ageing.add_battery_ageing`, at ``temp_k``, ``capacity_ah``
+    and the packed ``severity`` model); at 0 the stage is the fuel-only one.
+
+    Every feasible (state, control) pair is evaluated; what makes it fast
+    is that the evaluations are branch-free and vectorised. Exact, so the
+    NumPy references (no structure used) give the identical result:
+
+    * states outside this stage's boundary lines (``band_lo``, ``band_hi``)
+      cannot reach the final window: V = inf without evaluation, and the
+      parallel loop runs over the band only, in contiguous chunks;
+    * the feasible controls of a state are one contiguous range
+      (:func:`_landing`); its ends are walked from the previous state's,
+      which are almost always the same, so the limits cost two scalar
+      evaluations per state instead of one test per pair;
+    * the controls are ordered by falling battery power, so they split into
+      a discharging and a charging run with one resistance each, and within
+      a run the reciprocal of the resistance is loop-invariant;
+    * the next SOCs of one state span a cell or two of the grid (the SOC
+      moves 1e-5..1e-4 per step): the cost-to-go's linear piece is then a
+      select, and the loop over the controls vectorises; a state whose
+      landing points span more cells takes a second, scalar pass over them;
+    * the least-cost control is one integer reduction
+      (:func:`_least_cost_control`);
+    * the off layer's one or two controls are tested pair by pair
+      (:func:`_each_best`).
+
+    Inlined (numba IR) into :func:`backward_stages` only: each inlined copy
+    of the stage costs about a minute of compilation.
+    """
+    nx = ocv.size
+    nu = power.size
+    ncell = nx - 1
+    bits = control_bits(nu)
+    inv_dx = 1.0 / dx
+    dt_c = dt / bounds[BOUND_CAPACITY_C]
+    two = off_controls > 0
+    s_on = np.empty(ncell)
+    o_on = np.empty(ncell)
+    cost_to_go_cells(v_on, lo_x, lo_on, hi_x, hi_on, grid0, dx, s_on, o_on)
+    s_off = np.empty(ncell if two else 0)
+    o_off = np.empty(ncell if two else 0)
+    if two:
+        cost_to_go_cells(v_off, lo_x, lo_off, hi_x, hi_off, grid0, dx, s_off, o_off)
+    p_on = power[off_controls:]
+    p_off = power[:off_controls]
+    f_on = np.empty(p_on.size)
+    f_off = np.empty(p_off.size)
+    split_on = _usable_fuel(p_on, fuel[off_controls:], apu_bad[off_controls:], f_on)
+    _usable_fuel(p_off, fuel[:off_controls], apu_bad[:off_controls], f_off)
+    i_lo, i_hi = _band_rows(grid0, dx, nx, band_lo, band_hi)
+    # Outside the band every layer is inf (control 0), as combine_layers makes it of
+    # two inf moves.
+    _outside_band(v_off, policy_off, i_lo, i_hi)
+    _outside_band(v_on, policy_on, i_lo, i_hi)
+    count = i_hi + 1 - i_lo
+    n_chunks = min(_CHUNKS, max(count, 1))
+    # One scratch row per chunk, allocated here: numba's parallel diagnostics
+    # report an np.empty in the loop body as hoisted out of the parallel loop;
+    # explicit rows make each chunk's scratch its own.
+    costs = np.empty((n_chunks, nu))
+    socs = np.empty((n_chunks, nu))
+    for chunk in prange(n_chunks):
+        cost = costs[chunk]
+        xq = socs[chunk]
+        ja = 0
+        jb = p_on.size - 1
+        for i in range(i_lo + count * chunk // n_chunks, i_lo + count * (chunk + 1) // n_chunks):
+            a = INF
+            pa = 0
+            if p_on.size > 0:
+                a, j_on, ja, jb = _state_best(i, ja, jb, grid0, dx, ocv, r_dis, r_chg, p_on,
+                                              f_on, cost, xq, split_on, dt, dt_c, bounds, lo_x,
+                                              hi_x, inv_dx, ncell, s_on, o_on, age_kg_per_life,
+                                              temp_k, capacity_ah, severity, bits)
+                pa = j_on + off_controls if a < INF else 0
+            if not two:
+                v_on[i] = a
+                policy_on[i] = pa
+                v_off[i] = a
+                policy_off[i] = pa
+                continue
+            b, j_off = _each_best(i, grid0, dx, ocv, r_dis, r_chg, p_off, f_off, cost, dt, dt_c,
+                                  bounds, lo_x, hi_x, inv_dx, ncell, s_off, o_off,
+                                  age_kg_per_life, temp_k, capacity_ah, severity, bits)
+            pb = j_off if b < INF else 0
+            v_off[i], policy_off[i], v_on[i], policy_on[i] = combine_layers(a, b, pa, pb,
+                                                                            start_cost, stop_cost)
 
 
 @njit(cache=True, error_model="numpy", parallel=True)
-def backward_stages(power, fuel, apu_bad, dt, bounds, grid0, dx, ocv, r_dis, r_chg, v_next,
-                    v_out, k_stop, k_start, lo_x, lo_step, hi_x, hi_step, lo_clamped, hi_clamped,
-                    policy, keep_all, v_all, lo_v, hi_v, age_kg_per_life, temp_k, capacity_ah,
-                    severity):
+def backward_stages(power, fuel, apu_bad, dt, bounds, grid0, dx, ocv, r_dis, r_chg, v_off, v_on,
+                    k_stop, k_start, lo_x, lo_step, hi_x, hi_step, lo_clamped, hi_clamped, lo_on,
+                    hi_off, off_controls, start_cost, stop_cost, policy_off, policy_on, keep_all,
+                    v_all, age_kg_per_life, temp_k, capacity_ah, severity):
     """Stages ``k_start - 1`` down to ``k_stop`` of the backward induction (one block).
 
-    ``v_next`` holds V at step ``k_start`` on entry and V at ``k_stop`` on
-    return; ``v_out`` is scratch of the same size. ``lo_v``/``hi_v`` hold the
-    boundary lines' costs from ``k_start`` on and receive the block's
-    (:func:`line_costs`). The caller runs the stages in blocks so that it
-    can choose the thread count between them (:class:`ems.workers.ThreadChooser`);
+    One layer (``off_controls`` = 0): ``v_on`` holds V at step ``k_start`` on
+    entry and at ``k_stop`` on return (``v_off`` receives the same, and may be
+    the same array; so may ``policy_off`` and ``policy_on``); ``lo_on`` /
+    ``hi_off`` hold the boundary lines' costs from ``k_start`` on and receive
+    the block's; ``keep_all`` copies each stage's V into ``v_all``.
+    Two layers (``off_controls`` > 0, :func:`layered_stage`): ``v_off`` and
+    ``v_on`` the layers, ``lo_on`` (the lower line runs the APU or engine) and
+    ``hi_off`` (the upper line leaves it off) the lines' layer costs; the
+    off layer's lower line costs a start more, the on layer's upper line a
+    stop more. The caller runs the stages in blocks so that it can choose
+    the thread count between them (:class:`ems.workers.ThreadChooser`);
     results do not depend on the blocks or the threads.
-    :func:`backward_stage` is inlined (numba IR) into this loop, so its
+    :func:`layered_stage` is inlined (numba IR) into this loop, so its
     parallel loop is this function's own: a parallel kernel *called* from
     another compiled function is mislinked by numba's cache (numba issue
     #8578, a segfault when run from the cache).
     """
-    pol = np.empty(v_next.size, dtype=np.int64)
-    row_bits = control_bits(power.shape[1])
-    a = v_next
-    b = v_out
-    for k in range(k_start - 1, k_stop - 1, -1):
-        backward_stage(a, lo_x[k + 1], lo_v[k + 1], hi_x[k + 1], hi_v[k + 1], grid0, dx,
-                       ocv, r_dis, r_chg, power[k], fuel[k], apu_bad[k], dt[k], bounds, b,
-                       pol, lo_x[k], hi_x[k], age_kg_per_life, temp_k, capacity_ah, severity,
-                       row_bits, 0)
-        for i in range(pol.size):
-            policy[k, i] = pol[i]
-        line_costs(k, b, lo_step, hi_step, lo_clamped, hi_clamped, lo_v, hi_v)
-        if keep_all:
-            for i in range(pol.size):
-                v_all[k, i] = b[i]
-        a, b = b, a
-    if (k_start - k_stop) % 2 == 1:
-        for i in range(v_next.size):
-            v_next[i] = v_out[i]
-
-
-@njit(cache=True, error_model="numpy", parallel=True)
-def backward_two_layer_stages(power, fuel, apu_bad, dt, bounds, grid0, dx, ocv, r_dis, r_chg,
-                              v_off, v_on, k_stop, k_start, lo_x, lo_step, hi_x, hi_step,
-                              lo_clamped, hi_clamped, lo_on, hi_off, start_cost, stop_cost,
-                              off_controls, policy_off, policy_on, age_kg_per_life, temp_k,
-                              capacity_ah, severity):
-    """Stages ``k_start - 1`` down to ``k_stop`` of the two-layer (engine or APU off / on)
-    recursion, one block (:func:`ems.dp.solver.backward` with a start or stop cost).
-
-    From either layer, controls 0 .. ``off_controls`` - 1 lead to the off layer and
-    any other to the on layer: V_off = min(B, A + start), V_on = min(B + stop, A),
-    with B the best of the off controls against V_off(k+1) and A the best of the
-    others against V_on(k+1), each one :func:`backward_stage` over its layer's
-    columns with the whole row's key width (so the choice is the one-pass
-    reference's, :func:`backward_two_layer_numpy`). ``v_off`` / ``v_on`` hold the
-    layers at ``k_start`` on entry and at ``k_stop`` on return; ``lo_on`` (the
-    lower line runs the engine) and ``hi_off`` (the upper line leaves it off) the
-    lines' layer costs from ``k_start`` on, and receive the block's. Compiled as
-    one loop (both stages inlined, as in :func:`backward_stages`): a Python loop
-    over the stages cost about 35 us a step, a quarter of a P2 NEDC solve.
-    """
     n = dt.size
-    nx = v_off.size
-    nu = power.shape[1]
-    bits = control_bits(nu)
-    a = np.empty(nx)
-    b = np.empty(nx)
-    pa = np.empty(nx, dtype=np.int64)
-    pb = np.empty(nx, dtype=np.int64)
+    nx = v_on.size
+    two = off_controls > 0
     for k in range(k_start - 1, k_stop - 1, -1):
-        lo_off_next = lo_on[k + 1] + (start_cost if k + 1 < n else 0.0)
-        hi_on_next = hi_off[k + 1] + (stop_cost if k + 1 < n else 0.0)
-        if nu > off_controls:
-            backward_stage(v_on, lo_x[k + 1], lo_on[k + 1], hi_x[k + 1], hi_on_next, grid0, dx,
-                           ocv, r_dis, r_chg, power[k, off_controls:], fuel[k, off_controls:],
-                           apu_bad[k, off_controls:], dt[k], bounds, a, pa, lo_x[k], hi_x[k],
-                           age_kg_per_life, temp_k, capacity_ah, severity, bits, off_controls)
-        else:
-            a[:] = INF
-            pa[:] = 0
-        backward_stage(v_off, lo_x[k + 1], lo_off_next, hi_x[k + 1], hi_off[k + 1], grid0, dx,
-                       ocv, r_dis, r_chg, power[k, :off_controls], fuel[k, :off_controls],
-                       apu_bad[k, :off_controls], dt[k], bounds, b, pb, lo_x[k], hi_x[k],
-                       age_kg_per_life, temp_k, capacity_ah, severity, bits, 0)
-        combine_layers(a, b, pa, pb, start_cost, stop_cost, v_off, v_on, policy_off[k],
-                       policy_on[k])
-        lo_on[k] = v_on[0] if lo_clamped[k] else lo_step[k] + lo_on[k + 1]
-        hi_off[k] = v_off[nx - 1] if hi_clamped[k] else hi_step[k] + hi_off[k + 1]
+        last = k + 1 >= n
+        lo_off_next = lo_on[k + 1] + (start_cost if two and not last else 0.0)
+        hi_on_next = hi_off[k + 1] + (stop_cost if two and not last else 0.0)
+        layered_stage(v_off, v_on, lo_x[k + 1], lo_on[k + 1], lo_off_next, hi_x[k + 1],
+                      hi_on_next, hi_off[k + 1], grid0, dx, ocv, r_dis, r_chg, power[k],
+                      fuel[k], apu_bad[k], dt[k], bounds, lo_x[k], hi_x[k], off_controls,
+                      start_cost, stop_cost, policy_off[k], policy_on[k], age_kg_per_life,
+                      temp_k, capacity_ah, severity)
+        line_costs(k, v_on, v_off, lo_step, hi_step, lo_clamped, hi_clamped, lo_on, hi_off)
+        if keep_all:
+            for i in range(nx):
+                v_all[k, i] = v_on[i]
 
 
 # ------------------------------------------------------------- reference
@@ -645,7 +711,8 @@ def _keys_numpy(cost):
 
 def backward_stage_numpy(v_next, lo_x, lo_v, hi_x, hi_v, grid0, dx, ocv, r_dis, r_chg, power,
                          fuel, apu_bad, dt, bounds):
-    """The same stage as :func:`backward_stage`, vectorised over states x controls (no pruning)."""
+    """The same stage as :func:`layered_stage` with one layer, vectorised over states x
+    controls (no pruning)."""
     nx = ocv.size
     slope = np.empty(nx - 1)
     offset = np.empty(nx - 1)
@@ -722,8 +789,8 @@ def backward_two_layer_numpy(problem, v_final, lines, start_cost, stop_cost=0.0)
         policy_off[k] = np.where(b <= a + start_cost, pb, pa)
         v_on = np.where(b + stop_cost < a, b + stop_cost, a)
         policy_on[k] = np.where(b + stop_cost < a, pb, pa)
-        lo_on[k] = v_on[0] if lines["lo_clamped"][k] else lo_step[k] + lo_on[k + 1]
-        hi_off[k] = v_off[nx - 1] if lines["hi_clamped"][k] else hi_step[k] + hi_off[k + 1]
+        line_costs(k, v_on, v_off, lo_step, hi_step, lines["lo_clamped"], lines["hi_clamped"],
+                   lo_on, hi_off)
     return v_off, v_on, policy_off, policy_on
 
 
@@ -733,23 +800,3 @@ def extreme_control(x, k, side, power, dt, bounds, soc_grid_b, ocv_b, rdis_b, rc
     its next SOC: (next SOC, control index), (nan, -1) if none (for objective terms that
     the lines' costs carry beside the fuel)."""
     return _extreme_step(x, k, side, power, dt, bounds, soc_grid_b, ocv_b, rdis_b, rchg_b)
-
-
-@njit(cache=True, inline="always")
-def combine_layers(a, b, pa, pb, start_cost, stop_cost, v_off, v_on, policy_off, policy_on):
-    """The two layers' values and policies (engine or APU off / on) from the best "off" (b, pb)
-    and "on" (a, pa) moves: the DP's start/stop layers (:func:`ems.dp.solver.backward`)."""
-    for i in range(a.size):
-        if b[i] <= a[i] + start_cost:
-            v_off[i] = b[i]
-            policy_off[i] = pb[i]
-        else:
-            v_off[i] = a[i] + start_cost
-            policy_off[i] = pa[i]
-        if b[i] + stop_cost < a[i]:
-            v_on[i] = b[i] + stop_cost
-            policy_on[i] = pb[i]
-        else:
-            v_on[i] = a[i]
-            policy_on[i] = pa[i]
-

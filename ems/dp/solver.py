@@ -22,8 +22,8 @@ from ems.components.ageing import SeverityParams, severity_packed
 from ems.components.battery import terminal_current
 from ems.dp.ageing import dp_ageing, pair_ageing_kg
 from ems.dp.kernels import (backward_stage_numpy, backward_stages, backward_two_layer_numpy,
-                            backward_two_layer_stages, boundary_lines, cost_to_go,
-                            cost_to_go_cells, extreme_control, line_costs, next_soc)
+                            boundary_lines, cost_to_go, cost_to_go_cells, extreme_control,
+                            line_costs, next_soc)
 from ems.dp.problem import DPProblem, build_problem
 from ems.errors import EmsInputError, checked_soc
 from ems.layout import (APU_MODE_AT_POWER, APU_MODE_OFF, CONTROL_KEEP_ON, CONTROL_MODE,
@@ -153,8 +153,12 @@ def _backward_all_onoff(prob_power, prob_fuel, apu_bad, dt, bounds, grid0, dx, o
                         lo_final, hi_final, start_cost, stop_cost, policy_off, policy_on, age,
                         off_controls=1):
     """Two layers (APU off / on at the start of the step) with start and stop costs
-    (:func:`~ems.dp.kernels.backward_two_layer_stages`), in blocks of stages between
-    which the thread count is re-chosen as for one layer; (V_off, V_on) at step 0."""
+    (:func:`~ems.dp.kernels.backward_stages` with ``off_controls`` > 0), in blocks of
+    stages between which the thread count is re-chosen as for one layer; (V_off, V_on)
+    at step 0."""
+    if off_controls < 1:
+        raise EmsInputError(f"the APU (engine) state needs at least one off control, got "
+                            f"off_controls={off_controls}", parameter="off_controls")
     n = dt.size
     nx = v_final.size
     nu = prob_power.shape[1]
@@ -168,11 +172,10 @@ def _backward_all_onoff(prob_power, prob_fuel, apu_bad, dt, bounds, grid0, dx, o
     hi_off[n] = hi_final
 
     def block(k_stop, k_start):
-        backward_two_layer_stages(prob_power, prob_fuel, apu_bad, dt, bounds, grid0, dx, ocv,
-                                  r_dis, r_chg, v_off, v_on, k_stop, k_start, lo_x, lo_step,
-                                  hi_x, hi_step, lo_clamped, hi_clamped, lo_on, hi_off,
-                                  start_cost, stop_cost, off_controls, policy_off, policy_on,
-                                  *age)
+        backward_stages(prob_power, prob_fuel, apu_bad, dt, bounds, grid0, dx, ocv, r_dis,
+                        r_chg, v_off, v_on, k_stop, k_start, lo_x, lo_step, hi_x, hi_step,
+                        lo_clamped, hi_clamped, lo_on, hi_off, off_controls, start_cost,
+                        stop_cost, policy_off, policy_on, False, np.empty((1, 1)), *age)
     chooser = thread_chooser()
     if chooser is None:
         block(0, n)
@@ -334,16 +337,16 @@ def backward(problem: DPProblem, window, *, terminal_cost=None, method="boundary
         return v_off, (policy, policy_on), lines, v_on
     if implementation == "numba":
         v0 = v_final.copy()
-        scratch = np.empty_like(v0)
         if keep_cost_to_go:
             v_all[n] = v0
 
         def block(k_stop, k_start):
+            # One layer: off_controls 0, V in v0 (the "off" outputs the same arrays).
             backward_stages(problem.battery_power_w, stage_cost, problem.apu_infeasible,
                             problem.dt_s, problem.bounds, grid0, dx, problem.ocv_v,
-                            problem.r_discharge_ohm, problem.r_charge_ohm, v0, scratch, k_stop,
-                            k_start, lo_x, lo_step, hi_x, hi_step, lo_clamped, hi_clamped,
-                            policy, keep_cost_to_go, v_all, lo_v, hi_v, *age)
+                            problem.r_discharge_ohm, problem.r_charge_ohm, v0, v0, k_stop,
+                            k_start, lo_x, lo_step, hi_x, hi_step, lo_clamped, hi_clamped, lo_v,
+                            hi_v, 0, 0.0, 0.0, policy, policy, keep_cost_to_go, v_all, *age)
         chooser = thread_chooser()
         if chooser is None:
             block(0, n)
@@ -360,7 +363,7 @@ def backward(problem: DPProblem, window, *, terminal_cost=None, method="boundary
                 problem.battery_power_w[k], problem.fuel_kg[k], problem.apu_infeasible[k],
                 problem.dt_s[k], problem.bounds)
             policy[k] = pol
-            line_costs(k, v_out, lo_step, hi_step, lo_clamped, hi_clamped, lo_v, hi_v)
+            line_costs(k, v_out, v_out, lo_step, hi_step, lo_clamped, hi_clamped, lo_v, hi_v)
             if keep_cost_to_go:
                 v_all[k] = v_out
             v_next = v_out

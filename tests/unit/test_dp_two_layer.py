@@ -38,7 +38,7 @@ def problems():
         # The series hybrid's APU state: one off control (APU off), 31 levels.
         "series": (build_problem(build_plant(phev, nedc), nx=401, nu=31, align_to=0.45),
                    (0.45 - 2e-3, 0.45 + 2e-3)),
-        # Four controls: every pair tested on its own (kernels._costs_each), not the range walk.
+        # Four controls: every pair tested on its own (kernels._each_best), not the range walk.
         "series_few": (build_problem(build_plant(phev, nedc), nx=401, nu=4, align_to=0.45),
                        (0.45 - 2e-3, 0.45 + 2e-3)),
     }
