@@ -101,7 +101,6 @@ def main() -> int:
                   f"{t * 1e3:8.3f} ms")
 
     # The series DP of bench_dp.py in the same run: how loaded the machine is now.
-    from ems.dp.solver import final_window
     nedc = cycles.load("NEDC")
     phev = load_vehicle("series_phev")
     sprob = build_problem(build_plant(phev, nedc), nx=1001, nu=101, align_to=0.45)

@@ -140,7 +140,6 @@ def run_pair(vehicle_name, cycle_name, strategies, initial_soc=None, nx=None, nu
     from ems.dp import solve, solve_general
     from ems.dp.gap import DEFAULT_NU, DEFAULT_NX, GAP_TOLERANCE, grid_error_percent
     from ems.powertrains import build_plant
-    from ems.presets import load_vehicle
     from ems.simulate import run
     from ems.strategies import REGISTRY, get_strategy
     from ems.strategies.parameters import declared

@@ -280,7 +280,6 @@ def cmd_dp(args) -> int:
     from ems.dp.gap import (fuel_kg, gap_text, gap_to_optimum, grid_convergence,
                             grid_error_percent, needs_two_states, solve_bound)
     from ems.kpis import soc_corrected_consumption
-    from ems.presets import load_vehicle
 
     plot = _plot_path(args)
     _check_soc(args.initial_soc)
@@ -546,7 +545,7 @@ def cmd_sweep(args) -> int:
         what = {"fuel_corrected": "SOC-corrected consumption",
                 "consumption": "consumption"}[args.objective]
         if best is None:
-            print(f"\nbest: none (no parameter set is feasible on every cycle)")
+            print("\nbest: none (no parameter set is feasible on every cycle)")
         else:
             setting = ", ".join(_value_with_unit(n, best[n], places[n]) for n in params)
             print(f"\nbest (lowest mean {what} over the cycles, feasible on all): {setting}: "

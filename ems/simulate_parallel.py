@@ -25,7 +25,7 @@ from ems.errors import EmsInputError, checked_soc
 from ems.kpis import charge_energy_j, fuel_kpis
 from ems.layout import N_BATTERY_OUT
 from ems.powertrains.parallel import (CODE_TEXT, N_CONTROL, N_DRIVE_OUT, N_SIGNALS, N_STATE,
-                                      S_ENGINE_ON, S_FUEL, S_GEAR, S_PWHEEL, S_TLOSS, SIGNALS,
+                                      S_GEAR, S_PWHEEL, S_TLOSS, SIGNALS,
                                       SOC, U_ENGINE_TORQUE, U_GEAR, U_MODE, ParallelPlant,
                                       build_parallel_plant, parallel_step)
 from ems.views import borrowed

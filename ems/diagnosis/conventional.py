@@ -27,7 +27,7 @@ import numpy as np
 
 from ems.components.warmup import WarmUp, warmup_fuel_factor
 from ems.cycles import DriveCycle
-from ems.diagnosis.replay import ALIGNMENT, KELVIN, NOMINAL, Knobs, modified_body
+from ems.diagnosis.replay import KELVIN, NOMINAL, Knobs, modified_body
 from ems.errors import EmsInputError
 from ems.powertrains.demand import cycle_demand
 
@@ -39,7 +39,6 @@ CONVENTIONAL_ALIGNMENT = {"fuel_rate_gps": "step", "fuel_mass_g": "cumulative",
 def modified_conventional(vehicle, knobs: Knobs):
     """The engine-only vehicle with the knobs' component changes."""
     from ems.components.engine import EngineOnVehicle
-    from ems.components.warmup import WarmUp
     changes = {}
     body = modified_body(vehicle.body, knobs)
     if body is not vehicle.body:

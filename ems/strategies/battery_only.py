@@ -6,7 +6,6 @@ import numpy as np
 
 from ems.layout import apu_control
 from ems.strategies.base import decision_code, register
-from ems.strategies.parameters import Param
 
 
 @register

@@ -10,7 +10,7 @@ from ems import cycles
 from ems.cycles import DriveCycle
 from ems.cycles.construct import Operation, trace_from_operations
 from ems.dp import backward, build_problem, solve, solve_general
-from ems.dp.gap import fuel_kg, gap_to_optimum
+from ems.dp.gap import fuel_kg
 from ems.dp.solver import final_window
 from ems.errors import EmsInputError
 from ems.powertrains import build_plant

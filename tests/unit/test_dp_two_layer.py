@@ -82,7 +82,7 @@ def test_landings_do_span_many_cells(problems):
     problem, window = problems["p2_wide"]
     dx = problem.soc_grid[1] - problem.soc_grid[0]
     q = problem.bounds[0]
-    e, r = problem.ocv_v[500], problem.r_discharge_ohm[500]
+    e = problem.ocv_v[500]
     p = problem.battery_power_w
     moved = np.abs(p).max(axis=1) / e * problem.dt_s / q   # about I dt / Q
     assert moved.max() / dx > 5

@@ -20,7 +20,6 @@ from ems.envs import EmsEnv, PolicySupervisor, VectorEmsEnv, register_policy  # 
 from ems.envs.engine_kernel import ENGINE_POWER_RANGE  # noqa: E402
 from ems.errors import EmsInputError  # noqa: E402
 from ems.powertrains import parallel as p2  # noqa: E402
-from ems.powertrains import power_split as ps  # noqa: E402
 from ems.presets import load_vehicle  # noqa: E402
 from ems.simulate import simulate  # noqa: E402
 

@@ -714,7 +714,6 @@ def test_json_never_holds_nan(files, capsys, monkeypatch):
 
 
 def test_strategies_command_prints_declarations(capsys):
-    import json
     assert main(["strategies", "--json"]) == 0
     rows = cli_results(capsys.readouterr().out)
     assert {r["name"] for r in rows} == set(REGISTRY)

@@ -1,6 +1,5 @@
 """Sweeps: grid parsing, component variants, and identical tables locally and on Dask."""
 
-import json
 
 import pytest
 
