@@ -106,11 +106,11 @@ MUTATIONS = [
              (U + "test_properties_energy.py",), "genset coupling loss dropped"),
     # --- DP
     Mutation("M14", "dp", "ems/dp/kernels.py",
-             "lo_v[k] = v_out[0] if lo_clamped[k] else lo_step[k] + lo_v[k + 1]",
+             "lo_v[k] = v_lo[0] if lo_clamped[k] else lo_step[k] + lo_v[k + 1]",
              "lo_v[k] = lo_step[k] + lo_v[k + 1]",
              (U + "test_properties_dp.py",), "lower boundary line ignores its clamp"),
     Mutation("M15", "dp", "ems/dp/kernels.py",
-             "hi_v[k] = v_out[v_out.size - 1] if hi_clamped[k] else hi_step[k] + hi_v[k + 1]",
+             "hi_v[k] = v_hi[v_hi.size - 1] if hi_clamped[k] else hi_step[k] + hi_v[k + 1]",
              "hi_v[k] = hi_step[k] + hi_v[k + 1]",
              (U + "test_properties_dp.py",
               U + "test_dp.py::test_backward_value_near_the_top_of_the_window"),
