@@ -98,7 +98,7 @@ def p2_off_ranking(dt_s, speed, shaft_w, shaft_dw, shaft_t, aux, ds, es, ew, et,
 @njit(cache=True, error_model="numpy")
 def p2_try(x, p, k, mode_off, u, sig, xn, work, fuel, batt, gear_code, off_rank, dt_s, speed,
            shaft_w, shaft_dw, shaft_t, aux, ds, es, ew, et, efuel, elw, elt, mw, mt, mtab, mlw,
-           mlt, b0, b1, b2, b3, b4):
+           mlt, b0, b1, b2, b3, b4, settle=True):
     """Step the P2 plant at engine power ``p`` [W] in the feasible gear of least fuel.
 
     ``p`` = 0 is the engine off in mode ``mode_off`` (``MODE_OFF`` or
@@ -111,7 +111,9 @@ def p2_try(x, p, k, mode_off, u, sig, xn, work, fuel, batt, gear_code, off_rank,
     off, the ranking is :func:`p2_off_ranking`'s (``off_rank``). ``fuel``,
     ``batt``, ``gear_code`` are scratch of one entry per gear. ``sig``, ``xn``
     and ``u`` hold the step taken (with no feasible gear: the gear of the
-    smallest code). Returns the code.
+    smallest code, stepped once more; with ``settle`` False that last step is
+    skipped and they hold whatever gear was tried last: for the projection's
+    search, which only asks whether a power is feasible). Returns the code.
     """
     n_gears = shaft_w.shape[0]
     on = p > 0.0
@@ -172,6 +174,8 @@ def p2_try(x, p, k, mode_off, u, sig, xn, work, fuel, batt, gear_code, off_rank,
     for j in range(1, n_gears):
         if gear_code[j] < gear_code[g]:
             g = j
+    if not settle and gear_code[g] != 0:
+        return gear_code[g]
     u[p2.U_GEAR] = g + 1
     u[p2.U_ENGINE_TORQUE] = p / max(shaft_w[g, k], es[ENGINE_IDLE_SPEED]) if on else 0.0
     return p2.parallel_step(x, u, k, dt_s, speed, shaft_w, shaft_dw, shaft_t, aux, ds, es, ew, et,
@@ -231,7 +235,7 @@ def p2_project_and_step(x, action_w, p_max, k, u, sig, xn, work, fuel, batt, gea
         if top > 0.0 and p2_try(x, top, k, p2.MODE_OFF, u, sig, xn, work, fuel, batt,
                                 gear_code, off_rank, dt_s, speed, shaft_w, shaft_dw,
                                 shaft_t, aux, ds, es, ew, et, efuel, elw, elt, mw, mt, mtab,
-                                mlw, mlt, b0, b1, b2, b3, b4) == 0:
+                                mlw, mlt, b0, b1, b2, b3, b4, False) == 0:
             return top, requested, 0
     if top > 0.0:
         step = top / (N_CANDIDATES - 1)
@@ -248,18 +252,19 @@ def p2_project_and_step(x, action_w, p_max, k, u, sig, xn, work, fuel, batt, gea
                 continue
             if p2_try(x, c, k, p2.MODE_OFF, u, sig, xn, work, fuel, batt, gear_code, off_rank,
                       dt_s, speed, shaft_w, shaft_dw, shaft_t, aux, ds, es, ew, et, efuel, elw,
-                      elt, mw, mt, mtab, mlw, mlt, b0, b1, b2, b3, b4) == 0:
+                      elt, mw, mt, mtab, mlw, mlt, b0, b1, b2, b3, b4, False) == 0:
                 best = c
                 break
     elif p > 0.0 and p2_try(x, 0.0, k, p2.MODE_OFF, u, sig, xn, work, fuel, batt, gear_code,
                             off_rank, dt_s, speed, shaft_w, shaft_dw, shaft_t, aux, ds, es, ew, et,
-                            efuel, elw, elt, mw, mt, mtab, mlw, mlt, b0, b1, b2, b3, b4) == 0:
+                            efuel, elw, elt, mw, mt, mtab, mlw, mlt, b0, b1, b2, b3, b4,
+                            False) == 0:
         return 0.0, requested, 0  # no gear can run the engine: the engine off, if feasible
     if best < 0.0:
         # Nothing feasible: the friction brakes alone (a full battery), else the request.
         if p2_try(x, 0.0, k, p2.MODE_NO_REGEN, u, sig, xn, work, fuel, batt, gear_code, off_rank,
                   dt_s, speed, shaft_w, shaft_dw, shaft_t, aux, ds, es, ew, et, efuel, elw, elt,
-                  mw, mt, mtab, mlw, mlt, b0, b1, b2, b3, b4) == 0:
+                  mw, mt, mtab, mlw, mlt, b0, b1, b2, b3, b4, False) == 0:
             return 0.0, requested, 0
         fc = p2_try(x, p, k, p2.MODE_OFF, u, sig, xn, work, fuel, batt, gear_code, off_rank, dt_s,
                     speed, shaft_w, shaft_dw, shaft_t, aux, ds, es, ew, et, efuel, elw, elt, mw,
@@ -275,7 +280,7 @@ def p2_project_and_step(x, action_w, p_max, k, u, sig, xn, work, fuel, batt, gea
         mid = 0.5 * (lo + hi)
         if p2_try(x, mid, k, p2.MODE_OFF, u, sig, xn, work, fuel, batt, gear_code, off_rank, dt_s,
                   speed, shaft_w, shaft_dw, shaft_t, aux, ds, es, ew, et, efuel, elw, elt, mw, mt,
-                  mtab, mlw, mlt, b0, b1, b2, b3, b4) == 0:
+                  mtab, mlw, mlt, b0, b1, b2, b3, b4, False) == 0:
             lo = mid
         else:
             hi = mid
