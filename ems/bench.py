@@ -335,6 +335,15 @@ def _compile_dp_kernels():
         pass
 
 
+def _compile_hybrid_loops():
+    """Compile (or load) the P2 and power-split simulation loops (beside the DP kernels)."""
+    from ems.precompile import hybrid_loops
+    try:
+        hybrid_loops()
+    except EmsInputError:  # the warm-up must never stop the benchmark
+        pass
+
+
 def _check_matrix(pairs, nx, nu, max_memory_bytes, vehicle_changes=None):
     """Every vehicle, cycle and grid checked before the first pair runs."""
     from ems import cycles
@@ -426,9 +435,18 @@ def run_benchmark(matrix=None, strategies=DEFAULT_STRATEGIES, *, initial_soc=Non
         if jobs > 1 and len(todo) > 1:
             # Compile the parallel DP kernels first, in one worker: workers compiling
             # the same parallel function at once can write mismatched cache files
-            # (numba issue #10128, a segfault); afterwards they only load them.
-            with ProcessPoolExecutor(max_workers=1, mp_context=pool_context()) as pool:
-                pool.submit(_compile_dp_kernels).result()
+            # (numba issue #10128, a segfault); afterwards they only load them. The
+            # P2 / power-split loops (no parallel kernel) compile beside it in a second
+            # worker: on a cold cache that overlaps about a minute of each.
+            hybrids = any(_vehicle(pairs[i][0], changes).kind in ("parallel", "power_split")
+                          for i in todo)
+            with ProcessPoolExecutor(max_workers=2 if hybrids else 1,
+                                     mp_context=pool_context()) as pool:
+                warm = [pool.submit(_compile_dp_kernels)]
+                if hybrids:
+                    warm.append(pool.submit(_compile_hybrid_loops))
+                for future in warm:
+                    future.result()
             run_in_pool(run_pair, [(*pair, strategies, initial_soc, nx, nu, changes, objective)
                                    for pair in pairs], todo, jobs, finish)
         else:

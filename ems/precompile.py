@@ -73,15 +73,21 @@ def _general_dp() -> None:
     solve_general("han_agv", "AGV", nx=51, ny=3, nu=11)
 
 
-def _hybrid() -> None:
-    from ems.dp.parallel import solve_parallel
-    from ems.dp.power_split import solve_power_split
+def hybrid_loops() -> None:
+    """The P2 and power-split simulation loops of every built-in supervisor (no parallel
+    kernel among them: safe to compile beside a DP compilation, ``ems bench``)."""
     from ems.simulate_parallel import simulate_parallel
     from ems.simulate_power_split import simulate_power_split
     for strategy in ("p2_rules", "p2_ecms", "p2_aecms"):
         simulate_parallel("parallel_p2", SHORT, strategy)
     for strategy in ("ps_rules", "ps_ecms", "ps_aecms"):
         simulate_power_split("power_split", SHORT, strategy)
+
+
+def _hybrid() -> None:
+    from ems.dp.parallel import solve_parallel
+    from ems.dp.power_split import solve_power_split
+    hybrid_loops()
     for solve, vehicle in ((solve_parallel, "parallel_p2"), (solve_power_split, "power_split")):
         solve(vehicle, SHORT, nx=101, levels=7)
         solve(vehicle, SHORT, nx=101, levels=7, start_cost_kg=1e-4)

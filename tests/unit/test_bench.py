@@ -93,6 +93,21 @@ def test_workers_start_after_a_parallel_kernel_ran_in_this_process():
     assert all(r["status"].startswith("ok") for r in rows[:2])
 
 
+def test_workers_with_a_hybrid_in_the_matrix_warm_up_in_two_processes():
+    """A matrix with a P2 compiles its loops beside the DP kernels (two warm-up workers,
+    ems.bench._compile_hybrid_loops) and then runs every pair in the pool: rows of both
+    kinds, each pair with its DP bound."""
+    from ems.bench import run_benchmark
+    rows = run_benchmark({"series_phev": ("ECE15",), "parallel_p2": ("ECE15",)}, ("ecms",),
+                         jobs=2, nx=101, nu=11, progress=False)
+    by_vehicle = {}
+    for r in rows:
+        by_vehicle.setdefault(r["vehicle"], []).append(r["strategy"])
+    assert set(by_vehicle) == {"series_phev", "parallel_p2"}
+    assert all("dp_bound" in strategies for strategies in by_vehicle.values())
+    assert all(r["status"].startswith("ok") for r in rows if r["strategy"] == "dp_bound")
+
+
 def test_one_dp_solve_per_final_soc_within_a_pair(monkeypatch):
     """Two strategies that end at the same SOC share one DP solve (and a strategy ending at
     another SOC and the charge-sustaining row get their own): three solves, not four."""
