@@ -335,11 +335,14 @@ def _compile_dp_kernels():
         pass
 
 
-def _compile_hybrid_loops():
-    """Compile (or load) the P2 and power-split simulation loops (beside the DP kernels)."""
-    from ems.precompile import hybrid_loops
+def _compile_loops(hybrids):
+    """Compile (or load) the simulation loops beside the DP kernels: the P2 and power-split
+    ones if ``hybrids``, then the series hybrids' and fuel-cell hybrids'."""
+    from ems.precompile import hybrid_loops, series_loops
     try:
-        hybrid_loops()
+        if hybrids:
+            hybrid_loops()
+        series_loops()
     except EmsInputError:  # the warm-up must never stop the benchmark
         pass
 
@@ -436,15 +439,12 @@ def run_benchmark(matrix=None, strategies=DEFAULT_STRATEGIES, *, initial_soc=Non
             # Compile the parallel DP kernels first, in one worker: workers compiling
             # the same parallel function at once can write mismatched cache files
             # (numba issue #10128, a segfault); afterwards they only load them. The
-            # P2 / power-split loops (no parallel kernel) compile beside it in a second
-            # worker: on a cold cache that overlaps about a minute of each.
+            # simulation loops (no parallel kernel) compile beside it in a second
+            # worker: on a cold cache the two take about as long.
             hybrids = any(_vehicle(pairs[i][0], changes).kind in ("parallel", "power_split")
                           for i in todo)
-            with ProcessPoolExecutor(max_workers=2 if hybrids else 1,
-                                     mp_context=pool_context()) as pool:
-                warm = [pool.submit(_compile_dp_kernels)]
-                if hybrids:
-                    warm.append(pool.submit(_compile_hybrid_loops))
+            with ProcessPoolExecutor(max_workers=2, mp_context=pool_context()) as pool:
+                warm = [pool.submit(_compile_dp_kernels), pool.submit(_compile_loops, hybrids)]
                 for future in warm:
                     future.result()
             run_in_pool(run_pair, [(*pair, strategies, initial_soc, nx, nu, changes, objective)

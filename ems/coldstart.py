@@ -31,7 +31,7 @@ import sys
 #: 43 s, dp 71 s after simulate's kernels; compilation runs on one core. Since the loops
 #: compile per decision (ems.strategies.dispatch), a simulate compiles about 10 s less
 #: (RESULTS.md, "Issue 14/18, one dispatch"); a loop counts as cached once any of its
-#: decisions is, so a second supervisor's few seconds go unannounced. bench: 136 s of
+#: decisions is, so a second supervisor's few seconds go unannounced. bench: 115 s of
 #: wall time for its default matrix with the P2 and power-split presets (RESULTS.md,
 #: "the bench's warm-up in two workers").
 KERNEL_SETS: dict[str, tuple[str, tuple[str, ...], float]] = {
@@ -46,7 +46,7 @@ KERNEL_SETS: dict[str, tuple[str, tuple[str, ...], float]] = {
     "bench": ("the simulation and DP kernels of the benchmark",
               ("ems.powertrains.drivetrain:drivetrain_points",
                "ems.strategies.dispatch:run_steps", "ems.dp.kernels:backward_stages",
-               "ems.dp.kernels:boundary_lines"), 140.0),
+               "ems.dp.kernels:boundary_lines"), 115.0),
 }
 
 

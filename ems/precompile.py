@@ -51,7 +51,9 @@ class Group:
 SHORT = "ECE15"
 
 
-def _series() -> None:
+def series_loops() -> None:
+    """The series, fuel-cell, BEV and conventional loops of the built-in supervisors (every
+    decision used; no parallel kernel among them)."""
     from ems.simulate import simulate
     for vehicle, strategies in (
             ("series_phev", ("thermostatic", "soc_band", "power_follower", "ecms", "aecms",
@@ -127,13 +129,13 @@ def _sweep() -> None:
 GROUPS: tuple[Group, ...] = (
     Group("series", "series, fuel-cell, BEV and conventional loops (every decision used)",
           ("ems.powertrains.drivetrain:drivetrain_points", "ems.strategies.dispatch:run_steps",
-           "ems.powertrains.plant:plant_step"), 60.0, _series),
+           "ems.powertrains.plant:plant_step"), 60.0, series_loops),
     Group("hybrid", "P2 and power-split loops, candidate tables and DPs",
           ("ems.simulate_parallel:run_parallel_steps", "ems.dp.hybrid:_compact",
-           "ems.powertrains.power_split:candidate_table"), 145.0, _hybrid),
+           "ems.powertrains.power_split:candidate_table"), 105.0, _hybrid),
     Group("series_dp", "the series DP, one layer and with the APU state",
           ("ems.dp.kernels:backward_stages",
-           "ems.dp.kernels:boundary_lines"), 100.0, _series_dp),
+           "ems.dp.kernels:boundary_lines"), 85.0, _series_dp),
     Group("forward", "the forward-dynamic loop",
           ("ems.forward.loop:forward_steps",), 20.0, _forward),
     Group("general_dp", "the two-state DP",

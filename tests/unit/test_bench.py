@@ -95,7 +95,7 @@ def test_workers_start_after_a_parallel_kernel_ran_in_this_process():
 
 def test_workers_with_a_hybrid_in_the_matrix_warm_up_in_two_processes():
     """A matrix with a P2 compiles its loops beside the DP kernels (two warm-up workers,
-    ems.bench._compile_hybrid_loops) and then runs every pair in the pool: rows of both
+    ems.bench._compile_loops) and then runs every pair in the pool: rows of both
     kinds, each pair with its DP bound."""
     from ems.bench import run_benchmark
     rows = run_benchmark({"series_phev": ("ECE15",), "parallel_p2": ("ECE15",)}, ("ecms",),
