@@ -96,4 +96,3 @@ def announce(command: str, stream=None) -> bool:
           "machine (longer when it is busy); later runs load them from the cache",
           file=sys.stderr if stream is None else stream, flush=True)
     return True
-

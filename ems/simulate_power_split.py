@@ -78,10 +78,8 @@ def run_power_split_steps(code, params, memory, controls, fuel_w, battery_w, eng
     width = max(N_DRIVE_OUT, N_BATTERY_OUT)
     work = np.empty((2, width))
     scratch = np.empty(width)
-    # The arguments the loop passes down, borrowed once (ems.views): each call would
-    # otherwise count the references of some thirty arrays, more than the step's
-    # arithmetic costs. The caller owns them for the whole call. (Not the local arrays:
-    # numba releases a local after its last use, which would leave a view dangling.)
+    # The arguments borrowed once, not the local arrays (as in
+    # ems.simulate_parallel.run_parallel_steps, which says why).
     controls, fuel_w = borrowed(controls), borrowed(fuel_w)
     battery_w, engine_w = borrowed(battery_w), borrowed(engine_w)
     engine_t, modes = borrowed(engine_t), borrowed(modes)

@@ -6,7 +6,7 @@ from pathlib import Path
 import pytest
 
 # A cold `ems simulate` in a test's subprocess compiles in the run (as a library call does)
-# rather than running interpreted and leaving a background compiler behind (ems.coldstart);
+# rather than running interpreted and leaving a background compiler behind (ems.first_run);
 # the tests of the interpreted first run set EMS_COLD_START themselves.
 os.environ.setdefault("EMS_COLD_START", "compile")
 

@@ -374,8 +374,8 @@ def backward(problem: DPProblem, window, *, terminal_cost=None, method="boundary
 
 @njit(cache=True, error_model="numpy")
 def best_control(x, soc_grid_b, ocv_b, rdis_b, rchg_b, power, fuel, apu_bad, dt, bounds,
-                  v_next, lo_x, lo_v, hi_x, hi_v, grid0, dx, age_kg_per_life, temp_k,
-                  capacity_ah, severity):
+                 v_next, lo_x, lo_v, hi_x, hi_v, grid0, dx, age_kg_per_life, temp_k,
+                 capacity_ah, severity):
     """Bellman minimisation at a true (off-grid) SOC; -1 when nothing is feasible.
 
     ``fuel`` is the stage cost; ``age_kg_per_life`` > 0 adds the battery
@@ -430,10 +430,10 @@ class DPReminimiser:
         p, k, lines = self.problem, obs.k, self.lines
         g = p.soc_grid
         j = best_control(obs.soc, self.bgrid, self.bocv, self.brd, self.brc,
-                          p.battery_power_w[k], p.cost_kg[k], p.apu_infeasible[k], p.dt_s[k],
-                          p.bounds, self.v_all[k + 1], lines["lo_x"][k + 1],
-                          lines["lo_v"][k + 1], lines["hi_x"][k + 1], lines["hi_v"][k + 1],
-                          g[0], g[1] - g[0], *ageing_arguments(p))
+                         p.battery_power_w[k], p.cost_kg[k], p.apu_infeasible[k], p.dt_s[k],
+                         p.bounds, self.v_all[k + 1], lines["lo_x"][k + 1],
+                         lines["lo_v"][k + 1], lines["hi_x"][k + 1], lines["hi_v"][k + 1],
+                         g[0], g[1] - g[0], *ageing_arguments(p))
         if j < 0:
             # Off the feasible band (round-off at its edge): steer back to it.
             j = p.control_w.size - 1 if obs.soc < lines["lo_x"][k] else 0
@@ -464,9 +464,9 @@ def _forward_reminimise(x0, p_bus, dt_plant, pack, offs, shp, dc, soc_grid_b, oc
     nu = control_w.size
     for k in range(n):
         j = best_control(x[SOC], soc_grid_b, ocv_b, rdis_b, rchg_b, power[k], fuel[k],
-                          apu_bad[k], dt[k], bounds, v_all[k + 1], lo_x[k + 1], lo_v[k + 1],
-                          hi_x[k + 1], hi_v[k + 1], grid0, dx, age_kg_per_life, temp_k,
-                          capacity_ah, severity)
+                         apu_bad[k], dt[k], bounds, v_all[k + 1], lo_x[k + 1], lo_v[k + 1],
+                         hi_x[k + 1], hi_v[k + 1], grid0, dx, age_kg_per_life, temp_k,
+                         capacity_ah, severity)
         if j < 0:
             j = nu - 1 if x[SOC] < lo_x[k] else 0
         p = control_w[j]
