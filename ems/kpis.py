@@ -213,11 +213,17 @@ def charge_energy_j(battery, soc_from, soc_to) -> float:
     return float(battery.capacity_c * np.trapezoid(battery.ocv(q), q))
 
 
-def soc_correction_fuel_kg(vehicle, soc_from, soc_to, *, plant=None) -> float:
+def soc_correction_fuel_kg(vehicle, soc_from, soc_to, *, plant=None, efficiency=None) -> float:
     """Fuel [kg] (hydrogen for fuel-cell vehicles) worth the charge from ``soc_from`` to
-    ``soc_to`` at the APU's best efficiency; negative when ``soc_to`` < ``soc_from``."""
+    ``soc_to`` at the APU's best efficiency; negative when ``soc_to`` < ``soc_from``.
+
+    ``efficiency``: :func:`best_apu_efficiency` of the vehicle, if the caller keeps it
+    (it reads the whole engine map or APU table).
+    """
     chem_j = charge_energy_j(vehicle.battery, soc_from, soc_to)
-    kg = chem_j / best_apu_efficiency(vehicle, plant)
+    if efficiency is None:
+        efficiency = best_apu_efficiency(vehicle, plant)
+    kg = chem_j / efficiency
     if vehicle.fuel == "gasoline":
         engine = vehicle.engine if vehicle.genset is None else vehicle.genset.engine
         return kg / engine.fuel_lhv_j_per_kg

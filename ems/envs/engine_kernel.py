@@ -38,7 +38,7 @@ import numpy as np
 from numba import njit
 
 from ems.envs.kernel import fill_observation
-from ems.views import borrowed
+from ems.views import borrowed, keep_alive
 from ems.components.interpolation import interp1
 from ems.layout import ENGINE_IDLE_SPEED, N_BATTERY_OUT
 from ems.powertrains import parallel as p2
@@ -95,92 +95,118 @@ def p2_off_ranking(dt_s, speed, shaft_w, shaft_dw, shaft_t, aux, ds, es, ew, et,
             order[m, k, :] = np.argsort(key, kind="mergesort")
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def p2_rank(p, k, mode, fuel, batt, gear_code, off_rank, work, plant):
+    """Rank the gears for engine power ``p`` [W] in ``mode``: the state-free part of :func:`p2_try`.
+
+    With the engine on, fills ``gear_code`` and ``fuel`` from the engine's side
+    of the drive point (:func:`~ems.powertrains.parallel.engine_point`), and
+    ``batt`` from the whole drive point when two feasible gears burn the same
+    fuel (then the battery power decides); returns whether that happened.
+    With it off, ``gear_code`` from :func:`p2_off_ranking`'s table.
+    """
+    (dt_s, speed, shaft_w, shaft_dw, shaft_t, aux, ds, es, ew, et, efuel, elw, elt, mw, mt, mtab,
+     mlw, mlt, b0, b1, b2, b3, b4) = plant
+    n_gears = shaft_w.shape[0]
+    tied = False
+    if mode != p2.MODE_ON:
+        m = 0 if mode == p2.MODE_OFF else 1
+        for g in range(n_gears):
+            gear_code[g] = off_rank[1, m, k, g]
+        return tied
+    for g in range(n_gears):
+        te = p / max(shaft_w[g, k], es[ENGINE_IDLE_SPEED])
+        gear_code[g], _, _, _, _, fuel[g] = p2.engine_point(
+            shaft_w[g, k], shaft_dw[g, k], shaft_t[g, k], te, mode, ds, es, ew, et, efuel, elw,
+            elt)
+        for j in range(g):
+            tied = tied or (gear_code[g] == 0 and gear_code[j] == 0 and fuel[g] == fuel[j])
+    if tied:
+        drv = work[0]
+        for g in range(n_gears):
+            te = p / max(shaft_w[g, k], es[ENGINE_IDLE_SPEED])
+            gear_code[g] = p2.drive_point(shaft_w[g, k], shaft_dw[g, k], shaft_t[g, k], speed[k],
+                                          te, mode, ds, es, ew, et, efuel, elw, elt, mw, mt, mtab,
+                                          mlw, mlt, drv)
+            fuel[g] = drv[p2.O_FUEL_W]
+            batt[g] = drv[p2.O_MOTOR_POWER]
+    return tied
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def p2_next_gear(mode, tied, i, k, fuel, batt, gear_code, off_rank):
+    """The next gear (0-based) :func:`p2_try` steps, and the new position ``i`` in the
+    engine-off ranking; -1 when no gear is left that the ranking accepts.
+
+    Engine on: the untried accepted gear of least fuel (ties: battery power,
+    then the lower gear); off: entry ``i`` of :func:`p2_off_ranking`'s order.
+    """
+    if mode == p2.MODE_ON:
+        g = -1
+        for j in range(gear_code.size):
+            if gear_code[j] == 0 and (g < 0 or fuel[j] < fuel[g] or (
+                    tied and fuel[j] == fuel[g] and batt[j] < batt[g])):
+                g = j
+        return g, i
+    m = 0 if mode == p2.MODE_OFF else 1
+    if i >= gear_code.size:
+        return -1, i
+    g = off_rank[0, m, k, i]
+    return (g if off_rank[1, m, k, g] == 0 else -1), i + 1
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def p2_set_gear(u, g, p, k, shaft_w, es):
+    """Put gear ``g`` (0-based) and the engine torque of power ``p`` [W] in it into ``u``."""
+    u[p2.U_GEAR] = g + 1
+    u[p2.U_ENGINE_TORQUE] = p / max(shaft_w[g, k], es[ENGINE_IDLE_SPEED]) if p > 0.0 else 0.0
+
+
 @njit(cache=True, error_model="numpy")
-def p2_try(x, p, k, mode_off, u, sig, xn, work, fuel, batt, gear_code, off_rank, dt_s, speed,
-           shaft_w, shaft_dw, shaft_t, aux, ds, es, ew, et, efuel, elw, elt, mw, mt, mtab, mlw,
-           mlt, b0, b1, b2, b3, b4, settle=True):
+def p2_try(x, p, k, mode_off, u, sig, xn, work, fuel, batt, gear_code, off_rank, plant,
+           settle=True):
     """Step the P2 plant at engine power ``p`` [W] in the feasible gear of least fuel.
 
     ``p`` = 0 is the engine off in mode ``mode_off`` (``MODE_OFF`` or
     ``MODE_NO_REGEN``). The gears are ranked by the plant's own point
-    kernels (fuel, then battery power: the state-free part), then stepped
-    with :func:`~ems.powertrains.parallel.parallel_step` in that order until
-    one is feasible (the battery takes it). With the engine on, the ranking
-    needs only the engine's side (:func:`~ems.powertrains.parallel.engine_point`:
-    a gear the motor refuses fails its step and the next is tried); with it
-    off, the ranking is :func:`p2_off_ranking`'s (``off_rank``). ``fuel``,
-    ``batt``, ``gear_code`` are scratch of one entry per gear. ``sig``, ``xn``
-    and ``u`` hold the step taken (with no feasible gear: the gear of the
-    smallest code, stepped once more; with ``settle`` False that last step is
-    skipped and they hold whatever gear was tried last: for the projection's
-    search, which only asks whether a power is feasible). Returns the code.
+    kernels (fuel, then battery power: the state-free part, :func:`p2_rank`),
+    then stepped with :func:`~ems.powertrains.parallel.parallel_step` in that
+    order until one is feasible (the battery takes it). With the engine on,
+    the ranking needs only the engine's side
+    (:func:`~ems.powertrains.parallel.engine_point`: a gear the motor refuses
+    fails its step and the next is tried); with it off, the ranking is
+    :func:`p2_off_ranking`'s (``off_rank``). ``fuel``, ``batt``,
+    ``gear_code`` are scratch of one entry per gear. ``plant`` is the tuple
+    of the plant's per-step arrays (:func:`p2_step_batch`'s ``dt_s`` ...
+    ``b4``). ``sig``, ``xn`` and ``u`` hold the step taken (with no feasible
+    gear: the gear of the smallest code, stepped once more; with ``settle``
+    False that last step is skipped and they hold whatever gear was tried
+    last: for the projection's search, which only asks whether a power is
+    feasible). Returns the code.
     """
-    n_gears = shaft_w.shape[0]
-    on = p > 0.0
-    mode = p2.MODE_ON if on else mode_off
+    (dt_s, speed, shaft_w, shaft_dw, shaft_t, aux, ds, es, ew, et, efuel, elw, elt, mw, mt, mtab,
+     mlw, mlt, b0, b1, b2, b3, b4) = plant
+    mode = p2.MODE_ON if p > 0.0 else mode_off
     u[p2.U_MODE] = mode
-    if on:
-        tied = False
-        for g in range(n_gears):
-            te = p / max(shaft_w[g, k], es[ENGINE_IDLE_SPEED])
-            gear_code[g], _, _, _, _, fuel[g] = p2.engine_point(
-                shaft_w[g, k], shaft_dw[g, k], shaft_t[g, k], te, mode, ds, es, ew, et, efuel,
-                elw, elt)
-            for j in range(g):
-                tied = tied or (gear_code[g] == 0 and gear_code[j] == 0 and fuel[g] == fuel[j])
-        if tied:
-            # Equal fuel in two gears: the battery power decides, which needs the motor.
-            drv = work[0]
-            for g in range(n_gears):
-                te = p / max(shaft_w[g, k], es[ENGINE_IDLE_SPEED])
-                gear_code[g] = p2.drive_point(shaft_w[g, k], shaft_dw[g, k], shaft_t[g, k],
-                                              speed[k], te, mode, ds, es, ew, et, efuel, elw,
-                                              elt, mw, mt, mtab, mlw, mlt, drv)
-                fuel[g] = drv[p2.O_FUEL_W]
-                batt[g] = drv[p2.O_MOTOR_POWER]
-        for _ in range(n_gears):
-            best = -1
-            for g in range(n_gears):
-                if gear_code[g] == 0 and (best < 0 or fuel[g] < fuel[best] or (
-                        tied and fuel[g] == fuel[best] and batt[g] < batt[best])):
-                    best = g
-            if best < 0:
-                break
-            u[p2.U_GEAR] = best + 1
-            u[p2.U_ENGINE_TORQUE] = p / max(shaft_w[best, k], es[ENGINE_IDLE_SPEED])
-            c = p2.parallel_step(x, u, k, dt_s, speed, shaft_w, shaft_dw, shaft_t, aux, ds, es,
-                                 ew, et, efuel, elw, elt, mw, mt, mtab, mlw, mlt, b0, b1, b2, b3,
-                                 b4, sig, xn, work)
-            if c == 0:
-                return 0
-            gear_code[best] = c  # the motor or the battery refused it
-    else:
-        m = 0 if mode_off == p2.MODE_OFF else 1
-        u[p2.U_ENGINE_TORQUE] = 0.0
-        for g in range(n_gears):
-            gear_code[g] = off_rank[1, m, k, g]
-        for i in range(n_gears):
-            g = off_rank[0, m, k, i]
-            if off_rank[1, m, k, g] != 0:
-                break
-            u[p2.U_GEAR] = g + 1
-            c = p2.parallel_step(x, u, k, dt_s, speed, shaft_w, shaft_dw, shaft_t, aux, ds, es,
-                                 ew, et, efuel, elw, elt, mw, mt, mtab, mlw, mlt, b0, b1, b2, b3,
-                                 b4, sig, xn, work)
-            if c == 0:
-                return 0
-            gear_code[g] = c  # the battery refused it
-    g = 0
-    for j in range(1, n_gears):
-        if gear_code[j] < gear_code[g]:
-            g = j
-    if not settle and gear_code[g] != 0:
-        return gear_code[g]
-    u[p2.U_GEAR] = g + 1
-    u[p2.U_ENGINE_TORQUE] = p / max(shaft_w[g, k], es[ENGINE_IDLE_SPEED]) if on else 0.0
-    return p2.parallel_step(x, u, k, dt_s, speed, shaft_w, shaft_dw, shaft_t, aux, ds, es, ew, et,
-                            efuel, elw, elt, mw, mt, mtab, mlw, mlt, b0, b1, b2, b3, b4, sig, xn,
-                            work)
+    tied = p2_rank(p, k, mode, fuel, batt, gear_code, off_rank, work, plant)
+    i = 0
+    while True:
+        g, i = p2_next_gear(mode, tied, i, k, fuel, batt, gear_code, off_rank)
+        last = g < 0
+        if last:  # none left: the gear of the smallest code
+            g = 0
+            for j in range(1, gear_code.size):
+                if gear_code[j] < gear_code[g]:
+                    g = j
+            if not settle:
+                return gear_code[g]
+        p2_set_gear(u, g, p, k, shaft_w, es)
+        c = p2.parallel_step(x, u, k, dt_s, speed, shaft_w, shaft_dw, shaft_t, aux, ds, es, ew,
+                             et, efuel, elw, elt, mw, mt, mtab, mlw, mlt, b0, b1, b2, b3, b4, sig,
+                             xn, work)
+        if c == 0 or last:
+            return c
+        gear_code[g] = c  # the motor or the battery refused it
 
 
 @njit(cache=True, error_model="numpy")
@@ -209,18 +235,17 @@ def p2_top_power(k, work, shaft_w, shaft_dw, shaft_t, speed, ds, es, ew, et, efu
 
 @njit(cache=True, error_model="numpy")
 def p2_project_and_step(x, action_w, p_max, k, u, sig, xn, work, fuel, batt, gear_code, off_rank,
-                        dt_s, speed, shaft_w, shaft_dw, shaft_t, aux, ds, es, ew, et, efuel, elw,
-                        elt, mw, mt, mtab, mlw, mlt, b0, b1, b2, b3, b4):
+                        plant):
     """Step the P2 plant at the feasible engine power nearest to ``action_w`` (module docstring).
 
     Returns (applied power [W], code of the request, code of the step taken);
     ``sig``, ``xn`` and ``u`` hold the step taken (its signals, next state and
     control: gear, engine torque, mode).
     """
+    (dt_s, speed, shaft_w, shaft_dw, shaft_t, aux, ds, es, ew, et, efuel, elw, elt, mw, mt, mtab,
+     mlw, mlt, b0, b1, b2, b3, b4) = plant
     p = min(max(action_w, 0.0), p_max)
-    code = p2_try(x, p, k, p2.MODE_OFF, u, sig, xn, work, fuel, batt, gear_code, off_rank, dt_s,
-                  speed, shaft_w, shaft_dw, shaft_t, aux, ds, es, ew, et, efuel, elw, elt, mw, mt,
-                  mtab, mlw, mlt, b0, b1, b2, b3, b4)
+    code = p2_try(x, p, k, p2.MODE_OFF, u, sig, xn, work, fuel, batt, gear_code, off_rank, plant)
     requested = ENGINE_POWER_RANGE if (action_w < 0.0 or action_w > p_max * (1.0 + 1e-9)) \
         else code
     if code == 0:
@@ -232,10 +257,8 @@ def p2_project_and_step(x, action_w, p_max, k, u, sig, xn, work, fuel, batt, gea
     if p > top:
         # Nothing above ``top`` is feasible: the nearest feasible power is at most ``top``.
         toward = top
-        if top > 0.0 and p2_try(x, top, k, p2.MODE_OFF, u, sig, xn, work, fuel, batt,
-                                gear_code, off_rank, dt_s, speed, shaft_w, shaft_dw,
-                                shaft_t, aux, ds, es, ew, et, efuel, elw, elt, mw, mt, mtab,
-                                mlw, mlt, b0, b1, b2, b3, b4, False) == 0:
+        if top > 0.0 and p2_try(x, top, k, p2.MODE_OFF, u, sig, xn, work, fuel, batt, gear_code,
+                                off_rank, plant, False) == 0:
             return top, requested, 0
     if top > 0.0:
         step = top / (N_CANDIDATES - 1)
@@ -251,24 +274,18 @@ def p2_project_and_step(x, action_w, p_max, k, u, sig, xn, work, fuel, batt, gea
             if c == toward:
                 continue
             if p2_try(x, c, k, p2.MODE_OFF, u, sig, xn, work, fuel, batt, gear_code, off_rank,
-                      dt_s, speed, shaft_w, shaft_dw, shaft_t, aux, ds, es, ew, et, efuel, elw,
-                      elt, mw, mt, mtab, mlw, mlt, b0, b1, b2, b3, b4, False) == 0:
+                      plant, False) == 0:
                 best = c
                 break
     elif p > 0.0 and p2_try(x, 0.0, k, p2.MODE_OFF, u, sig, xn, work, fuel, batt, gear_code,
-                            off_rank, dt_s, speed, shaft_w, shaft_dw, shaft_t, aux, ds, es, ew, et,
-                            efuel, elw, elt, mw, mt, mtab, mlw, mlt, b0, b1, b2, b3, b4,
-                            False) == 0:
+                            off_rank, plant, False) == 0:
         return 0.0, requested, 0  # no gear can run the engine: the engine off, if feasible
     if best < 0.0:
         # Nothing feasible: the friction brakes alone (a full battery), else the request.
         if p2_try(x, 0.0, k, p2.MODE_NO_REGEN, u, sig, xn, work, fuel, batt, gear_code, off_rank,
-                  dt_s, speed, shaft_w, shaft_dw, shaft_t, aux, ds, es, ew, et, efuel, elw, elt,
-                  mw, mt, mtab, mlw, mlt, b0, b1, b2, b3, b4, False) == 0:
+                  plant, False) == 0:
             return 0.0, requested, 0
-        fc = p2_try(x, p, k, p2.MODE_OFF, u, sig, xn, work, fuel, batt, gear_code, off_rank, dt_s,
-                    speed, shaft_w, shaft_dw, shaft_t, aux, ds, es, ew, et, efuel, elw, elt, mw,
-                    mt, mtab, mlw, mlt, b0, b1, b2, b3, b4)
+        fc = p2_try(x, p, k, p2.MODE_OFF, u, sig, xn, work, fuel, batt, gear_code, off_rank, plant)
         return p, requested, fc
     # Refine between the feasible candidate and the nearer infeasible point toward the
     # request (the candidates nearer to it were all tried and refused).
@@ -278,15 +295,12 @@ def p2_project_and_step(x, action_w, p_max, k, u, sig, xn, work, fuel, batt, gea
                                                      else best - step)
     for _ in range(N_BISECTION):
         mid = 0.5 * (lo + hi)
-        if p2_try(x, mid, k, p2.MODE_OFF, u, sig, xn, work, fuel, batt, gear_code, off_rank, dt_s,
-                  speed, shaft_w, shaft_dw, shaft_t, aux, ds, es, ew, et, efuel, elw, elt, mw, mt,
-                  mtab, mlw, mlt, b0, b1, b2, b3, b4, False) == 0:
+        if p2_try(x, mid, k, p2.MODE_OFF, u, sig, xn, work, fuel, batt, gear_code, off_rank, plant,
+                  False) == 0:
             lo = mid
         else:
             hi = mid
-    p2_try(x, lo, k, p2.MODE_OFF, u, sig, xn, work, fuel, batt, gear_code, off_rank, dt_s, speed,
-           shaft_w, shaft_dw, shaft_t, aux, ds, es, ew, et, efuel, elw, elt, mw, mt, mtab, mlw,
-           mlt, b0, b1, b2, b3, b4)
+    p2_try(x, lo, k, p2.MODE_OFF, u, sig, xn, work, fuel, batt, gear_code, off_rank, plant)
     return lo, requested, 0
 
 
@@ -314,8 +328,7 @@ def p2_step_batch(x, actions_w, k, start, stop, demand_w, speed_obs, accel_obs, 
     gear_code = np.empty(n_gears, dtype=np.int64)
     # The arguments, borrowed once for the batch (ems.views): the calls below pass some
     # thirty arrays each, whose reference counts would otherwise cost more than the step's
-    # arithmetic. The caller owns them for the whole call. (Not the scratch above: numba
-    # releases a local array after its last use, which would leave a view of it dangling.)
+    # arithmetic. The caller owns them for the whole call.
     x, off_rank, dt_s, speed = borrowed(x), borrowed(off_rank), borrowed(dt_s), borrowed(speed)
     shaft_w, shaft_dw, shaft_t = borrowed(shaft_w), borrowed(shaft_dw), borrowed(shaft_t)
     aux, ds, es, ew, et = borrowed(aux), borrowed(ds), borrowed(es), borrowed(ew), borrowed(et)
@@ -325,12 +338,35 @@ def p2_step_batch(x, actions_w, k, start, stop, demand_w, speed_obs, accel_obs, 
     b0, b1, b2, b3, b4 = borrowed(b0), borrowed(b1), borrowed(b2), borrowed(b3), borrowed(b4)
     obs, controls, demand_w = borrowed(obs), borrowed(controls), borrowed(demand_w)
     speed_obs, accel_obs = borrowed(speed_obs), borrowed(accel_obs)
+    # The scratch too: numba releases a local array after its last use, so the owners are
+    # kept to the end (ems.views.keep_alive).
+    owners = (sig, xn, work, u, fuel, batt, gear_code)
+    sig, xn, work, u = borrowed(sig), borrowed(xn), borrowed(work), borrowed(u)
+    fuel, batt, gear_code = borrowed(fuel), borrowed(batt), borrowed(gear_code)
+    plant = (dt_s, speed, shaft_w, shaft_dw, shaft_t, aux, ds, es, ew, et, efuel, elw, elt, mw, mt,
+             mtab, mlw, mlt, b0, b1, b2, b3, b4)
     for e in range(x.shape[0]):
         idx = start[e] + k[e]
-        a, c, fc = p2_project_and_step(x[e], actions_w[e], p_max, idx, u, sig, xn, work, fuel,
-                                       batt, gear_code, off_rank, dt_s, speed, shaft_w, shaft_dw,
-                                       shaft_t, aux, ds, es, ew, et, efuel, elw, elt, mw, mt, mtab,
-                                       mlw, mlt, b0, b1, b2, b3, b4)
+        # A request in range is stepped here in the gear p2_try would take first, the plant
+        # step inlined: a call passing the plant's thirty arrays costs about as much as the
+        # step itself. If that gear refuses it, the projection starts from p2_try again.
+        a = actions_w[e]
+        c = -1
+        if 0.0 <= a <= p_max:
+            mode = p2.MODE_ON if a > 0.0 else p2.MODE_OFF
+            u[p2.U_MODE] = mode
+            tied = p2_rank(a, idx, mode, fuel, batt, gear_code, off_rank, work, plant)
+            g, _ = p2_next_gear(mode, tied, 0, idx, fuel, batt, gear_code, off_rank)
+            if g >= 0:
+                p2_set_gear(u, g, a, idx, shaft_w, es)
+                c = p2.parallel_step_inlined(x[e], u, idx, dt_s, speed, shaft_w, shaft_dw,
+                                             shaft_t, aux, ds, es, ew, et, efuel, elw, elt, mw,
+                                             mt, mtab, mlw, mlt, b0, b1, b2, b3, b4, sig, xn,
+                                             work)
+        fc = 0
+        if c != 0:
+            a, c, fc = p2_project_and_step(x[e], actions_w[e], p_max, idx, u, sig, xn, work,
+                                           fuel, batt, gear_code, off_rank, plant)
         fuel_kg[e] = sig[p2.S_FUEL] * dt_s[idx]
         applied_w[e] = a
         current_a[e] = sig[p2.S_IBATT]
@@ -342,16 +378,15 @@ def p2_step_batch(x, actions_w, k, start, stop, demand_w, speed_obs, accel_obs, 
         done[e] = start[e] + k[e] >= stop[e]
         fill_observation(obs[e], x[e], start[e] + k[e], stop[e], speed_obs, accel_obs, demand_w,
                          preview)
+    keep_alive(owners)
 
 
 # ------------------------------------------------------------------ power split
-@njit(cache=True, error_model="numpy")
-def ps_try(x, p, k, mode_off, u, sig, xn, work, line_p, line_w, dt_s, speed, ring_w, ring_dw,
-           ring_t, aux, ds, es, ew, et, efuel, elw, elt, m1w, m1t, m1tab, m1lw, m1lt, m2w, m2t,
-           m2tab, m2lw, m2lt, b0, b1, b2, b3, b4):
-    """One power-split step at engine power ``p`` [W] on the e-CVT line (0: off, ``mode_off``)."""
+@njit(cache=True, error_model="numpy", inline="always")
+def ps_control(p, w_r, mode_off, u, line_p, line_w, ds, es):
+    """Fill ``u`` for engine power ``p`` [W] on the e-CVT line at ring speed ``w_r`` (0: off)."""
     if p > 0.0:
-        w_e, t_e = ps.line_point(p, ring_w[k], line_p, line_w, ds, es)
+        w_e, t_e = ps.line_point(p, w_r, line_p, line_w, ds, es)
         u[ps.U_MODE] = ps.MODE_ON
         u[ps.U_ENGINE_SPEED] = w_e
         u[ps.U_ENGINE_TORQUE] = t_e
@@ -359,6 +394,14 @@ def ps_try(x, p, k, mode_off, u, sig, xn, work, line_p, line_w, dt_s, speed, rin
         u[ps.U_MODE] = mode_off
         u[ps.U_ENGINE_SPEED] = 0.0
         u[ps.U_ENGINE_TORQUE] = 0.0
+
+
+@njit(cache=True, error_model="numpy")
+def ps_try(x, p, k, mode_off, u, sig, xn, work, line_p, line_w, dt_s, speed, ring_w, ring_dw,
+           ring_t, aux, ds, es, ew, et, efuel, elw, elt, m1w, m1t, m1tab, m1lw, m1lt, m2w, m2t,
+           m2tab, m2lw, m2lt, b0, b1, b2, b3, b4):
+    """One power-split step at engine power ``p`` [W] on the e-CVT line (0: off, ``mode_off``)."""
+    ps_control(p, ring_w[k], mode_off, u, line_p, line_w, ds, es)
     return ps.power_split_step(x, u, k, dt_s, speed, ring_w, ring_dw, ring_t, aux, ds, es, ew, et,
                                efuel, elw, elt, m1w, m1t, m1tab, m1lw, m1lt, m2w, m2t, m2tab,
                                m2lw, m2lt, b0, b1, b2, b3, b4, sig, xn, work)
@@ -448,12 +491,27 @@ def ps_step_batch(x, actions_w, k, start, stop, demand_w, speed_obs, accel_obs, 
     b0, b1, b2, b3, b4 = borrowed(b0), borrowed(b1), borrowed(b2), borrowed(b3), borrowed(b4)
     obs, controls, demand_w = borrowed(obs), borrowed(controls), borrowed(demand_w)
     speed_obs, accel_obs = borrowed(speed_obs), borrowed(accel_obs)
+    owners = (sig, xn, work, u)  # kept to the end (ems.views.keep_alive)
+    sig, xn, work, u = borrowed(sig), borrowed(xn), borrowed(work), borrowed(u)
     for e in range(x.shape[0]):
         idx = start[e] + k[e]
-        a, c, fc = ps_project_and_step(x[e], actions_w[e], p_max, idx, u, sig, xn, work, line_p,
-                                       line_w, dt_s, speed, ring_w, ring_dw, ring_t, aux, ds, es,
-                                       ew, et, efuel, elw, elt, m1w, m1t, m1tab, m1lw, m1lt, m2w,
-                                       m2t, m2tab, m2lw, m2lt, b0, b1, b2, b3, b4)
+        # A request in range is stepped here, the plant step called from this loop: each
+        # call level between them passes some forty arrays, and cost more than the step
+        # (1.6 against 0.6 us a step). The projection, for the rest, tries it again.
+        a = actions_w[e]
+        c = -1
+        if 0.0 <= a <= p_max:
+            ps_control(a, ring_w[idx], ps.MODE_OFF, u, line_p, line_w, ds, es)
+            c = ps.power_split_step(x[e], u, idx, dt_s, speed, ring_w, ring_dw, ring_t, aux, ds,
+                                    es, ew, et, efuel, elw, elt, m1w, m1t, m1tab, m1lw, m1lt, m2w,
+                                    m2t, m2tab, m2lw, m2lt, b0, b1, b2, b3, b4, sig, xn, work)
+        fc = 0
+        if c != 0:
+            a, c, fc = ps_project_and_step(x[e], actions_w[e], p_max, idx, u, sig, xn, work,
+                                           line_p, line_w, dt_s, speed, ring_w, ring_dw, ring_t,
+                                           aux, ds, es, ew, et, efuel, elw, elt, m1w, m1t, m1tab,
+                                           m1lw, m1lt, m2w, m2t, m2tab, m2lw, m2lt, b0, b1, b2,
+                                           b3, b4)
         fuel_kg[e] = sig[ps.S_FUEL] * dt_s[idx]
         applied_w[e] = a
         current_a[e] = sig[ps.S_IBATT]
@@ -465,3 +523,4 @@ def ps_step_batch(x, actions_w, k, start, stop, demand_w, speed_obs, accel_obs, 
         done[e] = start[e] + k[e] >= stop[e]
         fill_observation(obs[e], x[e], start[e] + k[e], stop[e], speed_obs, accel_obs, demand_w,
                          preview)
+    keep_alive(owners)

@@ -27,7 +27,7 @@ import numpy as np
 from ems.cycles import DriveCycle, load as load_cycle
 from ems.envs.kernel import N_BASE_OBS, OBSERVATION_NAMES, fill_observation
 from ems.errors import EmsInputError
-from ems.kpis import soc_correction_fuel_kg
+from ems.kpis import best_apu_efficiency, soc_correction_fuel_kg
 from ems.powertrains.plant import SOC
 
 #: Kinds without a decision, and why (the refusal names it).
@@ -265,6 +265,7 @@ class EpisodeSet:
         self.cycles = cycles
         self.arrays = self.kind.step_arrays(self.plants)
         self.p_max_w = self.kind.p_max_w(self.plants[0])
+        self._best_efficiency = None  # charge_fuel_g's, on first use
         lengths = np.array([p.demand.n_steps for p in self.plants], dtype=np.int64)
         self.start = np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int64)
         self.stop = self.start + lengths
@@ -300,8 +301,10 @@ class EpisodeSet:
         the APU's best efficiency, or the engine's best brake efficiency for the
         P2 and power split); negative when ``soc_to`` < ``soc_from``.
         """
+        if self._best_efficiency is None:  # once: it reads the whole map or APU table
+            self._best_efficiency = best_apu_efficiency(self.vehicle, self.plants[0])
         return 1e3 * soc_correction_fuel_kg(self.vehicle, soc_from, soc_to,
-                                            plant=self.plants[0])
+                                            efficiency=self._best_efficiency)
 
 
 class Batch:

@@ -323,6 +323,13 @@ def parallel_step(x, u, k, dt_s, speed, shaft_w, shaft_dw, shaft_t, aux, ds, es,
     return code
 
 
+
+#: :func:`parallel_step` inlined where it is called (numba's IR), for a hot loop that calls
+#: it at one place: the call itself passes some thirty arrays and costs about as much as
+#: the step. The same source; not cached on its own (only its callers are).
+parallel_step_inlined = njit(error_model="numpy", inline="always")(
+    getattr(parallel_step, "py_func", parallel_step))  # (no py_func: numba's JIT disabled)
+
 # ------------------------------------------------------------ candidate controls
 @njit(cache=True, error_model="numpy", inline="always")
 def level_control(j, n_levels, w, t_req, elw, elt):

@@ -175,6 +175,46 @@ def test_p2_overcharge_is_projected_to_the_nearest_feasible_power():
 
 
 @pytest.mark.parametrize("vehicle", KINDS)
+def test_the_batch_loops_own_step_is_the_projections(vehicle):
+    """The batch loop steps an in-range request itself (the gear p2_try takes first, the
+    plant step inlined; the e-CVT line's point) and hands the rest to the projection. Each
+    step of an episode of random requests, a third of them out of range and many
+    infeasible, equals the projection called alone on the same state."""
+    from ems.envs import engine_kernel as ek
+    from ems.powertrains import power_split as ps
+    env = EmsEnv(vehicle, "ECE15", charge_weight=0.0)
+    arrays = env.episodes.arrays
+    p_max = env.episodes.p_max_w
+    mod = p2 if vehicle == "parallel_p2" else ps
+    n_gears = len(P2.transmission.gear_ratios)
+    rng = np.random.default_rng(7)
+    env.reset(seed=0)
+    stepped_here = projected = 0
+    for k in range(SHORT.time_s.size - 1):
+        x = env.state
+        a = float(rng.uniform(-0.2, 1.3) * p_max) if rng.random() < 0.8 else 0.0
+        _, _, _, _, info = env.step(np.array([a], dtype=np.float32))
+        a = float(np.float32(a))
+        u, sig, xn = np.zeros(mod.N_CONTROL), np.empty(mod.N_SIGNALS), np.empty(mod.N_STATE)
+        work = np.empty((2, ek.P2_WORK if mod is p2 else ek.PS_WORK))
+        if mod is p2:
+            off_rank, *plant = arrays
+            fuel, batt = np.empty(n_gears), np.empty(n_gears)
+            gear_code = np.empty(n_gears, dtype=np.int64)
+            applied, code, _ = ek.p2_project_and_step(x, a, p_max, k, u, sig, xn, work, fuel,
+                                                      batt, gear_code, off_rank, tuple(plant))
+            assert info["gear"] == u[p2.U_GEAR]
+        else:
+            applied, code, _ = ek.ps_project_and_step(x, a, p_max, k, u, sig, xn, work, *arrays)
+            assert info["engine_speed_rad_s"] == u[ps.U_ENGINE_SPEED]
+        assert (info["applied_power_w"], info["code"]) == (applied, code)
+        assert np.array_equal(env.state, xn)
+        stepped_here += code == 0 and 0.0 <= a <= p_max
+        projected += info["projected"]
+    assert stepped_here > 20 and projected > 20
+
+
+@pytest.mark.parametrize("vehicle", KINDS)
 def test_vector_env_equals_single_envs(vehicle):
     acts = np.array([0, 2, 4, 6])
     venv = VectorEmsEnv(vehicle, "ECE15", num_envs=4, n_levels=7, charge_weight=0.5,
