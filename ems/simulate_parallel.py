@@ -4,7 +4,7 @@
 builds the P2 plant (:func:`ems.powertrains.parallel.build_parallel_plant`,
 cycle-only part once), runs the supervisor in one compiled loop
 (:func:`run_parallel_steps`: the decision of the supervisor's
-``p2_code``, then :func:`~ems.powertrains.parallel.parallel_step`) and
+``p2_code``, then :func:`~ems.powertrains.parallel.parallel_step`, inlined) and
 returns an :class:`ems.simulate.Result` with the P2 signals and KPIs.
 
 Supervisors (``PARALLEL_STRATEGIES``): ``p2_rules``
@@ -27,8 +27,8 @@ from ems.layout import N_BATTERY_OUT
 from ems.powertrains.parallel import (CODE_TEXT, N_CONTROL, N_DRIVE_OUT, N_SIGNALS, N_STATE,
                                       S_GEAR, S_PWHEEL, S_TLOSS, SIGNALS,
                                       SOC, U_ENGINE_TORQUE, U_GEAR, U_MODE, ParallelPlant,
-                                      build_parallel_plant, parallel_step)
-from ems.views import borrowed
+                                      build_parallel_plant, parallel_step_inlined)
+from ems.views import borrowed, keep_alive
 from ems.result import Result, kind_strategy, plant_result, resolve_vehicle
 from ems.strategies.parallel_ecms import ParallelAECMS, ParallelECMS, p2_ecms_decide
 from ems.strategies.parallel_rules import ParallelRules, p2_rules_decide
@@ -77,8 +77,8 @@ def run_parallel_steps(code, params, memory, controls, fuel_w, battery_w, torque
     dwork = np.empty((2, max(N_DRIVE_OUT, N_BATTERY_OUT)))
     # The arguments the loop passes down, borrowed once (ems.views): each call would
     # otherwise count the references of some thirty arrays, more than the step's
-    # arithmetic costs. The caller owns them for the whole call. (Not the local arrays:
-    # numba releases a local after its last use, which would leave a view dangling.)
+    # arithmetic costs. The caller owns them for the whole call; the local arrays' owners
+    # are kept to the end (numba releases a local after its last use).
     controls, fuel_w = borrowed(controls), borrowed(fuel_w)
     battery_w, torque = borrowed(battery_w), borrowed(torque)
     modes, drive_code = borrowed(modes), borrowed(drive_code)
@@ -91,6 +91,8 @@ def run_parallel_steps(code, params, memory, controls, fuel_w, battery_w, torque
     mlt, b0, b1, b2 = borrowed(mlt), borrowed(b0), borrowed(b1), borrowed(b2)
     b3, b4, sig_out, states = borrowed(b3), borrowed(b4), borrowed(sig_out), borrowed(states)
     params, memory = borrowed(params), borrowed(memory)
+    owners = (x, u, xn, work, dwork)
+    x, u, xn, work, dwork = borrowed(x), borrowed(u), borrowed(xn), borrowed(work), borrowed(dwork)
     for k in range(n):
         if code == RULES:
             p2_rules_decide(k, time_s[k] - dt_s[k], x, speed, shaft_w, shaft_dw, shaft_t, ds,
@@ -103,11 +105,12 @@ def run_parallel_steps(code, params, memory, controls, fuel_w, battery_w, torque
             u[U_GEAR] = controls[k, U_GEAR]
             u[U_ENGINE_TORQUE] = controls[k, U_ENGINE_TORQUE]
             u[U_MODE] = controls[k, U_MODE]
-        codes[k] = parallel_step(x, u, k, dt_s, speed, shaft_w, shaft_dw, shaft_t, aux, ds, es,
-                                 ew, et, efuel, elw, elt, mw, mt, mtab, mlw, mlt, b0, b1, b2, b3,
-                                 b4, sig_out[k], xn, work)
+        codes[k] = parallel_step_inlined(x, u, k, dt_s, speed, shaft_w, shaft_dw, shaft_t, aux,
+                                         ds, es, ew, et, efuel, elw, elt, mw, mt, mtab, mlw, mlt,
+                                         b0, b1, b2, b3, b4, sig_out[k], xn, work)
         x[:] = xn
         states[k + 1] = x
+    keep_alive(owners)
 
 
 def run_parallel(plant: ParallelPlant, supervisor, initial_soc: float) -> Result:
