@@ -4,7 +4,7 @@
 builds the P2 plant (:func:`ems.powertrains.parallel.build_parallel_plant`,
 cycle-only part once), runs the supervisor in one compiled loop
 (:func:`run_parallel_steps`: the decision of the supervisor's
-``p2_code``, then :func:`~ems.powertrains.parallel.parallel_step`, inlined) and
+``p2_code``, then :func:`~ems.powertrains.parallel.parallel_step`) and
 returns an :class:`ems.simulate.Result` with the P2 signals and KPIs.
 
 Supervisors (``PARALLEL_STRATEGIES``): ``p2_rules``
@@ -27,7 +27,7 @@ from ems.layout import N_BATTERY_OUT
 from ems.powertrains.parallel import (CODE_TEXT, N_CONTROL, N_DRIVE_OUT, N_SIGNALS, N_STATE,
                                       S_GEAR, S_PWHEEL, S_TLOSS, SIGNALS,
                                       SOC, U_ENGINE_TORQUE, U_GEAR, U_MODE, ParallelPlant,
-                                      build_parallel_plant, parallel_step_inlined)
+                                      build_parallel_plant, parallel_step)
 from ems.views import borrowed, keep_alive
 from ems.result import Result, kind_strategy, plant_result, resolve_vehicle
 from ems.strategies.parallel_ecms import ParallelAECMS, ParallelECMS, p2_ecms_decide
@@ -105,9 +105,9 @@ def run_parallel_steps(code, params, memory, controls, fuel_w, battery_w, torque
             u[U_GEAR] = controls[k, U_GEAR]
             u[U_ENGINE_TORQUE] = controls[k, U_ENGINE_TORQUE]
             u[U_MODE] = controls[k, U_MODE]
-        codes[k] = parallel_step_inlined(x, u, k, dt_s, speed, shaft_w, shaft_dw, shaft_t, aux,
-                                         ds, es, ew, et, efuel, elw, elt, mw, mt, mtab, mlw, mlt,
-                                         b0, b1, b2, b3, b4, sig_out[k], xn, work)
+        codes[k] = parallel_step(x, u, k, dt_s, speed, shaft_w, shaft_dw, shaft_t, aux, ds, es,
+                                 ew, et, efuel, elw, elt, mw, mt, mtab, mlw, mlt, b0, b1, b2, b3,
+                                 b4, sig_out[k], xn, work)
         x[:] = xn
         states[k + 1] = x
     keep_alive(owners)

@@ -28,7 +28,7 @@ from ems.powertrains.power_split import (CODE_TEXT, N_CONTROL, N_DRIVE_OUT, N_SI
                                          S_PWHEEL, S_TLOSS, SIGNALS, SOC, U_ENGINE_SPEED,
                                          U_ENGINE_TORQUE, U_MODE, PowerSplitPlant,
                                          build_power_split_plant, power_split_step)
-from ems.views import borrowed
+from ems.views import borrowed, keep_alive
 from ems.result import Result, kind_strategy, plant_result, resolve_vehicle
 from ems.strategies.power_split_ecms import PowerSplitAECMS, PowerSplitECMS, ps_ecms_decide
 from ems.strategies.power_split_rules import PowerSplitRules, ps_rules_decide
@@ -78,8 +78,8 @@ def run_power_split_steps(code, params, memory, controls, fuel_w, battery_w, eng
     width = max(N_DRIVE_OUT, N_BATTERY_OUT)
     work = np.empty((2, width))
     scratch = np.empty(width)
-    # The arguments borrowed once, not the local arrays (as in
-    # ems.simulate_parallel.run_parallel_steps, which says why).
+    # The arguments borrowed once, and the local arrays with their owners kept to the end
+    # (as in ems.simulate_parallel.run_parallel_steps, which says why).
     controls, fuel_w = borrowed(controls), borrowed(fuel_w)
     battery_w, engine_w = borrowed(battery_w), borrowed(engine_w)
     engine_t, modes = borrowed(engine_t), borrowed(modes)
@@ -95,6 +95,9 @@ def run_power_split_steps(code, params, memory, controls, fuel_w, battery_w, eng
     m2lt, b0, b1, b2 = borrowed(m2lt), borrowed(b0), borrowed(b1), borrowed(b2)
     b3, b4, sig_out, states = borrowed(b3), borrowed(b4), borrowed(sig_out), borrowed(states)
     params, memory = borrowed(params), borrowed(memory)
+    owners = (x, u, xn, work, scratch)
+    x, u, xn = borrowed(x), borrowed(u), borrowed(xn)
+    work, scratch = borrowed(work), borrowed(scratch)
     for k in range(n):
         if code == RULES:
             ps_rules_decide(k, time_s[k] - dt_s[k], x, dt_s, speed, ring_w, ring_dw, ring_t,
@@ -114,6 +117,7 @@ def run_power_split_steps(code, params, memory, controls, fuel_w, battery_w, eng
                                     work)
         x[:] = xn
         states[k + 1] = x
+    keep_alive(owners)
 
 
 def run_power_split(plant: PowerSplitPlant, supervisor, initial_soc: float) -> Result:
