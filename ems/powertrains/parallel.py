@@ -54,6 +54,7 @@ from ems.components.road_load import interval_kinematics, wheel_quantities
 from ems.components.transmission import input_side
 from ems.cycles import DriveCycle
 from ems.errors import EmsInputError
+from ems.views import borrowed, keep_alive
 from ems.layout import (BATTERY_OUT_CURRENT, BATTERY_OUT_LOSS, BATTERY_OUT_OCV, BATTERY_OUT_SOC,
                         BATTERY_OUT_TEMP, BATTERY_OUT_V_RC, BATTERY_OUT_VOLTAGE,
                         ENGINE_CUTOFF_TORQUE, ENGINE_FUEL_LHV, ENGINE_IDLE_SPEED,
@@ -364,7 +365,12 @@ def candidate_table(n_levels, dt_s, speed, shaft_w, shaft_dw, shaft_t, aux, ds, 
     """
     n = dt_s.size
     n_gears = shaft_w.shape[0]
-    out = np.empty(N_DRIVE_OUT)
+    out_owner = np.empty(N_DRIVE_OUT)
+    # What the loop passes down, borrowed (ems.views): uncounted, as in the plant step.
+    out = borrowed(out_owner)
+    ds, es, ew, et, efuel = borrowed(ds), borrowed(es), borrowed(ew), borrowed(et), borrowed(efuel)
+    elw, elt, mw, mt = borrowed(elw), borrowed(elt), borrowed(mw), borrowed(mt)
+    mtab, mlw, mlt = borrowed(mtab), borrowed(mlw), borrowed(mlt)
     for k in range(n):
         for g in range(n_gears):
             w = shaft_w[g, k]
@@ -380,6 +386,7 @@ def candidate_table(n_levels, dt_s, speed, shaft_w, shaft_dw, shaft_t, aux, ds, 
                 torque[k, g, j] = te
                 modes[k, g, j] = mode
                 code[k, g, j] = c
+    keep_alive(out_owner)
 
 
 @dataclass(frozen=True, eq=False)
