@@ -96,14 +96,14 @@ def p2_off_ranking(dt_s, speed, shaft_w, shaft_dw, shaft_t, aux, ds, es, ew, et,
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def p2_rank(p, k, mode, fuel, batt, gear_code, off_rank, work, plant):
-    """Rank the gears for engine power ``p`` [W] in ``mode``: the state-free part of :func:`p2_try`.
+def p2_rank(p, k, mode, fuel, batt, gear_code, off_rank, work, plant, ties):
+    """Rank the gears for engine power ``p`` [W] in ``mode``: :func:`p2_try`'s state-free part.
 
     With the engine on, fills ``gear_code`` and ``fuel`` from the engine's side
-    of the drive point (:func:`~ems.powertrains.parallel.engine_point`), and
-    ``batt`` from the whole drive point when two feasible gears burn the same
-    fuel (then the battery power decides); returns whether that happened.
-    With it off, ``gear_code`` from :func:`p2_off_ranking`'s table.
+    of the drive point (:func:`~ems.powertrains.parallel.engine_point`), and,
+    if ``ties``, ``batt`` from the whole drive point when two feasible gears
+    burn the same fuel (then the battery power decides); returns whether that
+    was done. With it off, ``gear_code`` from :func:`p2_off_ranking`'s table.
     """
     (dt_s, speed, shaft_w, shaft_dw, shaft_t, aux, ds, es, ew, et, efuel, elw, elt, mw, mt, mtab,
      mlw, mlt, b0, b1, b2, b3, b4) = plant
@@ -121,6 +121,7 @@ def p2_rank(p, k, mode, fuel, batt, gear_code, off_rank, work, plant):
             elt)
         for j in range(g):
             tied = tied or (gear_code[g] == 0 and gear_code[j] == 0 and fuel[g] == fuel[j])
+    tied = tied and ties
     if tied:
         drv = work[0]
         for g in range(n_gears):
@@ -188,7 +189,9 @@ def p2_try(x, p, k, mode_off, u, sig, xn, work, fuel, batt, gear_code, off_rank,
      mlw, mlt, b0, b1, b2, b3, b4) = plant
     mode = p2.MODE_ON if p > 0.0 else mode_off
     u[p2.U_MODE] = mode
-    tied = p2_rank(p, k, mode, fuel, batt, gear_code, off_rank, work, plant)
+    # Without settling only feasibility is asked: the order of the gears, and so the battery's
+    # tie-break, does not change the answer (a gear the motor refuses fails its step).
+    tied = p2_rank(p, k, mode, fuel, batt, gear_code, off_rank, work, plant, settle)
     i = 0
     while True:
         g, i = p2_next_gear(mode, tied, i, k, fuel, batt, gear_code, off_rank)
@@ -355,7 +358,7 @@ def p2_step_batch(x, actions_w, k, start, stop, demand_w, speed_obs, accel_obs, 
         if 0.0 <= a <= p_max:
             mode = p2.MODE_ON if a > 0.0 else p2.MODE_OFF
             u[p2.U_MODE] = mode
-            tied = p2_rank(a, idx, mode, fuel, batt, gear_code, off_rank, work, plant)
+            tied = p2_rank(a, idx, mode, fuel, batt, gear_code, off_rank, work, plant, True)
             g, _ = p2_next_gear(mode, tied, 0, idx, fuel, batt, gear_code, off_rank)
             if g >= 0:
                 p2_set_gear(u, g, a, idx, shaft_w, es)
