@@ -28,6 +28,12 @@ engine off without regeneration (friction brakes alone: what a full battery
 needs at a braking step) is tried, else the clipped request is applied and
 its code stands.
 
+The batch loops step a request in range themselves (the P2's first-choice
+gear, with the plant step inlined: :data:`ems.powertrains.parallel.parallel_step_inlined`)
+and hand only a refused one to the projection, which starts again from the
+same try: a compiled call passing the plant's thirty or forty arrays costs
+about as much as the step.
+
 Episodes of several cycles read the cycles' per-step arrays concatenated
 (the demand part of the plant's ``arrays``), row ``start[e] + k[e]``.
 """
@@ -499,8 +505,9 @@ def ps_step_batch(x, actions_w, k, start, stop, demand_w, speed_obs, accel_obs, 
     for e in range(x.shape[0]):
         idx = start[e] + k[e]
         # A request in range is stepped here, the plant step called from this loop: each
-        # call level between them passes some forty arrays, and cost more than the step
-        # (1.6 against 0.6 us a step). The projection, for the rest, tries it again.
+        # call level between them passes some forty arrays and costs about as much as the
+        # step (1.6 against 0.6 us a step with two). The projection, for the rest, tries it
+        # again.
         a = actions_w[e]
         c = -1
         if 0.0 <= a <= p_max:
