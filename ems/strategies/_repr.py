@@ -28,25 +28,36 @@ def remember_arguments(cls) -> None:
 
     @functools.wraps(init)
     def __init__(self, *args, **kwargs):
-        # The outermost constructor records; a subclass calling super().__init__ does not overwrite.
+        # The outermost constructor records; a subclass calling super().__init__ does not
+        # overwrite. The arguments are bound to the signature only when a repr asks (a sweep
+        # builds thousands of supervisors and prints none).
         if "_ems_arguments" not in self.__dict__:
-            try:
-                bound = signature.bind(self, *args, **kwargs)
-                given = {k: v for k, v in bound.arguments.items() if k != "self"}
-                for name, param in signature.parameters.items():
-                    if param.kind is inspect.Parameter.VAR_KEYWORD and name in given:
-                        given.update(given.pop(name))
-                self.__dict__["_ems_arguments"] = given
-            except TypeError:
-                pass  # the real __init__ raises the proper error
+            self.__dict__["_ems_arguments"] = (signature, args, kwargs)
         init(self, *args, **kwargs)
 
     __init__._ems_remembers = True
     cls.__init__ = __init__
 
 
+def _given(self) -> dict:
+    """The arguments the outermost constructor was given, by name."""
+    call = self.__dict__.get("_ems_arguments")
+    if call is None:
+        return {}
+    signature, args, kwargs = call
+    try:
+        bound = signature.bind(self, *args, **kwargs)
+    except TypeError:
+        return {}
+    given = {k: v for k, v in bound.arguments.items() if k != "self"}
+    for name, param in signature.parameters.items():
+        if param.kind is inspect.Parameter.VAR_KEYWORD and name in given:
+            given.update(given.pop(name))
+    return given
+
+
 def strategy_repr(self) -> str:
     """``ClassName(arg=value, ...)`` with the arguments given (defaults left out)."""
-    args = self.__dict__.get("_ems_arguments", {})
+    args = _given(self)
     text = ", ".join(f"{k}={_short.repr(v)}" for k, v in args.items())
     return f"{type(self).__name__}({text})"
