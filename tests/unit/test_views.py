@@ -12,20 +12,21 @@ N = 200
 
 
 @njit
-def _probe(view, i, tmp):
-    """1 if the view lost what was just written or the new array overlaps it."""
-    return (view.ravel()[0] != i) + (tmp.ravel()[0] != -1.0)
+def _damage(view, n):
+    """Write into ``view`` and allocate an array of its size ``n`` times: the count of steps
+    where the view lost what was just written (the allocator handed its memory out again)."""
+    bad = 0
+    for i in range(n):
+        view[:] = i
+        tmp = np.full(view.shape, -1.0)
+        bad += (view.ravel()[0] != i) + (tmp.ravel()[0] != -1.0)
+    return bad
 
 
 @njit
 def _scratch_kept(n):
     own = np.zeros(64)
-    view = borrowed(own)
-    bad = 0
-    for i in range(n):
-        view[:] = i
-        # An array of the same size: the allocator would hand back a released scratch.
-        bad += _probe(view, i, np.full(64, -1.0))
+    bad = _damage(borrowed(own), n)
     keep_alive(own)
     return bad
 
@@ -34,12 +35,7 @@ def _scratch_kept(n):
 def _tuple_kept(n):
     a, b = np.zeros(64), np.zeros((2, 32))
     owners = (a, b)
-    va, vb = borrowed(a), borrowed(b)
-    bad = 0
-    for i in range(n):
-        va[:] = i
-        vb[:] = i
-        bad += _probe(va, i, np.full(64, -1.0)) + _probe(vb, i, np.full((2, 32), -1.0))
+    bad = _damage(borrowed(a), n) + _damage(borrowed(b), n)
     keep_alive(owners)
     return bad
 
@@ -47,12 +43,7 @@ def _tuple_kept(n):
 @njit
 def _scratch_not_kept(n):
     own = np.zeros(64)
-    view = borrowed(own)
-    bad = 0
-    for i in range(n):
-        view[:] = i
-        bad += _probe(view, i, np.full(64, -1.0))
-    return bad
+    return _damage(borrowed(own), n)  # own's last use is the borrow: released before the loop
 
 
 def test_the_probe_sees_a_released_scratch():
